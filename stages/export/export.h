@@ -1,0 +1,48 @@
+// Export: 3D Tiles 1.1 (tileset.json + one .glb per node) or 3D Tiles 1.0 (.b3dm).
+//
+// A node's glb: positions relative to the node's content centre (a glTF node translation
+// carries the centre, so float positions keep millimetres over a city), converted from the
+// dataset's Z-up frame to glTF's Y-up ((x, y, z) -> (x, z, -y)); one primitive per texture
+// with an unlit material (KHR_materials_unlit); geometry compressed with
+// KHR_draco_mesh_compression unless disabled; JPEG (default) or WebP (EXT_texture_webp) images.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/georef.h"
+#include "engine/core/mesh.h"
+#include "engine/core/node.h"
+
+namespace citylod {
+
+struct ExportOptions {
+  std::string imageFormat = "jpeg";  ///< "jpeg" (source JPEGs passed through untouched), "webp"
+  int jpegQuality = 90;              ///< 1..100, used when a texture must be re-encoded as JPEG
+  int webpQuality = 90;              ///< 1..100
+  bool draco = true;                 ///< KHR_draco_mesh_compression on every primitive
+  int dracoPositionBits = 16;        ///< quantization bits of positions (per node box)
+  int dracoTexcoordBits = 14;        ///< quantization bits of UVs
+  int dracoSpeed = 5;                ///< Draco encoder speed 0 (best) .. 10 (fastest)
+  bool b3dm = false;                 ///< write 3D Tiles 1.0 .b3dm instead of .glb
+};
+
+/// Encodes one node's mesh as a binary glTF (or b3dm, per options). Deterministic.
+/// Errors (a texture that cannot be decoded/encoded, an empty mesh) go to `diagnostics`
+/// and give an empty result.
+std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& options, Diagnostics& diagnostics);
+
+/// File name of a node's content inside the output folder, e.g. "tiles/L3/L3_0_5.glb".
+std::string contentPath(const TileKey& key, const ExportOptions& options);
+
+/// Builds tileset.json for `nodes` (any order; every node's ancestors must be present).
+/// Nodes with triangles == 0 get no content. Bounding volumes are boxes in the dataset
+/// frame (Z up) that hold the node's subtree; geometricError is taken from NodeInfo and
+/// raised where needed so it never increases towards the leaves; the root carries
+/// `georef.ecefFromLocal` as its transform. Returns the JSON text (pretty, deterministic).
+std::string buildTilesetJson(const std::vector<NodeInfo>& nodes, const Georeference& georef,
+                             const ExportOptions& options);
+
+}  // namespace citylod

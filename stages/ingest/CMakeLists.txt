@@ -1,0 +1,23 @@
+# Shared by the readers: tile grid placement, metadata.xml and georeferencing.
+add_library(citylod_ingest_common STATIC tile_grid.cpp metadata_xml.cpp)
+target_include_directories(citylod_ingest_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_ingest_common PUBLIC citylod::core citylod_storage PROJ::proj)
+citylod_warnings(citylod_ingest_common)
+
+# One library per reader (stages/ingest/<format>/*.cpp) so each builds and tests alone,
+# and citylod_ingest, the dispatcher that links them all.
+foreach(reader osgb obj ply tiles3d)
+  file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${reader}/*.cpp)
+  add_library(citylod_ingest_${reader} STATIC ${_srcs})
+  target_include_directories(citylod_ingest_${reader} PUBLIC ${PROJECT_SOURCE_DIR})
+  target_link_libraries(citylod_ingest_${reader} PUBLIC citylod_ingest_common spdlog::spdlog)
+  citylod_warnings(citylod_ingest_${reader})
+endforeach()
+target_link_libraries(citylod_ingest_osgb PUBLIC citylod::osg ${OpenCV_LIBS})
+target_link_libraries(citylod_ingest_obj PUBLIC tinyobjloader::tinyobjloader ${OpenCV_LIBS})
+target_link_libraries(citylod_ingest_ply PUBLIC ${OpenCV_LIBS})
+target_link_libraries(citylod_ingest_tiles3d PUBLIC TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+
+add_library(citylod_ingest STATIC ingest.cpp)
+target_link_libraries(citylod_ingest PUBLIC citylod_ingest_osgb citylod_ingest_obj citylod_ingest_ply citylod_ingest_tiles3d)
+citylod_warnings(citylod_ingest)

@@ -1,0 +1,70 @@
+// Ingest: find the input tiles of a production and read one tile into a Mesh.
+//
+// Formats (detected from the input path):
+//   osgb     ContextCapture OSGB production: <dir>/metadata.xml + <dir>/Data/Tile_*/ PagedLOD
+//            pyramids; the finest level present of each tile is the input.
+//   obj      OBJ/MTL/JPG tile folders: <dir>/metadata.xml (optional) + <dir>/Data/Tile_*/*.obj
+//            (or Tile_* folders directly under <dir>).
+//   ply      one PLY file with per-corner texcoord (SUM/ContextCapture style), texture next to it.
+//   3dtiles  a tileset.json (3D Tiles 1.0/1.1) whose leaf b3dm/glb contents are the input.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/georef.h"
+#include "engine/core/mesh.h"
+#include "storage/tile_store.h"
+
+namespace citylod {
+
+struct IngestOptions {
+  std::string format = "auto";  ///< "auto" (detect), "osgb", "obj", "ply", "3dtiles"
+  std::uint32_t maxTextureSize = 8192;  ///< textures larger than this (pixels per side) fail the tile
+  double weldTolerance = 0.0;  ///< metres; >0 merges vertices closer than this (0: exact only)
+};
+
+/// The quadtree that the input tiles are leaves of. Node (level, x, y) covers the square
+/// [originX + x*s, originX + (x+1)*s] x [originY + y*s, originY + (y+1)*s], s = rootSize/2^level.
+struct QuadtreeFrame {
+  double originX = 0;   ///< dataset-frame metres
+  double originY = 0;
+  double rootSize = 1;  ///< side of the root square, metres
+  int leafLevel = 0;    ///< the level of the grid leaves (leaves may also sit higher, never deeper)
+
+  double nodeSize(int level) const { return rootSize / double(1u << level); }
+  /// Footprint of a node: {minX, minY, maxX, maxY}.
+  std::array<double, 4> footprint(const TileKey& k) const {
+    const double s = nodeSize(k.level);
+    return {originX + k.x * s, originY + k.y * s, originX + (k.x + 1) * s, originY + (k.y + 1) * s};
+  }
+};
+
+struct IngestPlan {
+  std::string format;                 ///< detected format
+  std::string root;                   ///< the production's root folder or file
+  Georeference georef;                ///< from metadata.xml (osgb/obj) or the tileset's transform
+  QuadtreeFrame frame;
+  std::vector<SourceRecord> sources;  ///< one per input tile, keys unique, none an ancestor of another
+  Diagnostics diagnostics;            ///< errors here mean the input as a whole is unusable
+};
+
+/// Finds the tiles of the production at `inputPath` and places them in a quadtree.
+/// Reads only what it needs to place tiles (metadata, directory listing, tile bounds).
+IngestPlan planInput(const std::string& inputPath, const IngestOptions& options);
+
+struct IngestResult {
+  Mesh mesh;                ///< empty on failure
+  Diagnostics diagnostics;  ///< errors name the file and the problem; the tile failed if any
+};
+
+/// Reads one input tile. Never throws on bad input: problems become diagnostics.
+/// Worst-case working set: about 3x the tile's files plus its decoded textures.
+IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const IngestOptions& options);
+
+/// Estimated bytes in memory while readTile works on `source` (for the engine's budget).
+std::size_t estimateReadBytes(const SourceRecord& source);
+
+}  // namespace citylod

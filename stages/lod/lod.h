@@ -1,0 +1,39 @@
+// LOD pyramid, first version: a parent node is its children merged and simplified.
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/mesh.h"
+#include "engine/core/node.h"
+#include "stages/ingest/ingest.h"
+#include "stages/simplify/simplify.h"
+
+namespace citylod {
+
+struct LodOptions {
+  std::string texture = "downscale";  ///< "downscale": keep chart UVs, children's atlases halved
+  double targetRatio = 0.25;          ///< parent triangles / sum of children's triangles
+  std::uint32_t maxAtlasSize = 4096;  ///< pixels per side of a parent atlas page
+  double borderTolerance = 1e-3;      ///< metres: vertices this close to a footprint side are locked
+  int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
+};
+
+struct LodResult {
+  Mesh mesh;
+  NodeInfo info;
+  SimplifyResult simplify;
+  Diagnostics diagnostics;
+};
+
+/// Builds the parent `key` from its existing children (their NodeInfo and Mesh).
+/// Worst-case working set: the children's meshes with decoded textures, twice.
+LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>> children,
+                      const QuadtreeFrame& frame, const LodOptions& options);
+
+/// Estimated working bytes for building a parent from children of the given sizes.
+std::size_t estimateParentBytes(const std::vector<NodeInfo>& children);
+
+}  // namespace citylod

@@ -1,0 +1,5 @@
+file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(citylod_simplify STATIC ${_srcs})
+target_include_directories(citylod_simplify PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_simplify PUBLIC citylod::core TBB::tbb)
+citylod_warnings(citylod_simplify)

@@ -1,0 +1,5 @@
+file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(citylod_storage STATIC ${_srcs})
+target_include_directories(citylod_storage PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_storage PUBLIC citylod::core PRIVATE citylod::lmdb)
+citylod_warnings(citylod_storage)

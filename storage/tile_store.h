@@ -1,0 +1,145 @@
+// The LMDB tile store: the spine of a run. Every stage reads its inputs from it and commits
+// its outputs to it; RAM holds only what is in flight. The only code that sees lmdb.h is
+// storage/*.cpp.
+//
+// Named databases (record layouts in storage/README.md, codecs in storage/codec.h):
+//   meta      utf-8 key -> bytes              run manifest, format version, config hash
+//   sources   TileKey   -> SourceRecord       the input tiles found by ingest planning
+//   nodes     TileKey   -> NodeInfo record    one per pyramid node
+//   meshes    TileKey   -> Mesh record        geometry (no texture bytes)
+//   textures  TileKey+u16 -> Texture record   encoded texture blobs of a node's mesh
+//   done      stage\0TileKey -> DoneRecord    stage completion records
+//   failed    stage\0TileKey -> message       tiles a stage could not process
+//
+// TileKey keys are TileKey::encode(): big-endian, depth-first pre-order.
+//
+// Concurrency: any number of ReadTxns from any threads (MDB_NOTLS); one write transaction
+// at a time (write() serializes callers). A node's outputs and its completion record go in
+// one write() so a crash leaves either both or neither.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "engine/core/mesh.h"
+#include "engine/core/node.h"
+#include "engine/core/tile_key.h"
+
+namespace citylod {
+
+/// The environment gave out (disk full, map cannot grow, corrupt file): stops the run
+/// cleanly; the store stays consistent and the run is resumable.
+class StoreError : public std::runtime_error {
+ public:
+  StoreError(const std::string& what, int code = 0) : std::runtime_error(what), code_(code) {}
+  int code() const { return code_; }  ///< LMDB error code, 0 if none
+ private:
+  int code_;
+};
+
+/// An input tile as found by the planner: which file(s) to read for which leaf.
+struct SourceRecord {
+  TileKey key;
+  std::string name;                ///< tile name, e.g. "Tile_+000_+012"
+  std::string format;              ///< "osgb", "obj", "ply", "3dtiles"
+  std::vector<std::string> files;  ///< files to read (absolute paths)
+  std::uint64_t inputBytes = 0;    ///< sum of file sizes
+};
+
+struct DoneRecord {
+  std::string configHash;  ///< hash of the stage options that produced the output
+  std::uint64_t outputBytes = 0;
+};
+
+class TileStore;
+
+/// A read-only snapshot. Cheap; use one per work item. Aborted (released) on destruction.
+class ReadTxn {
+ public:
+  ReadTxn(ReadTxn&&) noexcept;
+  ReadTxn& operator=(ReadTxn&&) noexcept;
+  virtual ~ReadTxn();
+
+  std::optional<std::string> getMeta(std::string_view key) const;
+  std::optional<SourceRecord> getSource(const TileKey& key) const;
+  std::vector<SourceRecord> listSources() const;  ///< depth-first key order
+  std::optional<NodeInfo> getNode(const TileKey& key) const;
+  /// All nodes in depth-first pre-order; `level` < 0 means every level.
+  std::vector<NodeInfo> listNodes(int level = -1) const;
+  /// The node's mesh; with `withTextures` its textures are loaded too (else left empty,
+  /// but faceTexture ids still refer to them).
+  std::optional<Mesh> getMesh(const TileKey& key, bool withTextures = true) const;
+  std::optional<Texture> getTexture(const TileKey& key, std::uint16_t index) const;
+  std::optional<DoneRecord> getDone(std::string_view stage, const TileKey& key) const;
+  std::optional<std::string> getFailure(std::string_view stage, const TileKey& key) const;
+  /// (stage, key, message) of every failure record.
+  std::vector<std::tuple<std::string, TileKey, std::string>> listFailures() const;
+
+ protected:
+  friend class TileStore;
+  ReadTxn(TileStore* store, void* txn, bool writable);
+  TileStore* store_ = nullptr;
+  void* txn_ = nullptr;  ///< MDB_txn*
+  bool writable_ = false;
+};
+
+/// A write transaction: aborts unless commit() is called (RAII). Only handed out by
+/// TileStore::write(), which owns its lifetime.
+class WriteTxn : public ReadTxn {
+ public:
+  void putMeta(std::string_view key, std::string_view value);
+  void putSource(const SourceRecord& rec);
+  /// Stores the node, its mesh and its textures (replacing any previous ones, including
+  /// textures with higher indices left from an earlier version).
+  void putNode(const NodeInfo& info, const Mesh& mesh);
+  void putNodeInfo(const NodeInfo& info);  ///< updates the NodeInfo only
+  void eraseNode(const TileKey& key);      ///< node, mesh and textures
+  void putDone(std::string_view stage, const TileKey& key, const DoneRecord& rec);
+  void eraseDone(std::string_view stage, const TileKey& key);
+  void putFailure(std::string_view stage, const TileKey& key, std::string_view message);
+  void eraseFailure(std::string_view stage, const TileKey& key);
+
+ private:
+  friend class TileStore;
+  using ReadTxn::ReadTxn;
+};
+
+class TileStore {
+ public:
+  struct Options {
+    std::string path;                          ///< directory of the LMDB environment (created)
+    std::size_t initialMapBytes = 256u << 20;  ///< first map size; grows by doubling on MDB_MAP_FULL
+    std::size_t maxMapBytes = std::size_t(1) << 40;  ///< never grow past this (then StoreError)
+    bool readOnly = false;
+  };
+
+  /// Opens or creates the store. Throws StoreError (path, and what failed).
+  static std::unique_ptr<TileStore> open(const Options& options);
+  ~TileStore();
+
+  ReadTxn read();
+
+  /// Runs `body` in a write transaction and commits it. On MDB_MAP_FULL the transaction is
+  /// aborted, the map grown and `body` run again, so `body` must only write through the txn.
+  /// An exception from `body` aborts the transaction and propagates. Serialized across threads.
+  void write(const std::function<void(WriteTxn&)>& body);
+
+  std::size_t mapBytes() const;   ///< current map size
+  std::size_t usedBytes() const;  ///< pages in use * page size
+  const std::string& path() const;
+
+  struct Impl;
+ private:
+  explicit TileStore(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+  friend class ReadTxn;
+  friend class WriteTxn;
+};
+
+}  // namespace citylod

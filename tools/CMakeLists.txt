@@ -1,0 +1,3 @@
+add_subdirectory(synth)
+add_subdirectory(check)
+add_subdirectory(citylod)

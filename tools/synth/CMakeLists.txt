@@ -1,0 +1,5 @@
+file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(citylod_synth STATIC ${_srcs})
+target_include_directories(citylod_synth PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_synth PUBLIC citylod::core ${OpenCV_LIBS})
+citylod_warnings(citylod_synth)
