@@ -1,0 +1,5 @@
+foreach(reader osgb obj ply tiles3d)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${reader}/CMakeLists.txt)
+    add_subdirectory(${reader})
+  endif()
+endforeach()
