@@ -7,6 +7,7 @@
 // KHR_draco_mesh_compression unless disabled; JPEG (default) or WebP (EXT_texture_webp) images.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -34,6 +35,13 @@ struct ExportOptions {
 /// and give an empty result.
 std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& options, Diagnostics& diagnostics);
 
+/// Empty when `options` are usable, else what is wrong (for the config parser and encodeNode).
+std::string validateExportOptions(const ExportOptions& options);
+
+/// The point a node's glb is centred on (its glTF node translation, in the dataset frame):
+/// the centre of the mesh's bounds.
+std::array<double, 3> contentCenter(const Mesh& mesh);
+
 /// File name of a node's content inside the output folder, e.g. "tiles/L3/L3_0_5.glb".
 std::string contentPath(const TileKey& key, const ExportOptions& options);
 
@@ -41,7 +49,10 @@ std::string contentPath(const TileKey& key, const ExportOptions& options);
 /// Nodes with triangles == 0 get no content. Bounding volumes are boxes in the dataset
 /// frame (Z up) that hold the node's subtree; geometricError is taken from NodeInfo and
 /// raised where needed so it never increases towards the leaves; the root carries
-/// `georef.ecefFromLocal` as its transform. Returns the JSON text (pretty, deterministic).
+/// `georef.ecefFromLocal` as its transform. Boxes are padded by 5 mm plus half a Draco
+/// quantization step of their largest extent, so quantized vertices stay inside. Several
+/// top-level nodes get a synthetic empty root. asset.version is "1.1" ("1.0" when
+/// options.b3dm, for viewers that predate 1.1). Returns the JSON text (pretty, deterministic).
 std::string buildTilesetJson(const std::vector<NodeInfo>& nodes, const Georeference& georef,
                              const ExportOptions& options);
 

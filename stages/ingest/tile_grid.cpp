@@ -3,17 +3,32 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
-#include <regex>
+#include <cctype>
 
 namespace citylod {
 
-bool parseTileGridName(const std::string& name, int& ix, int& iy) {
-  static const std::regex re(R"(^Tile_([+-]\d+)_([+-]\d+))");
-  std::smatch m;
-  if (!std::regex_search(name, m, re)) return false;
-  ix = std::stoi(m[1].str());
-  iy = std::stoi(m[2].str());
+namespace {
+// Reads a signed decimal ("+012", "-3") at name[pos]; advances pos.
+bool readSigned(const std::string& s, std::size_t& pos, int& out) {
+  if (pos >= s.size() || (s[pos] != '+' && s[pos] != '-')) return false;
+  const bool neg = s[pos] == '-';
+  std::size_t i = pos + 1;
+  long v = 0;
+  while (i < s.size() && std::isdigit(static_cast<unsigned char>(s[i])) && i - pos <= 9) v = v * 10 + (s[i++] - '0');
+  if (i == pos + 1) return false;
+  out = int(neg ? -v : v);
+  pos = i;
   return true;
+}
+}  // namespace
+
+bool parseTileGridName(const std::string& name, int& ix, int& iy) {
+  if (name.rfind("Tile_", 0) != 0) return false;
+  std::size_t pos = 5;
+  if (!readSigned(name, pos, ix)) return false;
+  if (pos >= name.size() || name[pos] != '_') return false;
+  ++pos;
+  return readSigned(name, pos, iy);
 }
 
 namespace {

@@ -28,18 +28,33 @@ struct SimplifyOptions {
 struct SimplifyResult {
   std::uint64_t inputTriangles = 0;
   std::uint64_t outputTriangles = 0;
-  double maxError = 0;  ///< metres: largest distance of an input vertex to the output surface,
-                        ///< as bounded by the collapse quadrics (sqrt of the largest quadric cost)
-  bool stalled = false; ///< true when the target could not be reached (locked/seam vertices)
+  /// Metres: sqrt of the largest accepted collapse cost. Quadric planes are unweighted, so this
+  /// bounds the distance of every kept vertex to each input triangle plane (and open-edge
+  /// plane) merged into it; in the tests it is above the sampled distance of the input
+  /// vertices to the output surface. 0 when nothing collapsed or all collapses were exact.
+  double maxError = 0;
+  bool stalled = false; ///< true when the target was not reached because no allowed collapse
+                        ///< was left (locked, seam and complex vertices, flips, aspect)
+  bool reachedMaxError = false;  ///< true when it stopped because every collapse left costs
+                                 ///< more than SimplifyOptions::maxError
+  std::uint32_t passes = 0;      ///< collapse passes run (diagnostics)
 };
 
 /// Simplifies `mesh` in place: positions, uvs, indices, faceTexture and faceChart are
-/// rewritten (unused vertices removed), textures untouched. Deterministic.
+/// rewritten (degenerate triangles and unused vertices removed, vertices in first-use order),
+/// textures untouched. Half-edge collapses only: every output vertex is an input vertex with
+/// its exact position and UV. Open borders (holes) simplify along themselves; vertices in
+/// `locked` never move; with seams kept, a seam vertex moves only along its seam onto a seam
+/// (or locked) vertex, both wedges together, and a position with 3+ wedges never moves.
+/// A vertex used by triangles of two textures is treated as two wedges. Deterministic:
+/// single-threaded, ordered by array index.
 /// Worst-case working set: about 200 bytes per input vertex plus 40 per triangle.
 SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options);
 
 /// Welds vertices with bit-identical positions and equal UVs and texture (wedges stay
-/// separate) and drops degenerate triangles (two equal corners). Returns vertices removed.
+/// separate; a vertex used by two textures becomes two) and drops degenerate triangles (two
+/// corners at one position). Vertices come out in first-use order, unused ones dropped.
+/// Returns the number of vertices removed (0 if splits outnumber merges).
 std::size_t weldExact(Mesh& mesh);
 
 /// Marks open-boundary vertices (on an edge used by one triangle, counted by position so

@@ -1,1 +1,164 @@
-int main() { return 0; }
+// citylod: the command line. Thin subcommands over engine/, stages/ and tools/.
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <filesystem>
+#include <iostream>
+
+#include "engine/config.h"
+#include "engine/inspect.h"
+#include "engine/pipeline.h"
+#include "storage/tile_store.h"
+#include "tools/check/check.h"
+#include "tools/synth/synth.h"
+
+namespace fs = std::filesystem;
+using namespace citylod;
+
+namespace {
+
+std::shared_ptr<spdlog::logger> makeLogger(bool verbose) {
+  auto log = spdlog::stderr_color_mt("citylod");
+  log->set_pattern("%^[%H:%M:%S %l]%$ %v");
+  log->set_level(verbose ? spdlog::level::debug : spdlog::level::info);
+  return log;
+}
+
+int cmdBuild(const std::string& configPath, const std::string& input, const std::string& output,
+             const std::string& memory, unsigned threads, const std::string& trace, bool verbose) {
+  auto log = makeLogger(verbose);
+  RunConfig cfg;
+  try {
+    if (!configPath.empty()) {
+      cfg = loadConfig(configPath);
+      if (!input.empty()) cfg.input = fs::absolute(input).string();
+      if (!output.empty()) {
+        cfg.output = fs::absolute(output).string();
+        cfg.store = (fs::path(cfg.output) / ".store").string();
+        cfg.report = (fs::path(cfg.output) / "report.json").string();
+      }
+    } else {
+      if (input.empty() || output.empty()) {
+        std::cerr << "citylod build: give a config file, or INPUT and OUTPUT\n";
+        return 2;
+      }
+      std::string yaml = "input: '" + fs::absolute(input).string() + "'\noutput: '" + fs::absolute(output).string() + "'\n";
+      cfg = parseConfig(yaml, "<command line>", "");
+    }
+    if (!memory.empty()) cfg.budget.memoryBytes = parseByteSize(memory);
+    if (threads) cfg.budget.threads = threads;
+    if (!trace.empty()) cfg.trace = fs::absolute(trace).string();
+  } catch (const ConfigError& e) {
+    log->error("{}", e.what());
+    return 2;
+  }
+  try {
+    const BuildSummary s = runBuild(cfg, log);
+    log->info("{} tiles, {} failed; {} nodes in {} levels", s.tiles, s.failedTiles, s.nodes, s.levels);
+    std::cout << "tileset: " << s.tilesetPath << "\nreport:  " << s.reportPath << "\n";
+    std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
+              << "   (or load tileset.json in CesiumJS / 3d-tiles-renderer)\n";
+    return s.ok ? 0 : 1;
+  } catch (const StoreError& e) {
+    log->error("store: {} (the run can be resumed once this is fixed)", e.what());
+    return 3;
+  } catch (const std::exception& e) {
+    log->error("{}", e.what());
+    return 3;
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"citylod: city-scale photogrammetry meshes to streaming OGC 3D Tiles"};
+  app.require_subcommand(1);
+  bool verbose = false;
+  app.add_flag("-v,--verbose", verbose, "debug logging");
+
+  std::string config, input, output, memory, trace;
+  unsigned threads = 0;
+  auto* build = app.add_subcommand("build", "rebuild the LOD pyramid of a production as 3D Tiles");
+  build->add_option("-c,--config", config, "run config (YAML); see configs/")->check(CLI::ExistingFile);
+  build->add_option("input", input, "production folder, .ply or tileset.json (overrides the config)");
+  build->add_option("output", output, "output folder (overrides the config)");
+  build->add_option("--memory", memory, "byte budget, e.g. 2GiB (overrides budget.memory)");
+  build->add_option("--threads", threads, "worker threads (overrides budget.threads)");
+  build->add_option("--trace", trace, "write a Chrome-trace JSON of every work item");
+
+  std::string convIn, convOut;
+  bool convB3dm = false;
+  auto* convert = app.add_subcommand("convert", "write a ContextCapture OSGB pyramid's own levels as 3D Tiles, as is");
+  convert->add_option("input", convIn, "ContextCapture OSGB production folder")->required();
+  convert->add_option("output", convOut, "output folder")->required();
+  convert->add_flag("--b3dm", convB3dm, "write 3D Tiles 1.0 .b3dm contents");
+
+  SynthOptions synth;
+  std::string synthOut;
+  auto* syn = app.add_subcommand("synth", "write a deterministic synthetic textured city (OBJ tile folders)");
+  syn->add_option("output", synthOut, "output folder")->required();
+  syn->add_option("--tiles-x", synth.tilesX, "tiles east-west");
+  syn->add_option("--tiles-y", synth.tilesY, "tiles north-south");
+  syn->add_option("--tile-size", synth.tileSize, "tile side, metres");
+  syn->add_option("--ground-cells", synth.groundCells, "ground grid cells per tile side");
+  syn->add_option("--texture-size", synth.textureSize, "atlas side, pixels");
+  syn->add_option("--buildings", synth.buildingsPerTile, "buildings per tile");
+  syn->add_option("--seed", synth.seed, "random seed");
+  syn->add_option("--colour-drift", synth.colourDrift, "per-tile colour drift 0..1");
+
+  std::string inspectPath;
+  bool inspectJson = false;
+  auto* insp = app.add_subcommand("inspect", "levels, nodes, triangles, texels and bytes per level");
+  insp->add_option("path", inspectPath, "an input production or an output tileset.json/folder")->required();
+  insp->add_flag("--json", inspectJson, "print JSON");
+
+  std::string checkPath, decodedTo;
+  auto* chk = app.add_subcommand("check", "check a tileset against the 3D Tiles 1.1 rules");
+  chk->add_option("tileset", checkPath, "tileset.json")->required();
+  chk->add_option("--write-decoded", decodedTo, "write Draco-decoded twins of every glb here (for gltf-validator)");
+
+  CLI11_PARSE(app, argc, argv);
+
+  if (*build) return cmdBuild(config, input, output, memory, threads, trace, verbose);
+  if (*convert) {
+    auto log = makeLogger(verbose);
+    try {
+      ConvertOptions co;
+      co.exportOptions.b3dm = convB3dm;
+      const auto s = convertAsIs(convIn, convOut, co, log);
+      std::cout << "tileset: " << s.tilesetPath << "\n";
+      return s.ok ? 0 : 1;
+    } catch (const std::exception& e) {
+      log->error("{}", e.what());
+      return 3;
+    }
+  }
+  if (*syn) {
+    const Diagnostics d = synthesizeCity(synthOut, synth);
+    std::cerr << d.summary();
+    if (d.hasErrors()) return 1;
+    std::cout << "synthetic city: " << synthOut << "\n";
+    return 0;
+  }
+  if (*insp) {
+    try {
+      const InspectReport r = inspectPath_(inspectPath);
+      std::cout << (inspectJson ? r.json.dump(2) + "\n" : r.text);
+      return 0;
+    } catch (const std::exception& e) {
+      std::cerr << "citylod inspect: " << e.what() << "\n";
+      return 1;
+    }
+  }
+  if (*chk) {
+    TilesetCheckOptions o;
+    o.writeDecodedTo = decodedTo;
+    const auto r = checkTileset(checkPath, o);
+    std::cout << r.diagnostics.summary();
+    std::cout << checkPath << ": " << r.tiles << " tiles, " << r.contents << " contents, " << r.triangles
+              << " triangles, depth " << r.depth << ": " << (r.diagnostics.hasErrors() ? "FAILED" : "ok") << "\n";
+    return r.diagnostics.hasErrors() ? 1 : 0;
+  }
+  return 0;
+}

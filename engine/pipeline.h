@@ -1,0 +1,27 @@
+// `citylod build`: the whole run, from a config to a tileset.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include <spdlog/logger.h>
+
+#include "engine/config.h"
+
+namespace citylod {
+
+struct BuildSummary {
+  std::string tilesetPath;   ///< <output>/tileset.json
+  std::string reportPath;
+  std::size_t tiles = 0;     ///< input tiles
+  std::size_t failedTiles = 0;
+  std::size_t nodes = 0;     ///< nodes in the output tree
+  int levels = 0;
+  bool ok = false;           ///< false if any tile or node failed
+};
+
+/// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless
+/// on_error: stop); environment errors (store, disk) throw and leave the run resumable.
+BuildSummary runBuild(const RunConfig& config, std::shared_ptr<spdlog::logger> log);
+
+}  // namespace citylod

@@ -1,0 +1,314 @@
+// ContextCapture OSGB production reader: planning (tiles, finest present level, placement),
+// reading a tile's finest level, and reading a tile's whole pyramid (convert as is).
+// The finest level rule is documented in osgb_reader.h.
+#include "stages/ingest/osgb/osgb_reader.h"
+
+#include <algorithm>
+#include <deque>
+#include <filesystem>
+#include <map>
+#include <regex>
+#include <set>
+#include <cstdint>
+
+#include "stages/ingest/metadata_xml.h"
+#include "stages/ingest/osgb/osgb_file.h"
+#include "stages/ingest/tile_grid.h"
+
+namespace fs = std::filesystem;
+
+namespace citylod {
+
+namespace {
+
+bool isOsgb(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return ext == ".osgb";
+}
+
+std::string canonicalOr(const fs::path& p) {
+  std::error_code ec;
+  auto c = fs::weakly_canonical(p, ec);
+  return (ec ? p.lexically_normal() : c).string();
+}
+
+/// The L number in "..._L19_0uuuu0.osgb"; -1 if none.
+int lodLevelOf(const std::string& file) {
+  static const std::regex re(R"(_L(\d+)_[^/\\]*$)");
+  std::smatch m;
+  const std::string name = fs::path(file).filename().string();
+  if (std::regex_search(name, m, re)) return std::stoi(m[1].str());
+  return -1;
+}
+
+struct FinestResult {
+  std::vector<std::string> files;  // absolute, sorted
+  std::size_t scanned = 0;
+};
+
+/// Finest-present files of a tile folder (rule in osgb_reader.h). Scans file bytes for child
+/// names; no OSG parsing.
+FinestResult finestFiles(const fs::path& rootFile, const std::vector<fs::path>& all,
+                         Diagnostics& diag) {
+  FinestResult r;
+  std::set<std::string> present;
+  for (const auto& p : all) present.insert(canonicalOr(p));
+  std::set<std::string> leaves;
+  std::set<std::string> seen;
+  std::deque<std::string> queue;
+  if (!rootFile.empty()) {
+    queue.push_back(canonicalOr(rootFile));
+  } else {
+    for (const auto& p : all) queue.push_back(canonicalOr(p));
+  }
+  for (const auto& q : queue) seen.insert(q);
+  while (!queue.empty()) {
+    const std::string f = queue.front();
+    queue.pop_front();
+    std::string bytes;
+    Diagnostics local;
+    if (!osgb::readBytes(f, bytes, local)) {
+      diag.merge(local);
+      continue;
+    }
+    ++r.scanned;
+    std::size_t listed = 0, found = 0;
+    for (const auto& c : osgb::scanChildNames(bytes)) {
+      ++listed;
+      const std::string cp = canonicalOr(fs::path(f).parent_path() / c);
+      if (!present.count(cp)) {
+        std::error_code ec;
+        if (!fs::is_regular_file(cp, ec)) continue;  // absent child: normal truncation
+      }
+      ++found;
+      if (seen.insert(cp).second) queue.push_back(cp);
+    }
+    if (found == 0) leaves.insert(f);
+    else if (found < listed)
+      // The parent stands for all its children together, so it cannot fill in for the absent ones.
+      diag.warning(f, std::to_string(listed - found) + " of " + std::to_string(listed) +
+                          " child files are absent: their part of the tile has no finest-level geometry");
+  }
+  r.files.assign(leaves.begin(), leaves.end());
+  return r;
+}
+
+}  // namespace
+
+IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
+  (void)options;
+  IngestPlan plan;
+  plan.format = "osgb";
+  plan.root = root;
+  const fs::path rootPath(root);
+  std::error_code ec;
+  if (!fs::is_directory(rootPath, ec)) {
+    plan.diagnostics.error(root, "not a folder (expected a ContextCapture OSGB production)");
+    return plan;
+  }
+
+  const fs::path meta = rootPath / "metadata.xml";
+  if (fs::is_regular_file(meta, ec)) {
+    ProductionMetadata md;
+    if (parseMetadataXml(meta.string(), md, plan.diagnostics))
+      plan.georef = georeferenceFrom(md, meta.string(), plan.diagnostics);
+    // An unusable SRS leaves the production in local coordinates; not fatal.
+    for (auto& d : plan.diagnostics.items)
+      if (d.severity == Severity::Error) d.severity = Severity::Warning;
+  } else {
+    plan.diagnostics.warning(meta.string(), "no metadata.xml: the output is not georeferenced");
+  }
+
+  const fs::path data = fs::is_directory(rootPath / "Data", ec) ? rootPath / "Data" : rootPath;
+  std::vector<fs::path> dirs;
+  for (const auto& e : fs::directory_iterator(data, ec))
+    if (e.is_directory(ec)) dirs.push_back(e.path());
+  std::sort(dirs.begin(), dirs.end());
+
+  std::vector<GridTile> grid;
+  std::vector<SourceRecord> sources;
+  for (const auto& d : dirs) {
+    const std::string name = d.filename().string();
+    if (name.rfind("Tile_", 0) != 0) continue;
+    GridTile gt;
+    if (!parseTileGridName(name, gt.ix, gt.iy)) {
+      plan.diagnostics.warning(d.string(), "tile folder name is not Tile_<+x>_<+y>; skipped");
+      continue;
+    }
+    std::vector<fs::path> all;
+    for (const auto& f : fs::directory_iterator(d, ec))
+      if (f.is_regular_file(ec) && isOsgb(f.path())) all.push_back(f.path());
+    if (all.empty()) {
+      plan.diagnostics.warning(d.string(), "tile folder has no .osgb file; skipped");
+      continue;
+    }
+    fs::path rootFile = d / (name + ".osgb");
+    if (!fs::is_regular_file(rootFile, ec)) {
+      plan.diagnostics.warning(rootFile.string(),
+                               "tile root file missing: every .osgb of the folder without a present child is input");
+      rootFile.clear();
+    }
+    Diagnostics scanDiag;
+    FinestResult fr = finestFiles(rootFile, all, scanDiag);
+    for (auto& it : scanDiag.items) it.severity = Severity::Warning;
+    plan.diagnostics.merge(scanDiag);
+    if (fr.files.empty()) {
+      plan.diagnostics.warning(d.string(), "no readable finest-level .osgb; skipped");
+      continue;
+    }
+    SourceRecord s;
+    s.name = name;
+    s.format = "osgb";
+    s.files = fr.files;
+    for (const auto& f : s.files) s.inputBytes += fs::file_size(f, ec);
+
+    // Bounds from the root file's geometry (small), else its bounding sphere, else a finest file.
+    const std::string boundsFile = rootFile.empty() ? s.files.front() : rootFile.string();
+    osgb::FileContent fc;
+    Diagnostics bd;
+    osgb::ReadOptions ro;
+    ro.textures = false;
+    if (osgb::readFile(boundsFile, fc, bd, ro) || fc.radius > 0) {
+      gt.bounds = fc.mesh.bounds();
+      if (gt.bounds.empty() && fc.radius > 0) {
+        const double lo[3] = {fc.center[0] - fc.radius, fc.center[1] - fc.radius, fc.center[2] - fc.radius};
+        const double hi[3] = {fc.center[0] + fc.radius, fc.center[1] + fc.radius, fc.center[2] + fc.radius};
+        gt.bounds.extend(lo);
+        gt.bounds.extend(hi);
+      }
+    } else {
+      for (auto& it : bd.items) it.severity = Severity::Warning;
+      plan.diagnostics.merge(bd);
+      plan.diagnostics.warning(boundsFile, "cannot read tile bounds; the tile is placed by its name only");
+    }
+    grid.push_back(gt);
+    sources.push_back(std::move(s));
+  }
+  if (sources.empty()) {
+    plan.diagnostics.error(data.string(), "no readable Tile_* folders with .osgb files");
+    return plan;
+  }
+  std::vector<TileKey> keys;
+  plan.frame = placeGridTiles(grid, keys);
+  std::set<TileKey> used;
+  for (std::size_t i = 0; i < sources.size(); ++i) {
+    sources[i].key = keys[i];
+    if (!used.insert(keys[i]).second) {
+      plan.diagnostics.warning(sources[i].name, "same grid cell as another tile folder; skipped");
+      continue;
+    }
+    plan.sources.push_back(std::move(sources[i]));
+  }
+  return plan;
+}
+
+IngestResult readOsgbTile(const SourceRecord& source, const IngestPlan& plan, const IngestOptions& options) {
+  (void)plan;
+  IngestResult r;
+  osgb::ReadOptions ro;
+  ro.maxTextureSize = options.maxTextureSize;
+  if (source.files.empty()) {
+    r.diagnostics.error(source.name, "tile lists no .osgb file");
+    return r;
+  }
+  for (const auto& f : source.files) {
+    osgb::FileContent fc;
+    if (!osgb::readFile(f, fc, r.diagnostics, ro)) continue;
+    r.mesh.append(std::move(fc.mesh));
+  }
+  if (r.diagnostics.hasErrors()) {
+    r.mesh = Mesh{};
+    return r;
+  }
+  if (r.mesh.triangleCount() == 0) r.diagnostics.warning(source.name, "tile has no triangles");
+  const std::string invalid = r.mesh.validate();
+  if (!invalid.empty()) {
+    r.diagnostics.error(source.name, "mesh invalid after reading: " + invalid);
+    r.mesh = Mesh{};
+  }
+  return r;
+}
+
+std::vector<OsgbPyramidNode> readOsgbPyramid(const SourceRecord& tile, const std::string& tileDir,
+                                             Diagnostics& diagnostics) {
+  std::vector<OsgbPyramidNode> nodes;
+  const std::string rootFile = canonicalOr(fs::path(tileDir) / (tile.name + ".osgb"));
+  std::map<std::string, std::size_t> index;
+  std::deque<std::size_t> queue;
+  std::error_code ec;
+  if (!fs::is_regular_file(rootFile, ec)) {
+    diagnostics.error(rootFile, "tile root file missing");
+    return nodes;
+  }
+  nodes.push_back({});
+  nodes[0].file = rootFile;
+  index[rootFile] = 0;
+  queue.push_back(0);
+  std::vector<bool> failed;
+  while (!queue.empty()) {
+    const std::size_t i = queue.front();
+    queue.pop_front();
+    osgb::FileContent fc;
+    if (!osgb::readFile(nodes[i].file, fc, diagnostics)) {
+      failed.resize(nodes.size(), false);
+      failed[i] = true;
+      continue;
+    }
+    OsgbPyramidNode& n = nodes[i];
+    n.lodLevel = lodLevelOf(n.file);
+    n.mesh = std::move(fc.mesh);
+    n.bounds = n.mesh.bounds();
+    n.pixelRange = fc.pixelRange;
+    n.boundingRadius = fc.radius;
+    n.boundingCenter = fc.center;
+    const std::string dir = fs::path(n.file).parent_path().string();
+    std::vector<std::size_t> kids;
+    for (const auto& c : fc.childFiles) {
+      const std::string cp = canonicalOr(fs::path(dir) / c);
+      if (!fs::is_regular_file(cp, ec)) continue;
+      auto it = index.find(cp);
+      if (it == index.end()) {
+        it = index.emplace(cp, nodes.size()).first;
+        OsgbPyramidNode child;
+        child.file = cp;
+        nodes.push_back(std::move(child));
+        queue.push_back(it->second);
+      }
+      kids.push_back(it->second);
+    }
+    nodes[i].children = std::move(kids);  // `n` may dangle after push_back
+  }
+  // Drop unreadable files and their subtrees (keep order; remap indices).
+  failed.resize(nodes.size(), false);
+  std::vector<bool> keep(nodes.size(), false);
+  if (!failed[0]) {
+    keep[0] = true;
+    for (std::size_t i = 0; i < nodes.size(); ++i)  // breadth-first order: parents come first
+      if (keep[i])
+        for (std::size_t c : nodes[i].children)
+          if (!failed[c]) keep[c] = true;
+  }
+  std::vector<std::size_t> remap(nodes.size(), SIZE_MAX);
+  std::vector<OsgbPyramidNode> out;
+  for (std::size_t i = 0; i < nodes.size(); ++i)
+    if (keep[i]) {
+      remap[i] = out.size();
+      out.push_back(std::move(nodes[i]));
+    }
+  for (auto& n : out) {
+    std::vector<std::size_t> kids;
+    for (std::size_t c : n.children)
+      if (remap[c] != SIZE_MAX) kids.push_back(remap[c]);
+    n.children = std::move(kids);
+  }
+  if (!out.empty() && out[0].lodLevel < 0) {
+    int minChild = -1;
+    for (std::size_t c : out[0].children)
+      if (out[c].lodLevel >= 0 && (minChild < 0 || out[c].lodLevel < minChild)) minChild = out[c].lodLevel;
+    if (minChild > 0) out[0].lodLevel = minChild - 1;
+  }
+  return out;
+}
+
+}  // namespace citylod
