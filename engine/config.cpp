@@ -193,6 +193,9 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
             "must be 64 .. 16384");
   lod.get("border_tolerance", c.lod.borderTolerance);
   lod.check("border_tolerance", c.lod.borderTolerance, c.lod.borderTolerance >= 0, "must be >= 0");
+  lod.get("max_error_fraction", c.lod.maxErrorFraction);
+  lod.check("max_error_fraction", c.lod.maxErrorFraction, c.lod.maxErrorFraction > 0 && c.lod.maxErrorFraction <= 1,
+            "must be in (0, 1]");
   lod.get("jpeg_quality", c.lod.jpegQuality);
   lod.check("jpeg_quality", c.lod.jpegQuality, c.lod.jpegQuality >= 1 && c.lod.jpegQuality <= 100, "must be 1 .. 100");
   lod.finish();
@@ -263,6 +266,7 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "target_ratio" << YAML::Value << c.lod.targetRatio;
   e << YAML::Key << "max_atlas_size" << YAML::Value << c.lod.maxAtlasSize;
   e << YAML::Key << "border_tolerance" << YAML::Value << c.lod.borderTolerance;
+  e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::EndMap;
   e << YAML::Key << "export" << YAML::Value << YAML::BeginMap;
@@ -287,7 +291,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     << ";weld=" << c.ingest.weldTolerance;
   if (stage != "ingest") {
     o << ";lod=" << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
-      << c.lod.borderTolerance << "," << c.lod.jpegQuality;
+      << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality;
   }
   if (stage == "export") {
     const auto& x = c.exportOptions;

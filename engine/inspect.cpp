@@ -144,7 +144,8 @@ InspectReport inspectPath_(const std::string& pathIn) {
   for (const auto& src : plan.sources) {
     if (plan.format == "osgb") {
       Diagnostics d;
-      const auto nodes = readOsgbPyramid(src, d);
+      const fs::path tileDir = src.files.empty() ? path / "Data" / src.name : fs::path(src.files[0]).parent_path();
+      const auto nodes = readOsgbPyramid(src, tileDir.string(), d);
       for (const auto& n : nodes) {
         LevelStats& s = levels[n.lodLevel];
         ++s.nodes;

@@ -240,11 +240,6 @@ const StageEntry kRegistry[kStageCount] = {
     {"export", 0, estimateExport, runExport},
 };
 
-json boxJson(const Box3& b) {
-  if (b.empty()) return nullptr;
-  return {{"min", b.min}, {"max", b.max}};
-}
-
 // Invalidates finished work whose options changed since it was done.
 void invalidateChanged(BuildContext& c) {
   auto txn = c.store.read();

@@ -313,7 +313,7 @@ std::vector<NodeInfo> ReadTxn::listNodes(int level) const {
   CITYLOD_TXN;
   std::vector<NodeInfo> out;
   s.scan(t, s.nodes, "nodes", [&](ByteView k, ByteView v) {
-    if (level >= 0 && (k.size() != codec::kTileKeySize || k[8] != level)) return;
+    if (level >= 0 && k.size() == codec::kTileKeySize && k[8] != level) return;  // bad keys: decode throws
     out.push_back(s.decode("nodes", "cursor", [&] {
       const TileKey key = codec::decodeTileKey(k);
       NodeInfo n = codec::decodeNodeInfo(v);

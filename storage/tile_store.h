@@ -25,6 +25,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <tuple>
 #include <vector>
 
 #include "engine/core/mesh.h"
@@ -72,8 +73,10 @@ class ReadTxn {
   std::optional<NodeInfo> getNode(const TileKey& key) const;
   /// All nodes in depth-first pre-order; `level` < 0 means every level.
   std::vector<NodeInfo> listNodes(int level = -1) const;
-  /// The node's mesh; with `withTextures` its textures are loaded too (else left empty,
-  /// but faceTexture ids still refer to them).
+  /// The node's mesh; with `withTextures` its textures are loaded too. Without, `textures`
+  /// still has one entry per stored texture with format, width, height and channels filled
+  /// (from the mesh record) and empty `bytes`, so faceTexture ids stay valid; load a texture
+  /// on demand with getTexture(key, index). StoreError if a listed texture is missing.
   std::optional<Mesh> getMesh(const TileKey& key, bool withTextures = true) const;
   std::optional<Texture> getTexture(const TileKey& key, std::uint16_t index) const;
   std::optional<DoneRecord> getDone(std::string_view stage, const TileKey& key) const;
@@ -128,6 +131,9 @@ class TileStore {
   /// Runs `body` in a write transaction and commits it. On MDB_MAP_FULL the transaction is
   /// aborted, the map grown and `body` run again, so `body` must only write through the txn.
   /// An exception from `body` aborts the transaction and propagates. Serialized across threads.
+  /// A body that swallowed a map-full StoreError is still retried (its txn is unusable). A
+  /// thread may hold ReadTxns while it calls write(), also when the map grows; calling write()
+  /// from inside a body throws std::logic_error. Map full at maxMapBytes: StoreError.
   void write(const std::function<void(WriteTxn&)>& body);
 
   std::size_t mapBytes() const;   ///< current map size

@@ -1,5 +1,7 @@
 #include "engine/core/tile_key.h"
 
+#include <cstdio>
+
 namespace citylod {
 
 namespace {
@@ -45,7 +47,9 @@ TileKey TileKey::decode(const std::uint8_t* b) {
 }
 
 std::string TileKey::name() const {
-  return "L" + std::to_string(level) + "_" + std::to_string(x) + "_" + std::to_string(y);
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "L%u_%u_%u", unsigned(level), x, y);
+  return buf;
 }
 
 }  // namespace citylod

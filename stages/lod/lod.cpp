@@ -192,6 +192,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
   const auto fp = frame.footprint(key);
   SimplifyOptions so;
   so.targetRatio = options.targetRatio;
+  so.maxError = options.maxErrorFraction * frame.nodeSize(key.level);
   so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
   r.simplify = simplifyMesh(m, so);
 

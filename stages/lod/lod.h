@@ -17,7 +17,13 @@ struct LodOptions {
   std::string texture = "downscale";  ///< "downscale": keep chart UVs, children's atlases halved
   double targetRatio = 0.25;          ///< parent triangles / sum of children's triangles
   std::uint32_t maxAtlasSize = 4096;  ///< pixels per side of a parent atlas page
-  double borderTolerance = 1e-3;      ///< metres: vertices this close to a footprint side are locked
+  /// metres: open-border vertices this close to a footprint side, or outside it, are locked.
+  /// ContextCapture tiles overrun their cut planes by up to ~0.17 m (production5), so 0.25.
+  double borderTolerance = 0.25;
+  /// Largest simplification error per level, as a fraction of the node's footprint side
+  /// (0.005: 1 m on a 200 m node). Seam-keeping simplification stalls long before the
+  /// target on chart soup; this bound stops it accepting very costly collapses there.
+  double maxErrorFraction = 0.005;
   int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
 };
 

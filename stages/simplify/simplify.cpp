@@ -74,14 +74,11 @@ inline void addQuadric(Quadric& q, const Quadric& o) {
   q.c += o.c;
 }
 
-/// Sum of w*(n.p + d)^2 over the planes of q, for the sum of two quadrics.
-inline double evalSum(const Quadric& q, const Quadric& o, const double* p) {
+/// Sum of w*(n.p + d)^2 over the planes of q.
+inline double evalQuadric(const Quadric& q, const double* p) {
   const double x = p[0], y = p[1], z = p[2];
-  const double a00 = q.a00 + o.a00, a01 = q.a01 + o.a01, a02 = q.a02 + o.a02;
-  const double a11 = q.a11 + o.a11, a12 = q.a12 + o.a12, a22 = q.a22 + o.a22;
-  const double b0 = q.b0 + o.b0, b1 = q.b1 + o.b1, b2 = q.b2 + o.b2, c = q.c + o.c;
-  const double r = x * (a00 * x + 2 * (a01 * y + a02 * z + b0)) + y * (a11 * y + 2 * (a12 * z + b1)) +
-                   z * (a22 * z + 2 * b2) + c;
+  const double r = x * (q.a00 * x + 2 * (q.a01 * y + q.a02 * z + q.b0)) + y * (q.a11 * y + 2 * (q.a12 * z + q.b1)) +
+                   z * (q.a22 * z + 2 * q.b2) + q.c;
   return r > 0 ? r : 0;  // rounding can make a zero cost slightly negative
 }
 
@@ -103,19 +100,6 @@ inline void triNormal(const double* a, const double* b, const double* c, double*
   sub3(b, a, e1);
   sub3(c, a, e2);
   cross3(e1, e2, n);
-}
-
-/// Aspect quality 4*sqrt(3)*area / (sum of squared edge lengths): 1 equilateral, 0 degenerate.
-inline double triQuality(const double* a, const double* b, const double* c, const double* n) {
-  double e[3];
-  sub3(b, a, e);
-  double s = dot3(e, e);
-  sub3(c, b, e);
-  s += dot3(e, e);
-  sub3(a, c, e);
-  s += dot3(e, e);
-  if (s <= 0) return 0;
-  return 3.4641016151377544 * std::sqrt(dot3(n, n)) / s;  // 2*sqrt(3)*|n|/s, |n| = 2 area
 }
 
 inline std::uint64_t mix64(std::uint64_t h) {
@@ -502,6 +486,10 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
     }
   }
 
+  std::vector<std::uint32_t> loopVertices;  // wedges of border and seam positions
+  for (std::uint32_t v = 0; v < nv; ++v)
+    if (used[v] && (kind[posId[v]] == kBorder || kind[posId[v]] == kSeam)) loopVertices.push_back(v);
+
   // --- quadrics ---------------------------------------------------------------------------
   std::vector<Quadric> quadric(np);
   for (std::size_t t = 0; t < idx.size(); t += 3) {
@@ -570,11 +558,30 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
       double n0[3], n1[3];
       triNormal(a, x, y, n0);
       triNormal(b, x, y, n1);
-      const double l0 = dot3(n0, n0), l1 = dot3(n1, n1);
-      if (l0 > 0 && l1 > 0 && dot3(n0, n1) < cosMax * std::sqrt(l0 * l1)) return false;
+      // Normal turn: dot(n0, n1) < cosMax |n0||n1|, without square roots.
+      const double l0 = dot3(n0, n0), l1 = dot3(n1, n1), d = dot3(n0, n1);
+      if (l0 > 0 && l1 > 0 && (cosMax >= 0 ? (d < 0 || d * d < cosMax * cosMax * l0 * l1)
+                                            : (d < 0 && d * d > cosMax * cosMax * l0 * l1)))
+        return false;
       if (minQ > 0) {
-        const double qNew = triQuality(b, x, y, n1);
-        if (qNew < minQ && qNew < triQuality(a, x, y, n0)) return false;
+        // quality 2*sqrt(3)|n| / s < minQ  <=>  12 |n|^2 < (minQ s)^2
+        double e[3];
+        sub3(x, b, e);
+        double s1 = dot3(e, e);
+        sub3(y, x, e);
+        s1 += dot3(e, e);
+        sub3(b, y, e);
+        s1 += dot3(e, e);
+        if (12 * l1 < minQ * minQ * s1 * s1) {
+          sub3(x, a, e);
+          double s0 = dot3(e, e);
+          sub3(y, x, e);
+          s0 += dot3(e, e);
+          sub3(a, y, e);
+          s0 += dot3(e, e);
+          // new worse than the bound and worse than before: |n1|/s1 < |n0|/s0
+          if (l1 * s0 * s0 < l0 * s1 * s1) return false;
+        }
       }
     }
     return true;
@@ -595,8 +602,10 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
         const bool ab = ka == kManifold || ((ka == kBorder || ka == kSeam) && (kb == ka || kb == kLocked) && loop[a] == b);
         const bool ba = kb == kManifold || ((kb == kBorder || kb == kSeam) && (ka == kb || ka == kLocked) && loopback[b] == a);
         if (!ab && !ba) continue;
-        const double cab = ab ? evalSum(quadric[pa], quadric[pb], &pos[3 * std::size_t(pb)]) : HUGE_VAL;
-        const double cba = ba ? evalSum(quadric[pa], quadric[pb], &pos[3 * std::size_t(pa)]) : HUGE_VAL;
+        Quadric sum = quadric[pa];
+        addQuadric(sum, quadric[pb]);
+        const double cab = ab ? evalQuadric(sum, &pos[3 * std::size_t(pb)]) : HUGE_VAL;
+        const double cba = ba ? evalQuadric(sum, &pos[3 * std::size_t(pa)]) : HUGE_VAL;
         if (cab <= cba) cands.push_back({a, b, cab});
         else cands.push_back({b, a, cba});
       }
@@ -652,7 +661,7 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
     for (auto& v : idx) v = remap[v];
     compactTriangles();
     // Follow the border/seam loops past collapsed vertices.
-    for (std::uint32_t v = 0; v < nv; ++v) {
+    for (std::uint32_t v : loopVertices) {
       const std::uint32_t l = loop[v];
       if (valid(l) && remap[l] != l) loop[v] = remap[l] != v ? remap[l] : valid(loop[l]) ? remap[loop[l]] : loop[l];
       const std::uint32_t lb = loopback[v];

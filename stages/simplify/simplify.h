@@ -16,10 +16,14 @@ struct SimplifyOptions {
   double targetRatio = 0.25;       ///< stop at this fraction of the input triangles (0..1]
   double maxError = 0;             ///< metres; stop before a collapse costs more (0 = no bound)
   /// Seams: false = a collapse never moves a seam vertex off its seam and both wedges move
-  /// together along the seam (UVs kept exact: "keep chart UVs"); true = seams ignored.
+  /// together along the seam (UVs kept exact: "keep chart UVs"); true = the mesh is treated
+  /// as position-welded: one vertex per position, carrying the UV of its first wedge (UVs may
+  /// then be wrong; for the retexture path, which rebuilds them).
   bool ignoreSeams = false;
   double maxNormalFlipCos = 0.2;   ///< reject collapses that turn a face normal by more than acos(this)
-  double minTriangleQuality = 0.05;///< reject collapses producing triangles below this aspect quality (0..1)
+  /// Reject collapses producing a triangle below this aspect quality (4√3·area / Σ edge²,
+  /// 1 = equilateral) unless the triangle was already worse before (0 = no check).
+  double minTriangleQuality = 0.05;
   /// Vertices to keep exactly (e.g. on borders shared with neighbour nodes); indexed by
   /// vertex, empty = none locked.
   std::vector<std::uint8_t> locked;

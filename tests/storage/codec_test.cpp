@@ -1,0 +1,269 @@
+// Record codecs: bit-exact round trips, the documented byte layout, and rejection of every
+// malformed input with StoreError (never a crash, an out-of-bounds read or a huge allocation).
+#include "storage/codec.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <functional>
+
+#include "test_util.h"
+
+namespace citylod {
+namespace {
+
+using codec::Bytes;
+using codec::ByteView;
+using namespace citylod::test;
+
+SourceRecord makeSource() {
+  SourceRecord s;
+  s.key = {12, 1234, 3071};
+  s.name = "Tile_+012_+034";
+  s.format = "osgb";
+  s.files = {"/data/production5/Data/Tile_+012_+034/Tile_+012_+034.osgb", "", "/x/\xE4\xB8\xAD.osgb"};
+  s.inputBytes = 0xFEDCBA9876543210ull;
+  return s;
+}
+
+/// One real encoded record of every type, with a decoder that throws on bad input.
+struct Sample {
+  const char* name;
+  Bytes bytes;
+  std::function<void(ByteView)> decode;
+};
+
+std::vector<Sample> samples() {
+  std::mt19937_64 rng(7);
+  const Mesh mesh = makeMesh(rng, 12, 3, 20);
+  const NodeInfo node = makeNode({5, 17, 9}, mesh);
+  return {
+      {"NodeInfo", codec::encodeNodeInfo(node), [](ByteView b) { codec::decodeNodeInfo(b); }},
+      {"Mesh", codec::encodeMesh(mesh), [](ByteView b) { codec::decodeMesh(b); }},
+      {"MeshSizes", codec::encodeMesh(mesh), [](ByteView b) { codec::decodeMeshTextureSizes(b); }},
+      {"Texture", codec::encodeTexture(mesh.textures[0]), [](ByteView b) { codec::decodeTexture(b); }},
+      {"Source", codec::encodeSource(makeSource()), [](ByteView b) { codec::decodeSource(b); }},
+      {"Done", codec::encodeDone({"cfg-hash", 99}), [](ByteView b) { codec::decodeDone(b); }},
+      {"Failure", codec::encodeFailure("bad tile"), [](ByteView b) { codec::decodeFailure(b); }},
+      {"Meta", codec::encodeMeta("value"), [](ByteView b) { codec::decodeMeta(b); }},
+  };
+}
+
+TEST(Codec, NodeInfoRoundTripIsBitExact) {
+  std::mt19937_64 rng(1);
+  const Mesh mesh = makeMesh(rng, 50, 2);
+  NodeInfo n = makeNode({17, 70000, 131071}, mesh, "Tile_+001_+002;Tile_+001_+003");
+  n.geometricError = -0.0;
+  const NodeInfo back = codec::decodeNodeInfo(codec::encodeNodeInfo(n));
+  expectSameNode(n, back);
+
+  NodeInfo empty;  // default NodeInfo: empty boxes (max / lowest doubles), empty source
+  empty.key = {0, 0, 0};
+  const NodeInfo emptyBack = codec::decodeNodeInfo(codec::encodeNodeInfo(empty));
+  expectSameNode(empty, emptyBack);
+  EXPECT_TRUE(emptyBack.contentBounds.empty()) << "an empty box must stay empty";
+}
+
+TEST(Codec, MeshRoundTripIsBitExactAndCarriesTextureMetadataOnly) {
+  std::mt19937_64 rng(2);
+  const Mesh mesh = makeMesh(rng, 200, 4, 1000);
+  const Bytes bytes = codec::encodeMesh(mesh);
+  // Exact size from the README layout: no texture bytes in the mesh record.
+  const std::size_t want = 4 + 5 * 8 + 4 + mesh.positions.size() * 8 + mesh.uvs.size() * 4 +
+                           (mesh.indices.size() + mesh.faceTexture.size() + mesh.faceChart.size()) * 4 +
+                           mesh.textures.size() * 18;
+  EXPECT_EQ(bytes.size(), want);
+  const Mesh back = codec::decodeMesh(bytes);
+  expectSameMesh(mesh, back, /*withBytes=*/false);
+  const auto sizes = codec::decodeMeshTextureSizes(bytes);
+  ASSERT_EQ(sizes.size(), 4u);
+  for (std::size_t i = 0; i < 4; ++i) EXPECT_EQ(sizes[i], mesh.textures[i].bytes.size());
+}
+
+TEST(Codec, EmptyMeshRoundTrips) {
+  const Mesh back = codec::decodeMesh(codec::encodeMesh(Mesh{}));
+  EXPECT_TRUE(back.positions.empty() && back.uvs.empty() && back.indices.empty() &&
+              back.faceTexture.empty() && back.faceChart.empty() && back.textures.empty());
+}
+
+TEST(Codec, TextureSourceDoneFailureMetaRoundTrip) {
+  std::mt19937_64 rng(3);
+  const Texture t = makeTexture(rng, 5000, ImageFormat::Webp);
+  const Texture tb = codec::decodeTexture(codec::encodeTexture(t));
+  expectSameTextureMeta(t, tb);
+  EXPECT_EQ(t.bytes, tb.bytes);
+
+  const SourceRecord s = makeSource();
+  const SourceRecord sb = codec::decodeSource(codec::encodeSource(s));
+  EXPECT_EQ(sb.key, s.key);
+  EXPECT_EQ(sb.name, s.name);
+  EXPECT_EQ(sb.format, s.format);
+  EXPECT_EQ(sb.files, s.files);
+  EXPECT_EQ(sb.inputBytes, s.inputBytes);
+
+  const DoneRecord d{"sha256:abc", 1ull << 40};
+  const DoneRecord db = codec::decodeDone(codec::encodeDone(d));
+  EXPECT_EQ(db.configHash, d.configHash);
+  EXPECT_EQ(db.outputBytes, d.outputBytes);
+
+  const std::string binary("a\0b\xff", 4);
+  EXPECT_EQ(codec::decodeFailure(codec::encodeFailure(binary)), binary);
+  EXPECT_EQ(codec::decodeMeta(codec::encodeMeta(binary)), binary);
+  EXPECT_EQ(codec::decodeMeta(codec::encodeMeta("")), "");
+}
+
+TEST(Codec, LayoutIsTagVersionThenLittleEndianPayload) {
+  // storage/README.md, DoneRecord: "DON" 0x01, u32 length, hash bytes, u64 outputBytes.
+  const Bytes got = codec::encodeDone({"ab", 0x0102030405060708ull});
+  const Bytes want = {'D', 'O', 'N', 1, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1};
+  EXPECT_EQ(got, want);
+  for (const Sample& s : samples()) {
+    ASSERT_GE(s.bytes.size(), 4u) << s.name;
+    EXPECT_EQ(s.bytes[3], codec::kRecordVersion) << s.name << ": byte 3 is the version";
+  }
+  const Bytes node = codec::encodeNodeInfo(makeNode({3, 1, 2}, Mesh{}));
+  const auto key = TileKey{3, 1, 2}.encode();
+  EXPECT_TRUE(std::equal(key.begin(), key.end(), node.begin() + 4)) << "NodeInfo: the key follows the header";
+}
+
+TEST(Codec, RejectsEveryTruncation) {
+  for (const Sample& s : samples()) {
+    s.decode(s.bytes);  // the whole record decodes
+    for (std::size_t n = 0; n < s.bytes.size(); ++n) {
+      // A copy of exactly n bytes, so a read past the end would be caught by sanitizers.
+      const Bytes cut(s.bytes.begin(), s.bytes.begin() + std::ptrdiff_t(n));
+      EXPECT_THROW(s.decode(cut), StoreError) << s.name << " truncated to " << n << " of " << s.bytes.size();
+    }
+  }
+}
+
+TEST(Codec, RejectsTrailingBytes) {
+  for (const Sample& s : samples()) {
+    Bytes longer = s.bytes;
+    longer.push_back(0);
+    EXPECT_THROW(s.decode(longer), StoreError) << s.name;
+  }
+}
+
+TEST(Codec, RejectsWrongMagicAndVersionWithClearMessage) {
+  const Bytes mesh = codec::encodeMesh(Mesh{});
+  try {
+    codec::decodeNodeInfo(mesh);
+    FAIL() << "a Mesh record decoded as NodeInfo";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad magic 'MSH', expected 'NOD'"), std::string::npos) << e.what();
+  }
+  Bytes v2 = mesh;
+  v2[3] = 2;
+  try {
+    codec::decodeMesh(v2);
+    FAIL() << "version 2 accepted";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("unsupported version 2"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Codec, RejectsHugeCountsWithoutAllocating) {
+  Bytes mesh = codec::encodeMesh(Mesh{});
+  // positions count (u64 at offset 4) set to 2^60: would be 8 EiB.
+  mesh[4 + 7] = 0x10;
+  EXPECT_THROW(codec::decodeMesh(mesh), StoreError);
+  Bytes tex = codec::encodeTexture(Texture{});
+  tex[4 + 10 + 7] = 0xFF;  // byte count u64 at offset 14
+  EXPECT_THROW(codec::decodeTexture(tex), StoreError);
+  Bytes src = codec::encodeSource(SourceRecord{});
+  // files count u32 after key(9) + two empty strings (4+4): offset 4+9+8 = 21.
+  src[21 + 3] = 0xFF;
+  EXPECT_THROW(codec::decodeSource(src), StoreError);
+}
+
+TEST(Codec, RejectsUnknownImageFormat) {
+  Bytes tex = codec::encodeTexture(Texture{});
+  tex[4] = 9;
+  EXPECT_THROW(codec::decodeTexture(tex), StoreError);
+  std::mt19937_64 rng(4);
+  Bytes mesh = codec::encodeMesh(makeMesh(rng, 1, 1, 1));
+  // The last texture metadata starts 18 bytes before the end with its format byte.
+  mesh[mesh.size() - 18] = 200;
+  EXPECT_THROW(codec::decodeMesh(mesh), StoreError);
+}
+
+TEST(Codec, SurvivesRandomCorruption) {
+  // Flipped bytes may still decode (a changed payload byte is a valid record), but anything
+  // else than success or StoreError (bad_alloc, length_error, a crash) fails the test.
+  std::mt19937_64 rng(5);
+  int rejected = 0;
+  for (const Sample& s : samples()) {
+    for (int iter = 0; iter < 400; ++iter) {
+      Bytes b = s.bytes;
+      const int flips = 1 + int(rng() % 4);
+      for (int f = 0; f < flips; ++f) b[rng() % b.size()] ^= std::uint8_t(1u << (rng() % 8));
+      try {
+        s.decode(b);
+      } catch (const StoreError&) {
+        ++rejected;
+      }
+    }
+    for (int iter = 0; iter < 100; ++iter) {  // garbage after a valid header
+      Bytes b(s.bytes.begin(), s.bytes.begin() + 4);
+      b.resize(4 + rng() % 200);
+      for (std::size_t i = 4; i < b.size(); ++i) b[i] = std::uint8_t(rng());
+      try {
+        s.decode(b);
+      } catch (const StoreError&) {
+        ++rejected;
+      }
+    }
+  }
+  EXPECT_GT(rejected, 0) << "corruption was never detected";
+}
+
+TEST(Codec, TextureKeyIsTileKeyThenBigEndianIndex) {
+  const TileKey k{9, 300, 511};
+  const auto tk = codec::textureKey(k, 0x0102);
+  const auto e = k.encode();
+  EXPECT_TRUE(std::equal(e.begin(), e.end(), tk.begin()));
+  EXPECT_EQ(tk[9], 0x01);
+  EXPECT_EQ(tk[10], 0x02);
+  EXPECT_LT(codec::textureKey(k, 255), codec::textureKey(k, 256)) << "index order is numeric";
+}
+
+TEST(Codec, StageKeyRoundTripsAndRejectsBadInput) {
+  const TileKey k{20, 1000000, 3};
+  const Bytes sk = codec::stageKey("retexture", k);
+  ASSERT_EQ(sk.size(), 9u + 1 + 9);
+  EXPECT_EQ(sk[9], 0);
+  const auto [stage, key] = codec::decodeStageKey(sk);
+  EXPECT_EQ(stage, "retexture");
+  EXPECT_EQ(key, k);
+  EXPECT_THROW(codec::stageKey(std::string_view("a\0b", 3), k), std::invalid_argument);
+  EXPECT_THROW(codec::stageKey("", k), std::invalid_argument);
+  EXPECT_THROW(codec::decodeStageKey(ByteView(sk).first(sk.size() - 1)), StoreError) << "separator misplaced";
+  EXPECT_THROW(codec::decodeStageKey(ByteView(sk).first(9)), StoreError);
+}
+
+TEST(Codec, TileKeyDecodeRejectsBadLevelAndNonCanonicalBits) {
+  auto e = TileKey{3, 5, 6}.encode();
+  EXPECT_EQ(codec::decodeTileKey(e), (TileKey{3, 5, 6}));
+  auto deep = e;
+  deep[8] = 31;
+  EXPECT_THROW(codec::decodeTileKey(deep), StoreError);
+  auto stray = e;
+  stray[7] |= 1;  // a Morton bit far below level 3
+  EXPECT_THROW(codec::decodeTileKey(stray), StoreError);
+  EXPECT_THROW(codec::decodeTileKey(ByteView(e).first(8)), StoreError);
+}
+
+TEST(Keys, EncodeOrderIsDepthFirstPreOrder) {
+  // A parent sorts right before its subtree, children in childIndex order.
+  std::vector<TileKey> dfs;
+  preOrder({0, 0, 0}, 5, dfs);
+  std::vector<TileKey> sorted = dfs;
+  std::mt19937_64 rng(6);
+  std::shuffle(sorted.begin(), sorted.end(), rng);
+  std::sort(sorted.begin(), sorted.end(), depthFirstLess);
+  EXPECT_EQ(sorted, dfs);
+}
+
+}  // namespace
+}  // namespace citylod

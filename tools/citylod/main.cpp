@@ -8,6 +8,7 @@
 
 #include "engine/config.h"
 #include "engine/inspect.h"
+#include "engine/convert.h"
 #include "engine/pipeline.h"
 #include "storage/tile_store.h"
 #include "tools/check/check.h"
@@ -32,9 +33,9 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
   try {
     if (!configPath.empty()) {
       cfg = loadConfig(configPath);
-      if (!input.empty()) cfg.input = fs::absolute(input).string();
+      if (!input.empty()) cfg.input = fs::weakly_canonical(fs::absolute(input)).string();
       if (!output.empty()) {
-        cfg.output = fs::absolute(output).string();
+        cfg.output = fs::weakly_canonical(fs::absolute(output)).string();
         cfg.store = (fs::path(cfg.output) / ".store").string();
         cfg.report = (fs::path(cfg.output) / "report.json").string();
       }
@@ -43,7 +44,7 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
         std::cerr << "citylod build: give a config file, or INPUT and OUTPUT\n";
         return 2;
       }
-      std::string yaml = "input: '" + fs::absolute(input).string() + "'\noutput: '" + fs::absolute(output).string() + "'\n";
+      std::string yaml = "input: '" + fs::weakly_canonical(fs::absolute(input)).string() + "'\noutput: '" + fs::weakly_canonical(fs::absolute(output)).string() + "'\n";
       cfg = parseConfig(yaml, "<command line>", "");
     }
     if (!memory.empty()) cfg.budget.memoryBytes = parseByteSize(memory);
@@ -57,8 +58,7 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
     const BuildSummary s = runBuild(cfg, log);
     log->info("{} tiles, {} failed; {} nodes in {} levels", s.tiles, s.failedTiles, s.nodes, s.levels);
     std::cout << "tileset: " << s.tilesetPath << "\nreport:  " << s.reportPath << "\n";
-    std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
-              << "   (or load tileset.json in CesiumJS / 3d-tiles-renderer)\n";
+    std::cout << "view it: open tileset.json in a 3D Tiles viewer (CesiumJS, 3d-tiles-renderer)\n";
     return s.ok ? 0 : 1;
   } catch (const StoreError& e) {
     log->error("store: {} (the run can be resumed once this is fixed)", e.what());

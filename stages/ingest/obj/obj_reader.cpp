@@ -3,9 +3,10 @@
 // textures), or Tile_* folders directly under <root>.
 //
 // Planning scans only the `v ` lines of each tile's .obj (for placement) and the `mtllib` /
-// `map_Kd` names (for the byte estimate); reading parses with tinyobjloader (double build,
-// no triangulation: polygons are fanned here after their indices are checked, so a broken
-// index can never make the library read out of bounds).
+// `map_Kd` names (for the byte estimate). Reading parses faces, materials and texture
+// coordinates with tinyobjloader (no triangulation: polygons are fanned here after their
+// indices are checked, so a broken index never makes anything read out of bounds) and the
+// `v` lines with an exact parser of its own (doubles, correctly rounded, non-finite rejected).
 //
 // Conversions to the Mesh conventions (engine/core/mesh.h): positions as in the file (OBJ
 // exports are already relative to metadata.xml's SRSOrigin), v flipped, one wedge vertex per
@@ -269,20 +270,75 @@ IngestPlan planObj(const std::string& rootArg, const IngestOptions& /*options*/)
 
 namespace {
 
+/// The `v` lines of an OBJ text, parsed exactly (from_chars, correctly rounded), and the `vt`
+/// lines checked (tinyobjloader's own parser turns unparsable numbers such as "nan" into 0
+/// silently). Empty string on success, else what is wrong and where.
+std::string parseVertexLines(const std::string& text, std::vector<double>& out) {
+  std::size_t line = 0, pos = 0;
+  while (pos < text.size()) {
+    std::size_t e = text.find('\n', pos);
+    if (e == std::string::npos) e = text.size();
+    ++line;
+    const char* s = text.data() + pos;
+    const char* end = text.data() + e;
+    while (s < end && (*s == ' ' || *s == '\t')) ++s;
+    const bool isV = end - s > 1 && s[0] == 'v' && (s[1] == ' ' || s[1] == '\t');
+    const bool isVt = end - s > 2 && s[0] == 'v' && s[1] == 't' && (s[2] == ' ' || s[2] == '\t');
+    if (isV || isVt) {
+      const char* q = s + (isV ? 2 : 3);
+      const char* what = isV ? "vertex" : "texture";
+      for (int k = 0; k < (isV ? 3 : 2); ++k) {
+        while (q < end && (*q == ' ' || *q == '\t')) ++q;
+        if (q < end && *q == '+') ++q;
+        double v = 0;
+        auto [r, ec] = std::from_chars(q, end, v);
+        if (ec != std::errc() || (r < end && *r != ' ' && *r != '\t' && *r != '\r'))
+          return "line " + std::to_string(line) + ": cannot parse " + what + " coordinate " + std::to_string(k + 1);
+        if (!std::isfinite(v)) return "line " + std::to_string(line) + ": " + what + " has a non-finite coordinate";
+        if (isV) out.push_back(v);
+        q = r;
+      }
+    }
+    pos = e + 1;
+  }
+  return {};
+}
+
 /// Reads one .obj into `mesh` (appending). False on an error (already in diag).
 bool readOneObj(const std::string& file, const IngestOptions& options, Mesh& out, Diagnostics& diag) {
-  tinyobj::ObjReaderConfig cfg;
-  cfg.triangulate = false;  // fanned below, after the indices are checked
-  cfg.vertex_color = false;
-  cfg.mtl_search_path = fs::path(file).parent_path().string();
-  if (!cfg.mtl_search_path.empty()) cfg.mtl_search_path += '/';
-  tinyobj::ObjReader reader;
-  const bool ok = reader.ParseFromFile(file, cfg);
+  std::string text;
+  {
+    std::vector<std::uint8_t> bytes;
+    if (!ingest_detail::readWholeFile(file, bytes)) {
+      diag.error(file, "cannot read file");
+      return false;
+    }
+    text.assign(bytes.begin(), bytes.end());
+  }
+  std::vector<double> positions;
+  if (auto why = parseVertexLines(text, positions); !why.empty()) {
+    diag.error(file, why);
+    return false;
+  }
+  tinyobj::attrib_t attrib;
+  std::vector<tinyobj::shape_t> shapes;
+  std::vector<tinyobj::material_t> materials;
+  std::string warn, err;
+  bool ok = false;
+  {
+    std::istringstream in(std::move(text));
+    std::string base = fs::path(file).parent_path().string();
+    if (!base.empty()) base += '/';
+    tinyobj::MaterialFileReader mtlReader(base);
+    // No triangulation: polygons are fanned below, after their indices are checked.
+    ok = tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtlReader, /*triangulate=*/false,
+                          /*default_vcols_fallback=*/false);
+  }
   // tinyobjloader reports a missing .mtl or material only as a warning; for a textured tile
   // both mean a missing texture, so they are errors here.
   bool failed = false;
   {
-    std::istringstream ws(reader.Warning());
+    std::istringstream ws(warn);
     std::string w;
     while (std::getline(ws, w)) {
       if (w.empty()) continue;
@@ -300,22 +356,20 @@ bool readOneObj(const std::string& file, const IngestOptions& options, Mesh& out
     }
   }
   if (!ok) {
-    std::string e = reader.Error();
-    while (!e.empty() && e.back() == '\n') e.pop_back();
-    diag.error(file, "cannot parse OBJ: " + (e.empty() ? std::string("unknown error") : e));
+    while (!err.empty() && err.back() == '\n') err.pop_back();
+    diag.error(file, "cannot parse OBJ: " + (err.empty() ? std::string("unknown error") : err));
     return false;
   }
   if (failed) return false;
+  if (positions.size() != attrib.vertices.size()) {
+    diag.error(file, "vertex lines parsed inconsistently (" + std::to_string(positions.size() / 3) + " vs " +
+                         std::to_string(attrib.vertices.size() / 3) + ")");
+    return false;
+  }
+  // Positions come from parseVertexLines (doubles, exact); tinyobjloader's float copy is dropped.
+  attrib.vertices = {};
 
-  const auto& attrib = reader.GetAttrib();
-  const auto& shapes = reader.GetShapes();
-  const auto& materials = reader.GetMaterials();
-  const std::size_t nv = attrib.vertices.size() / 3, nt = attrib.texcoords.size() / 2;
-  for (std::size_t i = 0; i < attrib.vertices.size(); ++i)
-    if (!std::isfinite(attrib.vertices[i])) {
-      diag.error(file, "vertex " + std::to_string(i / 3 + 1) + " has a non-finite coordinate");
-      return false;
-    }
+  const std::size_t nv = positions.size() / 3, nt = attrib.texcoords.size() / 2;
   for (std::size_t i = 0; i < attrib.texcoords.size(); ++i)
     if (!std::isfinite(attrib.texcoords[i])) {
       diag.error(file, "texture coordinate " + std::to_string(i / 2 + 1) + " is not finite");
@@ -390,7 +444,7 @@ bool readOneObj(const std::string& file, const IngestOptions& options, Mesh& out
           u = float(attrib.texcoords[2 * std::size_t(idx.texcoord_index)]);
           v = 1.0f - float(attrib.texcoords[2 * std::size_t(idx.texcoord_index) + 1]);
         }
-        poly.push_back(wedges.add(&attrib.vertices[3 * std::size_t(idx.vertex_index)], u, v));
+        poly.push_back(wedges.add(&positions[3 * std::size_t(idx.vertex_index)], u, v));
       }
       for (std::size_t k = 1; k + 1 < n; ++k) {
         m.indices.insert(m.indices.end(), {poly[0], poly[k], poly[k + 1]});

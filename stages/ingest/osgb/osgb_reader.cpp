@@ -27,10 +27,12 @@ bool isOsgb(const fs::path& p) {
   return ext == ".osgb";
 }
 
+/// Absolute and normalized, symlinks kept: a tile folder of links must be judged by its own
+/// entries, not by the files the links point to.
 std::string canonicalOr(const fs::path& p) {
   std::error_code ec;
-  auto c = fs::weakly_canonical(p, ec);
-  return (ec ? p.lexically_normal() : c).string();
+  auto a = fs::absolute(p, ec);
+  return (ec ? p : a).lexically_normal().string();
 }
 
 /// The L number in "..._L19_0uuuu0.osgb"; -1 if none.

@@ -524,6 +524,10 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
     diags.error(name, "glTF binary version " + std::to_string(version) + " (only glTF 2.0 is read)");
     return false;
   }
+  if (length < 20) {
+    diags.error(name, "truncated glTF binary: header says " + std::to_string(length) + " bytes, too few for a JSON chunk");
+    return false;
+  }
   if (length > size) {
     diags.error(name, "truncated glTF binary: header says " + std::to_string(length) + " bytes, " +
                           std::to_string(size) + " present");
@@ -544,13 +548,48 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
     }
     at += 8 + clen;
   }
+  // tinygltf 2.7 rejects an indices accessor without a bufferView, which is how
+  // KHR_draco_mesh_compression primitives are written; Draco primitives take their indices
+  // from the Draco faces, so drop `indices` from them before tinygltf sees the JSON.
+  std::vector<std::uint8_t> patched;
+  {
+    const std::size_t jsonLen = le32(data + 12);
+    const char* j = reinterpret_cast<const char*>(data + 20);
+    auto doc = nlohmann::json::parse(j, j + jsonLen, nullptr, /*allow_exceptions=*/false);
+    bool changed = false;
+    if (doc.is_object() && doc.contains("meshes") && doc["meshes"].is_array())
+      for (auto& m : doc["meshes"])
+        if (m.is_object() && m.contains("primitives") && m["primitives"].is_array())
+          for (auto& prim : m["primitives"])
+            if (prim.is_object() && prim.contains("indices") && prim.contains("extensions") &&
+                prim["extensions"].is_object() && prim["extensions"].contains("KHR_draco_mesh_compression")) {
+              prim.erase("indices");
+              changed = true;
+            }
+    if (changed) {
+      std::string text = doc.dump();
+      while (text.size() % 4) text.push_back(' ');
+      const std::size_t rest = length - (20 + jsonLen);
+      const auto total = static_cast<std::uint32_t>(20 + text.size() + rest);
+      patched.assign(data, data + 12);
+      std::memcpy(patched.data() + 8, &total, 4);
+      const auto tl = static_cast<std::uint32_t>(text.size());
+      patched.insert(patched.end(), reinterpret_cast<const std::uint8_t*>(&tl),
+                     reinterpret_cast<const std::uint8_t*>(&tl) + 4);
+      patched.insert(patched.end(), data + 16, data + 20);
+      patched.insert(patched.end(), text.begin(), text.end());
+      patched.insert(patched.end(), data + 20 + jsonLen, data + length);
+    }
+  }
+  const std::uint8_t* glb = patched.empty() ? data : patched.data();
+  const std::size_t glbLength = patched.empty() ? length : patched.size();
   tinygltf::TinyGLTF loader;
   loader.SetImageLoader(keepImageBytes, nullptr);
   Reader r{name, options, diags, {}, mesh, {}, false, false};
   std::string err, warn;
   bool ok = false;
   try {
-    ok = loader.LoadBinaryFromMemory(&r.model, &err, &warn, data, length, baseDir);
+    ok = loader.LoadBinaryFromMemory(&r.model, &err, &warn, glb, static_cast<unsigned int>(glbLength), baseDir);
   } catch (const std::exception& e) {
     err = e.what();
   }

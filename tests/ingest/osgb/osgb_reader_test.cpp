@@ -35,7 +35,12 @@ const Expected kL19[] = {{"Tile_+000_+012", 54687, 68720, 4}, {"Tile_+000_+013",
                          {"Tile_+000_+016", 46382, 61798, 4}, {"Tile_+000_+017", 43690, 57613, 4}};
 
 const IngestPlan& plan() {
-  static const IngestPlan p = planOsgb(kProd, IngestOptions{});
+  static const IngestPlan p = [] {
+    const auto t0 = std::chrono::steady_clock::now();
+    IngestPlan r = planOsgb(kProd, IngestOptions{});
+    std::printf("[plan] %.1f ms\n", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    return r;
+  }();
   return p;
 }
 
@@ -73,20 +78,29 @@ TEST(OsgbPlan, FindsSixTilesWithDistinctKeysAndFittingFrame) {
     EXPECT_TRUE(keys.insert(s.key).second) << s.name << " shares a key";
     EXPECT_EQ(s.key.level, p.frame.leafLevel);
   }
-  // Every tile's finest mesh lies within its footprint (up to 1 cm) and thus in the root.
+  // Every tile's finest mesh lies within its footprint and thus in the root, up to the
+  // overlap ContextCapture leaves across the cut planes (measured: 0.10 m, at most 0.17 m).
+  double overlap = 0;
   for (const auto& s : p.sources) {
     const IngestResult r = readOsgbTile(s, p, IngestOptions{});
     ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
     const Box3 b = r.mesh.bounds();
     const auto fp = p.frame.footprint(s.key);
-    EXPECT_GE(b.min[0], fp[0] - 0.01) << s.name;
-    EXPECT_GE(b.min[1], fp[1] - 0.01) << s.name;
-    EXPECT_LE(b.max[0], fp[2] + 0.01) << s.name;
-    EXPECT_LE(b.max[1], fp[3] + 0.01) << s.name;
+    EXPECT_GE(b.min[0], fp[0] - 0.25) << s.name;
+    EXPECT_GE(b.min[1], fp[1] - 0.25) << s.name;
+    EXPECT_LE(b.max[0], fp[2] + 0.25) << s.name;
+    EXPECT_LE(b.max[1], fp[3] + 0.25) << s.name;
+    // ...and reaches each cut plane: the footprint is the tile, not a neighbour's cell.
+    EXPECT_LE(b.min[0], fp[0] + 0.25) << s.name;
+    EXPECT_LE(b.min[1], fp[1] + 0.25) << s.name;
+    EXPECT_GE(b.max[0], fp[2] - 0.25) << s.name;
+    EXPECT_GE(b.max[1], fp[3] - 0.25) << s.name;
+    overlap = std::max({overlap, fp[0] - b.min[0], fp[1] - b.min[1], b.max[0] - fp[2], b.max[1] - fp[3]});
     std::printf("[grid] %s key %s footprint [%.3f %.3f]-[%.3f %.3f] mesh [%.4f %.4f %.4f]-[%.4f %.4f %.4f]\n",
                 s.name.c_str(), s.key.name().c_str(), fp[0], fp[1], fp[2], fp[3], b.min[0], b.min[1], b.min[2],
                 b.max[0], b.max[1], b.max[2]);
   }
+  std::printf("[grid] largest reach past a cut plane %.4f m\n", overlap);
   std::printf("[grid] frame origin (%.3f, %.3f) rootSize %.3f leafLevel %d\n", p.frame.originX, p.frame.originY,
               p.frame.rootSize, p.frame.leafLevel);
 }
@@ -310,6 +324,7 @@ TEST(OsgbPyramid, LevelsRootToL19WithSourceMdTotals) {
   const std::map<int, std::size_t> kTris = {{14, 20922}, {15, 29004}, {16, 46360}, {17, 80034}, {18, 150939}, {19, 282642}};
   const std::map<int, std::size_t> kVerts = {{14, 41966}, {15, 55169}, {16, 81852}, {17, 128305}, {18, 218499}, {19, 370841}};
   std::map<int, std::size_t> tris, verts;
+  std::size_t textures = 0;
   for (const auto& s : plan().sources) {
     Diagnostics d;
     const auto nodes = readOsgbPyramid(s, fs::path(s.files.front()).parent_path().string(), d);
@@ -322,6 +337,7 @@ TEST(OsgbPyramid, LevelsRootToL19WithSourceMdTotals) {
       const auto& n = nodes[i];
       tris[n.lodLevel] += n.mesh.triangleCount();
       verts[n.lodLevel] += n.mesh.vertexCount();
+      textures += n.mesh.textures.size();
       EXPECT_EQ(n.mesh.validate(), "") << n.file;
       for (auto c : n.children) {
         EXPECT_GT(c, i) << "breadth first";
@@ -340,4 +356,5 @@ TEST(OsgbPyramid, LevelsRootToL19WithSourceMdTotals) {
   }
   EXPECT_EQ(tris, kTris);
   EXPECT_EQ(verts, kVerts);
+  EXPECT_EQ(textures, 242u) << "SOURCE.md: 242 embedded JPEG atlases";
 }

@@ -1,0 +1,214 @@
+// End-to-end tests: run the citylod CLI on the real productions of ../shared/data and
+// validate every tileset with the project's own 3D Tiles checks and with the Khronos
+// gltf-validator (on the glb files and on their Draco-decoded twins).
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "tools/check/check.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+const fs::path kData = CITYLOD_DATA_DIR;
+const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / "cli";
+const fs::path kBin = fs::path(CITYLOD_BIN_DIR) / "citylod";
+const fs::path kSrc = CITYLOD_SOURCE_DIR;
+
+struct CmdResult {
+  int code = -1;
+  std::string out;
+};
+
+CmdResult run(const std::string& cmd) {
+  CmdResult r;
+  const std::string full = cmd + " 2>&1";
+  FILE* p = popen(full.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 4096> buf{};
+  while (std::fgets(buf.data(), int(buf.size()), p)) r.out += buf.data();
+  const int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+
+json readJson(const fs::path& p) {
+  std::ifstream in(p);
+  return json::parse(in);
+}
+
+/// Our checks (zero errors) plus gltf-validator on the contents and their decoded twins.
+void expectValid(const fs::path& tileset, std::size_t minDepth) {
+  citylod::TilesetCheckOptions o;
+  o.writeDecodedTo = (tileset.parent_path() / "_decoded").string();
+  const auto rep = citylod::checkTileset(tileset.string(), o);
+  EXPECT_FALSE(rep.diagnostics.hasErrors()) << rep.diagnostics.summary();
+  EXPECT_GE(std::size_t(rep.depth), minDepth);
+  EXPECT_GT(rep.contents, 0u);
+  if (!fs::exists(kSrc / "node_modules" / "gltf-validator")) {
+    ADD_FAILURE() << "gltf-validator is not installed: run ./run deps (npm ci)";
+    return;
+  }
+  const CmdResult v = run("node " + q(kSrc / "tools/check/validate_gltf.mjs") + " " + q(tileset.parent_path()));
+  EXPECT_EQ(v.code, 0) << v.out;
+}
+
+/// Longitude/latitude (degrees) of a root transform's translation (WGS84).
+std::array<double, 2> lonLat(const json& transform) {
+  const double x = transform[12], y = transform[13], z = transform[14];
+  const double a = 6378137.0, f = 1 / 298.257223563, e2 = f * (2 - f);
+  const double lon = std::atan2(y, x), p = std::hypot(x, y);
+  double lat = std::atan2(z, p * (1 - e2));
+  for (int i = 0; i < 5; ++i) {
+    const double n = a / std::sqrt(1 - e2 * std::sin(lat) * std::sin(lat));
+    lat = std::atan2(z + e2 * n * std::sin(lat), p);
+  }
+  return {lon * 180 / M_PI, lat * 180 / M_PI};
+}
+
+}  // namespace
+
+class Cli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { fs::create_directories(kTmp); }
+};
+
+TEST_F(Cli, BuildsProduction5AsGeoreferencedValidTileset) {
+  const fs::path out = kTmp / "p5";
+  fs::remove_all(out);
+  const CmdResult r = run(q(kBin) + " build " + q(kData / "cc-osgb-production5") + " " + q(out) + " --memory 2GiB");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const json ts = readJson(out / "tileset.json");
+  ASSERT_TRUE(ts["root"].contains("transform"));
+  const auto ll = lonLat(ts["root"]["transform"]);
+  EXPECT_NEAR(ll[0], 113.38, 0.01) << "longitude from the WKT's own parameters, not its EPSG code";
+  EXPECT_NEAR(ll[1], 22.495, 0.01);
+  const json rep = readJson(out / "report.json");
+  EXPECT_GE(rep["levels"].size(), 4u) << rep["levels"].dump();
+  EXPECT_EQ(rep["input"]["tiles"], 6);
+  EXPECT_TRUE(rep["failures"].empty()) << rep["failures"].dump();
+  EXPECT_LE(rep["peak_in_flight_bytes"].get<std::size_t>(), rep["budget_bytes"].get<std::size_t>());
+  expectValid(out / "tileset.json", 4);
+
+  // Resume: a second run skips every finished item and rewrites the same tileset.
+  const std::string before = [&] { std::ifstream in(out / "tileset.json"); std::stringstream s; s << in.rdbuf(); return s.str(); }();
+  const CmdResult again = run(q(kBin) + " build " + q(kData / "cc-osgb-production5") + " " + q(out) + " --memory 2GiB");
+  ASSERT_EQ(again.code, 0) << again.out;
+  const json rep2 = readJson(out / "report.json");
+  for (const auto& st : rep2["stages"]) EXPECT_EQ(st["items"], 0) << st.dump();
+  std::ifstream in(out / "tileset.json");
+  std::stringstream s;
+  s << in.rdbuf();
+  EXPECT_EQ(s.str(), before);
+
+  // inspect prints per-level counts for the input and the output.
+  const CmdResult ii = run(q(kBin) + " inspect " + q(kData / "cc-osgb-production5"));
+  ASSERT_EQ(ii.code, 0) << ii.out;
+  EXPECT_NE(ii.out.find("282642"), std::string::npos) << "L19 triangle total of SOURCE.md:\n" << ii.out;
+  const CmdResult io = run(q(kBin) + " inspect --json " + q(out));
+  ASSERT_EQ(io.code, 0) << io.out;
+  EXPECT_GE(json::parse(io.out)["levels"].size(), 4u);
+}
+
+TEST_F(Cli, ConvertsProduction5AsIs) {
+  const fs::path out = kTmp / "p5-convert";
+  fs::remove_all(out);
+  const CmdResult r = run(q(kBin) + " convert " + q(kData / "cc-osgb-production5") + " " + q(out));
+  ASSERT_EQ(r.code, 0) << r.out;
+  expectValid(out / "tileset.json", 6);
+  const CmdResult io = run(q(kBin) + " inspect --json " + q(out));
+  ASSERT_EQ(io.code, 0) << io.out;
+  const json lv = json::parse(io.out)["levels"];
+  std::uint64_t tris = 0;
+  for (const auto& l : lv) tris += l["triangles"].get<std::uint64_t>();
+  // Every level of SOURCE.md, as is; the exporter drops only triangles with a repeated index.
+  const std::uint64_t source = 20922u + 29004u + 46360u + 80034u + 150939u + 282642u;
+  EXPECT_LE(tris, source);
+  EXPECT_GE(tris, source - source / 5000) << "at most 0.02% degenerate triangles dropped";
+}
+
+TEST_F(Cli, BuildsHelsinkiPly) {
+  const fs::path out = kTmp / "helsinki";
+  fs::remove_all(out);
+  const CmdResult r = run(q(kBin) + " build " + q(kData / "helsinki-sum-tile" / "tiny_test_c.ply") + " " + q(out));
+  ASSERT_EQ(r.code, 0) << r.out;
+  expectValid(out / "tileset.json", 1);
+}
+
+TEST_F(Cli, BuildsMars3dTiles) {
+  const fs::path out = kTmp / "mars";
+  fs::remove_all(out);
+  const CmdResult r = run(q(kBin) + " build " + q(kData / "mars-jpl-landform-3dtiles" / "tileset.json") + " " + q(out));
+  ASSERT_EQ(r.code, 0) << r.out;
+  const json rep = readJson(out / "report.json");
+  EXPECT_EQ(rep["input"]["tiles"], 220);
+  expectValid(out / "tileset.json", 3);
+}
+
+TEST_F(Cli, BuildsSyntheticCityAndB3dm) {
+  const fs::path city = kTmp / "synth-city", out = kTmp / "synth-out";
+  fs::remove_all(city);
+  fs::remove_all(out);
+  CmdResult r = run(q(kBin) + " synth " + q(city) + " --tiles-x 3 --tiles-y 2 --seed 3 --texture-size 512");
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run(q(kBin) + " build " + q(city) + " " + q(out));
+  ASSERT_EQ(r.code, 0) << r.out;
+  expectValid(out / "tileset.json", 3);
+}
+
+TEST_F(Cli, BadTileIsReportedAndTheOthersAreBuilt) {
+  // A copy of production5 (symlinks) with one L19 file truncated.
+  const fs::path in = kTmp / "p5-broken", out = kTmp / "p5-broken-out";
+  fs::remove_all(in);
+  fs::remove_all(out);
+  const fs::path src = kData / "cc-osgb-production5";
+  fs::path victim;
+  fs::create_directories(in);
+  for (const auto& e : fs::recursive_directory_iterator(src)) {
+    const fs::path rel = fs::relative(e.path(), src);
+    if (e.is_directory()) {
+      fs::create_directories(in / rel);
+      continue;
+    }
+    if (victim.empty() && rel.string().find("Tile_+000_+014_L19") != std::string::npos) {
+      victim = in / rel;
+      std::ifstream f(e.path(), std::ios::binary);
+      std::vector<char> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+      std::ofstream o(victim, std::ios::binary);
+      o.write(bytes.data(), std::streamsize(bytes.size() / 3));
+      continue;
+    }
+    fs::create_symlink(e.path(), in / rel);
+  }
+  ASSERT_FALSE(victim.empty());
+  const CmdResult r = run(q(kBin) + " build " + q(in) + " " + q(out));
+  EXPECT_EQ(r.code, 1) << "exit code says a tile failed\n" << r.out;
+  EXPECT_NE(r.out.find(victim.filename().string()), std::string::npos) << "the diagnostic names the file\n" << r.out;
+  const json rep = readJson(out / "report.json");
+  ASSERT_EQ(rep["failures"].size(), 1u) << rep["failures"].dump();
+  EXPECT_EQ(rep["failures"][0]["stage"], "ingest");
+  EXPECT_NE(rep["failures"][0]["message"].get<std::string>().find(victim.filename().string()), std::string::npos);
+  expectValid(out / "tileset.json", 4);
+  const auto chk = citylod::checkTileset((out / "tileset.json").string(), {});
+  EXPECT_GT(chk.contents, 5u) << "the other five tiles and their parents were built";
+}
+
+TEST_F(Cli, ConfigErrorsNameTheirPlace) {
+  fs::create_directories(kTmp);
+  const fs::path cfg = kTmp / "bad.yaml";
+  std::ofstream(cfg) << "input: x\noutput: y\nlod:\n  targte_ratio: 0.5\n";
+  const CmdResult r = run(q(kBin) + " build -c " + q(cfg));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("bad.yaml:4:3: lod.targte_ratio: unknown key"), std::string::npos) << r.out;
+}

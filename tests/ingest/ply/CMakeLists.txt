@@ -1,0 +1,1 @@
+citylod_add_test(test_ingest_ply SOURCES ply_reader_test.cpp LIBS citylod_ingest_ply LABELS ingest)

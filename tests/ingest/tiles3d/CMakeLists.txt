@@ -1,0 +1,1 @@
+citylod_add_test(test_ingest_tiles3d SOURCES tiles3d_reader_test.cpp LIBS citylod_ingest_tiles3d)

@@ -1,0 +1,484 @@
+// Tests of the 3D Tiles reader: the JPL Mars landform tileset (real data) and small
+// hand-built b3dm/glb files, good and broken, written under CITYLOD_TEST_TMP.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+
+#include <nlohmann/json.hpp>
+
+#ifdef CITYLOD_HAVE_DRACO
+#include <draco/compression/encode.h>
+#include <draco/mesh/triangle_soup_mesh_builder.h>
+#endif
+
+#include "stages/ingest/tiles3d/tiles3d_reader.h"
+#include "stages/ingest/tiles3d/tileset.h"
+
+namespace fs = std::filesystem;
+using namespace citylod;
+
+namespace {
+
+const fs::path kMars = fs::path(CITYLOD_DATA_DIR) / "mars-jpl-landform-3dtiles";
+
+std::vector<std::uint8_t> readBytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+void writeBytes(const fs::path& p, const std::vector<std::uint8_t>& b) {
+  std::ofstream out(p, std::ios::binary);
+  out.write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
+}
+void put32(std::vector<std::uint8_t>& v, std::uint32_t x) {
+  for (int i = 0; i < 4; ++i) v.push_back(std::uint8_t(x >> (8 * i)));
+}
+
+// A GLB holding `json` and `bin` (each padded as the spec asks).
+std::vector<std::uint8_t> makeGlb(std::string json, std::vector<std::uint8_t> bin) {
+  while (json.size() % 4) json.push_back(' ');
+  while (bin.size() % 4) bin.push_back(0);
+  std::vector<std::uint8_t> g = {'g', 'l', 'T', 'F'};
+  put32(g, 2);
+  put32(g, std::uint32_t(12 + 8 + json.size() + (bin.empty() ? 0 : 8 + bin.size())));
+  put32(g, std::uint32_t(json.size()));
+  put32(g, 0x4E4F534A);
+  g.insert(g.end(), json.begin(), json.end());
+  if (!bin.empty()) {
+    put32(g, std::uint32_t(bin.size()));
+    put32(g, 0x004E4942);
+    g.insert(g.end(), bin.begin(), bin.end());
+  }
+  return g;
+}
+
+// One triangle (1,2,3) (2,2,3) (1,3,3) in glTF coordinates; `third` is its third index;
+// `extra` is spliced into the top-level JSON object.
+std::vector<std::uint8_t> triangleGlb(std::uint16_t third = 2, const std::string& material = "",
+                                      const std::string& extra = "") {
+  const float p[9] = {1, 2, 3, 2, 2, 3, 1, 3, 3};
+  const std::uint16_t idx[3] = {0, 1, third};
+  std::vector<std::uint8_t> bin(44, 0);
+  std::memcpy(bin.data(), p, 36);
+  std::memcpy(bin.data() + 36, idx, 6);
+  const std::string json = std::string(R"({"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],)") +
+                           R"("nodes":[{"mesh":0}],"meshes":[{"primitives":[{"attributes":{"POSITION":0},"indices":1)" +
+                           (material.empty() ? "" : ",\"material\":0") + R"(}]}],)" +
+                           R"("buffers":[{"byteLength":44}],"bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":36},)" +
+                           R"({"buffer":0,"byteOffset":36,"byteLength":6}],"accessors":[{"bufferView":0,"componentType":5126,)" +
+                           R"("count":3,"type":"VEC3","min":[1,2,3],"max":[2,3,3]},{"bufferView":1,"componentType":5123,"count":3,"type":"SCALAR"}])" +
+                           material + extra + "}";
+  return makeGlb(json, bin);
+}
+
+// A b3dm around `glb` with feature table JSON `ft`.
+std::vector<std::uint8_t> makeB3dm(const std::vector<std::uint8_t>& glb, std::string ft = R"({"BATCH_LENGTH":0})") {
+  while ((28 + ft.size()) % 8) ft.push_back(' ');
+  std::vector<std::uint8_t> b = {'b', '3', 'd', 'm'};
+  put32(b, 1);
+  put32(b, std::uint32_t(28 + ft.size() + glb.size()));
+  put32(b, std::uint32_t(ft.size()));
+  put32(b, 0);
+  put32(b, 0);
+  put32(b, 0);
+  b.insert(b.end(), ft.begin(), ft.end());
+  b.insert(b.end(), glb.begin(), glb.end());
+  return b;
+}
+
+// A folder under CITYLOD_TEST_TMP with a one-tile tileset naming `content` (written too).
+fs::path oneTileTileset(const std::string& test, const std::string& content, const std::vector<std::uint8_t>& bytes,
+                        const std::string& rootExtra = "") {
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "tiles3d" / test;
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  writeBytes(dir / content, bytes);
+  std::ofstream(dir / "tileset.json")
+      << R"({"asset":{"version":"1.0"},"geometricError":1,"root":{"boundingVolume":{"box":[0,0,0,10,0,0,0,10,0,0,0,10]},)"
+      << rootExtra << R"("geometricError":0,"content":{"uri":")" << content << R"("}}})";
+  return dir;
+}
+
+// Plans and reads the single tile of `dir`.
+IngestResult readOnly(const fs::path& dir, IngestPlan* planOut = nullptr) {
+  IngestOptions opt;
+  IngestPlan plan = planTiles3d(dir.string(), opt);
+  EXPECT_FALSE(plan.diagnostics.hasErrors()) << plan.diagnostics.summary();
+  EXPECT_EQ(plan.sources.size(), 1u);
+  if (plan.sources.size() != 1) return {};
+  IngestResult r = readTiles3dTile(plan.sources[0], plan, opt);
+  if (planOut) *planOut = plan;
+  return r;
+}
+
+bool hasErrorNaming(const Diagnostics& d, const fs::path& file, const std::string& words) {
+  for (const auto& i : d.items)
+    if (i.severity == Severity::Error && i.file == file.string() && i.message.find(words) != std::string::npos)
+      return true;
+  return false;
+}
+
+bool isAncestor(const TileKey& a, const TileKey& b) {  // a strictly above b
+  if (a.level >= b.level) return false;
+  const int s = b.level - a.level;
+  return (b.x >> s) == a.x && (b.y >> s) == a.y;
+}
+
+// Axis-aligned boxes (tileset frame) of every content in the Mars tileset.json, parsed here
+// independently of the reader.
+std::map<std::string, Box3> marsBoxes() {
+  std::map<std::string, Box3> out;
+  std::ifstream in(kMars / "tileset.json");
+  const auto doc = nlohmann::json::parse(in);
+  std::function<void(const nlohmann::json&)> walk = [&](const nlohmann::json& t) {
+    if (t.contains("content")) {
+      const auto& b = t["boundingVolume"]["box"];
+      Box3 box;
+      for (int k = 0; k < 3; ++k) {
+        double ext = 0;
+        for (int a = 0; a < 3; ++a) ext += std::abs(b[std::size_t(3 + 3 * a + k)].get<double>());
+        box.min[std::size_t(k)] = b[std::size_t(k)].get<double>() - ext;
+        box.max[std::size_t(k)] = b[std::size_t(k)].get<double>() + ext;
+      }
+      out[t["content"]["uri"].get<std::string>()] = box;
+    }
+    if (t.contains("children"))
+      for (const auto& c : t["children"]) walk(c);
+  };
+  walk(doc["root"]);
+  return out;
+}
+
+Box3 boundsIn(const Mesh& m, const tiles3d::Mat4& frameFromDataset) {
+  Box3 b;
+  for (std::size_t i = 0; i < m.vertexCount(); ++i) {
+    const auto p = tiles3d::transformPoint(frameFromDataset, &m.positions[3 * i]);
+    b.extend(p.data());
+  }
+  return b;
+}
+
+bool inside(const Box3& inner, const Box3& outer, double tol) {
+  for (std::size_t k = 0; k < 3; ++k)
+    if (inner.min[k] < outer.min[k] - tol || inner.max[k] > outer.max[k] + tol) return false;
+  return true;
+}
+
+}  // namespace
+
+TEST(Tiles3dMars, PlanHas220LeavesWithUniqueNonNestedKeys) {
+  const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
+  ASSERT_FALSE(plan.diagnostics.hasErrors()) << plan.diagnostics.summary();
+  EXPECT_EQ(plan.sources.size(), 220u) << "SOURCE.md counts 220 leaf tiles";
+  EXPECT_FALSE(plan.georef.valid) << "identity root transform: local coordinates";
+  std::set<TileKey> keys;
+  std::set<std::string> names;
+  for (const auto& s : plan.sources) {
+    EXPECT_EQ(s.format, "3dtiles");
+    ASSERT_FALSE(s.files.empty());
+    EXPECT_EQ(s.files[0], (kMars / s.name).lexically_normal().string()) << "files[0] is the absolute content path";
+    EXPECT_TRUE(fs::is_regular_file(s.files[0])) << s.files[0];
+    EXPECT_GT(s.inputBytes, 0u) << s.name;
+    EXPECT_TRUE(keys.insert(s.key).second) << "duplicate key " << s.key.name() << " for " << s.name;
+    names.insert(s.name);
+    EXPECT_LE(int(s.key.level), plan.frame.leafLevel);
+  }
+  EXPECT_EQ(names.size(), 220u);
+  EXPECT_EQ(names.count("root.b3dm"), 0u) << "the root has children: not a leaf";
+  EXPECT_EQ(names.count("0123.b3dm"), 1u);
+  for (const auto& a : keys)
+    for (const auto& b : keys) EXPECT_FALSE(isAncestor(a, b)) << a.name() << " is above " << b.name();
+}
+
+TEST(Tiles3dMars, LeavesHold177950TrianglesAndOneGreyJpegEach) {
+  const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
+  ASSERT_EQ(plan.sources.size(), 220u);
+  std::size_t triangles = 0;
+  for (const auto& s : plan.sources) {
+    const IngestResult r = readTiles3dTile(s, plan, IngestOptions{});
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    EXPECT_EQ(r.mesh.validate(), "") << s.name;
+    triangles += r.mesh.triangleCount();
+    ASSERT_EQ(r.mesh.textures.size(), 1u) << s.name;
+    const Texture& t = r.mesh.textures[0];
+    EXPECT_EQ(t.format, ImageFormat::Jpeg) << s.name;
+    EXPECT_EQ(t.width, 256u) << s.name;
+    EXPECT_EQ(t.height, 256u) << s.name;
+    EXPECT_EQ(t.channels, 1u) << s.name << ": landform textures are grayscale";
+    EXPECT_TRUE(r.mesh.hasUvs()) << s.name;
+    for (auto ft : r.mesh.faceTexture) ASSERT_EQ(ft, 0u) << s.name << ": every face samples the texture";
+  }
+  EXPECT_EQ(triangles, 177950u) << "SOURCE.md counts 177,950 leaf triangles";
+}
+
+// gltfUpAxis "Z": the glTF is in the tile frame as is. Each tile's vertices must then lie in
+// its own tileset.json box; reading it as Y-up (turning it) puts them outside.
+TEST(Tiles3dMars, VerticesLieInsideTheirTilesetBoxes) {
+  const auto boxes = marsBoxes();
+  const tiles3d::Tileset ts = tiles3d::loadTileset(kMars.string());
+  ASSERT_FALSE(ts.diagnostics.hasErrors());
+  const tiles3d::Mat4 tilesetFromDataset = tiles3d::rigidInverse(ts.datasetFromTileset);
+  const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
+  ASSERT_EQ(plan.sources.size(), 220u);
+  for (const auto& s : plan.sources) {
+    const IngestResult r = readTiles3dTile(s, plan, IngestOptions{});
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    ASSERT_EQ(boxes.count(s.name), 1u) << s.name;
+    const Box3 b = boundsIn(r.mesh, tilesetFromDataset);
+    EXPECT_TRUE(inside(b, boxes.at(s.name), 1e-3)) << s.name << " vertices leave its tileset.json box";
+    // The plan's dataset-frame bounds (used for placement) hold the vertices too.
+    Box3 planned;
+    for (const auto& l : ts.leaves)
+      if (l.name == s.name) planned = l.bounds;
+    EXPECT_TRUE(inside(r.mesh.bounds(), planned, 1e-3)) << s.name;
+  }
+  // The wrong reading (Y-up glTF) of a tile lands outside its box.
+  SourceRecord s0 = plan.sources[0];
+  s0.files.resize(1);  // resolve the placement from the tileset...
+  const IngestResult right = readTiles3dTile(s0, plan, IngestOptions{});
+  ASSERT_FALSE(right.diagnostics.hasErrors()) << right.diagnostics.summary();
+  Box3 turned;  // ...and turn the glTF as if it were Y-up: (x, y, z) -> (x, -z, y) in the tile frame
+  const Box3 asRead = boundsIn(right.mesh, tilesetFromDataset);
+  for (std::size_t i = 0; i < right.mesh.vertexCount(); ++i) {
+    const auto p = tiles3d::transformPoint(tilesetFromDataset, &right.mesh.positions[3 * i]);
+    const double q[3] = {p[0], -p[2], p[1]};
+    turned.extend(q);
+  }
+  EXPECT_TRUE(inside(asRead, boxes.at(s0.name), 1e-3));
+  EXPECT_FALSE(inside(turned, boxes.at(s0.name), 1e-3)) << "the box test must tell the two readings apart";
+}
+
+// The landform tileset is tiled in X-Z with +Y as height; the dataset frame turns it Z-up,
+// so terrain faces point up (+Z) and the quadtree runs over the ground.
+TEST(Tiles3dMars, DatasetFrameIsZUpTerrain) {
+  const tiles3d::Tileset ts = tiles3d::loadTileset(kMars.string());
+  EXPECT_TRUE(ts.tilesetYUp);
+  const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
+  ASSERT_FALSE(plan.sources.empty());
+  double n[3] = {0, 0, 0};
+  for (std::size_t k = 0; k < plan.sources.size(); k += 17) {
+    const IngestResult r = readTiles3dTile(plan.sources[k], plan, IngestOptions{});
+    ASSERT_FALSE(r.diagnostics.hasErrors());
+    const auto& P = r.mesh.positions;
+    for (std::size_t t = 0; t < r.mesh.triangleCount(); ++t) {
+      const double* a = &P[3 * r.mesh.indices[3 * t]];
+      const double* b = &P[3 * r.mesh.indices[3 * t + 1]];
+      const double* c = &P[3 * r.mesh.indices[3 * t + 2]];
+      const double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, v[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+      n[0] += u[1] * v[2] - u[2] * v[1];
+      n[1] += u[2] * v[0] - u[0] * v[2];
+      n[2] += u[0] * v[1] - u[1] * v[0];
+    }
+  }
+  const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+  ASSERT_GT(len, 0);
+  EXPECT_GT(n[2] / len, 0.9) << "counter-clockwise faces of terrain must face +Z";
+  // Ground extent 323 m x 242 m in X-Y, height 64 m in Z (SOURCE.md half-axes 161.6/120.9/32.2).
+  Box3 all;
+  for (const auto& l : ts.leaves) all.extend(l.bounds);
+  EXPECT_NEAR(all.max[0] - all.min[0], 323.15, 0.5);
+  EXPECT_NEAR(all.max[1] - all.min[1], 241.89, 0.5);
+  EXPECT_NEAR(all.max[2] - all.min[2], 64.34, 0.5);
+}
+
+TEST(Tiles3dSmall, YUpGlbIsTurnedAndRtcCenterApplied) {
+  const fs::path dir = oneTileTileset("yup", "t.b3dm", makeB3dm(triangleGlb(), R"({"BATCH_LENGTH":0,"RTC_CENTER":[5,0,0]})"));
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  ASSERT_EQ(r.mesh.vertexCount(), 3u);
+  // glTF (1,2,3) -> tile (1,-3,2) -> + RTC (5,0,0).
+  EXPECT_DOUBLE_EQ(r.mesh.positions[0], 6);
+  EXPECT_DOUBLE_EQ(r.mesh.positions[1], -3);
+  EXPECT_DOUBLE_EQ(r.mesh.positions[2], 2);
+  EXPECT_FALSE(r.mesh.hasUvs());
+  ASSERT_EQ(r.mesh.faceTexture.size(), 1u);
+  EXPECT_EQ(r.mesh.faceTexture[0], kNoTexture);
+}
+
+TEST(Tiles3dSmall, EcefRootTransformGivesEnuDatasetFrame) {
+  const auto m = enuToEcef(10.0, 50.0, 100.0);
+  std::string t = "\"transform\":[";
+  for (std::size_t i = 0; i < 16; ++i) {
+    if (i > 0) t += ",";
+    t += nlohmann::json(m[i]).dump();
+  }
+  t += "],";
+  const fs::path dir = oneTileTileset("ecef", "t.glb", triangleGlb(), t);
+  IngestPlan plan;
+  const IngestResult r = readOnly(dir, &plan);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  ASSERT_TRUE(plan.georef.valid);
+  EXPECT_NEAR(plan.georef.longitudeDeg, 10.0, 1e-9);
+  EXPECT_NEAR(plan.georef.latitudeDeg, 50.0, 1e-9);
+  EXPECT_NEAR(plan.georef.height, 100.0, 1e-4);
+  ASSERT_EQ(r.mesh.vertexCount(), 3u);
+  EXPECT_NEAR(r.mesh.positions[0], 1, 1e-6);
+  EXPECT_NEAR(r.mesh.positions[1], -3, 1e-6);
+  EXPECT_NEAR(r.mesh.positions[2], 2, 1e-6);
+}
+
+TEST(Tiles3dBad, TruncatedB3dmNamesTheFile) {
+  auto b = readBytes(kMars / "0000.b3dm");
+  ASSERT_GT(b.size(), 1000u);
+  b.resize(b.size() / 2);
+  const fs::path dir = oneTileTileset("truncated", "t.b3dm", b);
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.b3dm", "truncated")) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 0u);
+}
+
+TEST(Tiles3dBad, WrongMagicNamesTheFile) {
+  auto b = readBytes(kMars / "0000.b3dm");
+  b[0] = 'x';
+  const fs::path dir = oneTileTileset("magic", "t.b3dm", b);
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.b3dm", "magic")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, ByteLengthMismatchNamesTheFile) {
+  auto b = readBytes(kMars / "0000.b3dm");
+  b.insert(b.end(), 8, 0);  // header still says the old length
+  const fs::path dir = oneTileTileset("bytelength", "t.b3dm", b);
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.b3dm", "byteLength")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, FeatureTableLengthOutOfRange) {
+  auto b = readBytes(kMars / "0000.b3dm");
+  const std::uint32_t huge = 0x10000000;
+  std::memcpy(b.data() + 16, &huge, 4);  // featureTableBinaryByteLength
+  const fs::path dir = oneTileTileset("ftlength", "t.b3dm", b);
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.b3dm", "run past the end")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, TruncatedGlbInsideB3dm) {
+  auto glb = triangleGlb();
+  const std::uint32_t longer = std::uint32_t(glb.size() + 400);
+  std::memcpy(glb.data() + 8, &longer, 4);
+  const fs::path dir = oneTileTileset("glblength", "t.b3dm", makeB3dm(glb));
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.b3dm", "truncated glTF")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, IndexOutOfRangeNamesTheFile) {
+  const fs::path dir = oneTileTileset("index", "t.glb", triangleGlb(7));
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.glb", "out of range")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, MissingImageNamesTheFile) {
+  const std::string mat =
+      R"(,"materials":[{"pbrMetallicRoughness":{"baseColorTexture":{"index":0}}}],"textures":[{"source":0}],)"
+      R"("images":[{"uri":"missing.jpg"}])";
+  const fs::path dir = oneTileTileset("image", "t.glb", triangleGlb(2, mat));
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.glb", "missing")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, AccessorPastBufferViewNamesTheFile) {
+  // bufferView 0 shrunk to 24 bytes: three VEC3 floats (36 bytes) no longer fit.
+  auto glb = triangleGlb();
+  std::string s(glb.begin(), glb.end());
+  const auto at = s.find("\"byteLength\":36");
+  ASSERT_NE(at, std::string::npos);
+  s.replace(at, 15, "\"byteLength\":24");
+  const fs::path dir = oneTileTileset("accessor", "t.glb", std::vector<std::uint8_t>(s.begin(), s.end()));
+  const IngestResult r = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.glb", "run past the end")) << r.diagnostics.summary();
+}
+
+TEST(Tiles3dBad, EveryPrefixOfARealTileFailsCleanly) {
+  // Any cut of a real b3dm (with its header patched to the cut length) is an error, never a crash.
+  const auto full = readBytes(kMars / "0000.b3dm");
+  for (std::size_t cut : {std::size_t(0), std::size_t(27), std::size_t(40), std::size_t(60), full.size() / 3,
+                          full.size() - 100, full.size() - 1}) {
+    std::vector<std::uint8_t> b(full.begin(), full.begin() + std::ptrdiff_t(cut));
+    if (b.size() >= 12) {
+      const auto n = std::uint32_t(b.size());
+      std::memcpy(b.data() + 8, &n, 4);
+    }
+    const fs::path d = oneTileTileset("prefix" + std::to_string(cut), "t.b3dm", b);
+    const IngestResult r = readOnly(d);
+    EXPECT_TRUE(r.diagnostics.hasErrors()) << "cut at " << cut;
+  }
+}
+
+TEST(Tiles3dBad, MissingTilesetIsAPlanError) {
+  const IngestPlan plan = planTiles3d((fs::path(CITYLOD_TEST_TMP) / "tiles3d" / "nowhere").string(), IngestOptions{});
+  EXPECT_TRUE(plan.diagnostics.hasErrors());
+  EXPECT_TRUE(plan.sources.empty());
+}
+
+// Leaves of different depths all sit at one level, each in the quadtree cell under the centre
+// of its ground footprint (the tiling's X-Z ground is the dataset frame's X-Y).
+TEST(Tiles3dMars, PlacementFollowsTheGround) {
+  const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
+  const tiles3d::Tileset ts = tiles3d::loadTileset(kMars.string());
+  ASSERT_EQ(plan.sources.size(), 220u);
+  ASSERT_EQ(ts.leaves.size(), 220u);
+  for (std::size_t i = 0; i < plan.sources.size(); ++i) {
+    const auto& s = plan.sources[i];
+    ASSERT_EQ(ts.leaves[i].name, s.name);
+    EXPECT_EQ(int(s.key.level), plan.frame.leafLevel) << s.name;
+    const auto c = ts.leaves[i].bounds.center();
+    const auto f = plan.frame.footprint(s.key);
+    EXPECT_TRUE(c[0] >= f[0] && c[0] <= f[2] && c[1] >= f[1] && c[1] <= f[3])
+        << s.name << " centre (" << c[0] << ", " << c[1] << ") outside " << s.key.name();
+  }
+}
+
+#ifdef CITYLOD_HAVE_DRACO
+// KHR_draco_mesh_compression: two triangles encoded with Draco decode to the same positions
+// (glTF Y-up turned Z-up) and UVs.
+TEST(Tiles3dSmall, DracoCompressedPrimitiveDecodes) {
+  draco::TriangleSoupMeshBuilder mb;
+  mb.Start(2);
+  const int pos = mb.AddAttribute(draco::GeometryAttribute::POSITION, 3, draco::DT_FLOAT32);
+  const int tex = mb.AddAttribute(draco::GeometryAttribute::TEX_COORD, 2, draco::DT_FLOAT32);
+  const float p[2][9] = {{0, 0, 0, 1, 0, 0, 0, 0, -1}, {1, 0, 0, 1, 0, -1, 0, 0, -1}};
+  const float t[2][6] = {{0, 1, 1, 1, 0, 0}, {1, 1, 1, 0, 0, 0}};
+  for (int f = 0; f < 2; ++f) {
+    mb.SetAttributeValuesForFace(pos, draco::FaceIndex(f), &p[f][0], &p[f][3], &p[f][6]);
+    mb.SetAttributeValuesForFace(tex, draco::FaceIndex(f), &t[f][0], &t[f][2], &t[f][4]);
+  }
+  auto dm = mb.Finalize();
+  ASSERT_TRUE(dm);
+  draco::Encoder enc;
+  draco::EncoderBuffer buf;
+  ASSERT_TRUE(enc.EncodeMeshToBuffer(*dm, &buf).ok());
+  const std::vector<std::uint8_t> bin(buf.data(), buf.data() + buf.size());
+  const std::string json =
+      std::string(R"({"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],)") +
+      R"("extensionsRequired":["KHR_draco_mesh_compression"],"scene":0,"scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],)" +
+      R"("meshes":[{"primitives":[{"attributes":{"POSITION":0,"TEXCOORD_0":1},"indices":2,"extensions":)" +
+      R"({"KHR_draco_mesh_compression":{"bufferView":0,"attributes":{"POSITION":)" +
+      std::to_string(dm->attribute(pos)->unique_id()) + R"(,"TEXCOORD_0":)" +
+      std::to_string(dm->attribute(tex)->unique_id()) + R"(}}}}]}],"buffers":[{"byteLength":)" +
+      std::to_string(bin.size()) + R"(}],"bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":)" +
+      std::to_string(bin.size()) + R"(}],"accessors":[{"componentType":5126,"count":4,"type":"VEC3","min":[0,0,-1],)" +
+      R"("max":[1,0,0]},{"componentType":5126,"count":4,"type":"VEC2"},{"componentType":5125,"count":6,"type":"SCALAR"}]})";
+  const fs::path dir = oneTileTileset("draco", "t.glb", makeGlb(json, bin));
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  ASSERT_EQ(r.mesh.triangleCount(), 2u);
+  ASSERT_TRUE(r.mesh.hasUvs());
+  // glTF (x, y, z) -> (x, -z, y): the quad lies in the dataset X-Y plane at z = 0, y in [0, 1].
+  const Box3 b = r.mesh.bounds();
+  EXPECT_NEAR(b.min[0], 0, 1e-3);
+  EXPECT_NEAR(b.max[0], 1, 1e-3);
+  EXPECT_NEAR(b.min[1], 0, 1e-3);
+  EXPECT_NEAR(b.max[1], 1, 1e-3);
+  EXPECT_NEAR(b.max[2] - b.min[2], 0, 1e-6);
+  for (std::size_t i = 0; i < r.mesh.vertexCount(); ++i) {
+    // uv (u, v) was chosen so that u = x and v = 1 - y_dataset.
+    EXPECT_NEAR(r.mesh.uvs[2 * i], r.mesh.positions[3 * i], 1e-3);
+    EXPECT_NEAR(r.mesh.uvs[2 * i + 1], 1 - r.mesh.positions[3 * i + 1], 1e-3);
+  }
+}
+#endif

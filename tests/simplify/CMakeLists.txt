@@ -1,0 +1,1 @@
+citylod_add_test(test_simplify SOURCES simplify_test.cpp LIBS citylod_simplify)
