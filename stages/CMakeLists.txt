@@ -1,7 +1,7 @@
 # One folder per stage; each is a pure core with no I/O of its own except the ingest
 # readers (which read input files) and export (which encodes output bytes).
-add_subdirectory(ingest)
-add_subdirectory(simplify)
-add_subdirectory(lod)
-add_subdirectory(export)
-add_subdirectory(pack)
+foreach(stage ingest simplify pack retexture colour lod export)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
+    add_subdirectory(${stage})
+  endif()
+endforeach()

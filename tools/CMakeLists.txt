@@ -1,3 +1,5 @@
-add_subdirectory(synth)
-add_subdirectory(check)
-add_subdirectory(citylod)
+foreach(tool synth check seams serve viewer citylod)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${tool}/CMakeLists.txt)
+    add_subdirectory(${tool})
+  endif()
+endforeach()

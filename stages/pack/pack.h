@@ -1,0 +1,65 @@
+// Atlas packing: charts (polygons in texel units) in, placements out.
+//
+// Standard C++ only (no other dependency), so the library also builds on a GPU machine that
+// has CUDA and nothing else. The CUDA path (pack_cuda.cu, CITYLOD_WITH_CUDA) evaluates the
+// same candidates with the same score and tie-breaking, so it gives the same placements,
+// bit for bit, as the CPU path.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace citylod::pack {
+
+/// One chart: triangles in texel units (any origin; the packer moves and rotates them).
+struct Chart {
+  std::vector<std::array<float, 6>> triangles;  ///< x0,y0, x1,y1, x2,y2 per triangle, texels
+};
+
+struct PackOptions {
+  int gutter = 2;            ///< texels of free space around every chart (dilated before placing)
+  int maxPageSize = 4096;    ///< texels per page side; a chart larger than this is scaled down (reported)
+  int pageMultiple = 4;      ///< page sides are rounded up to a multiple of this
+  int rotations = 4;         ///< templates per chart: 1 (none), 2 (0/90 deg), 4 (right angles)
+  bool useCuda = false;      ///< evaluate candidates on the GPU when built with CUDA and one is present
+  unsigned threads = 0;      ///< CPU threads for candidate evaluation, 0 = all (results do not depend on it)
+};
+
+/// Where a chart went. A chart point p (texels, chart frame) lands on page `page` at
+///   rotate(p - origin, rotation) + (x, y)
+/// where origin is the chart's bounding-box minimum and rotate turns by rotation*90 degrees
+/// counter-clockwise in a y-down image frame, then shifts back into the positive quadrant
+/// (see mapPoint).
+struct Placement {
+  std::uint32_t page = 0;
+  std::int32_t x = 0, y = 0;   ///< texel offset of the rotated chart's bounding box on the page
+  std::uint8_t rotation = 0;   ///< 0..3, quarter turns
+  float scale = 1;             ///< < 1 only when the chart had to be shrunk to fit maxPageSize
+};
+
+struct PackStats {
+  double netUtilization = 0;    ///< chart texels (rasterized, no gutter) / page texels, all pages
+  double grossUtilization = 0;  ///< chart texels with gutter / page texels
+  std::vector<double> netPerPage;
+  std::size_t scaledCharts = 0;
+};
+
+struct PackResult {
+  std::vector<Placement> placements;                  ///< one per input chart, same order
+  std::vector<std::array<std::int32_t, 2>> pageSizes;  ///< width, height of each page
+  PackStats stats;
+  std::string error;  ///< non-empty when packing failed (e.g. CUDA requested but unusable)
+};
+
+/// Packs `charts` into as few pages as it can. Deterministic for given charts and options.
+PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options);
+
+/// Maps a chart-frame point (texels) to page texels for `placement` (same rule as packing).
+std::array<float, 2> mapPoint(const Chart& chart, const Placement& placement, float x, float y);
+
+/// True when this build has the CUDA path and a device is usable.
+bool cudaAvailable();
+
+}  // namespace citylod::pack
