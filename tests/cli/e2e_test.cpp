@@ -156,7 +156,7 @@ TEST_F(Cli, BuildsMars3dTiles) {
   expectValid(out / "tileset.json", 3);
 }
 
-TEST_F(Cli, BuildsSyntheticCityAndB3dm) {
+TEST_F(Cli, BuildsSyntheticCity) {
   const fs::path city = kTmp / "synth-city", out = kTmp / "synth-out";
   fs::remove_all(city);
   fs::remove_all(out);
@@ -202,6 +202,57 @@ TEST_F(Cli, BadTileIsReportedAndTheOthersAreBuilt) {
   expectValid(out / "tileset.json", 4);
   const auto chk = citylod::checkTileset((out / "tileset.json").string(), {});
   EXPECT_GT(chk.contents, 5u) << "the other five tiles and their parents were built";
+}
+
+TEST_F(Cli, BadObjTilesAreReportedAndTheOthersAreBuilt) {
+  // A synthetic city with one OBJ whose face indices are out of range and one tile whose
+  // texture is missing; the run reports both, by file, and builds the other four tiles.
+  const fs::path city = kTmp / "synth-bad", out = kTmp / "synth-bad-out";
+  fs::remove_all(city);
+  fs::remove_all(out);
+  CmdResult r = run(q(kBin) + " synth " + q(city) + " --tiles-x 3 --tiles-y 2 --seed 4 --texture-size 256");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const fs::path badObj = city / "Data/Tile_+001_+000/Tile_+001_+000.obj";
+  const fs::path goneJpg = city / "Data/Tile_+002_+001/Tile_+002_+001_0.jpg";
+  ASSERT_TRUE(fs::exists(badObj));
+  ASSERT_TRUE(fs::remove(goneJpg));
+  std::ofstream(badObj, std::ios::app) << "f 999999/1 2/2 3/3\n";
+  r = run(q(kBin) + " build " + q(city) + " " + q(out));
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("Tile_+001_+000.obj"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("Tile_+002_+001_0.jpg"), std::string::npos) << r.out;
+  const json rep = readJson(out / "report.json");
+  ASSERT_EQ(rep["failures"].size(), 2u) << rep["failures"].dump();
+  expectValid(out / "tileset.json", 2);
+  EXPECT_EQ(rep["levels"].back()["nodes"], 4) << "the four good leaves were built: " << rep["levels"].dump();
+}
+
+TEST_F(Cli, ConfigFileRunWritesB3dmAndResolvedConfig) {
+  const fs::path city = kTmp / "synth-b3dm", out = kTmp / "synth-b3dm-out", cfg = kTmp / "b3dm.yaml";
+  fs::remove_all(city);
+  fs::remove_all(out);
+  CmdResult r = run(q(kBin) + " synth " + q(city) + " --tiles-x 2 --tiles-y 2 --seed 5 --texture-size 256");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ofstream(cfg) << "input: synth-b3dm\noutput: synth-b3dm-out\nbudget: {memory: 256MiB, threads: 2}\n"
+                        "export: {b3dm: true}\ntrace: synth-b3dm-out/trace.json\n";
+  r = run(q(kBin) + " build -c " + q(cfg));
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_TRUE(fs::exists(out / "config.resolved.yaml"));
+  const json ts = readJson(out / "tileset.json");
+  EXPECT_EQ(ts["asset"]["version"], "1.0");
+  bool sawB3dm = false;
+  for (const auto& e : fs::recursive_directory_iterator(out))
+    if (e.path().extension() == ".b3dm") sawB3dm = true;
+  EXPECT_TRUE(sawB3dm);
+  const auto chk = citylod::checkTileset((out / "tileset.json").string(), {});
+  EXPECT_FALSE(chk.diagnostics.hasErrors()) << chk.diagnostics.summary();
+  const json trace = readJson(out / "trace.json");
+  ASSERT_TRUE(trace.contains("traceEvents"));
+  EXPECT_GT(trace["traceEvents"].size(), 8u) << "one event per work item";
+  for (const auto& e : trace["traceEvents"]) {
+    EXPECT_EQ(e["ph"], "X");
+    EXPECT_GE(e["dur"].get<double>(), 0.0);
+  }
 }
 
 TEST_F(Cli, ConfigErrorsNameTheirPlace) {

@@ -14,6 +14,9 @@
 #include <osgDB/Options>
 #include <osgDB/ReaderWriter>
 #include <osgDB/Registry>
+#include <osg/Notify>
+
+#include <cstdlib>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -50,6 +53,15 @@ osgDB::ReaderWriter* osgbReaderWriter() {
   static std::once_flag once;
   static osgDB::ReaderWriter* rw = nullptr;
   std::call_once(once, [] {
+    // OSG prints its own stream errors (dozens of lines per truncated file) to stderr; every
+    // failure also reaches the caller as a diagnostic naming the file, so drop OSG's messages
+    // unless CITYLOD_OSG_NOTIFY is set (then OSG's default handler prints them).
+    if (!std::getenv("CITYLOD_OSG_NOTIFY")) {
+      struct Quiet : osg::NotifyHandler {
+        void notify(osg::NotifySeverity, const char*) override {}
+      };
+      osg::setNotifyHandler(new Quiet);
+    }
     auto* reg = osgDB::Registry::instance();
     rw = reg->getReaderWriterForExtension("osgb");
     reg->getReaderWriterForExtension("jpg");

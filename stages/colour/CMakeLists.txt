@@ -1,0 +1,5 @@
+# Cross-tile colour balancing (issue 5): border sampling, graph solve, per-tile Poisson field, apply.
+add_library(citylod_colour STATIC colour.cpp lab.cpp border.cpp solve.cpp apply.cpp)
+target_include_directories(citylod_colour PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_colour PUBLIC citylod::core ${OpenCV_LIBS} Eigen3::Eigen TBB::tbb)
+citylod_warnings(citylod_colour)

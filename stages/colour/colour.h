@@ -1,0 +1,169 @@
+// Colour: cross-tile colour balancing (issue 5). A pure core: no I/O, no store, no threads of its own.
+//
+// The engine calls it in four steps, never holding more than one tile pair in memory:
+//
+//   for each pair of adjacent tiles (a, b):            // bounded: two tiles
+//     TileSampler sa(a), sb(b);
+//     links.push_back({ia, ib, sampleBorder(sa, sb, options.border)});   // small: a few KB
+//   gains = solveGraph(tileCount, links, options.graph);                 // global, tiny
+//   for each tile t:                                   // bounded: one tile
+//     corr = solveTileField(mesh_t, t, gains, links touching t, options.field);
+//     applyCorrection(mesh_t, corr, options.apply);   // rewrites mesh_t.textures
+//
+// All colours are CIELAB (D65, L* 0..100). Grey textures are read as R=G=B and written back grey.
+// See README.md for the method and the working set of each step.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/mesh.h"
+
+namespace citylod::colour {
+
+using Lab = std::array<float, 3>;
+
+/// A point on a mesh surface: a triangle and barycentric weights of its three corners.
+struct SurfacePoint {
+  std::uint32_t triangle = 0;
+  std::array<float, 3> bary{1.f / 3, 1.f / 3, 1.f / 3};
+};
+
+/// One pair of surface points that coincide geometrically, one on each tile, with the colour
+/// each tile's own texture shows there.
+struct BorderSample {
+  SurfacePoint a, b;
+  Lab labA{}, labB{};
+  float distance = 0;  ///< metres between the two points
+};
+
+/// All sample pairs of one border. Empty when the tiles do not meet.
+struct BorderSamples {
+  std::vector<BorderSample> samples;
+};
+
+struct BorderOptions {
+  double tolerance = 0.1;  ///< metres: two points closer than this coincide (CC overlap ~0.1-0.2 m)
+  /// Where along each boundary edge samples go (fractions of the edge, 0..1). The seam metric
+  /// uses a different set than balancing so that it does not grade the exact points it fitted.
+  std::vector<float> edgeFractions{0.25f, 0.5f, 0.75f};
+  bool sampleTriangleCentroids = true;  ///< also sample a's near-border triangle centroids (overlap case)
+  float inset = 0.05f;  ///< colour is read this fraction of the way towards the triangle centroid, off the chart edge
+};
+
+/// A tile prepared for sampling: decoded textures and a closest-point grid over its triangles.
+/// Working set: the decoded 8-bit textures plus ~40 bytes per triangle.
+class TileSampler {
+ public:
+  /// `mesh` must outlive the sampler. Undecodable textures become diagnostics; their
+  /// triangles read as "no colour" and are never sampled.
+  explicit TileSampler(const Mesh& mesh);
+  ~TileSampler();
+  TileSampler(TileSampler&&) noexcept;
+  TileSampler& operator=(TileSampler&&) noexcept;
+
+  const Mesh& mesh() const;
+  const Diagnostics& diagnostics() const;
+  Box3 bounds() const;
+
+  /// Bilinear colour at a surface point; false when its triangle has no readable texture.
+  bool colourAt(const SurfacePoint& p, Lab& out) const;
+
+  /// Closest point on this tile's surface to `q` within `maxDistance`; false if none.
+  bool closestPoint(const std::array<double, 3>& q, double maxDistance, SurfacePoint& out,
+                    double& distance) const;
+
+  /// Triangles with at least one edge on the mesh boundary (positions welded exactly), and
+  /// per triangle a bitmask of its boundary edges (bit e = edge from corner e to e+1).
+  const std::vector<std::uint8_t>& boundaryEdgeMask() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Pairs of coinciding surface points on the shared border of two tiles: points on a's boundary
+/// edges (and, for overlapping tiles, a's triangle centroids) whose closest point on b lies
+/// within `tolerance`. Deterministic. Output size: O(boundary edges of a near b).
+BorderSamples sampleBorder(const TileSampler& a, const TileSampler& b, const BorderOptions& options = {});
+/// Convenience: builds both samplers.
+BorderSamples sampleBorder(const Mesh& a, const Mesh& b, double tolerance, const BorderOptions& options = {});
+
+/// Low-frequency correction of one tile: per Lab channel c, x' = gain[c] * (x - pivot[c]) + pivot[c] + offset[c]
+/// with pivot (50, 0, 0).
+struct GainOffset {
+  std::array<double, 3> gain{1, 1, 1};
+  std::array<double, 3> offset{0, 0, 0};
+  Lab apply(const Lab& x) const;
+  bool identity(double eps = 1e-6) const;
+};
+
+/// One edge of the colour graph.
+struct BorderLink {
+  std::uint32_t tileA = 0, tileB = 0;  ///< indices of the two tiles; samples' `a` lies on tileA
+  BorderSamples samples;
+};
+
+struct GraphOptions {
+  /// Weight pulling each gain to 1, in (L* units)^2 per unit of gain deviation squared, relative to a
+  /// border (each border weighs 1 in total, whatever its sample count). Large: prefer offsets,
+  /// which keep the detail's contrast (what the high-pass SSIM measures).
+  double gainWeight = 0.02;
+  double offsetWeight = 1e-4;  ///< weight pulling each offset to 0 (per L* unit squared); anchors the solve
+  bool solveGains = true;      ///< false: offsets only
+  std::size_t minSamples = 4;  ///< borders with fewer sample pairs are ignored
+};
+
+/// Least squares over all border sample pairs (Eigen sparse, SimplicialLDLT): tile gains and
+/// offsets that make both sides of every border agree, regularised towards identity. A tile with
+/// no border keeps the identity. Deterministic. Working set: O(tiles + samples).
+std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<BorderLink>& links,
+                                   const GraphOptions& options = {});
+
+/// Per-tile result: the low-frequency part and an offset field on the mesh vertices.
+struct TileCorrection {
+  GainOffset lowFrequency;
+  std::vector<Lab> vertexOffset;  ///< one per mesh vertex (wedge); equal on welded wedges
+  bool identity() const;
+};
+
+struct FieldOptions {
+  double dataWeight = 8;      ///< weight of a border sample's target against one mesh edge's smoothness
+  /// Screening length, metres: the offset field decays towards 0 over about this distance from
+  /// the border. 0: a quarter of the tile's larger horizontal extent.
+  double falloff = 0;
+  double strength = 1;        ///< 0..1: fraction of the correction applied (graph and field)
+};
+
+/// Solves the screened Poisson offset field on one tile (welded vertices, uniform edge weights,
+/// vertex-area screening): at each border sample the target is the mean of both sides after the
+/// graph solve minus this side. `links` may hold any links; only those touching `tile` are used.
+/// Working set: O(vertices + edges) for the sparse factorisation of one tile.
+TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::vector<GainOffset>& graph,
+                              const std::vector<const BorderLink*>& links, const FieldOptions& options = {});
+
+struct ApplyOptions {
+  int jpegQuality = 95;  ///< re-encoding quality of JPEG textures (PNG stays PNG, WebP -> JPEG)
+};
+
+/// Rewrites the textures of `mesh` with the correction: every texel gets the low-frequency part plus
+/// the vertex offsets interpolated over the triangle covering it in UV space; texels no triangle
+/// covers get the nearest covered texel's offset. Textures of an identity correction keep their
+/// bytes. Working set: one decoded texture as float Lab (12 bytes/texel) plus a 4-byte label map.
+Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& correction, const ApplyOptions& options = {});
+
+/// Options of the whole stage, grouped.
+struct ColourOptions {
+  bool enabled = true;
+  BorderOptions border;
+  GraphOptions graph;
+  FieldOptions field;
+  ApplyOptions apply;
+};
+
+}  // namespace citylod::colour

@@ -1,0 +1,111 @@
+// Texture reconstruction for a simplified mesh ("texture: rebuild"), and the texture-fidelity
+// metric that scores it.
+//
+//   retexture(simplified, finer):
+//     1. charts    every simplified face takes the finer chart it covers most (closest-point
+//                  votes of a few points per face; a finer chart = connected component of the
+//                  finer mesh in UV space, per texture); edge-connected faces of one source
+//                  chart form a new chart; small charts are merged into neighbours while the
+//                  union stays a flat-enough disc.
+//     2. param.    LSCM per chart (two pinned vertices, Eigen sparse solve), scaled to the
+//                  texel density; a chart with a flipped triangle, a self-overlap or too much
+//                  stretch is split back to its source charts, then to single triangles.
+//     3. pack      charts (triangles in texels) are placed on atlas pages.
+//     4. bake      every texel within half the gutter of a chart triangle gets the colour of
+//                  the finer mesh at the point it stands for (ray along the face normal, both
+//                  ways, nearest hit; closest point as fallback), bilinear in the finer
+//                  texture; the rest of the page is filled by push-pull; JPEG.
+//
+// The input is never modified; stages own no threads (nested tbb::parallel_for only).
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/mesh.h"
+
+namespace citylod {
+
+struct RetextureOptions {
+  /// Texels per metre of surface on the new atlas. 0 = derive from the finer mesh: half its
+  /// area-weighted median density (one level coarser is seen from twice as far).
+  double texelsPerMetre = 0;
+  /// Upper bound on the total page texels (all pages, w*h summed); the density is lowered
+  /// until the atlas fits. 0 = no bound.
+  std::uint64_t maxTexels = 0;
+  std::uint32_t maxAtlasSize = 4096;  ///< pixels per page side
+  int gutter = 2;                     ///< texels of free space around every chart (>= 1)
+  int jpegQuality = 90;               ///< 1..100, quality of the encoded pages
+  /// Largest stretch allowed in a chart: per triangle max(sigma_max, 1/sigma_min) of the
+  /// 3D-to-UV map after the chart is scaled to preserve its total area (1 = isometric).
+  /// Charts above it are split. Default 2: texel density within a factor 2 inside a chart.
+  double maxChartDistortion = 2.0;
+  /// Charts of fewer faces than this are merged into an edge neighbour when the union stays
+  /// within `mergeNormalDegrees` of its mean normal (0 = no merging: pure source charts).
+  std::uint32_t mergeBelowFaces = 64;
+  double mergeNormalDegrees = 50;     ///< degrees, normal cone half angle for merged charts
+  int votesPerFace = 4;               ///< closest-point samples per face for the chart vote (1..7)
+  /// Metres: how far a ray along the face normal may travel to find the finer surface, as a
+  /// multiple of the closest-point distance plus this many texels (see bake in the .cpp).
+  double rayReachTexels = 2.0;
+};
+
+struct RetextureStats {
+  std::uint64_t charts = 0;           ///< charts after splitting
+  std::uint64_t sourceCharts = 0;     ///< UV charts found in the finer mesh
+  std::uint64_t splitCharts = 0;      ///< charts that failed the LSCM checks and were split
+  std::uint64_t pages = 0;            ///< atlas pages
+  std::uint64_t texels = 0;           ///< page texels, all pages
+  std::uint64_t bakedTexels = 0;      ///< texels that took a colour from the finer mesh
+  std::uint64_t closestPointFallbacks = 0;  ///< baked texels where no ray hit was accepted
+  double utilization = 0;             ///< chart texels (centre inside a triangle) / page texels
+  double texelsPerMetre = 0;          ///< density used
+  double finerTexelsPerMetre = 0;     ///< area-weighted median density of the finer mesh
+  double seconds = 0;                 ///< wall time of retexture()
+  double bakeSeconds = 0;             ///< wall time of the bake step
+};
+
+struct RetextureResult {
+  /// The simplified positions with new wedge UVs (glTF convention), faceTexture = page,
+  /// faceChart = new chart id, textures = the new JPEG pages. Empty on error.
+  Mesh mesh;
+  Diagnostics diagnostics;
+  RetextureStats stats;
+};
+
+/// Rebuilds the texture of `simplified` (positions + indices; its UVs and textures are
+/// ignored) from `finer` (the textured source, e.g. the merged children), same frame.
+/// Deterministic: the output does not depend on the thread count.
+/// Worst-case working set: finer textures decoded (w*h*3 each) + the new pages as floats
+/// (w*h*16 each) + about 200 bytes per finer triangle (BVH) and 300 per simplified triangle.
+RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const RetextureOptions& options);
+
+/// Face ids of the finer mesh's UV charts: faces of one texture joined across edges whose two
+/// ends carry equal UVs (bit-exact). Ids are 0..n-1 in first-face order. Returns n.
+std::uint32_t computeUvCharts(const Mesh& mesh, std::vector<std::uint32_t>& faceChart);
+
+/// Area-weighted median texel density (texels per metre) of a textured mesh; 0 if none.
+double medianTexelDensity(const Mesh& mesh);
+
+struct FidelityOptions {
+  std::uint32_t samples = 200000;  ///< surface samples on the candidate (area-uniform)
+  std::uint64_t seed = 1;          ///< sample positions are a fixed function of this
+};
+
+struct FidelityResult {
+  double psnr = 0;          ///< dB over RGB, 8-bit peak; +inf when identical
+  double rmse = 0;          ///< 0..255
+  double meanAbs = 0;       ///< 0..255, mean absolute difference per channel
+  double meanDistance = 0;  ///< metres, candidate sample to closest reference point
+  std::uint64_t samples = 0;
+  Diagnostics diagnostics;
+};
+
+/// Texture fidelity of `candidate` (a retextured or downscaled mesh) against `reference` (the
+/// finer textured mesh): area-uniform samples on the candidate surface; the candidate colour
+/// (bilinear in its texture) against the reference colour at the closest reference point.
+FidelityResult measureTextureFidelity(const Mesh& candidate, const Mesh& reference,
+                                      const FidelityOptions& options = {});
+
+}  // namespace citylod

@@ -1,0 +1,226 @@
+// Closest-point and ray queries with Embree 3 (rtcPointQuery with a per-triangle callback, as
+// in Embree's closest_point tutorial; rtcIntersect1), and bilinear texture lookup.
+#include "stages/retexture/surface_query.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <embree3/rtcore.h>
+#include <opencv2/imgcodecs.hpp>
+
+namespace citylod::retex {
+
+namespace {
+
+inline double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+struct QueryData {
+  const Mesh* mesh;
+  const double* centre;
+  const double* p;  // query point, dataset frame (double)
+  SurfaceHit hit;
+};
+
+bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<QueryData*>(args->userPtr);
+  const std::uint32_t f = args->primID;
+  const auto* I = &q->mesh->indices[3 * std::size_t(f)];
+  const double* a = &q->mesh->positions[3 * std::size_t(I[0])];
+  const double* b = &q->mesh->positions[3 * std::size_t(I[1])];
+  const double* c = &q->mesh->positions[3 * std::size_t(I[2])];
+  const auto bc = closestOnTriangle(q->p, a, b, c);
+  double d2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double x = (1 - bc[0] - bc[1]) * a[k] + bc[0] * b[k] + bc[1] * c[k] - q->p[k];
+    d2 += x * x;
+  }
+  const double d = std::sqrt(d2);
+  // Ties (shared edges/vertices) go to the lower face id, so results do not depend on the
+  // BVH traversal order.
+  if (d < q->hit.distance || (d == q->hit.distance && f < q->hit.face)) {
+    q->hit.face = f;
+    q->hit.b1 = bc[0];
+    q->hit.b2 = bc[1];
+    q->hit.distance = d;
+    if (float(d) < args->query->radius) {
+      args->query->radius = std::nextafter(float(d), std::numeric_limits<float>::max());
+      return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace
+
+std::array<double, 2> closestOnTriangle(const double* p, const double* a, const double* b, const double* c) {
+  const double ab[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+  const double ac[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+  const double ap[3] = {p[0] - a[0], p[1] - a[1], p[2] - a[2]};
+  const double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
+  if (d1 <= 0 && d2 <= 0) return {0, 0};
+  const double bp[3] = {p[0] - b[0], p[1] - b[1], p[2] - b[2]};
+  const double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
+  if (d3 >= 0 && d4 <= d3) return {1, 0};
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return {v, 0};
+  }
+  const double cp[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
+  const double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
+  if (d6 >= 0 && d5 <= d6) return {0, 1};
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return {0, w};
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {1 - w, w};
+  }
+  const double denom = va + vb + vc;
+  if (!(std::abs(denom) > 0)) return {0, 0};  // degenerate triangle
+  const double inv = 1.0 / denom;
+  return {vb * inv, vc * inv};
+}
+
+SurfaceIndex::SurfaceIndex(const Mesh& mesh) : mesh_(mesh) {
+  const Box3 b = mesh.bounds();
+  if (!b.empty()) centre_ = b.center();
+  RTCDevice dev = rtcNewDevice(nullptr);
+  if (!dev) {
+    error_ = "Embree device could not be created";
+    return;
+  }
+  device_ = dev;
+  RTCScene scene = rtcNewScene(dev);
+  rtcSetSceneFlags(scene, RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_HIGH);
+  const std::size_t nv = mesh.vertexCount(), nf = mesh.triangleCount();
+  RTCGeometry geom = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+  auto* vb = static_cast<float*>(
+      rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), std::max<std::size_t>(nv, 1)));
+  auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                                            3 * sizeof(unsigned), nf));
+  if (!vb || (nf && !ib)) {
+    error_ = "Embree buffers could not be allocated";
+    rtcReleaseGeometry(geom);
+    rtcReleaseScene(scene);
+    return;
+  }
+  for (std::size_t v = 0; v < nv; ++v)
+    for (int k = 0; k < 3; ++k) vb[3 * v + k] = float(mesh.positions[3 * v + k] - centre_[k]);
+  for (std::size_t i = 0; i < 3 * nf; ++i) ib[i] = mesh.indices[i];
+  rtcCommitGeometry(geom);
+  rtcAttachGeometry(scene, geom);
+  rtcReleaseGeometry(geom);
+  rtcCommitScene(scene);
+  scene_ = scene;
+}
+
+SurfaceIndex::~SurfaceIndex() {
+  if (scene_) rtcReleaseScene(static_cast<RTCScene>(scene_));
+  if (device_) rtcReleaseDevice(static_cast<RTCDevice>(device_));
+}
+
+SurfaceHit SurfaceIndex::closest(const std::array<double, 3>& p, double maxDistance) const {
+  QueryData qd{&mesh_, centre_.data(), p.data(), {}};
+  qd.hit.distance = std::numeric_limits<double>::infinity();
+  if (!scene_ || mesh_.triangleCount() == 0) return SurfaceHit{};
+  RTC_ALIGN(16) RTCPointQuery q;
+  q.x = float(p[0] - centre_[0]);
+  q.y = float(p[1] - centre_[1]);
+  q.z = float(p[2] - centre_[2]);
+  q.time = 0;
+  q.radius = std::isfinite(maxDistance) ? float(maxDistance) : std::numeric_limits<float>::infinity();
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(static_cast<RTCScene>(scene_), &q, &ctx, pointQueryCallback, &qd);
+  if (qd.hit.distance > maxDistance) return SurfaceHit{};
+  return qd.hit;
+}
+
+SurfaceHit SurfaceIndex::ray(const std::array<double, 3>& org, const std::array<double, 3>& dir, double tfar) const {
+  SurfaceHit h;
+  if (!scene_) return h;
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  RTCRayHit rh;
+  rh.ray.org_x = float(org[0] - centre_[0]);
+  rh.ray.org_y = float(org[1] - centre_[1]);
+  rh.ray.org_z = float(org[2] - centre_[2]);
+  rh.ray.dir_x = float(dir[0]);
+  rh.ray.dir_y = float(dir[1]);
+  rh.ray.dir_z = float(dir[2]);
+  rh.ray.tnear = 0;
+  rh.ray.tfar = float(tfar);
+  rh.ray.time = 0;
+  rh.ray.mask = 0xFFFFFFFFu;
+  rh.ray.id = 0;
+  rh.ray.flags = 0;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+  rtcIntersect1(static_cast<RTCScene>(scene_), &ctx, &rh);
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return h;
+  h.face = rh.hit.primID;
+  h.b1 = double(rh.hit.u);
+  h.b2 = double(rh.hit.v);
+  h.distance = double(rh.ray.tfar) * std::sqrt(dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]);
+  return h;
+}
+
+TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics) : mesh_(mesh) {
+  images_.resize(mesh.textures.size());
+  for (std::size_t t = 0; t < mesh.textures.size(); ++t) {
+    const auto& tex = mesh.textures[t];
+    try {
+      if (!tex.bytes.empty())
+        images_[t] = cv::imdecode(cv::Mat(1, int(tex.bytes.size()), CV_8U, const_cast<std::uint8_t*>(tex.bytes.data())),
+                                  cv::IMREAD_COLOR);
+    } catch (const cv::Exception& e) {
+      images_[t].release();
+    }
+    if (images_[t].empty()) diagnostics.error("", "texture " + std::to_string(t) + " cannot be decoded");
+  }
+}
+
+void TextureSampler::sampleUv(std::uint32_t t, double u, double v, std::array<float, 3>& rgb) const {
+  const cv::Mat& img = images_[t];
+  if (img.empty()) {
+    rgb = {0, 0, 0};
+    return;
+  }
+  const double x = u * img.cols - 0.5, y = v * img.rows - 0.5;
+  const double fx = std::floor(x), fy = std::floor(y);
+  const int x0 = int(fx), y0 = int(fy);
+  const float ax = float(x - fx), ay = float(y - fy);
+  auto px = [&](int xi, int yi) {
+    xi = std::clamp(xi, 0, img.cols - 1);
+    yi = std::clamp(yi, 0, img.rows - 1);
+    return img.ptr<std::uint8_t>(yi) + 3 * xi;
+  };
+  const std::uint8_t* p00 = px(x0, y0);
+  const std::uint8_t* p10 = px(x0 + 1, y0);
+  const std::uint8_t* p01 = px(x0, y0 + 1);
+  const std::uint8_t* p11 = px(x0 + 1, y0 + 1);
+  for (int k = 0; k < 3; ++k) {  // BGR -> RGB
+    const float top = float(p00[k]) * (1 - ax) + float(p10[k]) * ax;
+    const float bot = float(p01[k]) * (1 - ax) + float(p11[k]) * ax;
+    rgb[std::size_t(2 - k)] = top * (1 - ay) + bot * ay;
+  }
+}
+
+bool TextureSampler::sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const {
+  const std::uint32_t t = mesh_.faceTexture.empty() ? kNoTexture : mesh_.faceTexture[face];
+  if (t == kNoTexture || t >= images_.size() || mesh_.uvs.empty()) return false;
+  const auto* I = &mesh_.indices[3 * std::size_t(face)];
+  const double b0 = 1 - b1 - b2;
+  const double u = b0 * mesh_.uvs[2 * I[0]] + b1 * mesh_.uvs[2 * I[1]] + b2 * mesh_.uvs[2 * I[2]];
+  const double v = b0 * mesh_.uvs[2 * I[0] + 1] + b1 * mesh_.uvs[2 * I[1] + 1] + b2 * mesh_.uvs[2 * I[2] + 1];
+  sampleUv(t, u, v, rgb);
+  return true;
+}
+
+}  // namespace citylod::retex

@@ -1,0 +1,70 @@
+// Queries on a textured mesh shared by the bake and the fidelity metric: closest point and
+// rays (Embree 3 BVH over the triangles, float coordinates relative to the mesh centre), and
+// bilinear colour lookup in the mesh's decoded textures.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "engine/core/diagnostics.h"
+#include "engine/core/mesh.h"
+
+namespace citylod::retex {
+
+/// A point on the indexed mesh: face and barycentrics (point = (1-b1-b2) p0 + b1 p1 + b2 p2).
+struct SurfaceHit {
+  std::uint32_t face = kNoTexture;  ///< kNoTexture when nothing was found
+  double b1 = 0, b2 = 0;
+  double distance = 0;  ///< metres from the query point
+  bool found() const { return face != kNoTexture; }
+};
+
+/// BVH over `mesh`'s triangles. The mesh must outlive the index. Queries are thread-safe.
+class SurfaceIndex {
+ public:
+  explicit SurfaceIndex(const Mesh& mesh);
+  ~SurfaceIndex();
+  SurfaceIndex(const SurfaceIndex&) = delete;
+  SurfaceIndex& operator=(const SurfaceIndex&) = delete;
+
+  /// Closest point of the mesh to `p` within `maxDistance` metres.
+  SurfaceHit closest(const std::array<double, 3>& p, double maxDistance) const;
+  /// Nearest hit of the ray org + t*dir, t in [0, tfar] (dir need not be unit; t in its units).
+  SurfaceHit ray(const std::array<double, 3>& org, const std::array<double, 3>& dir, double tfar) const;
+  bool ok() const { return scene_ != nullptr; }
+  const std::string& error() const { return error_; }
+
+ private:
+  const Mesh& mesh_;
+  std::array<double, 3> centre_{0, 0, 0};
+  void* device_ = nullptr;
+  void* scene_ = nullptr;
+  std::string error_;
+};
+
+/// The mesh's textures decoded once (BGR 8-bit), with bilinear lookup by face + barycentrics.
+class TextureSampler {
+ public:
+  /// Decodes every texture; failures become errors in `diagnostics` (those faces sample black).
+  TextureSampler(const Mesh& mesh, Diagnostics& diagnostics);
+  /// RGB 0..255 of the mesh at a surface point; false when the face has no texture.
+  bool sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const;
+  /// Bilinear lookup at glTF UV (u right, v down, 0..1) in texture t, clamped at the edges.
+  void sampleUv(std::uint32_t t, double u, double v, std::array<float, 3>& rgb) const;
+  const std::vector<cv::Mat>& images() const { return images_; }
+
+ private:
+  const Mesh& mesh_;
+  std::vector<cv::Mat> images_;
+};
+
+/// Closest point to p on triangle abc (Ericson, Real-Time Collision Detection 5.1.5);
+/// returns barycentrics (b1, b2) of b and c.
+std::array<double, 2> closestOnTriangle(const double* p, const double* a, const double* b, const double* c);
+
+}  // namespace citylod::retex
