@@ -2,7 +2,8 @@
 // and OpenMesh's Decimater (quadric + normal flipping) on one real ContextCapture tile.
 //
 // Usage: bench_simplify [--rounds N] [--repeat N] [--footprint minX minY maxX maxY] [--ratio R] file.obj...
-// The OBJ files are the tile's L19 .osgb files converted by bench/simplify/make_obj.sh (osgconv).
+// Input: --production DIR reads a tile with citylod's own readers (default: Tile_+000_+012),
+// or OBJ files (e.g. the tile's L19 .osgb files converted by bench/simplify/make_obj.sh).
 // Every method gets the same tile; speed is input triangles per second of the simplify call
 // alone, single thread, best of N runs; error is measured the same way for all: distance of
 // every input position and triangle centroid to the output surface (max and mean, metres).
@@ -31,6 +32,8 @@
 #include <OpenMesh/Tools/Decimater/ModNormalFlippingT.hh>
 #include <OpenMesh/Tools/Decimater/ModQuadricT.hh>
 #endif
+
+#include "stages/ingest/ingest.h"
 
 using namespace citylod;
 
@@ -292,8 +295,13 @@ int main(int argc, char** argv) {
   double ratio = 0.25;
   bool onlyCitylod = false;  // for profiling
   std::vector<std::string> files;
+  std::string production, tileName = "Tile_+000_+012";
+  bool footprintGiven = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
+    if (a == "--production" && i + 1 < argc) { production = argv[++i]; continue; }
+    if (a == "--tile" && i + 1 < argc) { tileName = argv[++i]; continue; }
+    if (a == "--footprint") footprintGiven = true;
     if (a == "--repeat" && i + 1 < argc) repeat = std::atoi(argv[++i]);
     else if (a == "--rounds" && i + 1 < argc) rounds = std::max(1, std::atoi(argv[++i]));
     else if (a == "--ratio" && i + 1 < argc) ratio = std::atof(argv[++i]);
@@ -302,12 +310,34 @@ int main(int argc, char** argv) {
       for (double& f : fp) f = std::atof(argv[++i]);
     else files.push_back(a);
   }
-  if (files.empty()) {
-    std::fprintf(stderr, "usage: bench_simplify [--rounds N] [--repeat N] [--ratio R] [--footprint minX minY maxX maxY] file.obj...\n");
-    return 2;
-  }
   Mesh input;
-  if (!readObjs(files, input)) return 1;
+  if (!production.empty()) {
+    // Read the tile with citylod's own reader; its footprint comes from the quadtree frame.
+    const IngestPlan plan = planInput(production, IngestOptions{});
+    const SourceRecord* src = nullptr;
+    for (const auto& s : plan.sources)
+      if (s.name == tileName) src = &s;
+    if (!src) {
+      std::fprintf(stderr, "%s: no tile %s\n%s", production.c_str(), tileName.c_str(), plan.diagnostics.summary().c_str());
+      return 1;
+    }
+    IngestResult r = readTile(*src, plan, IngestOptions{});
+    if (r.diagnostics.hasErrors()) {
+      std::fprintf(stderr, "%s", r.diagnostics.summary().c_str());
+      return 1;
+    }
+    input = std::move(r.mesh);
+    if (!footprintGiven) {
+      const auto f = plan.frame.footprint(src->key);
+      for (int k = 0; k < 4; ++k) fp[k] = f[std::size_t(k)];
+    }
+  } else if (files.empty()) {
+    std::fprintf(stderr, "usage: bench_simplify [--rounds N] [--repeat N] [--ratio R] [--footprint minX minY maxX maxY] "
+                         "(--production DIR [--tile NAME] | file.obj...)\n");
+    return 2;
+  } else if (!readObjs(files, input)) {
+    return 1;
+  }
   const std::size_t rawVertices = input.vertexCount();
   weldExact(input);
   std::vector<double> wpos;

@@ -17,7 +17,9 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "engine/core/diagnostics.h"
@@ -52,7 +54,9 @@ struct BorderOptions {
   /// uses a different set than balancing so that it does not grade the exact points it fitted.
   std::vector<float> edgeFractions{0.25f, 0.5f, 0.75f};
   bool sampleTriangleCentroids = true;  ///< also sample a's near-border triangle centroids (overlap case)
-  float inset = 0.05f;  ///< colour is read this fraction of the way towards the triangle centroid, off the chart edge
+  /// Texels: colour is read this far from the sample point towards the triangle's UV centroid
+  /// (at most half way), so that bilinear reads at a chart edge do not pull in the gutter.
+  float insetTexels = 1.0f;
 };
 
 /// A tile prepared for sampling: decoded textures and a closest-point grid over its triangles.
@@ -72,6 +76,9 @@ class TileSampler {
 
   /// Bilinear colour at a surface point; false when its triangle has no readable texture.
   bool colourAt(const SurfacePoint& p, Lab& out) const;
+
+  /// `p` moved `texels` towards its triangle's centroid in texture space (at most half way).
+  SurfacePoint inset(const SurfacePoint& p, float texels) const;
 
   /// Closest point on this tile's surface to `q` within `maxDistance`; false if none.
   bool closestPoint(const std::array<double, 3>& q, double maxDistance, SurfacePoint& out,
@@ -113,7 +120,7 @@ struct GraphOptions {
   /// Weight pulling each gain to 1, in (L* units)^2 per unit of gain deviation squared, relative to a
   /// border (each border weighs 1 in total, whatever its sample count). Large: prefer offsets,
   /// which keep the detail's contrast (what the high-pass SSIM measures).
-  double gainWeight = 0.02;
+  double gainWeight = 1000;
   double offsetWeight = 1e-4;  ///< weight pulling each offset to 0 (per L* unit squared); anchors the solve
   bool solveGains = true;      ///< false: offsets only
   std::size_t minSamples = 4;  ///< borders with fewer sample pairs are ignored
@@ -165,5 +172,21 @@ struct ColourOptions {
   FieldOptions field;
   ApplyOptions apply;
 };
+
+/// Pairs (i < j) of tiles whose bounds, grown by `tolerance`, overlap: the candidate borders.
+/// Sorted; O(n log n + pairs) by a sweep over x.
+std::vector<std::pair<std::uint32_t, std::uint32_t>> candidatePairs(const std::vector<Box3>& bounds, double tolerance);
+
+/// Reference driver of step 1 over a tile reader callback (the engine replaces it with flow-graph
+/// nodes): samples every candidate border, holding at most `cacheTiles` decoded tiles at once
+/// (pairs are visited in order of their first tile). Links with no samples are dropped.
+std::vector<BorderLink> collectBorders(const std::vector<Box3>& bounds,
+                                       const std::function<Mesh(std::uint32_t)>& readTile,
+                                       const BorderOptions& options = {}, std::size_t cacheTiles = 16);
+
+/// Steps 3 and 4 for one tile: solveTileField then applyCorrection. Returns the correction used.
+TileCorrection balanceTile(Mesh& mesh, std::uint32_t tile, const std::vector<GainOffset>& graph,
+                           const std::vector<BorderLink>& links, const ColourOptions& options,
+                           Diagnostics* diagnostics = nullptr);
 
 }  // namespace citylod::colour

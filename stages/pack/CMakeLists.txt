@@ -1,8 +1,62 @@
 # The atlas packer: standard C++ only (buildable alone: cmake -S stages/pack), plus an
-# optional CUDA path.
+# optional CUDA path (pack_cuda.cu) when CITYLOD_WITH_CUDA is on and nvcc exists.
+cmake_minimum_required(VERSION 3.25)
+if(NOT DEFINED PROJECT_NAME)
+  # Standalone build (e.g. on a GPU machine with only CUDA, CMake and a compiler): the library,
+  # the GPU self-check and the benchmark.
+  project(citylod_pack LANGUAGES CXX)
+  set(CMAKE_CXX_STANDARD 20)
+  set(CMAKE_CXX_STANDARD_REQUIRED ON)
+  if(NOT CMAKE_BUILD_TYPE)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+  endif()
+  option(CITYLOD_WITH_CUDA "Build the CUDA pack path (off when nvcc is missing)" ON)
+  set(_pack_standalone ON)
+  get_filename_component(_pack_root ${CMAKE_CURRENT_SOURCE_DIR}/../.. ABSOLUTE)
+else()
+  set(_pack_standalone OFF)
+  set(_pack_root ${PROJECT_SOURCE_DIR})
+endif()
+
+get_property(_langs GLOBAL PROPERTY ENABLED_LANGUAGES)
+if(CITYLOD_WITH_CUDA AND NOT "CUDA" IN_LIST _langs)
+  include(CheckLanguage)
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    enable_language(CUDA)
+  endif()
+endif()
+get_property(_langs GLOBAL PROPERTY ENABLED_LANGUAGES)
+
 file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_library(citylod_pack STATIC ${_srcs})
-target_include_directories(citylod_pack PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(citylod_pack PUBLIC ${_pack_root})
+set_target_properties(citylod_pack PROPERTIES CXX_STANDARD 20 CXX_STANDARD_REQUIRED ON)
+find_package(Threads REQUIRED)
+target_link_libraries(citylod_pack PUBLIC Threads::Threads)
+if(CITYLOD_WITH_CUDA AND "CUDA" IN_LIST _langs)
+  if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES OR CMAKE_CUDA_ARCHITECTURES STREQUAL "52")
+    set(CMAKE_CUDA_ARCHITECTURES 90-real 90-virtual)  # H100 SASS + PTX for newer GPUs
+  endif()
+  target_sources(citylod_pack PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/pack_cuda.cu)
+  set_target_properties(citylod_pack PROPERTIES CUDA_ARCHITECTURES "${CMAKE_CUDA_ARCHITECTURES}"
+                                                CUDA_RESOLVE_DEVICE_SYMBOLS ON
+                                                CUDA_STANDARD 17)
+  target_compile_definitions(citylod_pack PRIVATE CITYLOD_PACK_CUDA=1)
+  target_compile_definitions(citylod_pack INTERFACE CITYLOD_PACK_HAS_CUDA=1)
+  find_package(CUDAToolkit REQUIRED)
+  target_link_libraries(citylod_pack PUBLIC CUDA::cudart_static)
+  message(STATUS "citylod_pack: CUDA path on (${CMAKE_CUDA_COMPILER})")
+else()
+  message(STATUS "citylod_pack: CUDA path off")
+endif()
 if(COMMAND citylod_warnings)
   citylod_warnings(citylod_pack)
+else()
+  target_compile_options(citylod_pack PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-Wall -Wextra -Wshadow -Wconversion -Wno-sign-conversion>)
+endif()
+
+if(_pack_standalone)
+  # The benchmark and the CPU-vs-GPU self-check need only the standard library.
+  add_subdirectory(${_pack_root}/bench/pack ${CMAKE_BINARY_DIR}/bench-pack)
 endif()

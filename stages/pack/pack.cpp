@@ -1,0 +1,593 @@
+// Hybrid atlas packer: bitmap ("pixel") placement of rotated chart templates on page occupancy
+// bitmaps, with rectangle templates for box-like charts.
+//
+// Method (after the packing of xatlas' PackCharts and of Lévy et al. 2002, "Least squares
+// conformal maps", section 6, in its bitmap form):
+//  1. Each chart is rasterized conservatively (a texel is the chart's when one of its triangles
+//     overlaps the texel's open square) in its own frame: origin = floor(bounding-box minimum),
+//     so whole-texel offsets keep the source texel grid. The bitmap is dilated by the gutter
+//     (square structuring element): that footprint is the chart's own, no two footprints share
+//     a texel, so two charts are at least 2*gutter texels apart.
+//  2. Templates: rotations 0..R-1 quarter turns of the dilated bitmap (commit masks). Charts
+//     whose raster fills >= rectFill of their box are tested as their full box (rectangle
+//     packing on the same bitmap: fewer slivers left between boxes, and the 180-degree
+//     templates drop out as duplicates); the committed bits are the exact shape either way,
+//     so small charts still fill the holes. Templates whose test mask equals an earlier
+//     one's are dropped (they could only lose the tie-break).
+//  3. Charts go largest box first. For each chart, pages are tried in the order they were
+//     opened; on the first page where any template fits, the candidate (template t, x, y) with
+//     the smallest key (y + height_t, x, t) wins: lowest bottom edge, then leftmost, then the
+//     lowest rotation ("bottom-left" on the bottom edge, which keeps the filled band low and
+//     lets short charts drop into holes high up). A chart that fits no open page opens one.
+//  4. Overlap tests are bitwise ANDs of packed 64-bit rows. The CPU search per template scans
+//     rows top-down, skips rows whose longest free run is shorter than the template's longest
+//     run, and tries only the x where that run lands inside a free interval; the first fit in
+//     raster order is that template's best. The CUDA search evaluates all candidates of a
+//     band of rows in parallel and reduces with atomicMin on the key: same minimum.
+//  5. A new page's width is sized to the remaining work (sqrt of the remaining footprint area
+//     at 80% fill, at least the widest chart's narrow side), its height may grow to
+//     maxPageSize; finished pages are cropped to their content, rounded up to pageMultiple.
+#include "stages/pack/pack.h"
+
+#include <algorithm>
+#include <atomic>
+#include <bit>
+#include <cmath>
+#include <condition_variable>
+#include <functional>
+#include <mutex>
+#include <numeric>
+#include <thread>
+
+#include "stages/pack/pack_internal.h"
+
+namespace citylod::pack {
+namespace {
+
+using detail::Mask;
+using detail::PageGrid;
+
+constexpr double kRectFill = 0.90;   // raster fill of the box from which a chart packs as a rectangle
+constexpr double kPageFill = 0.80;   // fill assumed when sizing a new page's width
+
+struct Frame {
+  double ox = 0, oy = 0;  // origin (floored bounding-box minimum), chart units
+  float scale = 1;
+  int w = 1, h = 1;       // raster size, texels
+};
+
+Frame chartFrame(const Chart& chart, float scale) {
+  Frame f;
+  f.scale = scale;
+  if (chart.triangles.empty()) return f;
+  double minx = chart.triangles[0][0], miny = chart.triangles[0][1], maxx = minx, maxy = miny;
+  for (const auto& t : chart.triangles)
+    for (int i = 0; i < 3; ++i) {
+      minx = std::min(minx, double(t[2 * i]));
+      maxx = std::max(maxx, double(t[2 * i]));
+      miny = std::min(miny, double(t[2 * i + 1]));
+      maxy = std::max(maxy, double(t[2 * i + 1]));
+    }
+  f.ox = std::floor(minx);
+  f.oy = std::floor(miny);
+  f.w = std::max(1, int(std::ceil(float((maxx - f.ox) * double(scale)))));
+  f.h = std::max(1, int(std::ceil(float((maxy - f.oy) * double(scale)))));
+  return f;
+}
+
+// Triangle vs. open texel square [i,i+1]x[j,j+1] by separating axes (box axes + edge normals).
+bool triOverlapsTexel(const double* p, int i, int j) {
+  constexpr double e = 1e-6;  // touching only is not overlapping
+  const double cx = i + 0.5, cy = j + 0.5, hb = 0.5 - e;
+  double mnx = std::min({p[0], p[2], p[4]}), mxx = std::max({p[0], p[2], p[4]});
+  double mny = std::min({p[1], p[3], p[5]}), mxy = std::max({p[1], p[3], p[5]});
+  if (mxx < cx - hb || mnx > cx + hb || mxy < cy - hb || mny > cy + hb) return false;
+  for (int k = 0; k < 3; ++k) {
+    const double ax = p[2 * k], ay = p[2 * k + 1];
+    const double bx = p[2 * ((k + 1) % 3)], by = p[2 * ((k + 1) % 3) + 1];
+    const double nx = by - ay, ny = ax - bx;
+    if (nx == 0 && ny == 0) continue;
+    double lo = 1e300, hi = -1e300;
+    for (int m = 0; m < 3; ++m) {
+      const double d = nx * p[2 * m] + ny * p[2 * m + 1];
+      lo = std::min(lo, d);
+      hi = std::max(hi, d);
+    }
+    const double c = nx * cx + ny * cy, r = (std::abs(nx) + std::abs(ny)) * hb;
+    if (hi < c - r || lo > c + r) return false;
+  }
+  return true;
+}
+
+// Raster of the chart in its frame, w*h bytes, row-major.
+std::vector<std::uint8_t> rasterize(const Chart& chart, const Frame& f) {
+  std::vector<std::uint8_t> img(std::size_t(f.w) * f.h, 0);
+  for (const auto& t : chart.triangles) {
+    double p[6];
+    for (int k = 0; k < 3; ++k) {
+      p[2 * k] = (double(t[2 * k]) - f.ox) * double(f.scale);
+      p[2 * k + 1] = (double(t[2 * k + 1]) - f.oy) * double(f.scale);
+    }
+    const int x0 = std::clamp(int(std::floor(std::min({p[0], p[2], p[4]}))), 0, f.w - 1);
+    const int x1 = std::clamp(int(std::floor(std::max({p[0], p[2], p[4]}))), 0, f.w - 1);
+    const int y0 = std::clamp(int(std::floor(std::min({p[1], p[3], p[5]}))), 0, f.h - 1);
+    const int y1 = std::clamp(int(std::floor(std::max({p[1], p[3], p[5]}))), 0, f.h - 1);
+    for (int j = y0; j <= y1; ++j)
+      for (int i = x0; i <= x1; ++i)
+        if (triOverlapsTexel(p, i, j)) img[std::size_t(j) * f.w + i] = 1;
+  }
+  if (!chart.triangles.empty() && std::find(img.begin(), img.end(), 1) == img.end()) {
+    // Degenerate chart (zero area on texel boundaries): it still owns the texel of its first vertex.
+    const auto& t = chart.triangles[0];
+    const int i = std::clamp(int((double(t[0]) - f.ox) * double(f.scale)), 0, f.w - 1);
+    const int j = std::clamp(int((double(t[1]) - f.oy) * double(f.scale)), 0, f.h - 1);
+    img[std::size_t(j) * f.w + i] = 1;
+  }
+  return img;
+}
+
+std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& img, int w, int h, int g) {
+  const int W = w + 2 * g, H = h + 2 * g;
+  std::vector<std::uint8_t> row(std::size_t(W) * h, 0), out(std::size_t(W) * H, 0);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      if (img[std::size_t(y) * w + x])
+        for (int k = 0; k <= 2 * g; ++k) row[std::size_t(y) * W + x + k] = 1;
+  for (int y = 0; y < h; ++y)
+    for (int k = 0; k <= 2 * g; ++k) {
+      std::uint8_t* o = &out[std::size_t(y + k) * W];
+      const std::uint8_t* s = &row[std::size_t(y) * W];
+      for (int x = 0; x < W; ++x) o[x] |= s[x];
+    }
+  return out;
+}
+
+// Rotates a w*h byte image by r quarter turns (same rule as mapPoint).
+std::vector<std::uint8_t> rotate(const std::vector<std::uint8_t>& img, int w, int h, int r, int& ow, int& oh) {
+  ow = (r & 1) ? h : w;
+  oh = (r & 1) ? w : h;
+  std::vector<std::uint8_t> out(img.size());
+  for (int j = 0; j < h; ++j)
+    for (int i = 0; i < w; ++i) {
+      int x = i, y = j;
+      if (r == 1) x = j, y = w - 1 - i;
+      else if (r == 2) x = w - 1 - i, y = h - 1 - j;
+      else if (r == 3) x = h - 1 - j, y = i;
+      out[std::size_t(y) * ow + x] = img[std::size_t(j) * w + i];
+    }
+  return out;
+}
+
+Mask toMask(const std::vector<std::uint8_t>& img, int w, int h) {
+  Mask m;
+  m.w = w;
+  m.h = h;
+  m.words = (w + 63) / 64;
+  m.bits.assign(std::size_t(m.words) * h, 0);
+  for (int y = 0; y < h; ++y) {
+    int run = 0;
+    for (int x = 0; x < w; ++x) {
+      if (img[std::size_t(y) * w + x]) {
+        m.bits[std::size_t(y) * m.words + x / 64] |= std::uint64_t(1) << (x % 64);
+        ++run;
+        if (run > m.keyLen) m.keyLen = run, m.keyRow = y, m.keyOff = x - run + 1;
+      } else {
+        run = 0;
+      }
+    }
+  }
+  return m;
+}
+
+bool sameMask(const Mask& a, const Mask& b) { return a.w == b.w && a.h == b.h && a.bits == b.bits; }
+
+struct Prepared {
+  Frame frame;
+  std::size_t texels = 0;         // raw raster texels
+  std::size_t grossTexels = 0;    // dilated
+  std::vector<Mask> test;         // per kept template
+  std::vector<Mask> commit;
+  std::vector<int> rotation;      // rotation of each kept template
+  bool empty = true;
+};
+
+Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
+  Prepared p;
+  scaled = false;
+  if (chart.triangles.empty()) return p;
+  p.empty = false;
+  float scale = 1;
+  p.frame = chartFrame(chart, scale);
+  const int limit = o.maxPageSize - 2 * o.gutter;
+  if (p.frame.w > limit || p.frame.h > limit) {
+    scaled = true;
+    scale = float(double(limit) / double(std::max(p.frame.w, p.frame.h)));
+    do {
+      p.frame = chartFrame(chart, scale);
+      scale *= 0.999f;
+    } while (p.frame.w > limit || p.frame.h > limit);
+  }
+  const auto raw = rasterize(chart, p.frame);
+  p.texels = std::size_t(std::count(raw.begin(), raw.end(), std::uint8_t(1)));
+  const auto dil = dilate(raw, p.frame.w, p.frame.h, o.gutter);
+  p.grossTexels = std::size_t(std::count(dil.begin(), dil.end(), std::uint8_t(1)));
+  const int W = p.frame.w + 2 * o.gutter, H = p.frame.h + 2 * o.gutter;
+  const bool rect = double(p.texels) >= kRectFill * double(p.frame.w) * double(p.frame.h);
+  const int nrot = o.rotations >= 4 ? 4 : (o.rotations >= 2 ? 2 : 1);
+  for (int r = 0; r < nrot; ++r) {
+    int ow = 0, oh = 0;
+    const auto img = rotate(dil, W, H, r, ow, oh);
+    Mask test = rect ? toMask(std::vector<std::uint8_t>(img.size(), 1), ow, oh) : toMask(img, ow, oh);
+    bool dup = false;
+    for (const auto& t : p.test) dup = dup || sameMask(t, test);
+    if (dup) continue;
+    p.test.push_back(std::move(test));
+    p.commit.push_back(toMask(img, ow, oh));
+    p.rotation.push_back(r);
+  }
+  return p;
+}
+
+int roundUp(int v, int m) { return m > 1 ? (v + m - 1) / m * m : v; }
+
+int rowMaxRun(const std::uint64_t* row, int stride) {
+  int best = 0, run = 0;
+  for (int k = 0; k < stride; ++k) {
+    const std::uint64_t w = row[k];
+    if (w == 0) {
+      run += 64;
+      continue;
+    }
+    if (w == ~std::uint64_t(0)) {
+      best = std::max(best, run);
+      run = 0;
+      continue;
+    }
+    int bit = 0;
+    while (bit < 64) {
+      const std::uint64_t rest = w >> bit;
+      if ((rest & 1) == 0) {  // free bits up to the next set one
+        const int z = rest == 0 ? 64 - bit : std::countr_zero(rest);
+        run += z;
+        bit += z;
+      } else {
+        best = std::max(best, run);
+        run = 0;
+        const int o = std::countr_one(rest);
+        bit += o;
+      }
+    }
+  }
+  return std::max(best, run);
+}
+
+PageGrid newPage(int wlimit, int hlimit) {
+  PageGrid g;
+  g.wlimit = wlimit;
+  g.hlimit = hlimit;
+  g.stride = (wlimit + 63) / 64;
+  g.occ.assign(std::size_t(g.stride) * hlimit, 0);
+  if (wlimit % 64)
+    for (int y = 0; y < hlimit; ++y) g.occ[std::size_t(y) * g.stride + g.stride - 1] = ~std::uint64_t(0) << (wlimit % 64);
+  g.maxRun.assign(std::size_t(hlimit), wlimit);
+  return g;
+}
+
+bool fitsRow(const PageGrid& g, const Mask& m, int x, int y, int r) {
+  const std::uint64_t* occ = &g.occ[std::size_t(y + r) * g.stride];
+  const std::uint64_t* mb = &m.bits[std::size_t(r) * m.words];
+  for (int k = 0; k < m.words; ++k) {
+    const std::uint64_t b = mb[k];
+    if (!b) continue;
+    const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
+    if (occ[wi] & (b << s)) return false;
+    if (s && (b >> (64 - s)) && (occ[wi + 1] & (b >> (64 - s)))) return false;
+  }
+  return true;
+}
+
+bool fits(const PageGrid& g, const Mask& m, int x, int y) {
+  if (!fitsRow(g, m, x, y, m.keyRow)) return false;
+  for (int r = 0; r < m.h; ++r)
+    if (r != m.keyRow && !fitsRow(g, m, x, y, r)) return false;
+  return true;
+}
+
+// Next column >= x whose bit is `v`, or `end`.
+int nextBit(const std::uint64_t* row, int x, int end, bool v) {
+  while (x < end) {
+    const std::uint64_t w = v ? row[x >> 6] : ~row[x >> 6];
+    const std::uint64_t rest = w >> (x & 63);
+    if (rest) return std::min(end, x + std::countr_zero(rest));
+    x = (x | 63) + 1;
+  }
+  return end;
+}
+
+// First fit of `m` in raster order with y <= yMax; the key for template t, or kNoKey.
+std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) {
+  yMax = std::min(yMax, g.hlimit - m.h);
+  const int xMax = g.wlimit - m.w;
+  if (xMax < 0) return detail::kNoKey;
+  for (int y = 0; y <= yMax; ++y) {
+    if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
+    const std::uint64_t* row = &g.occ[std::size_t(y + m.keyRow) * g.stride];
+    int from = 0;
+    while (from < g.wlimit) {
+      const int a = nextBit(row, from, g.wlimit, false);
+      if (a >= g.wlimit) break;
+      const int b = nextBit(row, a, g.wlimit, true);
+      from = b;
+      if (b - a < m.keyLen) continue;
+      const int lo = std::max(0, a - m.keyOff), hi = std::min(xMax, b - m.keyLen - m.keyOff);
+      for (int x = lo; x <= hi; ++x)
+        if (fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
+      if (hi >= xMax) break;
+    }
+  }
+  return detail::kNoKey;
+}
+
+void commit(PageGrid& g, const Mask& m, int x, int y) {
+  for (int r = 0; r < m.h; ++r) {
+    std::uint64_t* occ = &g.occ[std::size_t(y + r) * g.stride];
+    for (int k = 0; k < m.words; ++k) {
+      const std::uint64_t b = m.bits[std::size_t(r) * m.words + k];
+      if (!b) continue;
+      const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
+      occ[wi] |= b << s;
+      if (s && (b >> (64 - s))) occ[wi + 1] |= b >> (64 - s);
+    }
+    g.maxRun[std::size_t(y + r)] = rowMaxRun(occ, g.stride);
+  }
+  g.usedW = std::max(g.usedW, x + m.w);
+  g.usedH = std::max(g.usedH, y + m.h);
+}
+
+// A small pool that runs fn(i) for i in [0, n) on its threads and the caller's.
+class Pool {
+ public:
+  explicit Pool(unsigned threads) {
+    for (unsigned i = 1; i < threads; ++i) workers_.emplace_back([this] { loop(); });
+  }
+  ~Pool() {
+    {
+      std::lock_guard<std::mutex> l(m_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    for (auto& w : workers_) w.join();
+  }
+  unsigned size() const { return unsigned(workers_.size()) + 1; }
+  void run(int n, const std::function<void(int)>& fn) {
+    if (workers_.empty() || n <= 1) {
+      for (int i = 0; i < n; ++i) fn(i);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> l(m_);
+      fn_ = &fn;
+      n_ = n;
+      next_ = 0;
+      done_ = 0;
+      ++gen_;
+    }
+    cv_.notify_all();
+    work();
+    std::unique_lock<std::mutex> l(m_);
+    doneCv_.wait(l, [&] { return done_ == n_; });
+    fn_ = nullptr;
+  }
+
+ private:
+  void work() {
+    for (;;) {
+      const int i = next_.fetch_add(1);
+      if (i >= n_) return;
+      (*fn_)(i);
+      std::lock_guard<std::mutex> l(m_);
+      if (++done_ == n_) doneCv_.notify_all();
+    }
+  }
+  void loop() {
+    std::uint64_t seen = 0;
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> l(m_);
+        cv_.wait(l, [&] { return stop_ || gen_ != seen; });
+        if (stop_) return;
+        seen = gen_;
+      }
+      work();
+    }
+  }
+  std::vector<std::thread> workers_;
+  std::mutex m_;
+  std::condition_variable cv_, doneCv_;
+  const std::function<void(int)>* fn_ = nullptr;
+  int n_ = 0, done_ = 0;
+  std::atomic<int> next_{0};
+  std::uint64_t gen_ = 0;
+  bool stop_ = false;
+};
+
+}  // namespace
+
+std::array<float, 2> mapPoint(const Chart& chart, const Placement& placement, float x, float y) {
+  const Frame f = chartFrame(chart, placement.scale);
+  const double qx = (double(x) - f.ox) * double(f.scale), qy = (double(y) - f.oy) * double(f.scale);
+  double rx = qx, ry = qy;
+  switch (placement.rotation & 3) {
+    case 1: rx = qy, ry = f.w - qx; break;
+    case 2: rx = f.w - qx, ry = f.h - qy; break;
+    case 3: rx = f.h - qy, ry = qx; break;
+    default: break;
+  }
+  return {float(rx + placement.x), float(ry + placement.y)};
+}
+
+bool cudaAvailable() { return detail::cudaDevicePresent(); }
+
+PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options) {
+  PackResult res;
+  PackOptions o = options;
+  o.gutter = std::max(0, o.gutter);
+  o.pageMultiple = std::max(1, o.pageMultiple);
+  if (o.maxPageSize <= 2 * o.gutter + 1 || o.maxPageSize > (1 << 23)) {
+    res.error = "pack: maxPageSize " + std::to_string(o.maxPageSize) + " leaves no room inside a gutter of " +
+                std::to_string(o.gutter);
+    return res;
+  }
+  std::unique_ptr<detail::CudaSearch> cuda;
+  if (o.useCuda) {
+    cuda = std::make_unique<detail::CudaSearch>();
+    const std::string e = cuda->init();
+    if (!e.empty()) {
+      res.error = "pack: CUDA path requested but unusable: " + e;
+      return res;
+    }
+    res.stats.usedCuda = true;
+  }
+  unsigned threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  threads = std::min(threads, 4u);  // parallel over templates: at most 4
+  Pool pool(cuda ? 1u : threads);
+
+  // Prepare every chart (parallel over charts; each result depends on its chart only).
+  std::vector<Prepared> prep(charts.size());
+  std::vector<std::uint8_t> scaled(charts.size(), 0);
+  {
+    const unsigned n = std::max(1u, std::min<unsigned>(threads, unsigned(charts.size())));
+    std::vector<std::thread> ts;
+    std::atomic<std::size_t> next{0};
+    auto job = [&] {
+      for (std::size_t i; (i = next.fetch_add(1)) < charts.size();) {
+        bool s = false;
+        prep[i] = prepare(charts[i], o, s);
+        scaled[i] = s;
+      }
+    };
+    for (unsigned i = 1; i < n; ++i) ts.emplace_back(job);
+    job();
+    for (auto& t : ts) t.join();
+  }
+  res.placements.assign(charts.size(), Placement{});
+  for (std::size_t i = 0; i < charts.size(); ++i) {
+    res.stats.scaledCharts += scaled[i];
+    res.placements[i].scale = prep[i].frame.scale;
+  }
+
+  std::vector<std::size_t> order;
+  for (std::size_t i = 0; i < charts.size(); ++i)
+    if (!prep[i].empty) order.push_back(i);
+  auto boxArea = [&](std::size_t i) { return std::int64_t(prep[i].commit[0].w) * prep[i].commit[0].h; };
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    const auto aa = boxArea(a), ab = boxArea(b);
+    if (aa != ab) return aa > ab;
+    const int ma = std::max(prep[a].commit[0].w, prep[a].commit[0].h), mb = std::max(prep[b].commit[0].w, prep[b].commit[0].h);
+    if (ma != mb) return ma > mb;
+    return a < b;
+  });
+  // Suffix sums of footprint area and the widest narrow side, for sizing new pages.
+  std::vector<double> remArea(order.size() + 1, 0);
+  std::vector<int> remSide(order.size() + 1, 0);
+  for (std::size_t k = order.size(); k-- > 0;) {
+    const Mask& m = prep[order[k]].commit[0];
+    remArea[k] = remArea[k + 1] + double(prep[order[k]].grossTexels);
+    remSide[k] = std::max(remSide[k + 1], o.rotations >= 2 ? std::min(m.w, m.h) : m.w);
+  }
+
+  std::vector<PageGrid> pages;
+  std::vector<std::size_t> pageTexels;
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    const std::size_t ci = order[k];
+    const Prepared& p = prep[ci];
+    const int nt = int(p.test.size());
+    std::uint64_t best = detail::kNoKey;
+    std::size_t pi = 0;
+    for (; pi <= pages.size(); ++pi) {
+      if (pi == pages.size()) {
+        int w = int(std::ceil(std::sqrt(remArea[k] / kPageFill)));
+        w = std::min(o.maxPageSize, roundUp(std::max(w, remSide[k]), o.pageMultiple));
+        pages.push_back(newPage(w, o.maxPageSize));
+        pageTexels.push_back(0);
+        if (cuda && !cuda->addPage(pages.back())) {
+          res.error = "pack: CUDA: " + cuda->error();
+          return res;
+        }
+      }
+      const PageGrid& g = pages[pi];
+      if (cuda) {
+        best = cuda->findBest(int(pi), g, p.test.data(), nt);
+        if (!cuda->error().empty()) {
+          res.error = "pack: CUDA: " + cuda->error();
+          return res;
+        }
+      } else if (pool.size() > 1 && nt > 1) {
+        std::vector<std::uint64_t> keys(std::size_t(nt), detail::kNoKey);
+        pool.run(nt, [&](int t) { keys[std::size_t(t)] = searchTemplate(g, p.test[std::size_t(t)], t, g.hlimit); });
+        best = *std::min_element(keys.begin(), keys.end());
+      } else {
+        for (int t = 0; t < nt; ++t) {
+          const Mask& m = p.test[std::size_t(t)];
+          const int yMax = best == detail::kNoKey ? g.hlimit : detail::keyBottom(best) - m.h;
+          best = std::min(best, searchTemplate(g, m, t, yMax));
+        }
+      }
+      if (best != detail::kNoKey) break;
+      if (pi + 1 == pages.size() && g.usedW == 0) {
+        res.error = "pack: chart " + std::to_string(ci) + " does not fit an empty page (internal error)";
+        return res;
+      }
+    }
+    const int t = detail::keyTemplate(best);
+    const Mask& cm = p.commit[std::size_t(t)];
+    const int x = detail::keyX(best), y = detail::keyBottom(best) - cm.h;
+    commit(pages[pi], cm, x, y);
+    pageTexels[pi] += p.texels;
+    if (cuda && !cuda->updateRows(int(pi), pages[pi], y, cm.h)) {
+      res.error = "pack: CUDA: " + cuda->error();
+      return res;
+    }
+    Placement& pl = res.placements[ci];
+    pl.page = std::uint32_t(pi);
+    pl.x = x + o.gutter;
+    pl.y = y + o.gutter;
+    pl.rotation = std::uint8_t(p.rotation[std::size_t(t)]);
+  }
+
+  double net = 0, gross = 0, area = 0;
+  for (std::size_t i = 0; i < prep.size(); ++i) {
+    net += double(prep[i].texels);
+    gross += double(prep[i].grossTexels);
+  }
+  for (std::size_t pi = 0; pi < pages.size(); ++pi) {
+    const int w = std::min(roundUp(pages[pi].usedW, o.pageMultiple), std::max(o.maxPageSize, pages[pi].usedW));
+    const int h = std::min(roundUp(pages[pi].usedH, o.pageMultiple), std::max(o.maxPageSize, pages[pi].usedH));
+    res.pageSizes.push_back({w, h});
+    const double a = double(w) * double(h);
+    area += a;
+    res.stats.netPerPage.push_back(a > 0 ? double(pageTexels[pi]) / a : 0);
+  }
+  res.stats.chartTexels = std::size_t(net);
+  res.stats.grossTexels = std::size_t(gross);
+  res.stats.pageTexels = std::size_t(area);
+  res.stats.netUtilization = area > 0 ? net / area : 0;
+  res.stats.grossUtilization = area > 0 ? gross / area : 0;
+  return res;
+}
+
+#ifndef CITYLOD_PACK_CUDA
+namespace detail {
+struct CudaSearch::Impl {};
+CudaSearch::CudaSearch() = default;
+CudaSearch::~CudaSearch() = default;
+std::string CudaSearch::init() { return "this build has no CUDA path (built without CITYLOD_WITH_CUDA or nvcc)"; }
+bool CudaSearch::addPage(const PageGrid&) { return false; }
+bool CudaSearch::updateRows(int, const PageGrid&, int, int) { return false; }
+std::uint64_t CudaSearch::findBest(int, const PageGrid&, const Mask*, int) { return kNoKey; }
+std::string CudaSearch::error() const { return "no CUDA path"; }
+bool cudaDevicePresent() { return false; }
+}  // namespace detail
+#endif
+
+}  // namespace citylod::pack

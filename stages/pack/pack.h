@@ -29,9 +29,14 @@ struct PackOptions {
 
 /// Where a chart went. A chart point p (texels, chart frame) lands on page `page` at
 ///   rotate(p - origin, rotation) + (x, y)
-/// where origin is the chart's bounding-box minimum and rotate turns by rotation*90 degrees
-/// counter-clockwise in a y-down image frame, then shifts back into the positive quadrant
-/// (see mapPoint).
+/// where origin is the chart's bounding-box minimum floored to whole texels (so integer offsets
+/// keep the source texel grid) and rotate turns by rotation*90 degrees counter-clockwise in a
+/// y-down image frame, then shifts back into the positive quadrant by the chart's raster size
+/// W x H (W = max(1, ceil(max.x - origin.x)), likewise H; times scale when scaled):
+///   rotation 1: (qy, W - qx)   2: (W - qx, H - qy)   3: (H - qy, qx)
+/// The chart's texels are those its triangles overlap (conservative raster of the open texel
+/// squares); each chart owns a further `gutter` texels around them (square dilation), so two
+/// charts' texels are at least 2*gutter apart, and every owned texel lies inside the page.
 struct Placement {
   std::uint32_t page = 0;
   std::int32_t x = 0, y = 0;   ///< texel offset of the rotated chart's bounding box on the page
@@ -44,6 +49,10 @@ struct PackStats {
   double grossUtilization = 0;  ///< chart texels with gutter / page texels
   std::vector<double> netPerPage;
   std::size_t scaledCharts = 0;
+  std::size_t chartTexels = 0;  ///< rasterized chart texels, no gutter
+  std::size_t grossTexels = 0;  ///< chart texels with their gutter
+  std::size_t pageTexels = 0;   ///< sum of page areas
+  bool usedCuda = false;        ///< the candidate search ran on the GPU
 };
 
 struct PackResult {
@@ -53,7 +62,10 @@ struct PackResult {
   std::string error;  ///< non-empty when packing failed (e.g. CUDA requested but unusable)
 };
 
-/// Packs `charts` into as few pages as it can. Deterministic for given charts and options.
+/// Packs `charts` into as few pages as it can. Deterministic for given charts and options
+/// (independent of `threads`; the CUDA path gives the same placements). Thread-safe: calls may
+/// run concurrently. Score: see pack.cpp (lowest bottom edge, then leftmost, then rotation).
+/// Working set: about 2 * maxPageSize^2 / 8 bytes per open page plus the charts' bitmaps.
 PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options);
 
 /// Maps a chart-frame point (texels) to page texels for `placement` (same rule as packing).

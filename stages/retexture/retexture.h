@@ -46,9 +46,12 @@ struct RetextureOptions {
   std::uint32_t mergeBelowFaces = 64;
   double mergeNormalDegrees = 50;     ///< degrees, normal cone half angle for merged charts
   int votesPerFace = 4;               ///< closest-point samples per face for the chart vote (1..7)
-  /// Metres: how far a ray along the face normal may travel to find the finer surface, as a
-  /// multiple of the closest-point distance plus this many texels (see bake in the .cpp).
+  /// Texels of the new atlas: a bake ray along the face normal (both ways) may travel twice
+  /// the closest-point distance plus this many texels; beyond that the closest point is used.
   double rayReachTexels = 2.0;
+  /// Refill the finer textures' padding (texels no finer face reads) by push-pull before
+  /// sampling, so bilinear lookups at the finer charts' borders do not pull in black.
+  bool fillSourcePadding = true;
 };
 
 struct RetextureStats {
@@ -91,6 +94,9 @@ double medianTexelDensity(const Mesh& mesh);
 struct FidelityOptions {
   std::uint32_t samples = 200000;  ///< surface samples on the candidate (area-uniform)
   std::uint64_t seed = 1;          ///< sample positions are a fixed function of this
+  /// Metres: closest-point search radius tried first (speed only; the unbounded search
+  /// follows when nothing is that near, so the result does not depend on it).
+  double nearRadius = 0.5;
 };
 
 struct FidelityResult {

@@ -8,6 +8,7 @@
 
 #include <embree3/rtcore.h>
 #include <opencv2/imgcodecs.hpp>
+#include <tbb/parallel_for.h>
 
 namespace citylod::retex {
 
@@ -52,6 +53,43 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
 }
 
 }  // namespace
+
+/// Fills texels of weight 0 by pull-push over a mip pyramid (premultiplied colour + weight).
+void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
+  if (W <= 1 && H <= 1) return;
+  const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
+  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3, 0.f), cw(std::size_t(w2) * std::size_t(h2), 0.f);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
+      const std::size_t j = std::size_t(y / 2) * std::size_t(w2) + std::size_t(x / 2);
+      cw[j] += w[i];
+      for (int k = 0; k < 3; ++k) crgb[3 * j + std::size_t(k)] += rgb[3 * i + std::size_t(k)] * w[i];
+    }
+  for (std::size_t j = 0; j < cw.size(); ++j)
+    if (cw[j] > 0) {
+      for (int k = 0; k < 3; ++k) crgb[3 * j + std::size_t(k)] /= cw[j];
+      cw[j] = std::min(1.f, cw[j]);
+    }
+  pushPull(crgb, cw, w2, h2);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
+      if (w[i] >= 1) continue;
+      // Bilinear from the coarser level (centres at (2j+1)/2 in fine texels).
+      const double cx = (x + 0.5) / 2 - 0.5, cy = (y + 0.5) / 2 - 0.5;
+      const int xa = std::clamp(int(std::floor(cx)), 0, w2 - 1), ya = std::clamp(int(std::floor(cy)), 0, h2 - 1);
+      const int xb = std::min(xa + 1, w2 - 1), yb = std::min(ya + 1, h2 - 1);
+      const float ax = float(std::clamp(cx - std::floor(cx), 0.0, 1.0)), ay = float(std::clamp(cy - std::floor(cy), 0.0, 1.0));
+      const float a = 1 - w[i];
+      for (int k = 0; k < 3; ++k) {
+        auto at = [&](int xx, int yy) { return crgb[3 * (std::size_t(yy) * std::size_t(w2) + std::size_t(xx)) + std::size_t(k)]; };
+        const float c = (at(xa, ya) * (1 - ax) + at(xb, ya) * ax) * (1 - ay) + (at(xa, yb) * (1 - ax) + at(xb, yb) * ax) * ay;
+        rgb[3 * i + std::size_t(k)] = rgb[3 * i + std::size_t(k)] * w[i] + a * c;
+      }
+      w[i] = 1;
+    }
+}
 
 std::array<double, 2> closestOnTriangle(const double* p, const double* a, const double* b, const double* c) {
   const double ab[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
@@ -171,7 +209,7 @@ SurfaceHit SurfaceIndex::ray(const std::array<double, 3>& org, const std::array<
   return h;
 }
 
-TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics) : mesh_(mesh) {
+TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding) : mesh_(mesh) {
   images_.resize(mesh.textures.size());
   for (std::size_t t = 0; t < mesh.textures.size(); ++t) {
     const auto& tex = mesh.textures[t];
@@ -184,6 +222,57 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics) : mes
     }
     if (images_[t].empty()) diagnostics.error("", "texture " + std::to_string(t) + " cannot be decoded");
   }
+  if (!fillPadding || !mesh.hasUvs() || mesh.faceTexture.empty()) return;
+  std::vector<std::vector<std::uint32_t>> facesOf(images_.size());
+  for (std::size_t f = 0; f < mesh.triangleCount(); ++f)
+    if (mesh.faceTexture[f] < images_.size()) facesOf[mesh.faceTexture[f]].push_back(std::uint32_t(f));
+  tbb::parallel_for(std::size_t(0), images_.size(), [&](std::size_t t) {
+    cv::Mat& img = images_[t];
+    if (img.empty() || facesOf[t].empty()) return;
+    const int W = img.cols, H = img.rows;
+    std::vector<float> w(std::size_t(W) * std::size_t(H), 0.f);
+    for (std::uint32_t f : facesOf[t]) {
+      double P[3][3];
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t v = mesh.indices[3 * std::size_t(f) + std::size_t(k)];
+        P[k][0] = double(mesh.uvs[2 * std::size_t(v)]) * W;
+        P[k][1] = double(mesh.uvs[2 * std::size_t(v) + 1]) * H;
+        P[k][2] = 0;
+      }
+      const int x0 = std::max(0, int(std::floor(std::min({P[0][0], P[1][0], P[2][0]}) - 1)));
+      const int x1 = std::min(W - 1, int(std::ceil(std::max({P[0][0], P[1][0], P[2][0]}) + 1)));
+      const int y0 = std::max(0, int(std::floor(std::min({P[0][1], P[1][1], P[2][1]}) - 1)));
+      const int y1 = std::min(H - 1, int(std::ceil(std::max({P[0][1], P[1][1], P[2][1]}) + 1)));
+      if (double(x1 - x0) * double(y1 - y0) > 16e6) continue;  // broken UVs: leave as is
+      for (int y = y0; y <= y1; ++y)
+        for (int x = x0; x <= x1; ++x) {
+          float& wt = w[std::size_t(y) * std::size_t(W) + std::size_t(x)];
+          if (wt > 0) continue;
+          const double p[3] = {x + 0.5, y + 0.5, 0};
+          const auto b = closestOnTriangle(p, P[0], P[1], P[2]);
+          const double qx = (1 - b[0] - b[1]) * P[0][0] + b[0] * P[1][0] + b[1] * P[2][0] - p[0];
+          const double qy = (1 - b[0] - b[1]) * P[0][1] + b[0] * P[1][1] + b[1] * P[2][1] - p[1];
+          if (qx * qx + qy * qy < 0.5) wt = 1;  // within ~0.7 texel: a texel the chart reads
+        }
+    }
+    std::vector<float> rgb(3 * w.size());
+    for (int y = 0; y < H; ++y) {
+      const std::uint8_t* row = img.ptr<std::uint8_t>(y);
+      for (int x = 0; x < W; ++x)
+        for (int k = 0; k < 3; ++k)
+          rgb[3 * (std::size_t(y) * std::size_t(W) + std::size_t(x)) + std::size_t(k)] = float(row[3 * x + k]);
+    }
+    std::vector<float> keep = w;
+    pushPull(rgb, w, W, H);
+    for (int y = 0; y < H; ++y) {
+      std::uint8_t* row = img.ptr<std::uint8_t>(y);
+      for (int x = 0; x < W; ++x) {
+        const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
+        if (keep[i] > 0) continue;
+        for (int k = 0; k < 3; ++k) row[3 * x + k] = cv::saturate_cast<std::uint8_t>(std::lround(rgb[3 * i + std::size_t(k)]));
+      }
+    }
+  });
 }
 
 void TextureSampler::sampleUv(std::uint32_t t, double u, double v, std::array<float, 3>& rgb) const {

@@ -51,7 +51,10 @@ class SurfaceIndex {
 class TextureSampler {
  public:
   /// Decodes every texture; failures become errors in `diagnostics` (those faces sample black).
-  TextureSampler(const Mesh& mesh, Diagnostics& diagnostics);
+  /// fillPadding: texels farther than 1 texel from every face of the mesh (the padding
+  /// between charts) are refilled by push-pull from the chart texels, so bilinear lookups
+  /// at chart borders do not pull in the padding colour.
+  TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding = false);
   /// RGB 0..255 of the mesh at a surface point; false when the face has no texture.
   bool sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const;
   /// Bilinear lookup at glTF UV (u right, v down, 0..1) in texture t, clamped at the edges.
@@ -62,6 +65,10 @@ class TextureSampler {
   const Mesh& mesh_;
   std::vector<cv::Mat> images_;
 };
+
+/// Fills texels of weight 0 (rgb: 3 floats per texel, w: 0..1 per texel, W x H) by pull-push
+/// over a mip pyramid (premultiplied colour + weight; bilinear push). Sets every weight to 1.
+void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H);
 
 /// Closest point to p on triangle abc (Ericson, Real-Time Collision Detection 5.1.5);
 /// returns barycentrics (b1, b2) of b and c.

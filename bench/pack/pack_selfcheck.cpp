@@ -1,0 +1,86 @@
+// pack_selfcheck [CHARTS]: for the GPU machine (no GoogleTest there). Packs the benchmark chart
+// set and synthetic sets with the CPU path and the CUDA path and compares placements bit for bit.
+// Exit 0: all equal; 1: a difference or an error; 3: no usable GPU in this build or machine.
+#include <chrono>
+#include <cstdio>
+#include <random>
+
+#include "bench/pack/chart_file.h"
+
+using namespace citylod::pack;
+
+namespace {
+int compare(const char* name, const std::vector<Chart>& charts, PackOptions o) {
+  o.useCuda = false;
+  o.threads = 2;
+  auto t0 = std::chrono::steady_clock::now();
+  const PackResult c = packCharts(charts, o);
+  auto t1 = std::chrono::steady_clock::now();
+  o.useCuda = true;
+  const PackResult g = packCharts(charts, o);
+  auto t2 = std::chrono::steady_clock::now();
+  if (!c.error.empty() || !g.error.empty()) {
+    std::printf("%-28s ERROR cpu '%s' gpu '%s'\n", name, c.error.c_str(), g.error.c_str());
+    return 1;
+  }
+  std::size_t diff = 0;
+  for (std::size_t i = 0; i < charts.size(); ++i) {
+    const Placement &p = c.placements[i], &q = g.placements[i];
+    if (p.page != q.page || p.x != q.x || p.y != q.y || p.rotation != q.rotation || p.scale != q.scale) {
+      if (diff == 0)
+        std::printf("  first difference: chart %zu cpu (%u %d %d r%u) gpu (%u %d %d r%u)\n", i, p.page, p.x, p.y,
+                    p.rotation, q.page, q.x, q.y, q.rotation);
+      ++diff;
+    }
+  }
+  const bool ok = diff == 0 && c.pageSizes == g.pageSizes;
+  std::printf("%-28s %6zu charts  %s  net %.2f%%  cpu %.3f s  gpu %.3f s  (%zu differ)\n", name, charts.size(),
+              ok ? "EQUAL" : "DIFFER", 100 * c.stats.netUtilization, std::chrono::duration<double>(t1 - t0).count(),
+              std::chrono::duration<double>(t2 - t1).count(), diff);
+  return ok ? 0 : 1;
+}
+
+std::vector<Chart> randomCharts(unsigned seed, int n) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0, 1);
+  std::vector<Chart> cs;
+  for (int i = 0; i < n; ++i) {
+    Chart c;
+    const float w = 2 + 60 * u(rng), h = 2 + 60 * u(rng), ox = 1000 * u(rng), oy = 1000 * u(rng);
+    if (i % 2) {
+      c.triangles.push_back({ox, oy, ox + w, oy, ox + w, oy + h});
+      c.triangles.push_back({ox, oy, ox + w, oy + h, ox, oy + h});
+    } else {
+      c.triangles.push_back({ox, oy, ox + w, oy + h * u(rng), ox + w * u(rng), oy + h});
+    }
+    cs.push_back(c);
+  }
+  return cs;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (!cudaAvailable()) {
+    std::printf("pack_selfcheck: no CUDA path in this build or no GPU on this machine\n");
+    return 3;
+  }
+  int rc = 0;
+  PackOptions o;
+  o.maxPageSize = 512;
+  rc |= compare("random, gutter 2, 512 pages", randomCharts(1, 600), o);
+  o.gutter = 0;
+  o.rotations = 1;
+  rc |= compare("random, gutter 0, no rotation", randomCharts(2, 600), o);
+  std::vector<bench::ChartAtlas> atlases;
+  std::string err;
+  const std::string path = argc > 1 ? argv[1] : CITYLOD_PACK_DEFAULT_CHARTS;
+  if (!bench::readChartFile(path, atlases, err)) {
+    std::printf("pack_selfcheck: %s\n", err.c_str());
+    return 1;
+  }
+  std::vector<Chart> all;
+  for (const auto& a : atlases) all.insert(all.end(), a.charts.begin(), a.charts.end());
+  rc |= compare("production, gutter 2", all, PackOptions{});
+  std::printf("pack_selfcheck: %s\n", rc ? "FAILED" : "all CPU and GPU placements equal");
+  return rc;
+}
