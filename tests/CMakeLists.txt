@@ -12,6 +12,9 @@ function(citylod_add_test name)
     CITYLOD_DATA_DIR="${CITYLOD_DATA_DIR}" CITYLOD_TEST_TMP="${CITYLOD_TEST_TMP}"
     CITYLOD_SOURCE_DIR="${PROJECT_SOURCE_DIR}" CITYLOD_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
   citylod_warnings(${name})
+  if(NOT T_LABELS)
+    set(T_LABELS unit)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${T_LABELS}"
     ENVIRONMENT "CITYLOD_DATA_DIR=${CITYLOD_DATA_DIR}")
 endfunction()

@@ -17,7 +17,8 @@ namespace citylod::colour {
 namespace {
 
 // Offsets per texel (3 floats) and whether a triangle covers it.
-void rasterise(const Mesh& mesh, std::uint32_t tex, const std::vector<Lab>& vo, cv::Mat& off, cv::Mat& uncovered) {
+void rasterise(const Mesh& mesh, std::uint32_t tex, const std::vector<Lab>& vo, cv::Mat& off, cv::Mat& uncovered,
+               cv::Mat& triId) {
   const int W = off.cols, H = off.rows;
   for (std::size_t t = 0; t < mesh.triangleCount(); ++t) {
     if (detail::faceTex(mesh, t) != tex) continue;
@@ -46,8 +47,58 @@ void rasterise(const Mesh& mesh, std::uint32_t tex, const std::vector<Lab>& vo, 
         for (std::size_t c = 0; c < 3; ++c)
           o[c] = float(b0 * vo[v[0]][c] + b1 * vo[v[1]][c] + b2 * vo[v[2]][c]);
         uncovered.at<std::uint8_t>(py, px) = 0;
+        triId.at<int>(py, px) = int(t);
       }
   }
+}
+
+// Normalised convolution of the border residuals (Knutsson & Westin 1993): r = sum w r_i / sum w,
+// faded by min(1, sum w) so it vanishes a few sigma away from the border.
+void splat(const Mesh& mesh, std::uint32_t tex, const std::vector<Splat>& splats, double sigma, const cv::Mat& triId,
+           cv::Mat& off) {
+  if (splats.empty() || sigma <= 0) return;
+  const int W = off.cols, H = off.rows;
+  cv::Mat acc(H, W, CV_32FC3, cv::Scalar(0, 0, 0)), wsum(H, W, CV_32F, cv::Scalar(0));
+  const int R = int(std::ceil(3 * sigma));
+  const bool charts = mesh.faceChart.size() == mesh.triangleCount();
+  bool any = false;
+  for (const Splat& sp : splats) {
+    if (sp.at.triangle >= mesh.triangleCount() || detail::faceTex(mesh, sp.at.triangle) != tex) continue;
+    double u = 0, v = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      const std::size_t vi = mesh.indices[3 * std::size_t(sp.at.triangle) + k];
+      u += sp.at.bary[k] * mesh.uvs[2 * vi];
+      v += sp.at.bary[k] * mesh.uvs[2 * vi + 1];
+    }
+    const double cx = u * W - 0.5, cy = v * H - 0.5;
+    const int x0 = std::max(0, int(std::floor(cx)) - R), x1 = std::min(W - 1, int(std::ceil(cx)) + R);
+    const int y0 = std::max(0, int(std::floor(cy)) - R), y1 = std::min(H - 1, int(std::ceil(cy)) + R);
+    const std::uint32_t chart = charts ? mesh.faceChart[sp.at.triangle] : 0;
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        if (charts) {
+          const int t = triId.at<int>(y, x);
+          if (t >= 0 && mesh.faceChart[std::size_t(t)] != chart) continue;
+        }
+        const double d2 = (x - cx) * (x - cx) + (y - cy) * (y - cy);
+        const float w = float(std::exp(-0.5 * d2 / (sigma * sigma)));
+        if (w < 1e-4f) continue;
+        cv::Vec3f& a = acc.at<cv::Vec3f>(y, x);
+        for (int c = 0; c < 3; ++c) a[c] += w * sp.residual[std::size_t(c)];
+        wsum.at<float>(y, x) += w;
+        any = true;
+      }
+  }
+  if (!any) return;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const float w = wsum.at<float>(y, x);
+      if (w <= 0) continue;
+      const float fade = std::min(1.f, w);
+      const cv::Vec3f a = acc.at<cv::Vec3f>(y, x);
+      cv::Vec3f& o = off.at<cv::Vec3f>(y, x);
+      for (int c = 0; c < 3; ++c) o[c] += fade * a[c] / w;
+    }
 }
 
 }  // namespace
@@ -76,7 +127,8 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
     const int W = img.cols, H = img.rows, ch = img.channels();
     cv::Mat off(H, W, CV_32FC3, cv::Scalar(0, 0, 0));
     cv::Mat uncovered(H, W, CV_8U, cv::Scalar(255));
-    rasterise(mesh, tex, vo, off, uncovered);
+    cv::Mat triId(H, W, CV_32S, cv::Scalar(-1));
+    rasterise(mesh, tex, vo, off, uncovered, triId);
     if (cv::countNonZero(uncovered) == W * H) off.setTo(cv::Scalar(0, 0, 0));
     else if (cv::countNonZero(uncovered) > 0) {
       cv::Mat dist, labels;
@@ -93,6 +145,7 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
             if (l > 0 && std::size_t(l) < byLabel.size()) off.at<cv::Vec3f>(y, x) = byLabel[std::size_t(l)];
           }
     }
+    splat(mesh, tex, corr.splats, options.splatSigma, triId, off);
     const GainOffset& g = corr.lowFrequency;
     tbb::parallel_for(0, H, [&](int y) {
       std::uint8_t* row = img.ptr<std::uint8_t>(y);

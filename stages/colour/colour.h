@@ -52,11 +52,12 @@ struct BorderOptions {
   double tolerance = 0.1;  ///< metres: two points closer than this coincide (CC overlap ~0.1-0.2 m)
   /// Where along each boundary edge samples go (fractions of the edge, 0..1). The seam metric
   /// uses a different set than balancing so that it does not grade the exact points it fitted.
-  std::vector<float> edgeFractions{0.25f, 0.5f, 0.75f};
+  std::vector<float> edgeFractions{0.1f, 0.2f, 0.3f, 0.4f, 0.5f, 0.6f, 0.7f, 0.8f, 0.9f};
   bool sampleTriangleCentroids = true;  ///< also sample a's near-border triangle centroids (overlap case)
   /// Texels: colour is read this far from the sample point towards the triangle's UV centroid
-  /// (at most half way), so that bilinear reads at a chart edge do not pull in the gutter.
-  float insetTexels = 1.0f;
+  /// (at most half way), for textures whose charts have gutters that bleed into bilinear reads at
+  /// the chart edge. 0 (default): read at the point itself (Mars: 1 texel inflates seam dE by 18%).
+  float insetTexels = 0.0f;
 };
 
 /// A tile prepared for sampling: decoded textures and a closest-point grid over its triangles.
@@ -132,10 +133,19 @@ struct GraphOptions {
 std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<BorderLink>& links,
                                    const GraphOptions& options = {});
 
-/// Per-tile result: the low-frequency part and an offset field on the mesh vertices.
+/// What the vertex field could not fit at one border sample (the texture varies faster along a
+/// border than the mesh's vertices do): splatted in texture space around the sample.
+struct Splat {
+  SurfacePoint at;
+  Lab residual{};
+};
+
+/// Per-tile result: the low-frequency part, an offset field on the mesh vertices, and the
+/// border residual splats.
 struct TileCorrection {
   GainOffset lowFrequency;
   std::vector<Lab> vertexOffset;  ///< one per mesh vertex (wedge); equal on welded wedges
+  std::vector<Splat> splats;      ///< empty when FieldOptions::splatResidual is off
   bool identity() const;
 };
 
@@ -145,6 +155,7 @@ struct FieldOptions {
   /// the border. 0: a quarter of the tile's larger horizontal extent.
   double falloff = 0;
   double strength = 1;        ///< 0..1: fraction of the correction applied (graph and field)
+  bool splatResidual = true;  ///< also correct what the vertex field leaves at the border samples
 };
 
 /// Solves the screened Poisson offset field on one tile (welded vertices, uniform edge weights,
@@ -156,6 +167,10 @@ TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::v
 
 struct ApplyOptions {
   int jpegQuality = 95;  ///< re-encoding quality of JPEG textures (PNG stays PNG, WebP -> JPEG)
+  /// Texels: Gaussian sigma of the residual splats (normalised convolution, faded to 0 about
+  /// 3 sigma from the border). Splats only reach texels of the sample triangle's chart when
+  /// Mesh::faceChart is set.
+  double splatSigma = 1.0;
 };
 
 /// Rewrites the textures of `mesh` with the correction: every texel gets the low-frequency part plus

@@ -39,6 +39,9 @@ bool GainOffset::identity(double eps) const {
 
 bool TileCorrection::identity() const {
   if (!lowFrequency.identity(1e-4)) return false;
+  for (const Splat& sp : splats)
+    for (float v : sp.residual)
+      if (std::abs(v) > 1e-3f) return false;
   for (const Lab& o : vertexOffset)
     for (float v : o)
       if (std::abs(v) > 1e-3f) return false;
@@ -114,6 +117,7 @@ TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::v
 
   // Data rows first: no samples -> no field.
   struct Row {
+    SurfacePoint at;
     std::array<std::uint32_t, 3> v;
     std::array<float, 3> b;
     Lab target;
@@ -130,6 +134,7 @@ TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::v
       const Lab mine = own.apply(isA ? smp.labA : smp.labB);
       const Lab theirs = og.apply(isA ? smp.labB : smp.labA);
       Row r;
+      r.at = p;
       for (int k = 0; k < 3; ++k) r.v[std::size_t(k)] = weld[mesh.indices[3 * std::size_t(p.triangle) + k]];
       r.b = p.bary;
       for (std::size_t c = 0; c < 3; ++c) r.target[c] = 0.5f * (theirs[c] - mine[c]);
@@ -194,6 +199,19 @@ TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::v
   const Eigen::MatrixXd f = solver.solve(rhs);
   for (std::size_t v = 0; v < mesh.vertexCount(); ++v)
     for (std::size_t c = 0; c < 3; ++c) out.vertexOffset[v][c] = float(s * f(weld[v], Eigen::Index(c)));
+  if (options.splatResidual) {
+    out.splats.reserve(rows.size());
+    for (const Row& r : rows) {
+      Splat sp;
+      sp.at = r.at;
+      for (std::size_t c = 0; c < 3; ++c) {
+        double fit = 0;
+        for (std::size_t k = 0; k < 3; ++k) fit += r.b[k] * f(r.v[k], Eigen::Index(c));
+        sp.residual[c] = float(s * (r.target[c] - fit));
+      }
+      out.splats.push_back(sp);
+    }
+  }
   return out;
 }
 

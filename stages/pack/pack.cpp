@@ -191,6 +191,8 @@ struct Prepared {
   bool empty = true;
 };
 
+void findSquare(Mask& m);
+
 Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
   Prepared p;
   scaled = false;
@@ -221,6 +223,7 @@ Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
     bool dup = false;
     for (const auto& t : p.test) dup = dup || sameMask(t, test);
     if (dup) continue;
+    findSquare(test);
     p.test.push_back(std::move(test));
     p.commit.push_back(toMask(img, ow, oh));
     p.rotation.push_back(r);
@@ -261,6 +264,8 @@ int rowMaxRun(const std::uint64_t* row, int stride) {
   return std::max(best, run);
 }
 
+void updateSquares(PageGrid& g, int y0, int y1, int x0, int x1);
+
 PageGrid newPage(int wlimit, int hlimit) {
   PageGrid g;
   g.wlimit = wlimit;
@@ -270,6 +275,11 @@ PageGrid newPage(int wlimit, int hlimit) {
   if (wlimit % 64)
     for (int y = 0; y < hlimit; ++y) g.occ[std::size_t(y) * g.stride + g.stride - 1] = ~std::uint64_t(0) << (wlimit % 64);
   g.maxRun.assign(std::size_t(hlimit), wlimit);
+  for (int l = 0; l < 4; ++l) {
+    g.freeSq[l].assign(g.occ.size(), 0);
+    g.rowSq[l].assign(g.occ.size(), 0);
+  }
+  updateSquares(g, 0, hlimit, 0, wlimit);
   return g;
 }
 
@@ -304,11 +314,116 @@ int nextBit(const std::uint64_t* row, int x, int end, bool v) {
   return end;
 }
 
+// Horizontal erosion of one word of a packed row: bit i = AND of row bits i..i+side-1
+// (side a power of 2, <= 32, so the next word is all it needs).
+inline std::uint64_t erodeWord(std::uint64_t lo, std::uint64_t hi, int side) {
+  for (int k = 1; k < side; k *= 2) {
+    lo &= (lo >> k) | (hi << (64 - k));
+    hi &= hi >> k;
+  }
+  return lo;
+}
+
+void erodeRow(const std::uint64_t* in, std::uint64_t* out, int words, int side) {
+  for (int w = 0; w < words; ++w) out[w] = erodeWord(in[w], w + 1 < words ? in[w + 1] : 0, side);
+}
+
+// Solid side x side squares of a packed bitmap: out bit (x, y) = all of [x, x+side) x [y, y+side).
+std::vector<std::uint64_t> solidSquares(const std::vector<std::uint64_t>& bits, int words, int h, int side) {
+  std::vector<std::uint64_t> rows(bits.size()), out(bits.size(), 0);
+  for (int y = 0; y < h; ++y) erodeRow(&bits[std::size_t(y) * words], &rows[std::size_t(y) * words], words, side);
+  for (int y = 0; y + side <= h; ++y)
+    for (int w = 0; w < words; ++w) {
+      std::uint64_t v = ~std::uint64_t(0);
+      for (int d = 0; d < side; ++d) v &= rows[std::size_t(y + d) * words + w];
+      out[std::size_t(y) * words + w] = v;
+    }
+  return out;
+}
+
+void findSquare(Mask& m) {
+  m.probes.clear();
+  bool first = true;
+  for (int l = 3; l >= 0; --l) {
+    const int side = 4 << l;
+    if (m.w < side || m.h < side) continue;
+    const auto sq = solidSquares(m.bits, m.words, m.h, side);
+    // First, last, leftmost and rightmost solid squares of this side.
+    int fx = -1, fy = -1, lx = -1, ly = -1, minx = 1 << 30, minxy = 0, maxx = -1, maxxy = 0;
+    for (int y = 0; y < m.h; ++y)
+      for (int w = 0; w < m.words; ++w)
+        for (std::uint64_t v = sq[std::size_t(y) * m.words + w]; v; v &= v - 1) {
+          const int x = 64 * w + std::countr_zero(v);
+          if (fx < 0) fx = x, fy = y;
+          lx = x, ly = y;
+          if (x < minx) minx = x, minxy = y;
+          if (x > maxx) maxx = x, maxxy = y;
+        }
+    if (fx < 0) continue;
+    if (first) {
+      m.sq = side, m.sqX = fx, m.sqY = fy;
+      first = false;
+    } else if (l != 0) {
+      continue;  // besides the largest side, probe only with the smallest
+    }
+    m.probes.push_back({l, lx, ly});
+    m.probes.push_back({l, minx, minxy});
+    m.probes.push_back({l, maxx, maxxy});
+  }
+}
+
+// Recomputes the page's free-square maps after rows [y0, y1), columns [x0, x1) changed.
+void updateSquares(PageGrid& g, int y0, int y1, int x0, int x1) {
+  const int w0 = std::max(0, (x0 - 32) / 64), w1 = std::min(g.stride - 1, x1 / 64);
+  for (int l = 0; l < 4; ++l) {
+    const int side = 4 << l;
+    std::vector<std::uint64_t>& rs = g.rowSq[l];
+    for (int y = y0; y < y1; ++y) {
+      const std::uint64_t* o = &g.occ[std::size_t(y) * g.stride];
+      for (int w = w0; w <= w1; ++w)
+        rs[std::size_t(y) * g.stride + w] = erodeWord(~o[w], w + 1 < g.stride ? ~o[w + 1] : 0, side);
+    }
+    for (int y = std::max(0, y0 - side + 1); y < y1; ++y)
+      for (int w = w0; w <= w1; ++w) {
+        std::uint64_t v = 0;
+        if (y + side <= g.hlimit) {
+          v = ~std::uint64_t(0);
+          for (int d = 0; d < side; ++d) v &= rs[std::size_t(y + d) * g.stride + w];
+        }
+        g.freeSq[l][std::size_t(y) * g.stride + w] = v;
+      }
+  }
+}
+
 // First fit of `m` in raster order with y <= yMax; the key for template t, or kNoKey.
 std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) {
   yMax = std::min(yMax, g.hlimit - m.h);
   const int xMax = g.wlimit - m.w;
   if (xMax < 0) return detail::kNoKey;
+  if (m.sq) {
+    // Only where the mask's solid square lands on a free square (a necessary condition).
+    const std::vector<std::uint64_t>& sq = g.freeSq[std::countr_zero(unsigned(m.sq)) - 2];
+    for (int y = 0; y <= yMax; ++y) {
+      if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
+      const std::uint64_t* row = &sq[std::size_t(y + m.sqY) * g.stride];
+      for (int b = nextBit(row, m.sqX, xMax + m.sqX + 1, true); b <= xMax + m.sqX;
+           b = nextBit(row, b + 1, xMax + m.sqX + 1, true))
+      {
+        const int x = b - m.sqX;
+        bool ok = true;
+        for (const auto& pr : m.probes) {
+          const std::uint64_t* r = &g.freeSq[pr.level][std::size_t(y + pr.y) * g.stride];
+          const int c = x + pr.x;
+          if (!((r[c >> 6] >> (c & 63)) & 1)) {
+            ok = false;
+            break;
+          }
+        }
+        if (ok && fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
+      }
+    }
+    return detail::kNoKey;
+  }
   for (int y = 0; y <= yMax; ++y) {
     if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
     const std::uint64_t* row = &g.occ[std::size_t(y + m.keyRow) * g.stride];
@@ -342,6 +457,7 @@ void commit(PageGrid& g, const Mask& m, int x, int y) {
   }
   g.usedW = std::max(g.usedW, x + m.w);
   g.usedH = std::max(g.usedH, y + m.h);
+  updateSquares(g, y, y + m.h, x, x + m.w);
 }
 
 // A small pool that runs fn(i) for i in [0, n) on its threads and the caller's.

@@ -16,6 +16,9 @@ struct Mask {
   int w = 0, h = 0, words = 0;
   std::vector<std::uint64_t> bits;
   int keyRow = 0, keyOff = 0, keyLen = 0;
+  int sq = 0, sqX = 0, sqY = 0;  ///< largest solid square (side 4..32, power of 2) and where; 0: none
+  struct Probe { int level, x, y; };
+  std::vector<Probe> probes;     ///< further solid squares (level: side 4<<level) spread over the shape
 };
 
 /// Candidate key, smaller is better: bottom edge (y + h) first, then x, then template index.
@@ -35,6 +38,9 @@ struct PageGrid {
   std::vector<std::uint64_t> occ;
   std::vector<std::int32_t> maxRun;
   int usedW = 0, usedH = 0;
+  /// freeSq[l]: bit (x, y) set when the square of side 4<<l at (x, y) is free (l = 0..3);
+  /// rowSq[l]: the horizontal runs it is made of. A CPU pruning only.
+  std::vector<std::uint64_t> freeSq[4], rowSq[4];
 };
 
 /// The GPU candidate search. One instance per packCharts call (not shared between threads).

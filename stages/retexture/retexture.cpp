@@ -208,6 +208,7 @@ void orientChart(std::vector<V2>& uv) {
   for (auto& p : uv) p = {p[0] - lo[0], p[1] - lo[1]};
 }
 
+#ifndef CITYLOD_RETEXTURE_USE_PACK
 /// Built-in placement used until citylod::pack::packCharts is linked: rectangles (chart box +
 /// gutter), tallest first, on shelves of near-square pages. Deterministic.
 pack::PackResult shelfPack(const std::vector<pack::Chart>& charts, const pack::PackOptions& o) {
@@ -266,6 +267,8 @@ pack::PackResult shelfPack(const std::vector<pack::Chart>& charts, const pack::P
   }
   return r;
 }
+
+#endif  // CITYLOD_RETEXTURE_USE_PACK
 
 struct TexelJob {
   std::uint32_t page, x, y, face;
@@ -458,14 +461,6 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
     groups[g].area += norm(n);
   }
   if (options.mergeBelowFaces > 0) {
-    // Vertex -> faces (welded), for counting shared vertices.
-    std::vector<std::uint32_t> vfStart(nWeld + 1, 0), vf(3 * nf);
-    for (std::size_t i = 0; i < 3 * nf; ++i) ++vfStart[weld[S.indices[i]] + 1];
-    for (std::size_t v = 0; v < nWeld; ++v) vfStart[v + 1] += vfStart[v];
-    {
-      std::vector<std::uint32_t> fill(vfStart.begin(), vfStart.end() - 1);
-      for (std::size_t i = 0; i < 3 * nf; ++i) vf[fill[weld[S.indices[i]]]++] = std::uint32_t(i / 3);
-    }
     auto euler = [&](const Group& g, std::uint32_t id) {  // V - E + F of group `id`
       std::vector<std::uint32_t> vs;
       long edges2 = 0;  // interior edges counted twice, boundary once
@@ -544,7 +539,6 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       G.faces.clear();
       G.faces.shrink_to_fit();
     }
-    (void)vf;
   }
 
   // --- 2. parameterization with split-on-failure --------------------------------------------

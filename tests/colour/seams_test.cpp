@@ -13,7 +13,8 @@ TEST(SeamsCli, ReportsMarsBordersAsJsonAndText) {
   const seams::SeamsResult r = seams::runSeams(path, path);
   ASSERT_EQ(r.exitCode, 0) << r.text;
   EXPECT_EQ(r.json["tiles"], 220);
-  EXPECT_GT(r.json["deltaE2000"]["mean"].get<double>(), 2.0) << "Mars has real brightness jumps";
+  EXPECT_GT(r.json["deltaE2000"]["mean"].get<double>(), 1.0) << "Mars has real brightness jumps";
+  EXPECT_GT(r.json["deltaE2000"]["p95"].get<double>(), 4.0) << "Mars has real brightness jumps";
   EXPECT_NEAR(r.json["highPassSsim"]["mean"].get<double>(), 1.0, 1e-9) << "an input against itself";
   EXPECT_EQ(r.json["worstBorders"].size(), 10u);
   EXPECT_NE(r.text.find("seam CIEDE2000"), std::string::npos);

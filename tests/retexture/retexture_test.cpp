@@ -12,6 +12,8 @@
 #include <cstdio>
 #include <filesystem>
 
+#include <tbb/global_control.h>
+
 #include "stages/ingest/osgb/osgb_reader.h"
 #include "stages/simplify/simplify.h"
 
@@ -197,6 +199,69 @@ TEST(Retexture, SyntheticGridSimplifiedAndRebuilt) {
   std::printf("[synthetic] half density: %llu texels, PSNR %.2f dB\n", (unsigned long long)a.stats.texels, fh.psnr);
   EXPECT_GT(fh.psnr, 28);
   EXPECT_EQ(chartOverlaps(a.mesh), 0u);
+
+  // Gutters and empty texels are filled: the synthetic colours never go below 40 in red, so a
+  // black texel anywhere on the page would be an unfilled one.
+  for (const auto& t : a.mesh.textures) {
+    const cv::Mat img = cv::imdecode(t.bytes, cv::IMREAD_COLOR);
+    std::vector<cv::Mat> ch;
+    cv::split(img, ch);
+    double lo = 0;
+    cv::minMaxLoc(ch[2], &lo);
+    EXPECT_GT(lo, 20) << "no black (unfilled) texel on the page";
+  }
+
+  // The output does not depend on the thread count.
+  RetextureResult one;
+  {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 1);
+    one = retexture(simplified, source, half);
+  }
+  EXPECT_EQ(one.mesh.uvs, a.mesh.uvs);
+  ASSERT_EQ(one.mesh.textures.size(), a.mesh.textures.size());
+  for (std::size_t p = 0; p < a.mesh.textures.size(); ++p) EXPECT_EQ(one.mesh.textures[p].bytes, a.mesh.textures[p].bytes);
+}
+
+TEST(Retexture, ChartsFollowTheSourceAndDensityIsConsistent) {
+  const Mesh source = texturedGrid(32);
+  Mesh simplified = source;
+  SimplifyOptions so;
+  so.targetRatio = 0.3;
+  so.ignoreSeams = true;
+  simplifyMesh(simplified, so);
+  RetextureOptions o;
+  o.mergeBelowFaces = 0;  // pure source charts
+  const RetextureResult r = retexture(simplified, source, o);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  // One chart per source quadrant, plus a few where a face straddling a quadrant border voted
+  // for a chart it is not edge-connected to.
+  EXPECT_GE(r.stats.charts, 4u);
+  EXPECT_LE(r.stats.charts, 10u);
+  EXPECT_EQ(chartOverlaps(r.mesh), 0u);
+  // Texels per metre per face within a factor 2 of the chosen density (LSCM charts are
+  // area-normalized, and stretch is bounded by maxChartDistortion).
+  const double W = r.mesh.textures[0].width, H = r.mesh.textures[0].height;
+  double lo = 1e30, hi = 0;
+  for (std::size_t f = 0; f < r.mesh.triangleCount(); ++f) {
+    const auto* I = &r.mesh.indices[3 * f];
+    const double* a = &r.mesh.positions[3 * I[0]];
+    const double* b = &r.mesh.positions[3 * I[1]];
+    const double* c = &r.mesh.positions[3 * I[2]];
+    const double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, v[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+    const double n[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    const double a3 = 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    const float* p = &r.mesh.uvs[2 * I[0]];
+    const float* q = &r.mesh.uvs[2 * I[1]];
+    const float* s = &r.mesh.uvs[2 * I[2]];
+    const double at = 0.5 * std::abs(double(q[0] - p[0]) * (s[1] - p[1]) - double(s[0] - p[0]) * (q[1] - p[1])) * W * H;
+    if (a3 < 1e-6) continue;
+    const double d = std::sqrt(at / a3);
+    lo = std::min(lo, d);
+    hi = std::max(hi, d);
+  }
+  std::printf("[density] per-face texels/metre %.1f .. %.1f (target %.1f)\n", lo, hi, r.stats.texelsPerMetre);
+  EXPECT_GT(lo, r.stats.texelsPerMetre / 2);
+  EXPECT_LT(hi, r.stats.texelsPerMetre * 2);
 }
 
 // One production5 tile: 25% with ignoreSeams + rebuild, against the downscale baseline
@@ -246,7 +311,6 @@ TEST(Retexture, RealTileRebuildVersusDownscale) {
   simplifyMesh(simplified, so);
   const double tSimp = seconds(t0);
   RetextureOptions o;
-  o.texelsPerMetre = medianTexelDensity(finer) > 0 ? 0 : 0;  // set below from the decoded sizes
   {
     Mesh sized = finer;  // texture sizes may be unknown in the records: decode headers
     for (auto& t : sized.textures) {

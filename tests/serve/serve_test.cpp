@@ -26,10 +26,11 @@ struct Reply {
   int status = 0;
   std::string contentType;
   std::string body;
+  std::string head;
 };
 
 // One HTTP/1.1 request with `target` sent verbatim; status 0 when the connection failed.
-Reply rawGet(const std::string& ip, int port, const std::string& target) {
+Reply rawGet(const std::string& ip, int port, const std::string& target, const std::string& extraHeaders = "") {
   Reply r;
   int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) return r;
@@ -41,7 +42,8 @@ Reply rawGet(const std::string& ip, int port, const std::string& target) {
     ::close(fd);
     return r;
   }
-  const std::string req = "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n";
+  const std::string req =
+      "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n" + extraHeaders + "\r\n";
   if (::send(fd, req.data(), req.size(), 0) != static_cast<ssize_t>(req.size())) {
     ::close(fd);
     return r;
@@ -55,6 +57,7 @@ Reply rawGet(const std::string& ip, int port, const std::string& target) {
   r.status = std::stoi(all.substr(9, 3));
   const size_t headEnd = all.find("\r\n\r\n");
   const std::string head = all.substr(0, headEnd);
+  r.head = head;
   const size_t ct = head.find("Content-Type: ");
   if (ct != std::string::npos) r.contentType = head.substr(ct + 14, head.find("\r\n", ct) - ct - 14);
   if (headEnd != std::string::npos) r.body = all.substr(headEnd + 4);
@@ -174,6 +177,16 @@ TEST_F(ServeTest, SendsContentTypes) {
   EXPECT_EQ(get("/tiles/d.wasm").contentType, "application/wasm");
   EXPECT_EQ(get("/main.js").contentType, "text/javascript");
   EXPECT_EQ(get("/").contentType, "text/html; charset=utf-8");
+}
+
+TEST_F(ServeTest, SendsFilesUncompressed) {
+  // Debian's httplib would Brotli-compress JSON and JavaScript at quality 11 (seconds per file).
+  const std::string js(200000, 'x');
+  writeFile(viewer / "big.js", js);
+  Reply r = rawGet("127.0.0.1", port, "/big.js", "Accept-Encoding: gzip, deflate, br\r\n");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_EQ(r.head.find("Content-Encoding"), std::string::npos) << r.head;
+  EXPECT_EQ(r.body, js);
 }
 
 TEST(Serve, DefaultsToLoopback) {

@@ -9,7 +9,7 @@ find_program(CITYLOD_NODE node)
 find_program(CITYLOD_CHROMIUM chromium PATHS /usr/bin)
 if(NOT CITYLOD_NODE OR NOT CITYLOD_CHROMIUM OR NOT EXISTS ${PROJECT_SOURCE_DIR}/node_modules/playwright-core
    OR NOT TARGET citylod)
-  message(STATUS "viewer browser test off: needs node, chromium, `npm ci` and the citylod CLI")
+  message(WARNING "viewer browser test off: needs node, chromium, `npm ci` and the citylod CLI (./run deps installs them)")
   return()
 endif()
 
@@ -27,7 +27,7 @@ function(citylod_viewer_test name prepare tileset)
             ${V_EXTRA}
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(${name} PROPERTIES FIXTURES_REQUIRED ${name} LABELS "viewer;${V_LABELS}"
-    TIMEOUT 120 RUN_SERIAL TRUE ENVIRONMENT "CITYLOD_CHROMIUM=${CITYLOD_CHROMIUM}")
+    TIMEOUT 200 RUN_SERIAL TRUE ENVIRONMENT "CITYLOD_CHROMIUM=${CITYLOD_CHROMIUM}")
 endfunction()
 
 set(_cli $<TARGET_FILE:citylod>)

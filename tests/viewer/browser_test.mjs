@@ -6,11 +6,13 @@
 // that must not be empty. Writes a JSON result; exits non-zero on any failure.
 //
 // node tests/viewer/browser_test.mjs --serve BIN --tileset DIR --out RESULT.json
-//      [--screenshot SHOT.png] [--error-target 16] [--name NAME] [--timeout-s 90]
+//      [--screenshot SHOT.png] [--error-target 16] [--name NAME] [--timeout-s 150]
+//      [--validate-all 0|1]       (1, the default: also load everything at error target 0 so
+//                                  TilesetValidationPlugin sees more tiles)
 //      [--expect-console REGEX]   (negative control: passes only if some console warning or
 //                                  error matches REGEX; those are then not counted as problems)
 import { spawn } from 'node:child_process';
-import { mkdirSync, writeFileSync } from 'node:fs';
+import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { dirname, resolve } from 'node:path';
 import { inflateSync } from 'node:zlib';
 import { chromium } from 'playwright-core';
@@ -23,7 +25,7 @@ for (const k of ['serve', 'tileset', 'out']) {
   if (!args[k]) { console.error(`missing --${k}`); process.exit(2); }
 }
 const errorTarget = Number(args['error-target'] || 16);
-const timeoutMs = Number(args['timeout-s'] || 90) * 1000;
+const timeoutMs = Number(args['timeout-s'] || 150) * 1000;
 const name = args.name || 'tileset';
 const outPath = resolve(args.out);
 const shotPath = resolve(args.screenshot || outPath.replace(/\.json$/, '') + '.png');
@@ -51,6 +53,12 @@ const guard = setTimeout(() => {
   problems.push(`timed out after ${timeoutMs / 1000} s`);
   (browser ? browser.close() : Promise.resolve()).finally(() => finish(1));
 }, timeoutMs);
+
+// Contents in a tileset tree (external tilesets count as one).
+function countContents(tile) {
+  const own = (tile.content ? 1 : 0) + (tile.contents ? tile.contents.length : 0);
+  return own + (tile.children || []).reduce((n, c) => n + countContents(c), 0);
+}
 
 // Start citylod_serve on a free loopback port.
 function startServer() {
@@ -136,10 +144,11 @@ try {
   page.on('pageerror', e => consoleMessages.push({ type: 'pageerror', text: String(e) }));
   page.on('requestfailed', r => failedRequests.push({ url: r.url(), error: r.failure()?.errorText }));
   page.on('response', r => { if (r.status() >= 400) failedRequests.push({ url: r.url(), status: r.status() }); });
-  page.on('requestfinished', async r => {
+  const sizePromises = [];
+  page.on('requestfinished', r => {
     if (!new URL(r.url()).pathname.startsWith('/tiles/')) return;
     tileRequests.count++;
-    try { tileRequests.bytes += (await r.sizes()).responseBodySize; } catch { /* page closed */ }
+    sizePromises.push(r.sizes().then(z => { tileRequests.bytes += z.responseBodySize; }, () => {}));
   });
 
   const query = new URLSearchParams({ tileset: '/tiles/tileset.json', errorTarget: String(errorTarget), validate: '1', controls: '0' });
@@ -154,7 +163,7 @@ try {
 
   // The scripted flight; frame rate over the flight.
   const before = await page.evaluate(() => ({ frames: window.citylod.stats().frames, t: performance.now() }));
-  await page.evaluate(() => window.citylod.flyTo(window.citylod.defaultPath(), 1500));
+  await page.evaluate(() => window.citylod.flyTo(window.citylod.defaultPath(), 8));
   const after = await page.evaluate(() => ({ frames: window.citylod.stats().frames, t: performance.now() }));
   result.flightFps = Number(((after.frames - before.frames) * 1000 / (after.t - before.t)).toFixed(1));
   const done = await page.evaluate(() => window.citylod.idle());
@@ -166,8 +175,21 @@ try {
   const png = await page.screenshot({ path: shotPath });
   result.screenshot = shotPath;
   result.coverage = Number(coverage(png, BACKGROUND).toFixed(3));
-  await page.waitForTimeout(100);  // let the last requestfinished sizes settle
+  await Promise.all(sizePromises);
   result.network = { tileRequests: tileRequests.count, tileBytes: tileRequests.bytes };
+
+  // Bounding-volume check of as many tiles as possible: everything the renderer wants at error
+  // target 0 from the overview (leaves, and the ancestors it loads on the way), on top of the
+  // tiles of the flight. Not part of the byte figures above.
+  if (args['validate-all'] !== '0') {
+    const t = Date.now();
+    await page.evaluate(() => { window.citylod.tiles.errorTarget = 0; window.citylod.overview(); });
+    await page.evaluate(() => window.citylod.idle());
+    result.validateAll = { ms: Date.now() - t };
+  }
+  const contents = await page.evaluate(() => window.citylod.loadedContents());
+  result.validatedContents = contents.length;
+  result.totalContents = countContents(JSON.parse(readFileSync(resolve(args.tileset, 'tileset.json'), 'utf8')).root);
   result.console = consoleMessages;
   result.failedRequests = failedRequests;
   result.offMachineRequests = offMachine;

@@ -12,6 +12,7 @@
 #include "engine/pipeline.h"
 #include "storage/tile_store.h"
 #include "tools/check/check.h"
+#include "tools/serve/serve.h"
 #include "tools/synth/synth.h"
 
 namespace fs = std::filesystem;
@@ -58,7 +59,8 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
     const BuildSummary s = runBuild(cfg, log);
     log->info("{} tiles, {} failed; {} nodes in {} levels", s.tiles, s.failedTiles, s.nodes, s.levels);
     std::cout << "tileset: " << s.tilesetPath << "\nreport:  " << s.reportPath << "\n";
-    std::cout << "view it: open tileset.json in a 3D Tiles viewer (CesiumJS, 3d-tiles-renderer)\n";
+    std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
+              << "   (then open http://127.0.0.1:8080/)\n";
     return s.ok ? 0 : 1;
   } catch (const StoreError& e) {
     log->error("store: {} (the run can be resumed once this is fixed)", e.what());
@@ -118,7 +120,19 @@ int main(int argc, char** argv) {
   chk->add_option("tileset", checkPath, "tileset.json")->required();
   chk->add_option("--write-decoded", decodedTo, "write Draco-decoded twins of every glb here (for gltf-validator)");
 
+  std::string serveDir;
+  citylod::serve::ServeOptions serveOpts;
+  auto* srv = app.add_subcommand("serve", "serve a tileset and the web viewer on http (loopback unless --host says otherwise)");
+  srv->add_option("tileset", serveDir, "output folder holding tileset.json")->required()->check(CLI::ExistingDirectory);
+  srv->add_option("--host", serveOpts.host, "address to bind; 0.0.0.0 exposes the tileset to the network")->capture_default_str();
+  srv->add_option("--port", serveOpts.port, "TCP port; 0 picks a free one")->check(CLI::Range(0, 65535))->capture_default_str();
+  srv->add_option("--viewer-dir", serveOpts.viewerDir, "viewer folder (default: the source tree's tools/viewer)");
+  srv->add_option("--node-modules", serveOpts.nodeModulesDir, "npm node_modules folder (default: the source tree's)");
+  srv->add_flag("--log-requests", serveOpts.logRequests, "log each request to stderr");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (*srv) return citylod::serve::serve(serveDir, serveOpts);
 
   if (*build) return cmdBuild(config, input, output, memory, threads, trace, verbose);
   if (*convert) {

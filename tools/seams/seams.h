@@ -21,11 +21,11 @@
 namespace citylod::seams {
 
 struct SeamsOptions {
-  /// Sampling of the metric: other points along boundary edges than balancing uses (1/6, 1/2, 5/6),
+  /// Sampling of the metric: other points along boundary edges (1/8, 3/8, 5/8, 7/8) than balancing uses (tenths),
   /// so that a balancer is not graded on the exact points it fitted.
   colour::BorderOptions border = [] {
     colour::BorderOptions o;
-    o.edgeFractions = {1.f / 6, 0.5f, 5.f / 6};
+    o.edgeFractions = {0.125f, 0.375f, 0.625f, 0.875f};
     return o;
   }();
   std::size_t minSamples = 4;    ///< borders with fewer sample pairs are not reported

@@ -138,7 +138,14 @@ struct Server::Impl {
     res.status = 200;
     res.set_header("X-Content-Type-Options", "nosniff");
     res.set_header("Cache-Control", "no-cache");
-    res.set_content(std::move(body), contentTypeFor(r.file).c_str());
+    // A provider of known length, not set_content: Debian's httplib is built with Brotli and
+    // would compress every text/JavaScript/JSON body at quality 11 (seconds for three.js), and
+    // the byte counts of the browser test are meant to be the files' own sizes.
+    auto data = std::make_shared<const std::string>(std::move(body));
+    res.set_content_provider(data->size(), contentTypeFor(r.file).c_str(),
+                             [data](size_t offset, size_t length, httplib::DataSink& sink) {
+                               return sink.write(data->data() + offset, length);
+                             });
   }
 
   void handle(const httplib::Request& req, httplib::Response& res) const {

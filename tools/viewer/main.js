@@ -8,7 +8,7 @@
 //
 // For tests, window.citylod exposes: ready (a Promise resolved at the first frame showing a tile),
 // stats(), idle() (resolves when nothing is queued, downloading or parsing and the camera is
-// still), flyTo(path, msPerLeg), defaultPath(), messages (console warnings and errors seen by the
+// still), flyTo(path, framesPerLeg), defaultPath(), messages (console warnings and errors seen by the
 // page) and failures (tiles that failed to load).
 import {
   MathUtils, PerspectiveCamera, Scene, Sphere, Vector3, WebGLRenderer, Color,
@@ -77,7 +77,11 @@ scene.add(tiles.group);
 // Milliseconds since navigation start at which loading milestones were reached.
 const timeline = { modulesLoaded: performance.now(), rootTileset: null, firstModel: null, firstFrame: null };
 tiles.addEventListener('load-root-tileset', () => { timeline.rootTileset = performance.now(); });
-tiles.addEventListener('load-model', () => { if (timeline.firstModel === null) timeline.firstModel = performance.now(); });
+const loadedContents = new Set();  // content URIs whose models were loaded (and validated)
+tiles.addEventListener('load-model', ({ tile }) => {
+  if (timeline.firstModel === null) timeline.firstModel = performance.now();
+  if (tile?.content?.uri) loadedContents.add(tile.content.uri);
+});
 
 const failures = [];
 tiles.addEventListener('load-error', e => {
@@ -132,16 +136,18 @@ function defaultPath() {
   ];
 }
 
-let flight = null;  // { poses, msPerLeg, start, resolve }
-function flyTo(path, msPerLeg = 1500) {
+// The flight advances per rendered frame, not per millisecond, so that the poses the renderer
+// sees (and so the tiles it requests) do not depend on how fast this machine renders.
+let flight = null;  // { poses, framesPerLeg, frame, resolve }
+function flyTo(path, framesPerLeg = 8) {
   if (!framed) return Promise.reject(new Error('tileset not loaded yet'));
   return new Promise(resolve => {
-    flight = { poses: path.map(pathPose), msPerLeg, start: performance.now(), resolve };
+    flight = { poses: path.map(pathPose), framesPerLeg, frame: 0, resolve };
   });
 }
-function stepFlight(now) {
-  const { poses, msPerLeg, start, resolve } = flight;
-  const t = (now - start) / msPerLeg;
+function stepFlight() {
+  const { poses, framesPerLeg, resolve } = flight;
+  const t = flight.frame++ / framesPerLeg;
   if (t >= poses.length - 1) {
     setPose(poses[poses.length - 1]);
     flight = null;
@@ -185,6 +191,9 @@ function stats() {
   };
 }
 
+// Looks at the whole tileset again from the framing pose (for a final check at another error target).
+function overview() { setPose(pathPose(defaultPath()[0])); }
+
 function idle(stillFrames = 5) {
   return new Promise(resolve => idleWaiters.push({ resolve, stillFrames }));
 }
@@ -194,7 +203,7 @@ let lastOverlay = 0;
 
 renderer.setAnimationLoop(() => {
   const now = performance.now();
-  if (flight) stepFlight(now);
+  if (flight) stepFlight();
   else if (controls) controls.update();
   camera.updateMatrixWorld();
   tiles.setResolutionFromRenderer(camera, renderer);
@@ -237,4 +246,7 @@ addEventListener('resize', () => {
   renderer.setSize(innerWidth, innerHeight);
 });
 
-window.citylod = { ready, stats, idle, flyTo, defaultPath, messages, failures, tiles, camera };
+window.citylod = {
+  ready, stats, idle, flyTo, defaultPath, overview, messages, failures, tiles, camera,
+  loadedContents: () => [...loadedContents],
+};
