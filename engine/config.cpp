@@ -185,7 +185,7 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
 
   Section lod(ctx, top.child("lod"), "lod");
   lod.get("texture", c.lod.texture);
-  lod.oneOf("texture", c.lod.texture, {"downscale"});
+  lod.oneOf("texture", c.lod.texture, {"downscale", "rebuild"});
   lod.get("target_ratio", c.lod.targetRatio);
   lod.check("target_ratio", c.lod.targetRatio, c.lod.targetRatio > 0 && c.lod.targetRatio <= 1, "must be in (0, 1]");
   lod.get("max_atlas_size", c.lod.maxAtlasSize);

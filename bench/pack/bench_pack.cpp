@@ -42,11 +42,13 @@ void print(const char* label, const PackResult& r, double s) {
 int main(int argc, char** argv) {
   std::string path = CITYLOD_PACK_DEFAULT_CHARTS;
   PackOptions o;
-  bool perAtlas = false;
+  bool perAtlas = false, skip2 = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--gutter") && i + 1 < argc) o.gutter = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--max-page") && i + 1 < argc) o.maxPageSize = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--per-atlas")) perAtlas = true;
+    else if (!std::strcmp(argv[i], "--shared-gutter")) o.sharedGutter = true;
+    else if (!std::strcmp(argv[i], "--no-threads2")) skip2 = true;
     else path = argv[i];
   }
   std::vector<bench::ChartAtlas> atlases;
@@ -62,21 +64,22 @@ int main(int argc, char** argv) {
       all.push_back(c);
       tris += c.triangles.size();
     }
-  std::printf("bench_pack: %s: %zu atlases, %zu charts, %zu triangles; gutter %d, max page %d, rotations %d\n",
-              path.c_str(), atlases.size(), all.size(), tris, o.gutter, o.maxPageSize, o.rotations);
+  std::printf("bench_pack: %s: %zu atlases, %zu charts, %zu triangles; gutter %d%s, max page %d, rotations %d\n",
+              path.c_str(), atlases.size(), all.size(), tris, o.gutter, o.sharedGutter ? " (shared)" : " (owned)",
+              o.maxPageSize, o.rotations);
   int rc = 0;
   double s1 = 0, s2 = 0, sg = 0;
   o.threads = 1;
   const PackResult r1 = timed(all, o, s1);
   o.threads = 2;
-  const PackResult r2 = timed(all, o, s2);
+  const PackResult r2 = skip2 ? r1 : timed(all, o, s2);
   if (!r1.error.empty() || !r2.error.empty()) {
     std::fprintf(stderr, "bench_pack: %s%s\n", r1.error.c_str(), r2.error.c_str());
     return 1;
   }
   std::printf("all charts together:\n");
   print("cpu x1", r1, s1);
-  print("cpu x2", r2, s2);
+  if (!skip2) print("cpu x2", r2, s2);
   if (!same(r1, r2)) {
     std::printf("MISMATCH: 1 and 2 threads gave different placements\n");
     rc = 1;

@@ -274,7 +274,16 @@ void sampleFrom(const TileSampler& from, const TileSampler& to, const BorderOpti
   const Box3 tb = to.bounds();
   const auto& mask = from.boundaryEdgeMask();
   const double tol = o.tolerance;
-  auto tryPoint = [&](const SurfacePoint& sp) {
+  const auto& toMask = to.boundaryEdgeMask();
+  // A point whose closest point on `to` lies on to's boundary is beside `to`, not on it: only
+  // edge samples (which sit on a shared boundary) may pair with such points.
+  auto onToBoundary = [&](const SurfacePoint& q) {
+    if (q.triangle >= toMask.size()) return false;
+    for (int e = 0; e < 3; ++e)
+      if (((toMask[q.triangle] >> e) & 1) && q.bary[std::size_t((e + 2) % 3)] < 1e-5f) return true;
+    return false;
+  };
+  auto tryPoint = [&](const SurfacePoint& sp, bool interior) {
     V3 p{0, 0, 0};
     for (int k = 0; k < 3; ++k) {
       const V3 v = detail::position(mesh, mesh.indices[3 * std::size_t(sp.triangle) + k]);
@@ -283,6 +292,7 @@ void sampleFrom(const TileSampler& from, const TileSampler& to, const BorderOpti
     SurfacePoint other;
     double dist = 0;
     if (!to.closestPoint(p, tol, other, dist)) return;
+    if (interior && onToBoundary(other)) return;
     BorderSample s;
     Lab ca, cb;
     const SurfacePoint fi = from.inset(sp, o.insetTexels), ti = to.inset(other, o.insetTexels);
@@ -307,13 +317,13 @@ void sampleFrom(const TileSampler& from, const TileSampler& to, const BorderOpti
         sp.bary = {0, 0, 0};
         sp.bary[std::size_t(e)] = 1 - f;
         sp.bary[std::size_t((e + 1) % 3)] = f;
-        tryPoint(sp);
+        tryPoint(sp, false);
       }
     }
     if (o.sampleTriangleCentroids) {
       SurfacePoint sp;
       sp.triangle = std::uint32_t(t);
-      tryPoint(sp);
+      tryPoint(sp, true);
     }
   }
 }

@@ -1,5 +1,5 @@
 file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_library(citylod_lod STATIC ${_srcs})
 target_include_directories(citylod_lod PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(citylod_lod PUBLIC citylod::core citylod_simplify citylod_ingest ${OpenCV_LIBS} TBB::tbb)
+target_link_libraries(citylod_lod PUBLIC citylod::core citylod_simplify citylod_retexture citylod_ingest ${OpenCV_LIBS} TBB::tbb)
 citylod_warnings(citylod_lod)

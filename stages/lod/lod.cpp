@@ -7,9 +7,13 @@
 //      and mipmaps never read a neighbour. UVs are remapped into the page.
 //   3. Lock the open-border vertices on the parent's footprint sides (shared with same-level
 //      neighbours: no cracks), then quadric-simplify with UV seams kept (stages/simplify).
+//   (texture: rebuild) 2'-3'. Simplify ignoring UV seams (footprint border still locked) and
+//      rebuild the atlas from the merged children (stages/retexture).
 //   4. geometricError = max(children's errors) + the simplifier's bound, and at least the
 //      metres one texel of the new atlas covers, so viewers refine before the texture blurs.
 #include "stages/lod/lod.h"
+
+#include "stages/retexture/retexture.h"
 
 #include <algorithm>
 #include <cmath>
@@ -106,95 +110,117 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     return r;
   }
 
-  // --- 2. downscaled atlas -------------------------------------------------------------
-  std::vector<cv::Mat> halves(m.textures.size());
-  std::vector<std::pair<int, int>> sizes(m.textures.size());
-  for (std::size_t t = 0; t < m.textures.size(); ++t) {
-    const auto& tex = m.textures[t];
-    cv::Mat img;
-    try {
-      img = cv::imdecode(cv::Mat(1, int(tex.bytes.size()), CV_8U, const_cast<std::uint8_t*>(tex.bytes.data())),
-                         cv::IMREAD_COLOR);
-    } catch (const cv::Exception& e) {
-      r.diagnostics.error(r.info.source, "texture " + std::to_string(t) + " cannot be decoded: " + e.what());
-      return r;
-    }
-    if (img.empty()) {
-      r.diagnostics.error(r.info.source, "texture " + std::to_string(t) + " of a child cannot be decoded");
-      return r;
-    }
-    cv::Mat half;
-    const int w = std::max(4, img.cols / 2), h = std::max(4, img.rows / 2);
-    cv::resize(img, half, cv::Size(w, h), 0, 0, cv::INTER_AREA);
-    cv::copyMakeBorder(half, halves[t], kGutter, kGutter, kGutter, kGutter, cv::BORDER_REPLICATE);
-    sizes[t] = {halves[t].cols, halves[t].rows};
-  }
-  std::vector<std::pair<int, int>> pageSizes;
-  const auto place = shelfPack(sizes, int(options.maxAtlasSize), pageSizes);
-  std::vector<cv::Mat> pages;
-  for (const auto& ps : pageSizes) pages.emplace_back(ps.second, ps.first, CV_8UC3, cv::Scalar(0, 0, 0));
-  for (std::size_t t = 0; t < halves.size(); ++t) {
-    const auto& p = place[t];
-    cv::Mat src = halves[t];
-    const int w = std::min(src.cols, p.w + 2 * kGutter), h = std::min(src.rows, p.h + 2 * kGutter);
-    src(cv::Rect(0, 0, w, h)).copyTo(pages[std::size_t(p.page)](cv::Rect(p.x - kGutter, p.y - kGutter, w, h)));
-  }
-  // Remap UVs: a vertex may be shared by faces of one texture only (wedges), so map per face
-  // corner and split vertices if two textures ever share one.
-  {
-    std::vector<std::uint32_t> vtex(m.vertexCount(), kNoTexture);
-    std::vector<float> newUv = m.uvs;
-    for (std::size_t f = 0; f < m.triangleCount(); ++f) {
-      const std::uint32_t t = m.faceTexture.empty() ? kNoTexture : m.faceTexture[f];
-      for (int c = 0; c < 3; ++c) {
-        std::uint32_t& vi = m.indices[3 * f + c];
-        if (vtex[vi] == kNoTexture) {
-          vtex[vi] = t;
-        } else if (vtex[vi] != t) {  // split the wedge
-          for (int d = 0; d < 3; ++d) m.positions.push_back(m.positions[3 * vi + d]);
-          m.uvs.push_back(m.uvs[2 * vi]);
-          m.uvs.push_back(m.uvs[2 * vi + 1]);
-          newUv.push_back(m.uvs[2 * vi]);
-          newUv.push_back(m.uvs[2 * vi + 1]);
-          vtex.push_back(t);
-          vi = std::uint32_t(m.vertexCount() - 1);
-        }
-      }
-    }
-    for (std::size_t v = 0; v < m.vertexCount(); ++v) {
-      const std::uint32_t t = vtex[v];
-      if (t == kNoTexture || t >= place.size()) continue;
-      const auto& p = place[t];
-      const auto& ps = pageSizes[std::size_t(p.page)];
-      const float u = std::clamp(m.uvs[2 * v], 0.f, 1.f), w = std::clamp(m.uvs[2 * v + 1], 0.f, 1.f);
-      newUv[2 * v] = float((p.x + double(u) * p.w) / ps.first);
-      newUv[2 * v + 1] = float((p.y + double(w) * p.h) / ps.second);
-    }
-    m.uvs = std::move(newUv);
-    for (auto& t : m.faceTexture)
-      if (t != kNoTexture && t < place.size()) t = std::uint32_t(place[t].page);
-  }
-  m.textures.clear();
-  for (const auto& pg : pages) {
-    std::vector<unsigned char> buf;
-    cv::imencode(".jpg", pg, buf, {cv::IMWRITE_JPEG_QUALITY, options.jpegQuality});
-    Texture tex;
-    tex.format = ImageFormat::Jpeg;
-    tex.width = std::uint32_t(pg.cols);
-    tex.height = std::uint32_t(pg.rows);
-    tex.channels = 3;
-    tex.bytes.assign(buf.begin(), buf.end());
-    m.textures.push_back(std::move(tex));
-  }
-
-  // --- 3. simplify with the footprint border locked --------------------------------------
-  weldExact(m);
   const auto fp = frame.footprint(key);
   SimplifyOptions so;
   so.targetRatio = options.targetRatio;
   so.maxError = options.maxErrorFraction * frame.nodeSize(key.level);
-  so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
-  r.simplify = simplifyMesh(m, so);
+  if (options.texture == "rebuild") {
+    // Simplify freely (UV seams ignored), then rebuild the texture from the merged children.
+    std::uint64_t childTexels = 0;
+    for (const auto& t : m.textures) childTexels += std::uint64_t(t.width) * t.height;
+    Mesh finer = m;
+    so.ignoreSeams = true;
+    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
+    r.simplify = simplifyMesh(m, so);
+    RetextureOptions ro;
+    ro.maxAtlasSize = options.maxAtlasSize;
+    ro.jpegQuality = options.jpegQuality;
+    ro.maxTexels = std::max<std::uint64_t>(childTexels / 2, 64 * 64);
+    RetextureResult rr = retexture(m, finer, ro);
+    r.diagnostics.merge(rr.diagnostics);
+    if (rr.diagnostics.hasErrors() || rr.mesh.triangleCount() == 0) {
+      if (!r.diagnostics.hasErrors()) r.diagnostics.error(r.info.source, "texture reconstruction produced no mesh");
+      return r;
+    }
+    m = std::move(rr.mesh);
+  } else {
+  // --- 2. downscaled atlas -------------------------------------------------------------
+    std::vector<cv::Mat> halves(m.textures.size());
+    std::vector<std::pair<int, int>> sizes(m.textures.size());
+    for (std::size_t t = 0; t < m.textures.size(); ++t) {
+      const auto& tex = m.textures[t];
+      cv::Mat img;
+      try {
+        img = cv::imdecode(cv::Mat(1, int(tex.bytes.size()), CV_8U, const_cast<std::uint8_t*>(tex.bytes.data())),
+                           cv::IMREAD_COLOR);
+      } catch (const cv::Exception& e) {
+        r.diagnostics.error(r.info.source, "texture " + std::to_string(t) + " cannot be decoded: " + e.what());
+        return r;
+      }
+      if (img.empty()) {
+        r.diagnostics.error(r.info.source, "texture " + std::to_string(t) + " of a child cannot be decoded");
+        return r;
+      }
+      cv::Mat half;
+      const int w = std::max(4, img.cols / 2), h = std::max(4, img.rows / 2);
+      cv::resize(img, half, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+      cv::copyMakeBorder(half, halves[t], kGutter, kGutter, kGutter, kGutter, cv::BORDER_REPLICATE);
+      sizes[t] = {halves[t].cols, halves[t].rows};
+    }
+    std::vector<std::pair<int, int>> pageSizes;
+    const auto place = shelfPack(sizes, int(options.maxAtlasSize), pageSizes);
+    std::vector<cv::Mat> pages;
+    for (const auto& ps : pageSizes) pages.emplace_back(ps.second, ps.first, CV_8UC3, cv::Scalar(0, 0, 0));
+    for (std::size_t t = 0; t < halves.size(); ++t) {
+      const auto& p = place[t];
+      cv::Mat src = halves[t];
+      const int w = std::min(src.cols, p.w + 2 * kGutter), h = std::min(src.rows, p.h + 2 * kGutter);
+      src(cv::Rect(0, 0, w, h)).copyTo(pages[std::size_t(p.page)](cv::Rect(p.x - kGutter, p.y - kGutter, w, h)));
+    }
+    // Remap UVs: a vertex may be shared by faces of one texture only (wedges), so map per face
+    // corner and split vertices if two textures ever share one.
+    {
+      std::vector<std::uint32_t> vtex(m.vertexCount(), kNoTexture);
+      std::vector<float> newUv = m.uvs;
+      for (std::size_t f = 0; f < m.triangleCount(); ++f) {
+        const std::uint32_t t = m.faceTexture.empty() ? kNoTexture : m.faceTexture[f];
+        for (int c = 0; c < 3; ++c) {
+          std::uint32_t& vi = m.indices[3 * f + c];
+          if (vtex[vi] == kNoTexture) {
+            vtex[vi] = t;
+          } else if (vtex[vi] != t) {  // split the wedge
+            for (int d = 0; d < 3; ++d) m.positions.push_back(m.positions[3 * vi + d]);
+            m.uvs.push_back(m.uvs[2 * vi]);
+            m.uvs.push_back(m.uvs[2 * vi + 1]);
+            newUv.push_back(m.uvs[2 * vi]);
+            newUv.push_back(m.uvs[2 * vi + 1]);
+            vtex.push_back(t);
+            vi = std::uint32_t(m.vertexCount() - 1);
+          }
+        }
+      }
+      for (std::size_t v = 0; v < m.vertexCount(); ++v) {
+        const std::uint32_t t = vtex[v];
+        if (t == kNoTexture || t >= place.size()) continue;
+        const auto& p = place[t];
+        const auto& ps = pageSizes[std::size_t(p.page)];
+        const float u = std::clamp(m.uvs[2 * v], 0.f, 1.f), w = std::clamp(m.uvs[2 * v + 1], 0.f, 1.f);
+        newUv[2 * v] = float((p.x + double(u) * p.w) / ps.first);
+        newUv[2 * v + 1] = float((p.y + double(w) * p.h) / ps.second);
+      }
+      m.uvs = std::move(newUv);
+      for (auto& t : m.faceTexture)
+        if (t != kNoTexture && t < place.size()) t = std::uint32_t(place[t].page);
+    }
+    m.textures.clear();
+    for (const auto& pg : pages) {
+      std::vector<unsigned char> buf;
+      cv::imencode(".jpg", pg, buf, {cv::IMWRITE_JPEG_QUALITY, options.jpegQuality});
+      Texture tex;
+      tex.format = ImageFormat::Jpeg;
+      tex.width = std::uint32_t(pg.cols);
+      tex.height = std::uint32_t(pg.rows);
+      tex.channels = 3;
+      tex.bytes.assign(buf.begin(), buf.end());
+      m.textures.push_back(std::move(tex));
+    }
+
+    // --- 3. simplify with the footprint border locked --------------------------------------
+    weldExact(m);
+    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
+    r.simplify = simplifyMesh(m, so);
+
+  }
 
   // --- 4. node info ----------------------------------------------------------------------
   double area3 = 0, areaTexels = 0;

@@ -14,7 +14,10 @@
 namespace citylod {
 
 struct LodOptions {
-  std::string texture = "downscale";  ///< "downscale": keep chart UVs, children's atlases halved
+  /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
+  /// stalls on chart soup). "rebuild": simplify ignoring UV seams and rebuild the texture from
+  /// the children (stages/retexture), half the children's texel density.
+  std::string texture = "rebuild";
   double targetRatio = 0.25;          ///< parent triangles / sum of children's triangles
   std::uint32_t maxAtlasSize = 4096;  ///< pixels per side of a parent atlas page
   /// metres: open-border vertices this close to a footprint side, or outside it, are locked.

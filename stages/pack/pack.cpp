@@ -7,7 +7,8 @@
 //     overlaps the texel's open square) in its own frame: origin = floor(bounding-box minimum),
 //     so whole-texel offsets keep the source texel grid. The bitmap is dilated by the gutter
 //     (square structuring element): that footprint is the chart's own, no two footprints share
-//     a texel, so two charts are at least 2*gutter texels apart.
+//     a texel, so two charts are at least 2*gutter texels apart. With sharedGutter the dilated
+//     bitmap is only tested against the chart texels already placed (gutter texels apart).
 //  2. Templates: rotations 0..R-1 quarter turns of the dilated bitmap (commit masks). Charts
 //     whose raster fills >= rectFill of their box are tested as their full box (rectangle
 //     packing on the same bitmap: fewer slivers left between boxes, and the 180-degree
@@ -225,7 +226,18 @@ Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
     if (dup) continue;
     findSquare(test);
     p.test.push_back(std::move(test));
-    p.commit.push_back(toMask(img, ow, oh));
+    if (o.sharedGutter) {
+      // Commit the chart's own texels only: the next chart's dilated test keeps it `gutter` away.
+      std::vector<std::uint8_t> padded(std::size_t(W) * H, 0);
+      for (int y = 0; y < p.frame.h; ++y)
+        for (int x = 0; x < p.frame.w; ++x)
+          padded[std::size_t(y + o.gutter) * W + x + o.gutter] = raw[std::size_t(y) * p.frame.w + x];
+      int rw = 0, rh = 0;
+      const auto turned = rotate(padded, W, H, r, rw, rh);
+      p.commit.push_back(toMask(turned, rw, rh));
+    } else {
+      p.commit.push_back(toMask(img, ow, oh));
+    }
     p.rotation.push_back(r);
   }
   return p;
@@ -278,6 +290,7 @@ PageGrid newPage(int wlimit, int hlimit) {
   for (int l = 0; l < 4; ++l) {
     g.freeSq[l].assign(g.occ.size(), 0);
     g.rowSq[l].assign(g.occ.size(), 0);
+    g.sqRowAny[l].assign(std::size_t(hlimit), 0);
   }
   updateSquares(g, 0, hlimit, 0, wlimit);
   return g;
@@ -392,6 +405,11 @@ void updateSquares(PageGrid& g, int y0, int y1, int x0, int x1) {
         }
         g.freeSq[l][std::size_t(y) * g.stride + w] = v;
       }
+    for (int y = std::max(0, y0 - side + 1); y < y1; ++y) {
+      std::uint64_t any = 0;
+      for (int w = 0; w < g.stride; ++w) any |= g.freeSq[l][std::size_t(y) * g.stride + w];
+      g.sqRowAny[l][std::size_t(y)] = any != 0;
+    }
   }
 }
 
@@ -401,25 +419,27 @@ std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) 
   const int xMax = g.wlimit - m.w;
   if (xMax < 0) return detail::kNoKey;
   if (m.sq) {
-    // Only where the mask's solid square lands on a free square (a necessary condition).
-    const std::vector<std::uint64_t>& sq = g.freeSq[std::countr_zero(unsigned(m.sq)) - 2];
+    // Only where the mask's solid squares land on free squares (a necessary condition), 64
+    // candidate columns at a time.
+    const int lvl = std::countr_zero(unsigned(m.sq)) - 2;
+    auto bits64 = [&](const std::vector<std::uint64_t>& map, int row, int col) {
+      const std::uint64_t* r = &map[std::size_t(row) * g.stride];
+      const int i = col >> 6, sh = col & 63;
+      const std::uint64_t lo = i < g.stride ? r[i] : 0, hi = i + 1 < g.stride ? r[i + 1] : 0;
+      return sh ? (lo >> sh) | (hi << (64 - sh)) : lo;
+    };
+    const std::vector<std::uint8_t>& any = g.sqRowAny[lvl];
     for (int y = 0; y <= yMax; ++y) {
-      if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
-      const std::uint64_t* row = &sq[std::size_t(y + m.sqY) * g.stride];
-      for (int b = nextBit(row, m.sqX, xMax + m.sqX + 1, true); b <= xMax + m.sqX;
-           b = nextBit(row, b + 1, xMax + m.sqX + 1, true))
-      {
-        const int x = b - m.sqX;
-        bool ok = true;
-        for (const auto& pr : m.probes) {
-          const std::uint64_t* r = &g.freeSq[pr.level][std::size_t(y + pr.y) * g.stride];
-          const int c = x + pr.x;
-          if (!((r[c >> 6] >> (c & 63)) & 1)) {
-            ok = false;
-            break;
-          }
+      if (!any[std::size_t(y + m.sqY)] || g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
+      for (int x0 = 0; x0 <= xMax; x0 += 64) {
+        std::uint64_t c = bits64(g.freeSq[lvl], y + m.sqY, x0 + m.sqX);
+        if (xMax - x0 < 63) c &= (std::uint64_t(1) << (xMax - x0 + 1)) - 1;
+        for (std::size_t k = 0; c && k < m.probes.size(); ++k)
+          c &= bits64(g.freeSq[m.probes[k].level], y + m.probes[k].y, x0 + m.probes[k].x);
+        for (; c; c &= c - 1) {
+          const int x = x0 + std::countr_zero(c);
+          if (fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
         }
-        if (ok && fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
       }
     }
     return detail::kNoKey;

@@ -20,6 +20,8 @@ struct Chart {
 
 struct PackOptions {
   int gutter = 2;            ///< texels of free space around every chart (dilated before placing)
+  bool sharedGutter = false; ///< false: each chart owns its gutter (charts 2*gutter apart); true: neighbours
+                             ///< share it (chart texels at least gutter free texels apart)
   int maxPageSize = 4096;    ///< texels per page side; a chart larger than this is scaled down (reported)
   int pageMultiple = 4;      ///< page sides are rounded up to a multiple of this
   int rotations = 4;         ///< templates per chart: 1 (none), 2 (0/90 deg), 4 (right angles)
@@ -36,7 +38,8 @@ struct PackOptions {
 ///   rotation 1: (qy, W - qx)   2: (W - qx, H - qy)   3: (H - qy, qx)
 /// The chart's texels are those its triangles overlap (conservative raster of the open texel
 /// squares); each chart owns a further `gutter` texels around them (square dilation), so two
-/// charts' texels are at least 2*gutter apart, and every owned texel lies inside the page.
+/// charts' texels are at least 2*gutter apart (with sharedGutter: gutter apart), and every
+/// chart texel with its gutter lies inside the page.
 struct Placement {
   std::uint32_t page = 0;
   std::int32_t x = 0, y = 0;   ///< texel offset of the rotated chart's bounding box on the page

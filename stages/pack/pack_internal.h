@@ -41,6 +41,7 @@ struct PageGrid {
   /// freeSq[l]: bit (x, y) set when the square of side 4<<l at (x, y) is free (l = 0..3);
   /// rowSq[l]: the horizontal runs it is made of. A CPU pruning only.
   std::vector<std::uint64_t> freeSq[4], rowSq[4];
+  std::vector<std::uint8_t> sqRowAny[4];  ///< whether row y of freeSq[l] has any bit
 };
 
 /// The GPU candidate search. One instance per packCharts call (not shared between threads).

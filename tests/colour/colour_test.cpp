@@ -56,8 +56,8 @@ TEST(Colour, SamplesSharedBorderOfTwoFlatTiles) {
   const BorderSamples s = sampleBorder(a, b, 0.01);
   // 8 boundary edges on each side of x = 1, 9 points each, from both sides.
   EXPECT_EQ(s.samples.size(), 144u) << "samples along the shared edge only";
-  for (const auto& p : s.samples) EXPECT_LE(p.distance, 1e-9f);
-  EXPECT_LT(meanDeltaE(s), 1.0) << "same pattern and gain: seamless up to the inset";
+  for (const auto& p : s.samples) EXPECT_LE(p.distance, 1e-6f);
+  EXPECT_LT(meanDeltaE(s), 0.3) << "same pattern and gain: seamless";
   const BorderSamples none = sampleBorder(a, test::flatTile(2.5, 1.0), 0.01);
   EXPECT_TRUE(none.samples.empty()) << "tiles 0.5 m apart share no border";
 }
@@ -123,7 +123,7 @@ TEST(Seams, ZeroForSeamlessPairAndGrowsWithOffset) {
   };
   const auto r0 = report(0), r5 = report(5), r20 = report(20);
   ASSERT_EQ(r0.borders.size(), 1u);
-  EXPECT_LT(r0.mean, 0.5);
+  EXPECT_LT(r0.mean, 0.5) << "a seamless pair (8-bit, bilinear: not exactly 0)";
   EXPECT_GT(r5.mean, r0.mean + 1.0);
   EXPECT_GT(r20.mean, r5.mean + 3.0);
 }
@@ -162,8 +162,8 @@ TEST(ColourRealData, MarsSeamsShrinkAndDetailStays) {
   std::printf("Mars after:  mean %.3f p95 %.3f; high-pass SSIM mean %.4f min %.4f\n", after.mean, after.p95, after.detailMean, after.detailMin);
   std::printf("Mars: read+measure %.2f s, balance %.2f s, measure+ssim %.2f s\n", sec(t0, t1), sec(t1, t2), sec(t2, t3));
   EXPECT_GT(before.borders.size(), 300u) << "the leaf tiles form a connected quadtree";
-  // Measured with the defaults of this slice: mean 1.377 -> 0.483 (-65%; issue 5 asks -70%, not met yet),
-  // p95 5.36 -> 1.68 (-69%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.959.
+  // Measured with the defaults of this slice: mean 1.379 -> 0.492 (-64%; issue 5 asks -70%, not met yet),
+  // p95 5.38 -> 1.74 (-68%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.959.
   EXPECT_LE(after.mean, 0.37 * before.mean) << "mean seam dE down >= 63% (target 70%)";
   EXPECT_LE(after.p95, 0.40 * before.p95) << "p95 seam dE down >= 60%";
   EXPECT_GE(after.detailMean, 0.97) << "interior high-pass SSIM";

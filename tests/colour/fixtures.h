@@ -21,7 +21,8 @@ inline Mesh flatTile(double x0, double gain, double offset = 0, int channels = 1
     for (int i = 0; i <= n; ++i) {
       const double u = double(i) / n, v = double(j) / n;
       m.positions.insert(m.positions.end(), {x0 + u, v, 0.0});
-      m.uvs.insert(m.uvs.end(), {float(u), float(1 - v)});
+      // UVs run between the centres of the edge texels, so both tiles read the border exactly.
+      m.uvs.insert(m.uvs.end(), {float((0.5 + u * (size - 1)) / size), float((0.5 + (1 - v) * (size - 1)) / size)});
     }
   for (int j = 0; j < n; ++j)
     for (int i = 0; i < n; ++i) {
@@ -32,7 +33,7 @@ inline Mesh flatTile(double x0, double gain, double offset = 0, int channels = 1
   cv::Mat img(size, size, channels == 1 ? CV_8UC1 : CV_8UC3);
   for (int py = 0; py < size; ++py)
     for (int px = 0; px < size; ++px) {
-      const double x = x0 + (px + 0.5) / size, y = 1 - (py + 0.5) / size;
+      const double x = x0 + double(px) / (size - 1), y = 1 - double(py) / (size - 1);
       const double base = gain * pattern(x, y) + offset;
       for (int c = 0; c < channels; ++c)
         img.ptr<std::uint8_t>(py)[px * channels + c] =

@@ -51,7 +51,7 @@ struct Check {
 };
 
 // Claims, on each page, the texels of every chart (through mapPoint) and its gutter.
-Check verify(const std::vector<Chart>& charts, const PackResult& r, int gutter) {
+Check verify(const std::vector<Chart>& charts, const PackResult& r, int gutter, bool shared = false) {
   Check c;
   std::vector<std::vector<int>> owner(r.pageSizes.size());
   for (std::size_t p = 0; p < r.pageSizes.size(); ++p)
@@ -87,9 +87,35 @@ Check verify(const std::vector<Chart>& charts, const PackResult& r, int gutter) 
         ++c.outside;
         continue;
       }
+      if (shared) continue;
       int& o = owner[pl.page][std::size_t(j) * W + i];
       if (o >= 0) ++c.claimedTwice;
       o = int(ci);
+    }
+    if (!shared) continue;
+    for (auto [i, j] : texels) {
+      if (i < 0 || j < 0 || i >= W || j >= H) continue;
+      int& o = owner[pl.page][std::size_t(j) * W + i];
+      if (o >= 0) ++c.claimedTwice;
+      o = int(ci);
+    }
+  }
+  if (shared) {
+    // Shared gutters: no texel of another chart within `gutter` texels (Chebyshev) of a chart texel.
+    for (std::size_t p = 0; p < owner.size(); ++p) {
+      const int W = r.pageSizes[p][0], H = r.pageSizes[p][1];
+      for (int j = 0; j < H; ++j)
+        for (int i = 0; i < W; ++i) {
+          const int o = owner[p][std::size_t(j) * W + i];
+          if (o < 0) continue;
+          for (int dy = -gutter; dy <= gutter; ++dy)
+            for (int dx = -gutter; dx <= gutter; ++dx) {
+              const int x = i + dx, y = j + dy;
+              if (x < 0 || y < 0 || x >= W || y >= H) continue;
+              const int q = owner[p][std::size_t(y) * W + x];
+              if (q >= 0 && q != o) ++c.claimedTwice;
+            }
+        }
     }
   }
   return c;
@@ -155,6 +181,7 @@ std::vector<Chart> randomCharts(unsigned seed, int n, bool polygons, float maxSi
 }
 
 void expectValid(const std::vector<Chart>& cs, const PackOptions& o, const PackResult& r) {
+  const bool shared = o.sharedGutter;
   ASSERT_EQ(r.error, "");
   ASSERT_EQ(r.placements.size(), cs.size());
   for (const auto& p : r.placements) ASSERT_LT(p.page, r.pageSizes.size());
@@ -164,8 +191,9 @@ void expectValid(const std::vector<Chart>& cs, const PackOptions& o, const PackR
     EXPECT_EQ(s[0] % o.pageMultiple, 0) << "page sides are multiples of pageMultiple";
     EXPECT_EQ(s[1] % o.pageMultiple, 0);
   }
-  const Check c = verify(cs, r, o.gutter);
-  EXPECT_EQ(c.claimedTwice, 0u) << "charts with their gutters never share a texel";
+  const Check c = verify(cs, r, o.gutter, shared);
+  EXPECT_EQ(c.claimedTwice, 0u) << (shared ? "chart texels of two charts are more than gutter apart"
+                                           : "charts with their gutters never share a texel");
   EXPECT_EQ(c.outside, 0u) << "every chart texel and its gutter lie inside the page";
   EXPECT_EQ(c.pointsOutside, 0u) << "mapped vertices lie inside the page";
   EXPECT_EQ(c.chartTexels, r.stats.chartTexels) << "re-rasterized through mapPoint == the packer's raster";
@@ -255,6 +283,21 @@ TEST(Pack, RandomRectanglesAndPolygonsPackValidlyAboveAFloor) {
       EXPECT_GT(r.stats.grossUtilization, polygons ? 0.75 : 0.90);
       EXPECT_GT(r.stats.netUtilization, polygons ? 0.40 : 0.65);
     }
+}
+
+TEST(Pack, SharedGutterKeepsChartsAGutterApartAndPacksDenser) {
+  auto cs = randomCharts(5, 300, true);
+  const auto hm = handMade();
+  cs.insert(cs.end(), hm.begin(), hm.end());
+  PackOptions o;
+  o.maxPageSize = 512;
+  const PackResult own = packCharts(cs, o);
+  o.sharedGutter = true;
+  const PackResult shared = packCharts(cs, o);
+  expectValid(cs, o, shared);
+  EXPECT_GT(shared.stats.netUtilization, own.stats.netUtilization + 0.05) << "sharing the gutter saves area";
+  o.threads = 1;
+  EXPECT_TRUE(samePlacements(shared, packCharts(cs, o)));
 }
 
 TEST(Pack, DeterministicAcrossRunsAndThreadCounts) {

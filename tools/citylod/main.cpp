@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 
 #include "engine/config.h"
@@ -12,6 +13,7 @@
 #include "engine/pipeline.h"
 #include "storage/tile_store.h"
 #include "tools/check/check.h"
+#include "tools/seams/seams.h"
 #include "tools/serve/serve.h"
 #include "tools/synth/synth.h"
 
@@ -130,7 +132,20 @@ int main(int argc, char** argv) {
   srv->add_option("--node-modules", serveOpts.nodeModulesDir, "npm node_modules folder (default: the source tree's)");
   srv->add_flag("--log-requests", serveOpts.logRequests, "log each request to stderr");
 
+  std::string seamsIn, seamsAgainst, seamsJson;
+  auto* seams = app.add_subcommand("seams", "seam colour (CIEDE2000) across tile borders; interior detail vs an original");
+  seams->add_option("input", seamsIn, "production, .ply or tileset.json")->required();
+  seams->add_option("--against", seamsAgainst, "original input: per-tile high-pass SSIM");
+  seams->add_option("--json", seamsJson, "write the JSON report here");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (*seams) {
+    const auto r = citylod::seams::runSeams(seamsIn, seamsAgainst);
+    std::cout << r.text;
+    if (!seamsJson.empty()) std::ofstream(seamsJson) << r.json.dump(2) << "\n";
+    return r.exitCode;
+  }
 
   if (*srv) return citylod::serve::serve(serveDir, serveOpts);
 
