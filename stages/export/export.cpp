@@ -25,7 +25,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "stages/export/glb.h"
+#include "stages/gltf/glb.h"
 
 namespace citylod {
 namespace {

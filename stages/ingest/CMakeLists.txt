@@ -16,7 +16,7 @@ endforeach()
 target_link_libraries(citylod_ingest_osgb PUBLIC citylod::osg ${OpenCV_LIBS})
 target_link_libraries(citylod_ingest_obj PUBLIC tinyobjloader::tinyobjloader ${OpenCV_LIBS})
 target_link_libraries(citylod_ingest_ply PUBLIC ${OpenCV_LIBS})
-target_link_libraries(citylod_ingest_tiles3d PUBLIC TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json draco::draco ${OpenCV_LIBS})
+target_link_libraries(citylod_ingest_tiles3d PUBLIC citylod_gltf nlohmann_json::nlohmann_json draco::draco ${OpenCV_LIBS})
 target_compile_definitions(citylod_ingest_tiles3d PUBLIC CITYLOD_HAVE_DRACO=1)
 
 add_library(citylod_ingest STATIC ingest.cpp)

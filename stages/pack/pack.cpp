@@ -22,8 +22,9 @@
 //     lets short charts drop into holes high up). A chart that fits no open page opens one.
 //  4. Overlap tests are bitwise ANDs of packed 64-bit rows. The CPU search per template scans
 //     rows top-down, skips rows whose longest free run is shorter than the template's longest
-//     run, and tries only the x where that run lands inside a free interval; the first fit in
-//     raster order is that template's best. The CUDA search evaluates all candidates of a
+//     run, and tries only the x where the template's solid squares (side 4..32) land on free
+//     squares of the page (maps kept per side, 64 columns per word op); the first fit in raster
+//     order is that template's best. Both filters are necessary conditions, so exact. The CUDA search evaluates all candidates of a
 //     band of rows in parallel and reduces with atomicMin on the key: same minimum.
 //  5. A new page's width is sized to the remaining work (sqrt of the remaining footprint area
 //     at 80% fill, at least the widest chart's narrow side), its height may grow to

@@ -7,6 +7,7 @@
 #include <cuda_runtime.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <string>
 #include <vector>
 
@@ -16,7 +17,10 @@ namespace citylod::pack::detail {
 namespace {
 
 constexpr int kMaxTemplates = 4;
-constexpr int kBandRows = 64;
+// Rows per launch. Later rows' threads mostly exit on the key test once a fit is found, so one
+// large band per chart beats many synchronised small ones. CITYLOD_PACK_CUDA_BAND overrides
+// (tuning only: the result does not depend on it).
+constexpr int kBandRows = 4096;
 constexpr int kThreads = 128;
 
 struct DevMask {
@@ -155,9 +159,13 @@ std::uint64_t CudaSearch::findBest(int index, const PageGrid& page, const Mask* 
   unsigned long long best = kNoKey;
   if (!impl_->check(cudaMemcpy(impl_->best, &best, 8, cudaMemcpyHostToDevice), "upload")) return kNoKey;
   const DevPage& d = impl_->pages[std::size_t(index)];
-  for (int y0 = yStart; y0 + hmin <= page.hlimit; y0 += kBandRows) {
+  static const int band = [] {
+    const char* e = std::getenv("CITYLOD_PACK_CUDA_BAND");
+    return e && std::atoi(e) > 0 ? std::min(std::atoi(e), 65535) : kBandRows;
+  }();
+  for (int y0 = yStart; y0 + hmin <= page.hlimit; y0 += band) {
     if (best != kNoKey && keyBottom(best) < y0 + hmin) break;
-    const int rows = std::min(kBandRows, page.hlimit - hmin - y0 + 1);
+    const int rows = std::min(band, page.hlimit - hmin - y0 + 1);
     const dim3 grid(unsigned((page.wlimit + kThreads - 1) / kThreads), unsigned(rows), unsigned(count));
     evalBand<<<grid, kThreads>>>(d.occ, d.maxRun, page.stride, page.wlimit, page.hlimit, impl_->bits, ms, y0,
                                  impl_->best);

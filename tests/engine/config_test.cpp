@@ -22,7 +22,7 @@ TEST(Config, DefaultsAndRelativePaths) {
   EXPECT_EQ(c.store, "/base/out/.store");
   EXPECT_EQ(c.budget.memoryBytes, std::size_t(2) << 30);
   EXPECT_EQ(c.pipeline.size(), 3u);
-  EXPECT_EQ(c.lod.texture, "downscale");
+  EXPECT_EQ(c.lod.texture, "rebuild");
 }
 
 TEST(Config, UnknownKeyNamesItsPlace) {

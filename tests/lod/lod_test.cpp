@@ -70,6 +70,7 @@ TEST(Lod, ParentSimplifiesKeepsFootprintBorderAndRaisesError) {
   kids.push_back(child(parent.child(1), f, 16, {0, 255, 0}, 0.2));   // green
   const std::size_t inTris = kids[0].second.triangleCount() + kids[1].second.triangleCount();
   LodOptions o;
+  o.texture = "downscale";
   LodResult r = buildParent(parent, kids, f, o);
   ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
   EXPECT_EQ(r.mesh.validate(), "");
@@ -97,15 +98,27 @@ TEST(Lod, ParentSimplifiesKeepsFootprintBorderAndRaisesError) {
   }
 }
 
-TEST(Lod, AtlasKeepsEachChildsColourUnderItsFaces) {
+namespace {
+LodOptions mode(const char* texture) {
+  LodOptions o;
+  o.texture = texture;
+  return o;
+}
+}  // namespace
+
+class LodModes : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(LodModes, AtlasKeepsEachChildsColourUnderItsFaces) {
   const QuadtreeFrame f = frame();
   const TileKey parent{1, 0, 0};
   std::vector<std::pair<NodeInfo, Mesh>> kids;
   kids.push_back(child(parent.child(0), f, 8, {0, 0, 255}, 0.0));
   kids.push_back(child(parent.child(3), f, 8, {255, 0, 0}, 0.0));
-  LodResult r = buildParent(parent, kids, f, LodOptions{});
-  ASSERT_FALSE(r.diagnostics.hasErrors());
+  LodResult r = buildParent(parent, kids, f, mode(GetParam()));
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
   ASSERT_FALSE(r.mesh.textures.empty());
+  EXPECT_EQ(r.mesh.validate(), "");
+  EXPECT_GE(r.info.geometricError, 0.0);
   std::vector<cv::Mat> pages;
   for (const auto& t : r.mesh.textures)
     pages.push_back(cv::imdecode(cv::Mat(1, int(t.bytes.size()), CV_8U, const_cast<std::uint8_t*>(t.bytes.data())),
@@ -137,9 +150,44 @@ TEST(Lod, ParentTexelsAreAQuarterOfTheChildren) {
   const TileKey parent{1, 1, 1};
   std::vector<std::pair<NodeInfo, Mesh>> kids;
   for (int i = 0; i < 4; ++i) kids.push_back(child(parent.child(i), f, 4, {128, 128, 128}, 0.0));
-  LodResult r = buildParent(parent, kids, f, LodOptions{});
+  LodResult r = buildParent(parent, kids, f, mode("downscale"));
   ASSERT_FALSE(r.diagnostics.hasErrors());
   // 4 children x 64^2 halved to 32^2 (+ 2-texel gutter each side): 4 x 36^2 of content.
   EXPECT_GE(r.info.texels, 4u * 36 * 36);
   EXPECT_LT(r.info.texels, 4u * 64 * 64 / 2) << "the parent holds far fewer texels than its children";
+}
+
+INSTANTIATE_TEST_SUITE_P(Texture, LodModes, ::testing::Values("downscale", "rebuild"));
+
+TEST(Lod, RebuildReachesTheTargetWhereSeamsWouldStall) {
+  // Children whose every face is its own UV chart (chart soup): keeping seams cannot simplify,
+  // rebuilding can.
+  const QuadtreeFrame f = frame();
+  const TileKey parent{1, 0, 0};
+  std::vector<std::pair<NodeInfo, Mesh>> kids;
+  for (int i = 0; i < 2; ++i) {
+    auto k = child(parent.child(i), f, 12, {90, 160, 40}, 0.0);
+    Mesh soup;
+    const Mesh& g = k.second;
+    for (std::size_t t = 0; t < g.triangleCount(); ++t)
+      for (int c = 0; c < 3; ++c) {
+        const auto v = g.indices[3 * t + c];
+        soup.positions.insert(soup.positions.end(), {g.positions[3 * v], g.positions[3 * v + 1], g.positions[3 * v + 2]});
+        // Each face samples its own small square of the texture: a distinct chart.
+        soup.uvs.push_back(float(double(t % 16) / 16.0 + 0.02 * c));
+        soup.uvs.push_back(float(double(t / 16 % 16) / 16.0 + 0.02 * (c == 2)));
+        soup.indices.push_back(std::uint32_t(soup.vertexCount() - 1));
+      }
+    soup.faceTexture.assign(soup.triangleCount(), 0);
+    soup.textures = g.textures;
+    k.second = std::move(soup);
+    kids.push_back(std::move(k));
+  }
+  const double in = double(kids[0].second.triangleCount() + kids[1].second.triangleCount());
+  LodResult down = buildParent(parent, kids, f, mode("downscale"));
+  LodResult rebuilt = buildParent(parent, kids, f, mode("rebuild"));
+  ASSERT_FALSE(down.diagnostics.hasErrors());
+  ASSERT_FALSE(rebuilt.diagnostics.hasErrors()) << rebuilt.diagnostics.summary();
+  EXPECT_GT(double(down.mesh.triangleCount()) / in, 0.9) << "chart soup stalls the seam-keeping simplifier";
+  EXPECT_LT(double(rebuilt.mesh.triangleCount()) / in, 0.3) << "rebuild reaches the 25% target";
 }

@@ -25,7 +25,7 @@
 #include <draco/mesh/mesh.h>
 #include <nlohmann/json.hpp>
 
-#include "stages/export/glb.h"
+#include "stages/gltf/glb.h"
 
 namespace citylod {
 namespace {

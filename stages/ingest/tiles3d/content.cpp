@@ -2,9 +2,11 @@
 //
 // Every length and offset read from the file is checked against the bytes that are there
 // before it is used, so a truncated or hostile file gives a diagnostic, never a read out of
-// bounds. tinygltf parses the glTF JSON and copies the buffers; image bytes are taken as they
-// are (a custom image callback keeps tinygltf from decoding them), accessors are read here
-// with their own range checks, and KHR_draco_mesh_compression is decoded with Draco.
+// bounds. The containers are split by stages/gltf/glb.h, the glTF JSON is read with
+// nlohmann::json, accessors, buffer views and buffers are resolved here with their own range
+// checks, image bytes are kept as they are (never decoded), and KHR_draco_mesh_compression is
+// decoded with Draco. No glTF library is used: Debian's libdraco.so exports an older copy of
+// tinygltf's symbols, which clashed with ours.
 #include "stages/ingest/tiles3d/content.h"
 
 #include <algorithm>
@@ -12,46 +14,154 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
+#include <memory>
 
 #include <nlohmann/json.hpp>
-#include <tiny_gltf.h>
 
 #ifdef CITYLOD_HAVE_DRACO
 #include <draco/compression/decode.h>
 #include <draco/core/decoder_buffer.h>
 #endif
 
+#include "stages/gltf/glb.h"
 #include "stages/ingest/tiles3d/image_header.h"
 
 namespace citylod::tiles3d {
 
 namespace {
 
-constexpr std::size_t kMaxFileBytes = std::size_t(2) << 30;  // tinygltf takes 32-bit sizes
+using json = nlohmann::json;
+
+constexpr std::size_t kMaxFileBytes = std::size_t(2) << 30;
 constexpr int kMaxNodeDepth = 64;
+constexpr std::size_t kMaxNodeVisits = std::size_t(1) << 20;  // a DAG of shared children stays bounded
+constexpr std::uint64_t kMaxUnbackedCount = std::uint64_t(1) << 26;  // accessors without a bufferView
+
+// glTF componentType and primitive mode values.
+constexpr std::uint64_t kByte = 5120, kUByte = 5121, kShort = 5122, kUShort = 5123, kUInt = 5125, kFloat = 5126;
+constexpr std::uint64_t kModeTriangles = 4, kModeStrip = 5, kModeFan = 6;
 
 std::uint32_t le32(const std::uint8_t* p) {
   return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
 }
 
-// Keeps image bytes undecoded. For bufferView images tinygltf hands us a pointer computed
-// from an unchecked offset, so those are skipped here and read later with range checks.
-bool keepImageBytes(tinygltf::Image* image, const int, std::string*, std::string*, int, int,
-                    const unsigned char* bytes, int size, void*) {
-  if (image->bufferView < 0 && bytes != nullptr && size > 0)
-    image->image.assign(bytes, bytes + size);
+// --- JSON helpers ----------------------------------------------------------------------------
+
+const json& emptyArray() {
+  static const json e = json::array();
+  return e;
+}
+
+// `obj[key]`, or null when `obj` is not an object or has no such member.
+const json* member(const json& obj, const char* key) {
+  if (!obj.is_object()) return nullptr;
+  const auto it = obj.find(key);
+  return it == obj.end() ? nullptr : &*it;
+}
+
+// --- URIs --------------------------------------------------------------------------------------
+
+bool decodeBase64(const std::string& in, std::size_t from, std::vector<std::uint8_t>& out) {
+  auto value = [](char c) -> int {
+    if (c >= 'A' && c <= 'Z') return c - 'A';
+    if (c >= 'a' && c <= 'z') return c - 'a' + 26;
+    if (c >= '0' && c <= '9') return c - '0' + 52;
+    if (c == '+' || c == '-') return 62;
+    if (c == '/' || c == '_') return 63;
+    return -1;
+  };
+  out.clear();
+  out.reserve((in.size() - from) / 4 * 3);
+  std::uint32_t acc = 0;
+  int bits = 0;
+  for (std::size_t i = from; i < in.size(); ++i) {
+    const char c = in[i];
+    if (c == '=') break;
+    if (c == '\r' || c == '\n' || c == ' ') continue;
+    const int v = value(c);
+    if (v < 0) return false;
+    acc = (acc << 6) | std::uint32_t(v);
+    bits += 6;
+    if (bits >= 8) {
+      bits -= 8;
+      out.push_back(std::uint8_t((acc >> bits) & 0xFF));
+    }
+  }
   return true;
 }
 
+std::string percentDecode(const std::string& s) {
+  auto hex = [](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+  };
+  std::string out;
+  out.reserve(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size() && hex(s[i + 1]) >= 0 && hex(s[i + 2]) >= 0) {
+      out.push_back(static_cast<char>(hex(s[i + 1]) * 16 + hex(s[i + 2])));
+      i += 2;
+    } else {
+      out.push_back(s[i]);
+    }
+  }
+  return out;
+}
+
+// Reads a whole file; false (with `why`) when it is missing, unreadable or too large.
+bool readFile(const std::filesystem::path& path, std::vector<std::uint8_t>& out, std::string& why) {
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) {
+    why = "not found";
+    return false;
+  }
+  if (size > kMaxFileBytes) {
+    why = "larger than 2 GiB";
+    return false;
+  }
+  out.resize(static_cast<std::size_t>(size));
+  std::ifstream in(path, std::ios::binary);
+  if (!in || !in.read(reinterpret_cast<char*>(out.data()), std::streamsize(out.size()))) {
+    why = "cannot be read";
+    return false;
+  }
+  return true;
+}
+
+// A range of bytes inside a buffer (GLB BIN chunk, data: URI or external file).
+struct Bytes {
+  const std::uint8_t* data = nullptr;
+  std::size_t size = 0;
+};
+
 struct Reader {
   const std::string& name;
+  const std::string& baseDir;
   const IngestOptions& options;
   Diagnostics& diags;
-  tinygltf::Model model;
+  const json& doc;
+  const GlbView& glb;
   Mesh& mesh;
-  std::map<int, std::uint32_t> textureOfImage;  // glTF image -> mesh texture
+  const json* accessors = &emptyArray();
+  const json* bufferViews = &emptyArray();
+  const json* buffers = &emptyArray();
+  const json* meshes = &emptyArray();
+  const json* nodes = &emptyArray();
+  const json* materials = &emptyArray();
+  const json* textures = &emptyArray();
+  const json* images = &emptyArray();
+  const json* scenes = &emptyArray();
+  std::map<std::size_t, Bytes> bufferBytes{};                            // loaded buffers
+  std::map<std::size_t, std::unique_ptr<std::vector<std::uint8_t>>> owned{};  // their storage (non-GLB)
+  std::map<std::size_t, std::uint32_t> textureOfImage{};                 // glTF image -> mesh texture
+  std::size_t nodeVisits = 0;
   bool anyUvs = false;
+  bool warnedTextureTransform = false;
   bool failed = false;
 
   void error(const std::string& what) {
@@ -59,39 +169,198 @@ struct Reader {
     failed = true;
   }
 
+  // Top-level array `key` (absent: empty). False when it is there but not an array.
+  bool topArray(const char* key, const json*& out) {
+    const json* a = member(doc, key);
+    if (a == nullptr) return true;
+    if (!a->is_array()) {
+      error(std::string("glTF '") + key + "' is not an array");
+      return false;
+    }
+    out = a;
+    return true;
+  }
+
+  // Optional non-negative integer member: -1 when absent; -2 (after an error) when malformed.
+  std::int64_t index(const json& obj, const char* key, const std::string& where) {
+    const json* v = member(obj, key);
+    if (v == nullptr) return -1;
+    if (!v->is_number_unsigned() || v->get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
+      error(where + ": '" + key + "' is not a valid index");
+      return -2;
+    }
+    return static_cast<std::int64_t>(v->get<std::uint64_t>());
+  }
+
+  // Optional non-negative integer member with a default; false (after an error) when malformed.
+  bool unsignedField(const json& obj, const char* key, std::uint64_t dflt, const std::string& where,
+                     std::uint64_t& out) {
+    const json* v = member(obj, key);
+    if (v == nullptr) {
+      out = dflt;
+      return true;
+    }
+    if (!v->is_number_unsigned()) {
+      error(where + ": '" + key + "' is not a non-negative integer");
+      return false;
+    }
+    out = v->get<std::uint64_t>();
+    return true;
+  }
+
+  // Element `i` of array `arr` (named `what` in diagnostics) as an object; null after an error.
+  const json* element(const json& arr, std::int64_t i, const std::string& what) {
+    if (i < 0 || std::size_t(i) >= arr.size()) {
+      error(what + " " + std::to_string(i) + " does not exist");
+      return nullptr;
+    }
+    const json& e = arr[std::size_t(i)];
+    if (!e.is_object()) {
+      error(what + " " + std::to_string(i) + " is not a JSON object");
+      return nullptr;
+    }
+    return &e;
+  }
+
+  // --- buffers and buffer views --------------------------------------------------------------
+
+  bool buffer(std::int64_t i, const std::string& tag, Bytes& out) {
+    if (const auto it = bufferBytes.find(std::size_t(i)); i >= 0 && it != bufferBytes.end()) {
+      out = it->second;
+      return true;
+    }
+    if (i < 0 || std::size_t(i) >= buffers->size()) {
+      error(tag + ": buffer " + std::to_string(i) + " does not exist");
+      return false;
+    }
+    const json* b = element(*buffers, i, "buffer");
+    if (b == nullptr) return false;
+    const std::string where = "buffer " + std::to_string(i);
+    std::uint64_t byteLength = 0;
+    if (!member(*b, "byteLength")) {
+      error(where + " has no byteLength");
+      return false;
+    }
+    if (!unsignedField(*b, "byteLength", 0, where, byteLength)) return false;
+    const json* uri = member(*b, "uri");
+    Bytes bytes;
+    if (uri == nullptr) {
+      if (i != 0 || glb.bin == nullptr) {
+        error(where + " has no uri and is not the GLB BIN chunk");
+        return false;
+      }
+      if (byteLength > glb.binSize) {
+        error(where + " byteLength " + std::to_string(byteLength) + " exceeds the " + std::to_string(glb.binSize) +
+              "-byte GLB BIN chunk");
+        return false;
+      }
+      bytes = {glb.bin, std::size_t(byteLength)};
+    } else {
+      if (!uri->is_string()) {
+        error(where + ": uri is not a string");
+        return false;
+      }
+      auto data = std::make_unique<std::vector<std::uint8_t>>();
+      if (!loadUri(uri->get<std::string>(), where, *data)) return false;
+      if (byteLength > data->size()) {
+        error(where + " byteLength " + std::to_string(byteLength) + " exceeds the " + std::to_string(data->size()) +
+              " bytes of its uri");
+        return false;
+      }
+      bytes = {data->data(), std::size_t(byteLength)};
+      owned[std::size_t(i)] = std::move(data);
+    }
+    bufferBytes[std::size_t(i)] = bytes;
+    out = bytes;
+    return true;
+  }
+
+  // Bytes of a data: URI or of a file relative to the content's folder.
+  bool loadUri(const std::string& uri, const std::string& where, std::vector<std::uint8_t>& out) {
+    if (uri.rfind("data:", 0) == 0) {
+      const auto comma = uri.find(',');
+      if (comma == std::string::npos || uri.rfind(";base64", comma) == std::string::npos ||
+          uri.rfind(";base64", comma) + 7 != comma) {
+        error(where + ": data URI is not base64");
+        return false;
+      }
+      if (!decodeBase64(uri, comma + 1, out)) {
+        error(where + ": data URI holds invalid base64");
+        return false;
+      }
+      return true;
+    }
+    std::string why;
+    const std::filesystem::path path = std::filesystem::path(baseDir) / percentDecode(uri);
+    if (!readFile(path, out, why)) {
+      error(where + " is missing ('" + uri + "' " + why + ")");
+      return false;
+    }
+    return true;
+  }
+
+  // Buffer view `i`: its bytes (checked to lie inside its buffer) and byteStride (0: packed).
+  bool bufferView(std::int64_t i, const std::string& tag, Bytes& out, std::uint64_t& stride) {
+    if (i < 0 || std::size_t(i) >= bufferViews->size()) {
+      error(tag + ": bufferView " + std::to_string(i) + " does not exist");
+      return false;
+    }
+    const json* bv = element(*bufferViews, i, "bufferView");
+    if (bv == nullptr) return false;
+    const std::string where = "bufferView " + std::to_string(i);
+    const std::int64_t b = index(*bv, "buffer", where);
+    if (b == -2) return false;
+    std::uint64_t off = 0, len = 0;
+    if (!member(*bv, "byteLength")) {
+      error(where + " has no byteLength");
+      return false;
+    }
+    if (!unsignedField(*bv, "byteOffset", 0, where, off) || !unsignedField(*bv, "byteLength", 0, where, len) ||
+        !unsignedField(*bv, "byteStride", 0, where, stride))
+      return false;
+    Bytes buf;
+    if (!buffer(b, tag, buf)) return false;
+    if (off > buf.size || len > buf.size - off) {
+      error(tag + ": bufferView " + std::to_string(i) + " lies outside its buffer");
+      return false;
+    }
+    out = {buf.data + off, std::size_t(len)};
+    return true;
+  }
+
   // --- accessors ---------------------------------------------------------------------------
 
-  static int componentBytes(int type) {
+  static std::size_t componentBytes(std::uint64_t type) {
     switch (type) {
-      case TINYGLTF_COMPONENT_TYPE_BYTE:
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return 1;
-      case TINYGLTF_COMPONENT_TYPE_SHORT:
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: return 2;
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT:
-      case TINYGLTF_COMPONENT_TYPE_FLOAT: return 4;
+      case kByte:
+      case kUByte: return 1;
+      case kShort:
+      case kUShort: return 2;
+      case kUInt:
+      case kFloat: return 4;
       default: return 0;
     }
   }
 
-  static double component(const std::uint8_t* p, int type, bool normalized) {
+  static double component(const std::uint8_t* p, std::uint64_t type, bool normalized) {
     switch (type) {
-      case TINYGLTF_COMPONENT_TYPE_BYTE: {
+      case kByte: {
         const auto v = static_cast<std::int8_t>(p[0]);
         return normalized ? std::max(v / 127.0, -1.0) : v;
       }
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return normalized ? p[0] / 255.0 : p[0];
-      case TINYGLTF_COMPONENT_TYPE_SHORT: {
+      case kUByte: return normalized ? p[0] / 255.0 : p[0];
+      case kShort: {
         std::int16_t v;
         std::memcpy(&v, p, 2);
         return normalized ? std::max(v / 32767.0, -1.0) : v;
       }
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
+      case kUShort: {
         std::uint16_t v;
         std::memcpy(&v, p, 2);
         return normalized ? v / 65535.0 : v;
       }
-      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: return le32(p);
-      case TINYGLTF_COMPONENT_TYPE_FLOAT: {
+      case kUInt: return le32(p);
+      case kFloat: {
         float v;
         std::memcpy(&v, p, 4);
         return v;
@@ -100,116 +369,166 @@ struct Reader {
     }
   }
 
-  // Reads accessor `index` (its type must have `comps` components) as doubles.
-  bool readAccessor(int index, int comps, const char* what, std::vector<double>& out) {
-    const std::string tag = std::string(what) + " accessor " + std::to_string(index);
-    if (index < 0 || std::size_t(index) >= model.accessors.size()) {
-      error(tag + " does not exist");
-      return false;
+  static const char* typeName(int comps) {
+    switch (comps) {
+      case 1: return "SCALAR";
+      case 2: return "VEC2";
+      case 3: return "VEC3";
+      default: return "VEC4";
     }
-    const auto& a = model.accessors[std::size_t(index)];
-    const int cb = componentBytes(a.componentType);
-    if (cb == 0 || tinygltf::GetNumComponentsInType(static_cast<std::uint32_t>(a.type)) != comps) {
+  }
+
+  // Accessor `i` as an object (null after an error) with its componentType.
+  const json* accessor(std::int64_t i, const std::string& tag, std::uint64_t& componentType) {
+    if (i < 0 || std::size_t(i) >= accessors->size()) {
+      error(tag + " does not exist");
+      return nullptr;
+    }
+    const json* a = element(*accessors, i, "accessor");
+    if (a == nullptr) return nullptr;
+    const json* ct = member(*a, "componentType");
+    if (ct == nullptr || !ct->is_number_unsigned() || componentBytes(ct->get<std::uint64_t>()) == 0) {
+      error(tag + " has an unexpected type or component type");
+      return nullptr;
+    }
+    componentType = ct->get<std::uint64_t>();
+    return a;
+  }
+
+  static bool isNormalized(const json& a) {
+    const json* n = member(a, "normalized");
+    return n != nullptr && n->is_boolean() && n->get<bool>();
+  }
+
+  // Reads accessor `i` (its type must have `comps` components) as doubles.
+  bool readAccessor(std::int64_t i, int comps, const char* what, std::vector<double>& out) {
+    const std::string tag = std::string(what) + " accessor " + std::to_string(i);
+    std::uint64_t ct = 0;
+    const json* a = accessor(i, tag, ct);
+    if (a == nullptr) return false;
+    const json* type = member(*a, "type");
+    if (type == nullptr || !type->is_string() || type->get<std::string>() != typeName(comps)) {
       error(tag + " has an unexpected type or component type");
       return false;
     }
-    if (a.sparse.isSparse) {
+    if (member(*a, "sparse") != nullptr) {
       error(tag + " is sparse (not supported)");
       return false;
     }
-    const std::size_t count = a.count;
-    out.assign(count * std::size_t(comps), 0.0);
-    if (a.bufferView < 0) return true;  // all zeros, per the glTF spec
-    if (std::size_t(a.bufferView) >= model.bufferViews.size()) {
-      error(tag + ": bufferView " + std::to_string(a.bufferView) + " does not exist");
+    std::uint64_t count = 0, byteOffset = 0;
+    if (!member(*a, "count")) {
+      error(tag + " has no count");
       return false;
     }
-    const auto& bv = model.bufferViews[std::size_t(a.bufferView)];
-    if (bv.buffer < 0 || std::size_t(bv.buffer) >= model.buffers.size()) {
-      error(tag + ": buffer " + std::to_string(bv.buffer) + " does not exist");
+    if (!unsignedField(*a, "count", 0, tag, count) || !unsignedField(*a, "byteOffset", 0, tag, byteOffset))
       return false;
+    const bool normalized = isNormalized(*a);
+    const std::int64_t bvi = index(*a, "bufferView", tag);
+    if (bvi == -2) return false;
+    if (bvi < 0) {  // all zeros, per the glTF spec
+      if (count > kMaxUnbackedCount) {
+        error(tag + ": count " + std::to_string(count) + " without a bufferView is implausibly large");
+        return false;
+      }
+      out.assign(std::size_t(count) * std::size_t(comps), 0.0);
+      return true;
     }
-    const auto& buf = model.buffers[std::size_t(bv.buffer)].data;
-    const std::size_t elem = std::size_t(cb) * std::size_t(comps);
-    const std::size_t stride = bv.byteStride ? bv.byteStride : elem;
+    Bytes view;
+    std::uint64_t stride = 0;
+    if (!bufferView(bvi, tag, view, stride)) return false;
+    const std::size_t cb = componentBytes(ct);
+    const std::size_t elem = cb * std::size_t(comps);
+    if (stride == 0) stride = elem;
     if (stride < elem) {
       error(tag + ": byteStride " + std::to_string(stride) + " is smaller than an element");
       return false;
     }
-    if (bv.byteOffset > buf.size() || bv.byteLength > buf.size() - bv.byteOffset) {
-      error(tag + ": bufferView " + std::to_string(a.bufferView) + " lies outside its buffer");
+    const std::uint64_t len = view.size;
+    if (count > 0 && (byteOffset > len || (count - 1) > (len - byteOffset) / stride ||
+                      byteOffset + (count - 1) * stride + elem > len)) {
+      error(tag + ": " + std::to_string(count) + " elements run past the end of bufferView " + std::to_string(bvi));
       return false;
     }
-    if (count > 0 && (a.byteOffset > bv.byteLength || (count - 1) > (bv.byteLength - a.byteOffset) / stride ||
-                      a.byteOffset + (count - 1) * stride + elem > bv.byteLength)) {
-      error(tag + ": " + std::to_string(count) + " elements run past the end of bufferView " +
-            std::to_string(a.bufferView));
-      return false;
-    }
-    const std::uint8_t* base = buf.data() + bv.byteOffset + a.byteOffset;
-    for (std::size_t i = 0; i < count; ++i)
-      for (int c = 0; c < comps; ++c)
-        out[i * std::size_t(comps) + std::size_t(c)] =
-            component(base + i * stride + std::size_t(c * cb), a.componentType, a.normalized);
+    out.assign(std::size_t(count) * std::size_t(comps), 0.0);
+    const std::uint8_t* base = view.data + byteOffset;
+    for (std::size_t k = 0; k < count; ++k)
+      for (std::size_t c = 0; c < std::size_t(comps); ++c)
+        out[k * std::size_t(comps) + c] = component(base + k * stride + c * cb, ct, normalized);
     return true;
   }
 
   // --- textures ------------------------------------------------------------------------------
 
+  void ignoreTextureTransform() {
+    if (warnedTextureTransform) return;
+    warnedTextureTransform = true;
+    diags.warning(name, "KHR_texture_transform is ignored");
+  }
+
   // Mesh texture of the primitive's base colour, kNoTexture when it has none; `texCoord` is
   // the TEXCOORD set it uses.
-  std::uint32_t textureOf(const tinygltf::Primitive& prim, int& texCoord) {
+  std::uint32_t textureOf(const json& prim, std::uint64_t& texCoord) {
     texCoord = 0;
-    if (prim.material < 0) return kNoTexture;
-    if (std::size_t(prim.material) >= model.materials.size()) {
-      error("material " + std::to_string(prim.material) + " does not exist");
+    const std::int64_t mi = index(prim, "material", "primitive");
+    if (mi < 0) return kNoTexture;
+    if (std::size_t(mi) >= materials->size()) {
+      error("material " + std::to_string(mi) + " does not exist");
       return kNoTexture;
     }
-    const auto& info = model.materials[std::size_t(prim.material)].pbrMetallicRoughness.baseColorTexture;
-    if (info.index < 0) return kNoTexture;
-    texCoord = info.texCoord;
-    if (std::size_t(info.index) >= model.textures.size()) {
-      error("texture " + std::to_string(info.index) + " does not exist");
+    const json* mat = element(*materials, mi, "material");
+    if (mat == nullptr) return kNoTexture;
+    const json* pbr = member(*mat, "pbrMetallicRoughness");
+    const json* info = pbr != nullptr ? member(*pbr, "baseColorTexture") : nullptr;
+    if (info == nullptr) return kNoTexture;
+    const std::string where = "material " + std::to_string(mi) + " baseColorTexture";
+    const std::int64_t ti = index(*info, "index", where);
+    if (ti == -2) return kNoTexture;
+    if (ti < 0) {
+      error(where + " has no index");
       return kNoTexture;
     }
-    const auto& tex = model.textures[std::size_t(info.index)];
-    int source = tex.source;
-    for (const char* ext : {"EXT_texture_webp", "KHR_texture_basisu", "MSFT_texture_dds"}) {
-      const auto it = tex.extensions.find(ext);
-      if (source < 0 && it != tex.extensions.end() && it->second.Has("source"))
-        source = it->second.Get("source").GetNumberAsInt();
-    }
-    if (source < 0 || std::size_t(source) >= model.images.size()) {
-      error("texture " + std::to_string(info.index) + " has no image (source " + std::to_string(source) + ")");
+    if (!unsignedField(*info, "texCoord", 0, where, texCoord)) return kNoTexture;
+    if (const json* ext = member(*info, "extensions"); ext != nullptr && member(*ext, "KHR_texture_transform"))
+      ignoreTextureTransform();
+    if (std::size_t(ti) >= textures->size()) {
+      error("texture " + std::to_string(ti) + " does not exist");
       return kNoTexture;
     }
-    if (const auto it = textureOfImage.find(source); it != textureOfImage.end()) return it->second;
+    const json* tex = element(*textures, ti, "texture");
+    if (tex == nullptr) return kNoTexture;
+    const std::string texWhere = "texture " + std::to_string(ti);
+    std::int64_t source = index(*tex, "source", texWhere);
+    if (source == -2) return kNoTexture;
+    if (const json* exts = member(*tex, "extensions"))
+      for (const char* ext : {"EXT_texture_webp", "KHR_texture_basisu", "MSFT_texture_dds"})
+        if (const json* e = member(*exts, ext); source < 0 && e != nullptr) {
+          source = index(*e, "source", texWhere + " " + ext);
+          if (source == -2) return kNoTexture;
+        }
+    if (source < 0 || std::size_t(source) >= images->size()) {
+      error("texture " + std::to_string(ti) + " has no image (source " + std::to_string(source) + ")");
+      return kNoTexture;
+    }
+    if (const auto it = textureOfImage.find(std::size_t(source)); it != textureOfImage.end()) return it->second;
 
-    const auto& img = model.images[std::size_t(source)];
     const std::string tag = "image " + std::to_string(source);
+    const json* img = element(*images, source, "image");
+    if (img == nullptr) return kNoTexture;
     Texture t;
-    if (img.bufferView >= 0) {
-      if (std::size_t(img.bufferView) >= model.bufferViews.size()) {
-        error(tag + ": bufferView " + std::to_string(img.bufferView) + " does not exist");
-        return kNoTexture;
-      }
-      const auto& bv = model.bufferViews[std::size_t(img.bufferView)];
-      if (bv.buffer < 0 || std::size_t(bv.buffer) >= model.buffers.size()) {
-        error(tag + ": buffer " + std::to_string(bv.buffer) + " does not exist");
-        return kNoTexture;
-      }
-      const auto& buf = model.buffers[std::size_t(bv.buffer)].data;
-      if (bv.byteOffset > buf.size() || bv.byteLength > buf.size() - bv.byteOffset) {
-        error(tag + ": bufferView " + std::to_string(img.bufferView) + " lies outside its buffer");
-        return kNoTexture;
-      }
-      t.bytes.assign(buf.begin() + std::ptrdiff_t(bv.byteOffset),
-                     buf.begin() + std::ptrdiff_t(bv.byteOffset + bv.byteLength));
-    } else {
-      t.bytes = img.image;  // the undecoded file or data-URI content (keepImageBytes)
+    const std::int64_t bvi = index(*img, "bufferView", tag);
+    if (bvi == -2) return kNoTexture;
+    const json* uri = member(*img, "uri");
+    if (bvi >= 0) {
+      Bytes view;
+      std::uint64_t stride = 0;
+      if (!bufferView(bvi, tag, view, stride)) return kNoTexture;
+      t.bytes.assign(view.data, view.data + view.size);
+    } else if (uri != nullptr && uri->is_string()) {
+      if (!loadUri(uri->get<std::string>(), tag, t.bytes)) return kNoTexture;
     }
     if (t.bytes.empty()) {
-      error(tag + " is missing" + (img.uri.empty() ? std::string() : " ('" + img.uri + "' not found)"));
+      error(tag + " is missing" + (uri != nullptr && uri->is_string() ? " ('" + uri->get<std::string>() + "' is empty)"
+                                                                      : std::string(" (no bufferView or uri)")));
       return kNoTexture;
     }
     if (!readImageHeader(t.bytes.data(), t.bytes.size(), t)) {
@@ -224,7 +543,7 @@ struct Reader {
     }
     const auto id = static_cast<std::uint32_t>(mesh.textures.size());
     mesh.textures.push_back(std::move(t));
-    textureOfImage[source] = id;
+    textureOfImage[std::size_t(source)] = id;
     return id;
   }
 
@@ -237,36 +556,51 @@ struct Reader {
     bool indexed = false;
   };
 
-  bool readPlain(const tinygltf::Primitive& prim, int texCoord, Geometry& g) {
-    const auto pos = prim.attributes.find("POSITION");
-    if (pos == prim.attributes.end()) {
+  // Accessor index of attribute `key` of the primitive: -1 absent, -2 malformed (error given).
+  std::int64_t attributeOf(const json& prim, const std::string& key) {
+    const json* attrs = member(prim, "attributes");
+    if (attrs == nullptr || !attrs->is_object()) {
+      error("primitive without attributes");
+      return -2;
+    }
+    return index(*attrs, key.c_str(), "primitive attributes");
+  }
+
+  bool readPlain(const json& prim, std::uint64_t texCoord, Geometry& g) {
+    const std::int64_t pos = attributeOf(prim, "POSITION");
+    if (pos == -2) return false;
+    if (pos == -1) {
       error("primitive without POSITION");
       return false;
     }
-    if (!readAccessor(pos->second, 3, "POSITION", g.positions)) return false;
-    const auto uv = prim.attributes.find("TEXCOORD_" + std::to_string(texCoord));
-    if (uv != prim.attributes.end()) {
-      if (!readAccessor(uv->second, 2, "TEXCOORD", g.uvs)) return false;
+    if (!readAccessor(pos, 3, "POSITION", g.positions)) return false;
+    const std::string uvKey = "TEXCOORD_" + std::to_string(texCoord);
+    const std::int64_t uv = attributeOf(prim, uvKey);
+    if (uv == -2) return false;
+    if (uv >= 0) {
+      if (!readAccessor(uv, 2, "TEXCOORD", g.uvs)) return false;
       if (g.uvs.size() / 2 != g.positions.size() / 3) {
-        error("TEXCOORD_" + std::to_string(texCoord) + " count differs from POSITION count");
+        error(uvKey + " count differs from POSITION count");
         return false;
       }
     }
-    if (prim.indices >= 0) {
-      if (std::size_t(prim.indices) < model.accessors.size()) {
-        const int ct = model.accessors[std::size_t(prim.indices)].componentType;
-        if (ct != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE && ct != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
-            ct != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT) {
-          error("indices accessor " + std::to_string(prim.indices) + " is not an unsigned integer type");
-          return false;
-        }
-        if (model.accessors[std::size_t(prim.indices)].normalized) {
-          error("indices accessor " + std::to_string(prim.indices) + " is normalized");
-          return false;
-        }
+    const std::int64_t ii = index(prim, "indices", "primitive");
+    if (ii == -2) return false;
+    if (ii >= 0) {
+      const std::string tag = "indices accessor " + std::to_string(ii);
+      std::uint64_t ct = 0;
+      const json* a = accessor(ii, tag, ct);
+      if (a == nullptr) return false;
+      if (ct != kUByte && ct != kUShort && ct != kUInt) {
+        error(tag + " is not an unsigned integer type");
+        return false;
+      }
+      if (isNormalized(*a)) {
+        error(tag + " is normalized");
+        return false;
       }
       std::vector<double> idx;
-      if (!readAccessor(prim.indices, 1, "indices", idx)) return false;
+      if (!readAccessor(ii, 1, "indices", idx)) return false;
       g.indices.reserve(idx.size());
       for (double v : idx) g.indices.push_back(static_cast<std::uint32_t>(v));
       g.indexed = true;
@@ -275,28 +609,21 @@ struct Reader {
   }
 
 #ifdef CITYLOD_HAVE_DRACO
-  bool readDraco(const tinygltf::Value& ext, int texCoord, Geometry& g) {
-    if (!ext.IsObject() || !ext.Has("bufferView") || !ext.Has("attributes") || !ext.Get("attributes").IsObject()) {
+  // KHR_draco_mesh_compression: positions, uvs and faces come from the Draco stream; the
+  // primitive's own accessors (without bufferViews) only describe them and are not read.
+  bool readDraco(const json& ext, std::uint64_t texCoord, Geometry& g) {
+    const json* attrs = member(ext, "attributes");
+    if (!ext.is_object() || member(ext, "bufferView") == nullptr || attrs == nullptr || !attrs->is_object()) {
       error("malformed KHR_draco_mesh_compression extension");
       return false;
     }
-    const int bvi = ext.Get("bufferView").GetNumberAsInt();
-    if (bvi < 0 || std::size_t(bvi) >= model.bufferViews.size()) {
-      error("Draco bufferView " + std::to_string(bvi) + " does not exist");
-      return false;
-    }
-    const auto& bv = model.bufferViews[std::size_t(bvi)];
-    if (bv.buffer < 0 || std::size_t(bv.buffer) >= model.buffers.size()) {
-      error("Draco bufferView " + std::to_string(bvi) + " names a missing buffer");
-      return false;
-    }
-    const auto& buf = model.buffers[std::size_t(bv.buffer)].data;
-    if (bv.byteOffset > buf.size() || bv.byteLength > buf.size() - bv.byteOffset) {
-      error("Draco bufferView " + std::to_string(bvi) + " lies outside its buffer");
-      return false;
-    }
+    const std::int64_t bvi = index(ext, "bufferView", "KHR_draco_mesh_compression");
+    if (bvi < 0) return false;
+    Bytes view;
+    std::uint64_t stride = 0;
+    if (!bufferView(bvi, "Draco", view, stride)) return false;
     draco::DecoderBuffer in;
-    in.Init(reinterpret_cast<const char*>(buf.data() + bv.byteOffset), bv.byteLength);
+    in.Init(reinterpret_cast<const char*>(view.data), view.size);
     draco::Decoder decoder;
     auto decoded = decoder.DecodeMeshFromBuffer(&in);
     if (!decoded.ok()) {
@@ -304,10 +631,16 @@ struct Reader {
       return false;
     }
     const std::unique_ptr<draco::Mesh> dm = std::move(decoded).value();
-    const auto& attrs = ext.Get("attributes");
+    if (!dm) {
+      error("Draco decoding gave no mesh");
+      return false;
+    }
     auto attribute = [&](const std::string& key) -> const draco::PointAttribute* {
-      if (!attrs.Has(key) || !attrs.Get(key).IsNumber()) return nullptr;
-      return dm->GetAttributeByUniqueId(static_cast<std::uint32_t>(attrs.Get(key).GetNumberAsInt()));
+      const json* id = member(*attrs, key.c_str());
+      if (id == nullptr || !id->is_number_unsigned() ||
+          id->get<std::uint64_t>() > std::numeric_limits<std::uint32_t>::max())
+        return nullptr;
+      return dm->GetAttributeByUniqueId(static_cast<std::uint32_t>(id->get<std::uint64_t>()));
     };
     const draco::PointAttribute* pa = attribute("POSITION");
     if (pa == nullptr || pa->num_components() != 3) {
@@ -344,20 +677,27 @@ struct Reader {
   }
 #endif
 
-  void addPrimitive(const tinygltf::Primitive& prim, const Mat4& datasetFromMesh, bool flip) {
-    const int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
-    if (mode != TINYGLTF_MODE_TRIANGLES && mode != TINYGLTF_MODE_TRIANGLE_STRIP && mode != TINYGLTF_MODE_TRIANGLE_FAN) {
+  void addPrimitive(const json& prim, const Mat4& datasetFromMesh, bool flip) {
+    if (!prim.is_object()) {
+      error("primitive is not a JSON object");
+      return;
+    }
+    std::uint64_t mode = kModeTriangles;
+    if (!unsignedField(prim, "mode", kModeTriangles, "primitive", mode)) return;
+    if (mode != kModeTriangles && mode != kModeStrip && mode != kModeFan) {
       diags.warning(name, "primitive of mode " + std::to_string(mode) + " (points or lines) ignored");
       return;
     }
-    int texCoord = 0;
+    std::uint64_t texCoord = 0;
     const std::uint32_t tex = textureOf(prim, texCoord);
     if (failed) return;
     Geometry g;
-    if (const auto d = prim.extensions.find("KHR_draco_mesh_compression"); d != prim.extensions.end()) {
+    const json* exts = member(prim, "extensions");
+    if (const json* d = exts != nullptr ? member(*exts, "KHR_draco_mesh_compression") : nullptr) {
 #ifdef CITYLOD_HAVE_DRACO
-      if (!readDraco(d->second, texCoord, g)) return;
+      if (!readDraco(*d, texCoord, g)) return;
 #else
+      (void)d;
       error("KHR_draco_mesh_compression content, but this build has no Draco decoder");
       return;
 #endif
@@ -377,13 +717,13 @@ struct Reader {
     // Triangle list in the primitive's own winding.
     std::vector<std::uint32_t> tris;
     const std::size_t ni = g.indices.size();
-    if (mode == TINYGLTF_MODE_TRIANGLES) {
+    if (mode == kModeTriangles) {
       if (ni % 3 != 0) diags.warning(name, "triangle index count not a multiple of 3; the rest ignored");
       tris.assign(g.indices.begin(), g.indices.begin() + std::ptrdiff_t(ni - ni % 3));
     } else {
       for (std::size_t i = 2; i < ni; ++i) {
         std::uint32_t a, b, c = g.indices[i];
-        if (mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
+        if (mode == kModeStrip) {
           a = g.indices[(i % 2) ? i - 1 : i - 2];
           b = g.indices[(i % 2) ? i - 2 : i - 1];
         } else {
@@ -433,78 +773,159 @@ struct Reader {
     }
   }
 
-  static Mat4 nodeMatrix(const tinygltf::Node& n) {
-    if (n.matrix.size() == 16) {
-      Mat4 m;
-      std::copy(n.matrix.begin(), n.matrix.end(), m.begin());
-      return m;
+  // A node's numeric array member `key` of `n` numbers into `out`: false when absent; an error
+  // (and false) when present but malformed.
+  bool numbers(const json& node, const char* key, std::size_t n, std::int64_t index_, double* out) {
+    const json* v = member(node, key);
+    if (v == nullptr) return false;
+    bool ok = v->is_array() && v->size() == n;
+    for (std::size_t k = 0; ok && k < n; ++k) {
+      ok = (*v)[k].is_number();
+      if (ok) out[k] = (*v)[k].get<double>();
     }
-    Mat4 m = kIdentity;
-    if (n.scale.size() == 3) {
-      Mat4 s = kIdentity;
-      s[0] = n.scale[0];
-      s[5] = n.scale[1];
-      s[10] = n.scale[2];
-      m = s;
+    if (!ok) error("node " + std::to_string(index_) + " has a malformed " + key);
+    return ok;
+  }
+
+  // The node's local transform (matrix, or T * R * S); false after an error.
+  bool nodeMatrix(const json& n, std::int64_t i, Mat4& m) {
+    m = kIdentity;
+    if (member(n, "matrix") != nullptr) return numbers(n, "matrix", 16, i, m.data());
+    double s[3], q[4], t[3];
+    if (numbers(n, "scale", 3, i, s)) {
+      m[0] = s[0];
+      m[5] = s[1];
+      m[10] = s[2];
     }
-    if (n.rotation.size() == 4) {
-      const double x = n.rotation[0], y = n.rotation[1], z = n.rotation[2], w = n.rotation[3];
+    if (failed) return false;
+    if (numbers(n, "rotation", 4, i, q)) {
+      const double x = q[0], y = q[1], z = q[2], w = q[3];
       const Mat4 r{1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w), 0,
                    2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w), 0,
                    2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y), 0,
                    0, 0, 0, 1};
       m = mul(r, m);
     }
-    if (n.translation.size() == 3) m = mul(translation(n.translation[0], n.translation[1], n.translation[2]), m);
-    return m;
+    if (failed) return false;
+    if (numbers(n, "translation", 3, i, t)) m = mul(translation(t[0], t[1], t[2]), m);
+    return !failed;
   }
 
-  void addNode(int index, const Mat4& parent, int depth) {
+  // Child node indices of node `n`; false after an error.
+  bool children(const json& n, std::int64_t i, std::vector<std::int64_t>& out) {
+    out.clear();
+    const json* c = member(n, "children");
+    if (c == nullptr) return true;
+    if (!c->is_array()) {
+      error("node " + std::to_string(i) + " children is not an array");
+      return false;
+    }
+    for (const auto& v : *c) {
+      if (!v.is_number_unsigned() || v.get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
+        error("node " + std::to_string(i) + " has a malformed child index");
+        return false;
+      }
+      out.push_back(static_cast<std::int64_t>(v.get<std::uint64_t>()));
+    }
+    return true;
+  }
+
+  void addNode(std::int64_t i, const Mat4& parent, int depth) {
     if (failed) return;
-    if (index < 0 || std::size_t(index) >= model.nodes.size()) {
-      error("node " + std::to_string(index) + " does not exist");
+    if (i < 0 || std::size_t(i) >= nodes->size()) {
+      error("node " + std::to_string(i) + " does not exist");
       return;
     }
     if (depth > kMaxNodeDepth) {
       error("node hierarchy deeper than " + std::to_string(kMaxNodeDepth) + " (cycle?)");
       return;
     }
-    const auto& node = model.nodes[std::size_t(index)];
-    const Mat4 m = mul(parent, nodeMatrix(node));
-    if (!allFinite(m)) {
-      error("node " + std::to_string(index) + " has a non-finite transform");
+    if (++nodeVisits > kMaxNodeVisits) {
+      error("node hierarchy has more than " + std::to_string(kMaxNodeVisits) + " node instances");
       return;
     }
-    if (node.mesh >= 0) {
-      if (std::size_t(node.mesh) >= model.meshes.size()) {
-        error("mesh " + std::to_string(node.mesh) + " does not exist");
+    const json* node = element(*nodes, i, "node");
+    if (node == nullptr) return;
+    Mat4 local;
+    if (!nodeMatrix(*node, i, local)) return;
+    const Mat4 m = mul(parent, local);
+    if (!allFinite(m)) {
+      error("node " + std::to_string(i) + " has a non-finite transform");
+      return;
+    }
+    const std::int64_t mi = index(*node, "mesh", "node " + std::to_string(i));
+    if (mi == -2) return;
+    if (mi >= 0) {
+      const json* gm = element(*meshes, mi, "mesh");
+      if (gm == nullptr) return;
+      const json* prims = member(*gm, "primitives");
+      if (prims == nullptr || !prims->is_array()) {
+        error("mesh " + std::to_string(mi) + " has no primitives array");
         return;
       }
       const bool flip = det3(m) < 0;  // mirrored: front faces turn clockwise
-      for (const auto& prim : model.meshes[std::size_t(node.mesh)].primitives) {
+      for (const auto& prim : *prims) {
         addPrimitive(prim, m, flip);
         if (failed) return;
       }
     }
-    for (int c : node.children) addNode(c, m, depth + 1);
+    std::vector<std::int64_t> kids;
+    if (!children(*node, i, kids)) return;
+    for (std::int64_t c : kids) addNode(c, m, depth + 1);
   }
 
   void run(const Mat4& datasetFromGltf) {
-    std::vector<int> roots;
-    if (!model.scenes.empty()) {
-      const std::size_t s = model.defaultScene >= 0 && std::size_t(model.defaultScene) < model.scenes.size()
-                                ? std::size_t(model.defaultScene)
-                                : 0;
-      roots = model.scenes[s].nodes;
-    } else {  // no scene: every node that is nobody's child
-      std::vector<bool> child(model.nodes.size(), false);
-      for (const auto& n : model.nodes)
-        for (int c : n.children)
-          if (c >= 0 && std::size_t(c) < child.size()) child[std::size_t(c)] = true;
-      for (std::size_t i = 0; i < child.size(); ++i)
-        if (!child[i]) roots.push_back(int(i));
+    if (!doc.is_object()) {
+      error("glTF JSON is not a JSON object");
+      return;
     }
-    for (int r : roots) addNode(r, datasetFromGltf, 0);
+    if (!topArray("accessors", accessors) || !topArray("bufferViews", bufferViews) || !topArray("buffers", buffers) ||
+        !topArray("meshes", meshes) || !topArray("nodes", nodes) || !topArray("materials", materials) ||
+        !topArray("textures", textures) || !topArray("images", images) || !topArray("scenes", scenes))
+      return;
+    if (const json* req = member(doc, "extensionsRequired"))
+      for (const auto& e : req->is_array() ? *req : emptyArray()) {
+        if (!e.is_string()) continue;
+        const std::string ext = e.get<std::string>();
+        if (ext != "KHR_draco_mesh_compression" && ext != "KHR_mesh_quantization" && ext != "KHR_materials_unlit" &&
+            ext != "KHR_texture_transform" && ext != "EXT_texture_webp")
+          diags.warning(name, "required glTF extension " + ext + " is not understood; read as if absent");
+        if (ext == "KHR_texture_transform") ignoreTextureTransform();
+      }
+    std::vector<std::int64_t> roots;
+    if (!scenes->empty()) {
+      std::int64_t s = index(doc, "scene", "glTF");
+      if (s == -2) return;
+      if (s < 0 || std::size_t(s) >= scenes->size()) s = 0;
+      const json* scene = element(*scenes, s, "scene");
+      if (scene == nullptr) return;
+      if (const json* ns = member(*scene, "nodes")) {
+        if (!ns->is_array()) {
+          error("scene " + std::to_string(s) + " nodes is not an array");
+          return;
+        }
+        for (const auto& v : *ns) {
+          if (!v.is_number_unsigned() || v.get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
+            error("scene " + std::to_string(s) + " has a malformed node index");
+            return;
+          }
+          roots.push_back(static_cast<std::int64_t>(v.get<std::uint64_t>()));
+        }
+      }
+    } else {  // no scene: every node that is nobody's child
+      std::vector<bool> child(nodes->size(), false);
+      std::vector<std::int64_t> kids;
+      for (std::size_t i = 0; i < nodes->size(); ++i) {
+        const json& n = (*nodes)[i];
+        if (!n.is_object()) continue;  // reported when visited
+        if (!children(n, std::int64_t(i), kids)) return;
+        for (std::int64_t c : kids)
+          if (std::size_t(c) < child.size()) child[std::size_t(c)] = true;
+      }
+      for (std::size_t i = 0; i < child.size(); ++i)
+        if (!child[i]) roots.push_back(std::int64_t(i));
+    }
+    for (std::int64_t r : roots) addNode(r, datasetFromGltf, 0);
     if (!anyUvs) mesh.uvs.clear();
   }
 };
@@ -533,78 +954,28 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
                           std::to_string(size) + " present");
     return false;
   }
-  // Chunks: JSON first, then an optional BIN; each must fit inside `length`.
-  std::size_t at = 12;
-  for (int chunk = 0; at + 8 <= length; ++chunk) {
-    const std::size_t clen = le32(data + at);
-    const std::uint32_t ctype = le32(data + at + 4);
-    if (clen > length - at - 8) {
-      diags.error(name, "glTF binary chunk " + std::to_string(chunk) + " runs past the end of the file");
-      return false;
-    }
-    if (chunk == 0 && ctype != 0x4E4F534Au) {
-      diags.error(name, "glTF binary does not start with a JSON chunk");
-      return false;
-    }
-    at += 8 + clen;
-  }
-  // tinygltf 2.7 rejects an indices accessor without a bufferView, which is how
-  // KHR_draco_mesh_compression primitives are written; Draco primitives take their indices
-  // from the Draco faces, so drop `indices` from them before tinygltf sees the JSON.
-  std::vector<std::uint8_t> patched;
-  {
-    const std::size_t jsonLen = le32(data + 12);
-    const char* j = reinterpret_cast<const char*>(data + 20);
-    auto doc = nlohmann::json::parse(j, j + jsonLen, nullptr, /*allow_exceptions=*/false);
-    bool changed = false;
-    if (doc.is_object() && doc.contains("meshes") && doc["meshes"].is_array())
-      for (auto& m : doc["meshes"])
-        if (m.is_object() && m.contains("primitives") && m["primitives"].is_array())
-          for (auto& prim : m["primitives"])
-            if (prim.is_object() && prim.contains("indices") && prim.contains("extensions") &&
-                prim["extensions"].is_object() && prim["extensions"].contains("KHR_draco_mesh_compression")) {
-              prim.erase("indices");
-              changed = true;
-            }
-    if (changed) {
-      std::string text = doc.dump();
-      while (text.size() % 4) text.push_back(' ');
-      const std::size_t rest = length - (20 + jsonLen);
-      const auto total = static_cast<std::uint32_t>(20 + text.size() + rest);
-      patched.assign(data, data + 12);
-      std::memcpy(patched.data() + 8, &total, 4);
-      const auto tl = static_cast<std::uint32_t>(text.size());
-      patched.insert(patched.end(), reinterpret_cast<const std::uint8_t*>(&tl),
-                     reinterpret_cast<const std::uint8_t*>(&tl) + 4);
-      patched.insert(patched.end(), data + 16, data + 20);
-      patched.insert(patched.end(), text.begin(), text.end());
-      patched.insert(patched.end(), data + 20 + jsonLen, data + length);
-    }
-  }
-  const std::uint8_t* glb = patched.empty() ? data : patched.data();
-  const std::size_t glbLength = patched.empty() ? length : patched.size();
-  tinygltf::TinyGLTF loader;
-  loader.SetImageLoader(keepImageBytes, nullptr);
-  Reader r{name, options, diags, {}, mesh, {}, false, false};
-  std::string err, warn;
-  bool ok = false;
-  try {
-    ok = loader.LoadBinaryFromMemory(&r.model, &err, &warn, glb, static_cast<unsigned int>(glbLength), baseDir);
-  } catch (const std::exception& e) {
-    err = e.what();
-  }
-  if (!warn.empty()) diags.warning(name, "glTF: " + warn);
-  if (!ok) {
-    diags.error(name, "glTF could not be parsed: " + (err.empty() ? std::string("unknown error") : err));
+  // Bytes after the GLB's own length (b3dm padding) are not part of it. Chunk lengths that are
+  // not multiples of 4 come from older writers and are read as they are.
+  GlbView glb;
+  std::string err, misaligned;
+  if (!parseGlb(data, length, glb, err, misaligned)) {
+    diags.error(name, "malformed glTF binary: " + err);
     return false;
   }
-  for (const auto& ext : r.model.extensionsRequired) {
-    if (ext != "KHR_draco_mesh_compression" && ext != "KHR_mesh_quantization" && ext != "KHR_materials_unlit" &&
-        ext != "KHR_texture_transform" && ext != "EXT_texture_webp")
-      diags.warning(name, "required glTF extension " + ext + " is not understood; read as if absent");
-    if (ext == "KHR_texture_transform") diags.warning(name, "KHR_texture_transform is ignored");
+  std::size_t jsonEnd = glb.json.size();
+  while (jsonEnd > 0 && (glb.json[jsonEnd - 1] == ' ' || glb.json[jsonEnd - 1] == '\0')) --jsonEnd;
+  json doc = json::parse(glb.json.begin(), glb.json.begin() + std::ptrdiff_t(jsonEnd), nullptr,
+                         /*allow_exceptions=*/false);
+  if (doc.is_discarded()) {
+    diags.error(name, "glTF JSON could not be parsed");
+    return false;
   }
-  r.run(datasetFromGltf);
+  Reader r{name, baseDir, options, diags, doc, glb, mesh};
+  try {
+    r.run(datasetFromGltf);
+  } catch (const std::exception& e) {  // a JSON type error missed above, or out of memory
+    r.error(std::string("glTF could not be read: ") + e.what());
+  }
   return !r.failed;
 }
 
@@ -642,17 +1013,22 @@ bool readContent(const std::uint8_t* data, std::size_t size, const std::string& 
     diags.error(name, "legacy (pre-1.0) b3dm header layout is not supported");
     return false;
   }
-  const std::uint64_t glbAt = 28 + ftJson + ftBin + btJson + btBin;
-  if (glbAt > size) {
+  if (28 + ftJson + ftBin + btJson + btBin > size) {
     diags.error(name, "b3dm feature/batch table lengths (" + std::to_string(ftJson) + ", " + std::to_string(ftBin) +
                           ", " + std::to_string(btJson) + ", " + std::to_string(btBin) + ") run past the end of the " +
                           std::to_string(size) + "-byte file");
     return false;
   }
+  // Sections off the 8-byte grid (older writers) are read as they are: the warning is dropped.
+  B3dmView b3dm;
+  std::string err, misaligned;
+  if (!parseB3dm(data, size, b3dm, err, misaligned)) {
+    diags.error(name, "malformed b3dm: " + err);
+    return false;
+  }
   Mat4 tileFromGltf = placement.gltfUpFix;
-  if (ftJson > 0) {
-    const char* j = reinterpret_cast<const char*>(data + 28);
-    const auto ft = nlohmann::json::parse(j, j + ftJson, nullptr, /*allow_exceptions=*/false);
+  if (!b3dm.featureTableJson.empty()) {
+    const auto ft = nlohmann::json::parse(b3dm.featureTableJson, nullptr, /*allow_exceptions=*/false);
     if (ft.is_discarded() || !ft.is_object()) {
       diags.error(name, "b3dm feature table JSON is not a JSON object");
       return false;
@@ -684,7 +1060,7 @@ bool readContent(const std::uint8_t* data, std::size_t size, const std::string& 
       tileFromGltf = mul(translation(c[0], c[1], c[2]), placement.gltfUpFix);
     }
   }
-  return readGlb(data + glbAt, std::size_t(size - glbAt), name, baseDir, mul(placement.datasetFromTile, tileFromGltf),
+  return readGlb(data + b3dm.glbOffset, b3dm.glbSize, name, baseDir, mul(placement.datasetFromTile, tileFromGltf),
                  options, mesh, diags);
 }
 

@@ -482,3 +482,145 @@ TEST(Tiles3dSmall, DracoCompressedPrimitiveDecodes) {
   }
 }
 #endif
+
+namespace {
+
+// Bytes of a minimal PNG header (signature + IHDR) of w x h RGB: enough for readImageHeader.
+std::vector<std::uint8_t> pngHeaderBytes(std::uint32_t w, std::uint32_t h) {
+  std::vector<std::uint8_t> p = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n', 0, 0, 0, 13, 'I', 'H', 'D', 'R'};
+  for (std::uint32_t v : {w, h})
+    for (int s = 24; s >= 0; s -= 8) p.push_back(std::uint8_t(v >> s));
+  p.insert(p.end(), {8, 2, 0, 0, 0, 0, 0, 0, 0});  // depth 8, RGB, then a (dummy) CRC
+  return p;
+}
+
+std::string base64(const std::vector<std::uint8_t>& in) {
+  static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (std::size_t i = 0; i < in.size(); i += 3) {
+    const std::uint32_t n = std::uint32_t(in[i]) << 16 | (i + 1 < in.size() ? std::uint32_t(in[i + 1]) << 8 : 0u) |
+                            (i + 2 < in.size() ? std::uint32_t(in[i + 2]) : 0u);
+    out += k[(n >> 18) & 63];
+    out += k[(n >> 12) & 63];
+    out += i + 1 < in.size() ? k[(n >> 6) & 63] : '=';
+    out += i + 2 < in.size() ? k[n & 63] : '=';
+  }
+  return out;
+}
+
+}  // namespace
+
+// KHR_mesh_quantization: SHORT positions and normalized USHORT uvs interleaved in one strided
+// bufferView, drawn as a non-indexed triangle strip under a scaled parent node; the texture is
+// a PNG kept raw from a bufferView; KHR_texture_transform is warned about and ignored.
+TEST(Tiles3dSmall, QuantizedInterleavedStripUnderNodeHierarchy) {
+  const std::int16_t pos[4][3] = {{0, 0, 0}, {1, 0, 0}, {0, 0, -1}, {1, 0, -1}};
+  const std::uint16_t uv[4][2] = {{0, 65535}, {65535, 65535}, {0, 0}, {65535, 0}};
+  std::vector<std::uint8_t> bin(48, 0);  // stride 12: 6 bytes position, 2 padding, 4 uv
+  for (int i = 0; i < 4; ++i) {
+    std::memcpy(bin.data() + 12 * i, pos[i], 6);
+    std::memcpy(bin.data() + 12 * i + 8, uv[i], 4);
+  }
+  const auto png = pngHeaderBytes(64, 32);
+  bin.insert(bin.end(), png.begin(), png.end());
+  const std::string json =
+      R"({"asset":{"version":"2.0"},"extensionsUsed":["KHR_mesh_quantization","KHR_texture_transform"],)"
+      R"("extensionsRequired":["KHR_mesh_quantization"],"scene":0,"scenes":[{"nodes":[0]}],)"
+      R"("nodes":[{"scale":[2,2,2],"children":[1]},{"translation":[10,0,0],"mesh":0}],)"
+      R"("meshes":[{"primitives":[{"attributes":{"POSITION":0,"TEXCOORD_0":1},"mode":5,"material":0}]}],)"
+      R"("materials":[{"pbrMetallicRoughness":{"baseColorTexture":{"index":0,"extensions":)"
+      R"({"KHR_texture_transform":{"scale":[2,2]}}}}}],"textures":[{"source":0}],)"
+      R"("images":[{"bufferView":1,"mimeType":"image/png"}],"buffers":[{"byteLength":)" +
+      std::to_string(bin.size()) + R"(}],"bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":48,"byteStride":12},)"
+      R"({"buffer":0,"byteOffset":48,"byteLength":)" + std::to_string(png.size()) +
+      R"(}],"accessors":[{"bufferView":0,"componentType":5122,"count":4,"type":"VEC3","min":[0,0,-1],"max":[1,0,0]},)"
+      R"({"bufferView":0,"byteOffset":8,"componentType":5123,"normalized":true,"count":4,"type":"VEC2"}]})";
+  const fs::path dir = oneTileTileset("quantized", "t.glb", makeGlb(json, bin));
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  bool warned = false;
+  for (const auto& i : r.diagnostics.items)
+    warned = warned || i.message.find("KHR_texture_transform") != std::string::npos;
+  EXPECT_TRUE(warned) << r.diagnostics.summary();
+  ASSERT_EQ(r.mesh.vertexCount(), 4u);
+  ASSERT_EQ(r.mesh.triangleCount(), 2u);
+  // glTF p -> parent * child = 2 * (p + (10,0,0)) -> Z-up (x, -z, y).
+  const double want[4][3] = {{20, 0, 0}, {22, 0, 0}, {20, 2, 0}, {22, 2, 0}};
+  for (std::size_t i = 0; i < 4; ++i)
+    for (std::size_t k = 0; k < 3; ++k) EXPECT_DOUBLE_EQ(r.mesh.positions[3 * i + k], want[i][k]) << i << "," << k;
+  ASSERT_TRUE(r.mesh.hasUvs());
+  for (std::size_t i = 0; i < 4; ++i) {
+    EXPECT_FLOAT_EQ(r.mesh.uvs[2 * i], uv[i][0] / 65535.f);
+    EXPECT_FLOAT_EQ(r.mesh.uvs[2 * i + 1], uv[i][1] / 65535.f);
+  }
+  ASSERT_EQ(r.mesh.textures.size(), 1u);
+  EXPECT_EQ(r.mesh.textures[0].format, ImageFormat::Png);
+  EXPECT_EQ(r.mesh.textures[0].width, 64u);
+  EXPECT_EQ(r.mesh.textures[0].height, 32u);
+  EXPECT_EQ(r.mesh.textures[0].bytes, png) << "image bytes are kept as they are";
+  for (auto ft : r.mesh.faceTexture) EXPECT_EQ(ft, 0u);
+  // Strip winding alternates so both faces keep the first one's orientation.
+  const auto& ix = r.mesh.indices;
+  auto normalZ = [&](std::size_t t) {
+    const double* a = &r.mesh.positions[3 * ix[3 * t]];
+    const double* b = &r.mesh.positions[3 * ix[3 * t + 1]];
+    const double* c = &r.mesh.positions[3 * ix[3 * t + 2]];
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+  };
+  EXPECT_GT(normalZ(0) * normalZ(1), 0);
+}
+
+// Buffers outside the GLB: a base64 data: URI and a percent-encoded external .bin file.
+TEST(Tiles3dSmall, DataUriAndExternalBuffers) {
+  const float p[9] = {1, 2, 3, 2, 2, 3, 1, 3, 3};
+  std::vector<std::uint8_t> posBytes(36);
+  std::memcpy(posBytes.data(), p, 36);
+  const std::uint32_t idx[3] = {0, 1, 2};
+  std::vector<std::uint8_t> idxBytes(12);
+  std::memcpy(idxBytes.data(), idx, 12);
+  const std::string json =
+      R"({"asset":{"version":"2.0"},"nodes":[{"mesh":0}],"meshes":[{"primitives":[{"attributes":{"POSITION":0},"indices":1}]}],)"
+      R"("buffers":[{"byteLength":36,"uri":"data:application/octet-stream;base64,)" + base64(posBytes) +
+      R"("},{"byteLength":12,"uri":"geo%20metry.bin"}],"bufferViews":[{"buffer":0,"byteLength":36},{"buffer":1,"byteLength":12}],)"
+      R"("accessors":[{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3"},)"
+      R"({"bufferView":1,"componentType":5125,"count":3,"type":"SCALAR"}]})";
+  const fs::path dir = oneTileTileset("uris", "t.glb", makeGlb(json, {}));
+  writeBytes(dir / "geo metry.bin", idxBytes);
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  ASSERT_EQ(r.mesh.triangleCount(), 1u);
+  EXPECT_DOUBLE_EQ(r.mesh.positions[0], 1);  // no scene: the root node is read; (1,2,3) -> (1,-3,2)
+  EXPECT_DOUBLE_EQ(r.mesh.positions[1], -3);
+  EXPECT_DOUBLE_EQ(r.mesh.positions[2], 2);
+
+  fs::remove(dir / "geo metry.bin");
+  const IngestResult missing = readOnly(dir);
+  EXPECT_TRUE(hasErrorNaming(missing.diagnostics, dir / "t.glb", "missing")) << missing.diagnostics.summary();
+}
+
+// Broken references inside the glTF JSON (same-length edits of a good file) are errors naming
+// the file, never reads out of bounds.
+TEST(Tiles3dBad, BrokenGltfReferencesNameTheFile) {
+  const std::vector<std::pair<std::pair<std::string, std::string>, std::string>> edits = {
+      {{R"("byteOffset":36)", R"("byteOffset":40)"}, "outside its buffer"},
+      {{R"("count":3,"type":"SCALAR")", R"("count":9,"type":"SCALAR")"}, "run past the end"},
+      {{R"("buffer":0,"byteOffset":36)", R"("buffer":7,"byteOffset":36)"}, "buffer 7 does not exist"},
+      {{R"("bufferView":1,)", R"("bufferView":5,)"}, "bufferView 5 does not exist"},
+      {{R"("nodes":[{"mesh":0}])", R"("nodes":[{"mesh":9}])"}, "mesh 9 does not exist"},
+      {{R"("componentType":5123)", R"("componentType":5124)"}, "component type"},
+      {{R"("byteLength":44)", R"("byteLength":99)"}, "BIN chunk"},
+      {{R"({"asset")", R"(["asset")"}, "could not be parsed"},
+  };
+  int n = 0;
+  for (const auto& [edit, words] : edits) {
+    const auto glb = triangleGlb();
+    std::string s(glb.begin(), glb.end());
+    const auto at = s.find(edit.first);
+    ASSERT_NE(at, std::string::npos) << edit.first;
+    s.replace(at, edit.first.size(), edit.second);
+    const fs::path dir = oneTileTileset("refs" + std::to_string(n++), "t.glb", std::vector<std::uint8_t>(s.begin(), s.end()));
+    const IngestResult r = readOnly(dir);
+    EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.glb", words)) << edit.second << ": " << r.diagnostics.summary();
+    EXPECT_EQ(r.mesh.triangleCount(), 0u) << edit.second;
+  }
+}

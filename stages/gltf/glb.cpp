@@ -1,6 +1,6 @@
 // GLB / b3dm containers (glTF 2.0 spec section 4.4 "GLB File Format Specification";
 // 3D Tiles 1.0 "Batched 3D Model").
-#include "stages/export/glb.h"
+#include "stages/gltf/glb.h"
 
 #include <cstring>
 
@@ -49,7 +49,17 @@ std::vector<std::uint8_t> writeGlb(const std::string& json, const std::vector<st
 }
 
 bool parseGlb(const std::uint8_t* data, std::size_t size, GlbView& out, std::string& error) {
+  std::string warning;
+  if (!parseGlb(data, size, out, error, warning)) return false;
+  if (warning.empty()) return true;
   out = GlbView{};
+  error = warning;
+  return false;
+}
+
+bool parseGlb(const std::uint8_t* data, std::size_t size, GlbView& out, std::string& error, std::string& warning) {
+  out = GlbView{};
+  warning.clear();
   if (size < 20) {
     error = "GLB shorter than its 12-byte header and one chunk header (" + std::to_string(size) + " bytes)";
     return false;
@@ -82,11 +92,9 @@ bool parseGlb(const std::uint8_t* data, std::size_t size, GlbView& out, std::str
               " runs past the end of the file";
       return false;
     }
-    if (chunkLength % 4) {
-      error = "GLB chunk " + std::to_string(chunkIndex) + " length " + std::to_string(chunkLength) +
-              " is not a multiple of 4";
-      return false;
-    }
+    if (chunkLength % 4 && warning.empty())
+      warning = "GLB chunk " + std::to_string(chunkIndex) + " length " + std::to_string(chunkLength) +
+                " is not a multiple of 4";
     if (chunkIndex == 0) {
       if (chunkType != kChunkJson) {
         error = "first GLB chunk is not JSON";
