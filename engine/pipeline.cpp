@@ -143,11 +143,25 @@ void runLod(BuildContext& c, const TileKey& k) {
   NodeInfo info;
   Mesh mesh;
   if (c.cfg.runs("lod")) {
+    std::vector<NodeInfo> childInfos;
+    for (const auto& ch : children) childInfos.push_back(ch.first);
     LodResult r = buildParent(k, std::move(children), c.plan.frame, c.cfg.lod);
     for (const auto& d : r.diagnostics.items)
       if (d.severity == Severity::Warning) c.log->warn("lod {}: {}", k.name(), d.message);
     if (r.diagnostics.hasErrors()) {
       c.fail("lod", k, r.diagnostics);
+      // Keep the tree whole: an empty grouping node stands in, so its children still stream.
+      NodeInfo empty;
+      empty.key = k;
+      for (const auto& ci : childInfos) {
+        empty.subtreeBounds.extend(ci.subtreeBounds);
+        empty.geometricError = std::max(empty.geometricError, ci.geometricError);
+        empty.sourceTriangles += ci.sourceTriangles;
+        empty.childMask |= std::uint8_t(1u << ci.key.childIndex());
+      }
+      // Positive, so viewers refine into the children (an empty node shows nothing).
+      empty.geometricError = std::max(empty.geometricError, c.plan.frame.nodeSize(k.level) / 16.0);
+      c.store.write([&](WriteTxn& t) { t.putNode(empty, Mesh{}); });
       scope.finish(in, 0, true, false);
       return;
     }
@@ -388,6 +402,22 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   txn = store->read();
   summary.tilesetPath = (fs::path(cfg.output) / "tileset.json").string();
   if (cfg.runs("export")) {
+    // Content files the tileset no longer references are stale output of an earlier run (the
+    // content format changed, e.g. export.b3dm toggled, or the node lost its content): remove
+    // them so the folder equals a fresh build's.
+    ExportOptions other = cfg.exportOptions;
+    other.b3dm = !other.b3dm;
+    for (const auto& n : nodes) {
+      std::error_code ec;
+      const fs::path stale = fs::path(cfg.output) / contentPath(n.key, other);
+      const fs::path mine = fs::path(cfg.output) / contentPath(n.key, cfg.exportOptions);
+      fs::remove(stale, ec);
+      fs::remove(stale.string() + ".tmp", ec);
+      if (n.triangles == 0) {
+        fs::remove(mine, ec);
+        fs::remove(mine.string() + ".tmp", ec);
+      }
+    }
     const std::string js = buildTilesetJson(nodes, c.plan.georef, cfg.exportOptions);
     std::vector<std::uint8_t> bytes(js.begin(), js.end());
     writeFileAtomic(summary.tilesetPath, bytes);

@@ -21,6 +21,7 @@
 #include <optional>
 #include <set>
 
+#include <draco/attributes/attribute_quantization_transform.h>
 #include <draco/compression/decode.h>
 #include <draco/mesh/mesh.h>
 #include <nlohmann/json.hpp>
@@ -207,6 +208,13 @@ struct Checker {
   /// glTF up axis to 3D Tiles Z-up for the tileset being checked: Y-up per the spec; the
   /// pre-1.0 `asset.gltfUpAxis` ("X", "Y", "Z") that older writers emit is honoured.
   Mat4 gltfToZUp = kYUpToZUp;
+  // loadTileMeshes: tile/content callbacks; while meshSink is set, decodePrimitive appends there.
+  const std::function<void(const TileVisit&)>* onTile = nullptr;
+  const std::function<void(TileContentMesh&&)>* onContent = nullptr;
+  bool withoutRootTransform = false;
+  std::vector<std::size_t> tileStack{};
+  std::size_t contentTile = 0;
+  TileContentMesh* meshSink = nullptr;
 
   void error(const std::string& file, const std::string& msg) { report.diagnostics.error(file, msg); }
   void warning(const std::string& file, const std::string& msg) { report.diagnostics.warning(file, msg); }
@@ -542,6 +550,7 @@ struct Checker {
     std::vector<double> pos;
     std::size_t indexCount = 0;
     bool indexed = prim.contains("indices");
+    std::vector<std::uint32_t> sinkIndices;  // meshSink only
 
     if (prim.contains("extensions") && prim["extensions"].contains("KHR_draco_mesh_compression")) {
       const auto& ext = prim["extensions"]["KHR_draco_mesh_compression"];
@@ -597,6 +606,25 @@ struct Checker {
       const auto& dpos = decodedAttrs["POSITION"];
       pos.assign(dpos.begin(), dpos.end());
       indexCount = std::size_t(dm->num_faces()) * 3;
+      if (meshSink) {
+        // The quantization grid is kept only when the decoder skips the dequantization.
+        draco::DecoderBuffer qin;
+        qin.Init(reinterpret_cast<const char*>(p), n);
+        draco::Decoder qdecoder;
+        qdecoder.SetSkipAttributeTransform(draco::GeometryAttribute::POSITION);
+        auto qresult = qdecoder.DecodeMeshFromBuffer(&qin);
+        const std::unique_ptr<draco::Mesh> qm = qresult.ok() ? std::move(qresult).value() : nullptr;
+        const draco::PointAttribute* patt =
+            qm ? qm->GetAttributeByUniqueId(ext["attributes"]["POSITION"].get<std::uint32_t>()) : nullptr;
+        draco::AttributeQuantizationTransform qt;
+        if (patt && qt.InitFromAttribute(*patt) && qt.quantization_bits() > 0) {
+          const double step = double(qt.range()) / double((1u << qt.quantization_bits()) - 1u);
+          meshSink->positionStep = std::max(meshSink->positionStep, step * norm(applyLinear(toTile, {1, 0, 0})));
+        }
+        sinkIndices.reserve(indexCount);
+        for (std::uint32_t f = 0; f < dm->num_faces(); ++f)
+          for (int k = 0; k < 3; ++k) sinkIndices.push_back(dm->face(draco::FaceIndex(f))[k].value());
+      }
       if (!indexed) {
         error(file, where + ": a Draco primitive must have an indices accessor");
         return false;
@@ -650,6 +678,8 @@ struct Checker {
             error(file, where + ": index " + std::to_string(std::uint64_t(v)) + " out of range");
             return false;
           }
+        if (meshSink)
+          for (double v : idx) sinkIndices.push_back(std::uint32_t(v));
       }
     }
     const std::size_t nv = pos.size() / 3;
@@ -678,6 +708,18 @@ struct Checker {
       }
     }
     for (std::size_t i = 0; i < nv; ++i) points.push_back(apply(toTile, {pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]}));
+    if (meshSink && mode == 4) {
+      if (!indexed)
+        for (std::size_t i = 0; i < nv; ++i) sinkIndices.push_back(std::uint32_t(i));
+      Mesh& m = meshSink->mesh;
+      const auto base = std::uint32_t(m.vertexCount());
+      for (std::size_t i = points.size() - nv; i < points.size(); ++i) m.positions.insert(m.positions.end(), points[i].begin(), points[i].end());
+      for (std::size_t i = 0; i + 2 < sinkIndices.size(); i += 3) {
+        if (sinkIndices[i] >= nv || sinkIndices[i + 1] >= nv || sinkIndices[i + 2] >= nv) continue;
+        for (std::size_t k = 0; k < 3; ++k) m.indices.push_back(base + sinkIndices[i + k]);
+        m.faceTexture.push_back(kNoTexture);
+      }
+    }
     return true;
   }
 
@@ -737,7 +779,14 @@ struct Checker {
     std::size_t triangles = 0;
     std::vector<std::uint8_t> twin;
     const bool wantTwin = !options.writeDecodedTo.empty();
-    if (!decodeGltf(glbData, glbSize, contentToTile, file, points, triangles, wantTwin ? &twin : nullptr)) return;
+    TileContentMesh sink;
+    sink.tile = contentTile;
+    sink.file = file;
+    if (onContent) meshSink = &sink;
+    const bool decoded = decodeGltf(glbData, glbSize, contentToTile, file, points, triangles, wantTwin ? &twin : nullptr);
+    meshSink = nullptr;
+    if (!decoded) return;
+    if (onContent && *onContent) (*onContent)(std::move(sink));
     report.triangles += triangles;
     auto testPoints = [&](const Volume& v, const std::string& what) {
       std::size_t bad = 0;
@@ -778,8 +827,10 @@ struct Checker {
     }
     ++report.tiles;
     report.depth = std::max(report.depth, depth);
+    const std::size_t tileId = report.tiles - 1;
+    const std::ptrdiff_t parentId = tileStack.empty() ? -1 : std::ptrdiff_t(tileStack.back());
     Mat4 world = parentWorld;
-    if (tile.contains("transform")) {
+    if (tile.contains("transform") && !(withoutRootTransform && tileId == 0)) {
       if (!isNumberArray(tile["transform"], 16)) {
         error(file, where + ".transform must be an array of 16 finite numbers");
       } else {
@@ -820,6 +871,21 @@ struct Checker {
     if (tile.contains("viewerRequestVolume")) parseVolume(tile["viewerRequestVolume"], world, file, where + ".viewerRequestVolume");
     if (tile.contains("implicitTiling")) warning(file, where + ": implicitTiling is not checked");
 
+    if (onTile && *onTile) {
+      TileVisit visit;
+      visit.id = tileId;
+      visit.parent = parentId;
+      visit.depth = depth;
+      visit.geometricError = geometricError;
+      visit.where = file + " " + where;
+      if (volume && volume->kind == Volume::Box) {
+        visit.hasBox = true;
+        visit.center = volume->center;
+        visit.halfAxes = volume->axes;
+      }
+      (*onTile)(visit);
+    }
+    tileStack.push_back(tileId);
     std::vector<std::pair<const json*, std::string>> contents;
     if (tile.contains("content")) contents.push_back({&tile["content"], where + ".content"});
     if (tile.contains("contents")) {
@@ -863,6 +929,7 @@ struct Checker {
         checkTilesetFile(*path, world, volume ? &*volume : nullptr, geometricError, depth);
         continue;
       }
+      contentTile = tileId;
       checkContentFile(*path, world, volume ? &*volume : nullptr, cvol ? &*cvol : nullptr, file + " " + cwhere);
     }
 
@@ -876,6 +943,7 @@ struct Checker {
                     where + ".children[" + std::to_string(i) + "]");
       }
     }
+    tileStack.pop_back();
   }
 
   void checkTilesetFile(const fs::path& path, const Mat4& world, const Volume* parentVolume, double parentError,
@@ -968,6 +1036,19 @@ struct Checker {
 TilesetCheckReport checkTileset(const std::string& tilesetPath, const TilesetCheckOptions& options) {
   TilesetCheckReport report;
   Checker checker{options, report, fs::path(tilesetPath).parent_path(), {}};
+  checker.checkTilesetFile(fs::path(tilesetPath), kIdentity, nullptr, std::numeric_limits<double>::infinity(), 0);
+  return report;
+}
+
+TilesetCheckReport loadTileMeshes(const std::string& tilesetPath, const std::function<void(const TileVisit&)>& onTile,
+                                  const std::function<void(TileContentMesh&&)>& onContent, bool withoutRootTransform,
+                                  TilesetCheckOptions options) {
+  options.decodeContent = true;
+  TilesetCheckReport report;
+  Checker checker{options, report, fs::path(tilesetPath).parent_path(), {}};
+  checker.onTile = &onTile;
+  checker.onContent = &onContent;
+  checker.withoutRootTransform = withoutRootTransform;
   checker.checkTilesetFile(fs::path(tilesetPath), kIdentity, nullptr, std::numeric_limits<double>::infinity(), 0);
   return report;
 }

@@ -1,0 +1,3 @@
+# Kill-and-resume: SIGKILL a build at random moments, resume it, compare with an uninterrupted run.
+citylod_add_test(test_resume SOURCES resume_test.cpp LIBS citylod_storage nlohmann_json::nlohmann_json LABELS e2e)
+add_dependencies(test_resume citylod)

@@ -1,0 +1,334 @@
+// Kill-and-resume (issue 7, item 3): SIGKILL `citylod build` at random moments, restart it on
+// the same output folder each time, and check that the final output equals an uninterrupted
+// run byte for byte and that the store is consistent. Also: a config change on an existing
+// output is detected, the log says what is redone, and the result equals a fresh build.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <random>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "storage/tile_store.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / "resume";
+const fs::path kBin = fs::path(CITYLOD_BIN_DIR) / "citylod";
+const fs::path kCity = kTmp / "city";
+const fs::path kRef = kTmp / "A";
+
+/// How a child run ended.
+struct Exit {
+  bool killed = false;  ///< ended by our SIGKILL
+  int code = -1;        ///< exit status when it exited normally
+  double seconds = 0;
+};
+
+/// Runs `citylod args...` (fork + execv), stdout and stderr to `logFile`. With `killAfter` > 0 the
+/// child is sent SIGKILL after that many seconds unless it ended before.
+Exit spawn(const std::vector<std::string>& args, const fs::path& logFile, double killAfter = 0) {
+  std::vector<std::string> all{kBin.string()};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = ::open(logFile.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (fd >= 0) {
+      dup2(fd, 1);
+      dup2(fd, 2);
+      close(fd);
+    }
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  Exit e;
+  if (pid < 0) return e;
+  int status = 0;
+  if (killAfter > 0) {
+    const auto deadline = t0 + std::chrono::duration<double>(killAfter);
+    for (;;) {
+      const pid_t r = waitpid(pid, &status, WNOHANG);
+      if (r == pid) break;
+      if (std::chrono::steady_clock::now() >= deadline) {
+        kill(pid, SIGKILL);
+        waitpid(pid, &status, 0);
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  } else {
+    waitpid(pid, &status, 0);
+  }
+  e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  e.killed = WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL;
+  e.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return e;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::uint64_t fnv1a64(const std::string& bytes) {
+  std::uint64_t h = 1469598103934665603ull;
+  for (unsigned char ch : bytes) h = (h ^ ch) * 1099511628211ull;
+  return h;
+}
+
+/// Every output file that must be byte-identical across runs: relative path -> (size, FNV-1a 64).
+/// Left out, because they legitimately differ between runs of the same build:
+///   report.json          wall/CPU seconds, peak RSS, per-run item and skip counts
+///   config.resolved.yaml the absolute output path (A vs B) and the thread count
+///   trace*.json          timestamps of the work items (only written with --trace)
+///   .store/              the LMDB environment: page layout depends on commit order and history
+///   *.log                this test's captured stdout/stderr of each run
+/// tileset.json and every content file (.glb/.b3dm) are compared.
+std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> hashOutput(const fs::path& dir) {
+  std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> out;
+  for (auto it = fs::recursive_directory_iterator(dir); it != fs::recursive_directory_iterator(); ++it) {
+    const fs::path rel = fs::relative(it->path(), dir);
+    const std::string top = rel.begin()->string();
+    if (it->is_directory()) {
+      if (top == ".store") it.disable_recursion_pending();
+      continue;
+    }
+    const std::string name = rel.filename().string();
+    if (top == ".store" || name == "report.json" || name == "config.resolved.yaml" ||
+        name.rfind("trace", 0) == 0 || rel.extension() == ".log")
+      continue;
+    const std::string bytes = slurp(it->path());
+    out[rel.generic_string()] = {bytes.size(), fnv1a64(bytes)};
+  }
+  return out;
+}
+
+/// Lists the differences between two hashed outputs (empty when equal).
+std::string diffOutputs(const std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>>& a,
+                        const std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>>& b) {
+  std::ostringstream o;
+  for (const auto& [p, h] : a) {
+    auto it = b.find(p);
+    if (it == b.end()) o << "  missing: " << p << "\n";
+    else if (it->second != h) o << "  differs: " << p << " (" << h.first << " vs " << it->second.first << " bytes)\n";
+  }
+  for (const auto& [p, h] : b)
+    if (!a.count(p)) o << "  extra:   " << p << "\n";
+  return o.str();
+}
+
+std::vector<std::string> buildArgs(const fs::path& out, const std::string& threads = "2") {
+  return {"build", kCity.string(), out.string(), "--threads", threads, "--memory", "512MiB"};
+}
+
+/// The store of a finished build: every node has a mesh, a completion record for ingest (leaf)
+/// or lod (internal) and one for export; no failure records. Returns the node keys.
+std::vector<std::string> checkStore(const fs::path& out) {
+  std::vector<std::string> keys;
+  citylod::TileStore::Options so;
+  so.path = (out / ".store").string();
+  so.readOnly = true;
+  auto store = citylod::TileStore::open(so);
+  auto txn = store->read();
+  const auto sources = txn.listSources();
+  EXPECT_EQ(sources.size(), 16u);
+  const auto nodes = txn.listNodes();
+  EXPECT_GT(nodes.size(), sources.size());
+  for (const auto& n : nodes) {
+    keys.push_back(n.key.name());
+    EXPECT_TRUE(txn.getMesh(n.key, false).has_value()) << n.key.name() << ": node without a mesh";
+    const bool ingest = txn.getDone("ingest", n.key).has_value();
+    const bool lod = txn.getDone("lod", n.key).has_value();
+    EXPECT_TRUE(ingest != lod) << n.key.name() << ": done ingest " << ingest << ", done lod " << lod;
+    EXPECT_TRUE(txn.getDone("export", n.key).has_value()) << n.key.name() << ": no export record";
+  }
+  for (const auto& s : sources) EXPECT_TRUE(txn.getNode(s.key).has_value()) << s.name << ": source without a node";
+  const auto failures = txn.listFailures();
+  for (const auto& [stage, key, msg] : failures) ADD_FAILURE() << "failure record " << stage << " " << key.name() << ": " << msg;
+  std::sort(keys.begin(), keys.end());
+  EXPECT_TRUE(std::adjacent_find(keys.begin(), keys.end()) == keys.end()) << "duplicated node";
+  return keys;
+}
+
+std::vector<fs::path> tmpFiles(const fs::path& dir) {
+  std::vector<fs::path> t;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.path().extension() == ".tmp") t.push_back(e.path());
+  return t;
+}
+
+json readJson(const fs::path& p) {
+  std::ifstream in(p);
+  return json::parse(in);
+}
+
+double gRefSeconds = 0;
+
+}  // namespace
+
+class Resume : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    fs::remove_all(kTmp);
+    fs::create_directories(kTmp);
+    const Exit s = spawn({"synth", kCity.string(), "--tiles-x", "4", "--tiles-y", "4", "--seed", "9", "--texture-size", "256"},
+                         kTmp / "synth.log");
+    ASSERT_EQ(s.code, 0) << slurp(kTmp / "synth.log");
+    // The reference: one uninterrupted build, timed to spread the kills over a run.
+    const Exit a = spawn(buildArgs(kRef), kTmp / "A.log");
+    ASSERT_EQ(a.code, 0) << slurp(kTmp / "A.log");
+    gRefSeconds = a.seconds;
+  }
+};
+
+TEST_F(Resume, KilledRunsResumeToTheUninterruptedOutput) {
+  ASSERT_GT(gRefSeconds, 0) << "reference build failed";
+  const auto ref = hashOutput(kRef);
+  ASSERT_TRUE(ref.count("tileset.json"));
+  ASSERT_GT(ref.size(), 16u);
+  const auto refKeys = checkStore(kRef);
+
+  const fs::path b = kTmp / "B";
+  std::mt19937_64 rng(20261213);
+  // Each restart resumes where the killed one stopped, so short delays (a few percent to half a
+  // reference run) walk the kills across the whole build: planning, ingest, lod, export and the
+  // tileset write. A run that finishes before its kill is fine (later ones then kill no-op runs).
+  std::uniform_real_distribution<double> delay(0.03 * gRefSeconds, 0.45 * gRefSeconds);
+  int killed = 0;
+  for (int i = 0; i < 8; ++i) {
+    const double d = delay(rng);
+    const fs::path log = kTmp / ("B-kill" + std::to_string(i) + ".log");
+    const Exit e = spawn(buildArgs(b), log, d);
+    if (e.killed) ++killed;
+    else ASSERT_EQ(e.code, 0) << "run " << i << " (not killed) failed:\n" << slurp(log);
+    std::printf("run %d: kill after %.3f s (reference run %.3f s): %s after %.3f s\n", i, d, gRefSeconds,
+                e.killed ? "killed" : "finished", e.seconds);
+  }
+  EXPECT_GE(killed, 3) << "too few runs were actually interrupted to test resuming";
+  const Exit fin = spawn(buildArgs(b), kTmp / "B-final.log");
+  ASSERT_EQ(fin.code, 0) << slurp(kTmp / "B-final.log");
+
+  const auto got = hashOutput(b);
+  EXPECT_EQ(got.size(), ref.size());
+  const std::string diff = diffOutputs(ref, got);
+  EXPECT_TRUE(diff.empty()) << "resumed output differs from the uninterrupted one:\n" << diff;
+  EXPECT_EQ(slurp(b / "tileset.json"), slurp(kRef / "tileset.json"));
+
+  const auto keys = checkStore(b);
+  EXPECT_EQ(keys, refKeys) << "the resumed store has other nodes than the reference";
+  const auto tmps = tmpFiles(b);
+  EXPECT_TRUE(tmps.empty()) << tmps.size() << " .tmp file(s) left, e.g. " << tmps.front();
+  const json rep = readJson(b / "report.json");
+  EXPECT_TRUE(rep["failures"].empty()) << rep["failures"].dump();
+}
+
+namespace {
+
+fs::path writeConfig(const fs::path& out, const std::string& extra) {
+  const fs::path cfg = out.string() + ".yaml";
+  std::ofstream(cfg) << "input: '" << kCity.string() << "'\noutput: '" << out.string()
+                     << "'\nbudget: {memory: 512MiB, threads: 2}\n" << extra;
+  return cfg;
+}
+
+/// The number in "stage 'NAME' redoes its N finished item(s)", or -1 if the log has no such line.
+long redone(const std::string& log, const std::string& stage) {
+  const std::string pat = "stage '" + stage + "' redoes its ";
+  const auto p = log.find(pat);
+  if (p == std::string::npos) return -1;
+  return std::stol(log.substr(p + pat.size()));
+}
+
+long itemsRun(const json& report, const std::string& stage) {
+  for (const auto& s : report["stages"])
+    if (s["name"] == stage) return s["items"].get<long>();
+  return -1;
+}
+
+}  // namespace
+
+TEST_F(Resume, ConfigChangeIsDetectedAndRedoneToTheFreshResult) {
+  ASSERT_GT(gRefSeconds, 0) << "reference build failed";
+  const fs::path c = kTmp / "C", d = kTmp / "D";
+  // C: a default build, then draco_speed changes (export only), then lod.target_ratio (lod and
+  // export, not ingest), then export.b3dm (export only, new content paths).
+  Exit e = spawn({"build", "-c", writeConfig(c, "").string()}, kTmp / "C0.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C0.log");
+  const std::size_t nodes = checkStore(c).size();
+  const std::size_t leaves = 16, internal = nodes - leaves;
+
+  e = spawn({"build", "-c", writeConfig(c, "export: {draco_speed: 3}\n").string()}, kTmp / "C1.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C1.log");
+  std::string log = slurp(kTmp / "C1.log");
+  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+  EXPECT_EQ(redone(log, "ingest"), -1) << log;
+  EXPECT_EQ(redone(log, "lod"), -1) << log;
+  json rep = readJson(c / "report.json");
+  EXPECT_EQ(itemsRun(rep, "ingest"), 0);
+  EXPECT_EQ(itemsRun(rep, "lod"), 0);
+  EXPECT_EQ(itemsRun(rep, "export"), long(nodes));
+
+  const std::string both = "export: {draco_speed: 3}\nlod: {target_ratio: 0.3}\n";
+  e = spawn({"build", "-c", writeConfig(c, both).string()}, kTmp / "C2.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C2.log");
+  log = slurp(kTmp / "C2.log");
+  EXPECT_EQ(redone(log, "ingest"), -1) << log;
+  EXPECT_EQ(redone(log, "lod"), long(internal)) << log;
+  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+  rep = readJson(c / "report.json");
+  EXPECT_EQ(itemsRun(rep, "ingest"), 0);
+  EXPECT_EQ(itemsRun(rep, "lod"), long(internal));
+  EXPECT_EQ(itemsRun(rep, "export"), long(nodes));
+
+  // The content format changes (glb -> b3dm): every node is exported again and the old .glb
+  // files must not be left behind.
+  const std::string b3dm = "export: {draco_speed: 3, b3dm: true}\nlod: {target_ratio: 0.3}\n";
+  e = spawn({"build", "-c", writeConfig(c, b3dm).string()}, kTmp / "C3.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C3.log");
+  log = slurp(kTmp / "C3.log");
+  EXPECT_EQ(redone(log, "lod"), -1) << log;
+  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+
+  // A rerun with the same config redoes nothing and says nothing about config changes.
+  e = spawn({"build", "-c", writeConfig(c, b3dm).string()}, kTmp / "C4.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C4.log");
+  log = slurp(kTmp / "C4.log");
+  EXPECT_EQ(log.find("config changed"), std::string::npos) << log;
+  rep = readJson(c / "report.json");
+  for (const auto& st : rep["stages"]) EXPECT_EQ(st["items"], 0) << st.dump();
+
+  // D: a fresh build with the changed options; C must equal it byte for byte.
+  e = spawn({"build", "-c", writeConfig(d, b3dm).string()}, kTmp / "D.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "D.log");
+  const auto hc = hashOutput(c), hd = hashOutput(d);
+  const std::string diff = diffOutputs(hd, hc);
+  EXPECT_TRUE(diff.empty()) << "rebuilt output differs from a fresh build with the new options:\n" << diff;
+  EXPECT_EQ(hc.size(), nodes + 1) << "one content file per node plus tileset.json";
+  checkStore(c);
+  EXPECT_TRUE(tmpFiles(c).empty());
+}

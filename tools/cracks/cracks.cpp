@@ -1,0 +1,526 @@
+// `citylod cracks TILESET`: see cracks.h.
+#include "tools/cracks/cracks.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <map>
+#include <memory>
+#include <random>
+#include <sstream>
+#include <unordered_map>
+
+#include "engine/core/mesh.h"
+#include "tools/check/check.h"
+
+namespace citylod::cracks {
+namespace {
+
+using Vec3 = std::array<double, 3>;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Vec3 cross(const Vec3& a, const Vec3& b) {
+  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+Vec3 lerp3(const Vec3& a, const Vec3& b, const Vec3& c, double u, double v) {
+  const double w = 1 - u - v;
+  return {w * a[0] + u * b[0] + v * c[0], w * a[1] + u * b[1] + v * c[1], w * a[2] + u * b[2] + v * c[2]};
+}
+double dist(const Vec3& a, const Vec3& b) { const Vec3 d = sub(a, b); return std::sqrt(dot(d, d)); }
+
+// Closest point on triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5).
+Vec3 closestOnTriangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
+  const Vec3 ab = sub(b, a), ac = sub(c, a), ap = sub(p, a);
+  const double d1 = dot(ab, ap), d2 = dot(ac, ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Vec3 bp = sub(p, b);
+  const double d3 = dot(ab, bp), d4 = dot(ac, bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return {a[0] + v * ab[0], a[1] + v * ab[1], a[2] + v * ab[2]};
+  }
+  const Vec3 cp = sub(p, c);
+  const double d5 = dot(ab, cp), d6 = dot(ac, cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return {a[0] + w * ac[0], a[1] + w * ac[1], a[2] + w * ac[2]};
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])};
+  }
+  const double denom = 1 / (va + vb + vc);
+  const double v = vb * denom, w = vc * denom;
+  return {a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w};
+}
+
+struct Aabb {
+  Vec3 lo{kInf, kInf, kInf}, hi{-kInf, -kInf, -kInf};
+  bool empty() const { return lo[0] > hi[0]; }
+  void extend(const Vec3& p) {
+    for (std::size_t i = 0; i < 3; ++i) lo[i] = std::min(lo[i], p[i]), hi[i] = std::max(hi[i], p[i]);
+  }
+  bool overlaps(const Aabb& o, double tol) const {
+    for (std::size_t i = 0; i < 3; ++i)
+      if (lo[i] > o.hi[i] + tol || o.lo[i] > hi[i] + tol) return false;
+    return true;
+  }
+  bool contains(const Vec3& p, double tol) const {
+    for (std::size_t i = 0; i < 3; ++i)
+      if (p[i] < lo[i] - tol || p[i] > hi[i] + tol) return false;
+    return true;
+  }
+};
+
+/// Triangle soup with a dense uniform grid: closest surface point and nearest vertex queries.
+class Grid {
+ public:
+  std::vector<Vec3> tri;  ///< 3 per triangle
+
+  void build() {
+    const std::size_t n = tri.size() / 3;
+    box = Aabb{};
+    for (const auto& p : tri) box.extend(p);
+    if (n == 0) return;
+    double area = 0;
+    for (std::size_t t = 0; t < n; ++t) {
+      const Vec3 c = cross(sub(tri[3 * t + 1], tri[3 * t]), sub(tri[3 * t + 2], tri[3 * t]));
+      area += 0.5 * std::sqrt(dot(c, c));
+    }
+    // Cell side about twice a typical triangle's, but at most 256 cells a side.
+    double maxExt = 0;
+    for (std::size_t i = 0; i < 3; ++i) maxExt = std::max(maxExt, box.hi[i] - box.lo[i]);
+    h = std::max({2 * std::sqrt(area / double(n)), maxExt / 256, 1e-4});
+    for (std::size_t i = 0; i < 3; ++i) dims[i] = std::max<long>(1, long(std::ceil((box.hi[i] - box.lo[i]) / h)) + 0);
+    start.assign(std::size_t(dims[0] * dims[1] * dims[2]) + 1, 0);
+    // Two passes: count, then fill (CSR).
+    for (int pass = 0; pass < 2; ++pass) {
+      std::vector<std::uint32_t> fill;
+      if (pass == 1) {
+        for (std::size_t i = 1; i < start.size(); ++i) start[i] += start[i - 1];
+        items.assign(start.back(), 0);
+        fill.assign(start.begin(), start.end() - 1);
+      }
+      for (std::size_t t = 0; t < n; ++t) {
+        Aabb tb;
+        for (int k = 0; k < 3; ++k) tb.extend(tri[3 * t + std::size_t(k)]);
+        const auto lo = cell(tb.lo), hi = cell(tb.hi);
+        for (long z = lo[2]; z <= hi[2]; ++z)
+          for (long y = lo[1]; y <= hi[1]; ++y)
+            for (long x = lo[0]; x <= hi[0]; ++x) {
+              const std::size_t c = index(x, y, z);
+              if (pass == 0)
+                ++start[c + 1];
+              else
+                items[fill[c]++] = std::uint32_t(t);
+            }
+      }
+    }
+  }
+
+  bool empty() const { return tri.empty(); }
+
+  /// Distance from p to the surface (kInf when empty), and the closest point.
+  double closest(const Vec3& p, Vec3* where = nullptr) const { return search(p, false, where); }
+  /// Distance from p to the nearest triangle corner.
+  double nearestVertex(const Vec3& p) const { return search(p, true, nullptr); }
+
+ private:
+  Aabb box;
+  double h = 1;
+  std::array<long, 3> dims{1, 1, 1};
+  std::vector<std::uint32_t> start, items;
+
+  std::array<long, 3> cell(const Vec3& p) const {
+    std::array<long, 3> c{};
+    for (std::size_t i = 0; i < 3; ++i) c[i] = std::clamp(long(std::floor((p[i] - box.lo[i]) / h)), 0L, dims[i] - 1);
+    return c;
+  }
+  std::size_t index(long x, long y, long z) const { return std::size_t((z * dims[1] + y) * dims[0] + x); }
+
+  double search(const Vec3& p, bool vertices, Vec3* where) const {
+    if (tri.empty()) return kInf;
+    const auto c = cell(p);
+    // Cells of shell r (Chebyshev distance r from p's clamped cell) lie at least (r - 1) * h away.
+    const long maxR = std::max({dims[0], dims[1], dims[2]});
+    double best = kInf;
+    Vec3 bestPt{};
+    for (long r = 0; r <= maxR; ++r) {
+      if (r > 0 && best <= double(r - 1) * h) break;
+      for (long z = c[2] - r; z <= c[2] + r; ++z) {
+        if (z < 0 || z >= dims[2]) continue;
+        for (long y = c[1] - r; y <= c[1] + r; ++y) {
+          if (y < 0 || y >= dims[1]) continue;
+          const bool edge = std::abs(z - c[2]) == r || std::abs(y - c[1]) == r;
+          for (long x = c[0] - r; x <= c[0] + r; x += (edge ? 1 : std::max(1L, 2 * r))) {
+            if (x < 0 || x >= dims[0]) continue;
+            const std::size_t ci = index(x, y, z);
+            for (std::uint32_t k = start[ci]; k < start[ci + 1]; ++k) {
+              const std::size_t t = items[k];
+              if (vertices) {
+                for (std::size_t j = 0; j < 3; ++j) {
+                  const double d = dist(p, tri[3 * t + j]);
+                  if (d < best) best = d;
+                }
+              } else {
+                const Vec3 q = closestOnTriangle(p, tri[3 * t], tri[3 * t + 1], tri[3 * t + 2]);
+                const double d = dist(p, q);
+                if (d < best) best = d, bestPt = q;
+              }
+            }
+          }
+        }
+      }
+    }
+    if (where) *where = bestPt;
+    return best;
+  }
+};
+
+struct Tile {
+  TileVisit visit;
+  Mesh mesh;
+  double step = 0;
+  bool hasContent = false;
+  bool leaf = true;
+  Aabb box;
+  std::vector<Vec3> border;  ///< open-border vertices (welded)
+  std::unique_ptr<Grid> grid;
+};
+
+Vec3 vtx(const Mesh& m, std::uint32_t i) {
+  return {m.positions[3 * std::size_t(i)], m.positions[3 * std::size_t(i) + 1], m.positions[3 * std::size_t(i) + 2]};
+}
+
+struct KeyHash {
+  std::size_t operator()(const std::array<long long, 3>& k) const {
+    std::uint64_t h = 1469598103934665603ull;
+    for (auto v : k) h = (h ^ std::uint64_t(v)) * 1099511628211ull;
+    return std::size_t(h);
+  }
+};
+
+/// Vertices on edges used by exactly one triangle, positions welded (to 1 micrometre).
+std::vector<Vec3> borderVertices(const Mesh& m) {
+  std::unordered_map<std::array<long long, 3>, std::uint32_t, KeyHash> weld;
+  std::vector<Vec3> pos;
+  std::vector<std::uint32_t> id(m.vertexCount());
+  for (std::size_t v = 0; v < m.vertexCount(); ++v) {
+    const Vec3 p = vtx(m, std::uint32_t(v));
+    const std::array<long long, 3> k{std::llround(p[0] * 1e6), std::llround(p[1] * 1e6), std::llround(p[2] * 1e6)};
+    auto [it, fresh] = weld.emplace(k, std::uint32_t(pos.size()));
+    if (fresh) pos.push_back(p);
+    id[v] = it->second;
+  }
+  std::unordered_map<std::uint64_t, std::uint32_t> edges;
+  for (std::size_t t = 0; t < m.triangleCount(); ++t)
+    for (std::size_t k = 0; k < 3; ++k) {
+      const std::uint32_t a = id[m.indices[3 * t + k]], b = id[m.indices[3 * t + (k + 1) % 3]];
+      if (a == b) continue;
+      ++edges[(std::uint64_t(std::min(a, b)) << 32) | std::max(a, b)];
+    }
+  std::vector<char> on(pos.size(), 0);
+  for (const auto& [e, n] : edges)
+    if (n == 1) on[e >> 32] = on[e & 0xFFFFFFFFu] = 1;
+  std::vector<Vec3> out;
+  for (std::size_t i = 0; i < pos.size(); ++i)
+    if (on[i]) out.push_back(pos[i]);
+  return out;
+}
+
+std::unique_ptr<Grid> gridOf(const Mesh& m) {
+  auto g = std::make_unique<Grid>();
+  g->tri.reserve(m.indices.size());
+  for (auto i : m.indices) g->tri.push_back(vtx(m, i));
+  g->build();
+  return g;
+}
+
+/// Area-weighted random points on a triangle soup (`keep` filters them).
+template <class Keep>
+std::vector<Vec3> samplePoints(const std::vector<Vec3>& tri, std::size_t count, std::mt19937_64& rng, Keep keep) {
+  std::vector<double> cum;
+  double total = 0;
+  for (std::size_t t = 0; t + 2 < tri.size(); t += 3) {
+    const Vec3 c = cross(sub(tri[t + 1], tri[t]), sub(tri[t + 2], tri[t]));
+    total += 0.5 * std::sqrt(dot(c, c));
+    cum.push_back(total);
+  }
+  std::vector<Vec3> out;
+  if (total <= 0) return out;
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  for (std::size_t i = 0; i < count; ++i) {
+    const double r = uni(rng) * total;
+    const std::size_t t = std::size_t(std::lower_bound(cum.begin(), cum.end(), r) - cum.begin());
+    const std::size_t b = std::min(t, cum.size() - 1) * 3;
+    double u = uni(rng), v = uni(rng);
+    if (u + v > 1) u = 1 - u, v = 1 - v;
+    const Vec3 p = lerp3(tri[b], tri[b + 1], tri[b + 2], u, v);
+    if (keep(p)) out.push_back(p);
+  }
+  return out;
+}
+
+void addPair(CrackTotals& t, const PairStat& p) {
+  ++t.pairs;
+  t.checked += p.checked;
+  t.withoutTwin += p.withoutTwin;
+  t.beyondMatchTolerance += p.beyondMatchTolerance;
+  t.maxTwinDistance = std::max(t.maxTwinDistance, p.maxTwinDistance);
+  t.maxGap = std::max(t.maxGap, p.maxGap);
+}
+
+nlohmann::json totalsJson(const CrackTotals& t) {
+  return {{"pairs", t.pairs}, {"borderVerticesChecked", t.checked}, {"withoutTwin", t.withoutTwin},
+          {"beyondMatchTolerance", t.beyondMatchTolerance}, {"maxTwinDistance", t.maxTwinDistance}, {"maxGap", t.maxGap}};
+}
+
+std::string fmt(double v) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.4g", v);
+  return b;
+}
+
+}  // namespace
+
+CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& options) {
+  CracksReport report;
+  std::vector<Tile> tiles;
+  const auto check = loadTileMeshes(
+      tilesetPath,
+      [&](const TileVisit& v) {
+        if (tiles.size() <= v.id) tiles.resize(v.id + 1);
+        tiles[v.id].visit = v;
+        if (v.parent >= 0) tiles[std::size_t(v.parent)].leaf = false;
+      },
+      [&](TileContentMesh&& c) {
+        Tile& t = tiles[c.tile];
+        t.hasContent = true;
+        t.step = std::max(t.step, c.positionStep);
+        t.mesh.positions.insert(t.mesh.positions.end(), c.mesh.positions.begin(), c.mesh.positions.end());
+        const auto base = std::uint32_t(t.mesh.vertexCount() - c.mesh.vertexCount());
+        for (auto i : c.mesh.indices) t.mesh.indices.push_back(base + i);
+        ++report.contents;
+      });
+  report.diagnostics = check.diagnostics;
+  report.tiles = tiles.size();
+  if (check.diagnostics.hasErrors() && tiles.empty()) {
+    report.exitCode = 2;
+    report.text = check.diagnostics.summary() + tilesetPath + ": does not load\n";
+    report.json = {{"tileset", tilesetPath}, {"ok", false}, {"error", "does not load"}};
+    return report;
+  }
+
+  // Boxes (axis-aligned hull of the tile box; mesh bounds where the tile has no box), border vertices.
+  for (auto& t : tiles) {
+    if (t.visit.hasBox) {
+      for (std::size_t i = 0; i < 3; ++i) {
+        double e = 0;
+        for (std::size_t a = 0; a < 3; ++a) e += std::abs(t.visit.halfAxes[a][i]);
+        t.box.lo[i] = t.visit.center[i] - e;
+        t.box.hi[i] = t.visit.center[i] + e;
+      }
+    } else {
+      for (std::size_t v = 0; v < t.mesh.vertexCount(); ++v) t.box.extend(vtx(t.mesh, std::uint32_t(v)));
+    }
+    if (!t.hasContent) continue;
+    t.border = borderVertices(t.mesh);
+    t.grid = gridOf(t.mesh);
+  }
+
+  // ---- cracks ----------------------------------------------------------------------------------
+  std::map<int, std::vector<std::size_t>> byDepth;
+  for (std::size_t i = 0; i < tiles.size(); ++i)
+    if (tiles[i].hasContent && tiles[i].mesh.triangleCount()) byDepth[tiles[i].visit.depth].push_back(i);
+  const double tol = options.boxTolerance;
+  for (const auto& [depth, ids] : byDepth) {
+    DepthStat ds;
+    ds.depth = depth;
+    ds.tiles = ids.size();
+    std::vector<PairStat> pairs;
+    for (auto i : ids) {
+      ds.leaves += tiles[i].leaf ? 1 : 0;
+      ds.positionStep = std::max(ds.positionStep, tiles[i].step);
+    }
+    for (std::size_t x = 0; x < ids.size(); ++x)
+      for (std::size_t y = x + 1; y < ids.size(); ++y) {
+        const Tile& a = tiles[ids[x]];
+        const Tile& b = tiles[ids[y]];
+        if (!a.box.overlaps(b.box, tol)) continue;
+        PairStat p;
+        p.a = a.visit.where;
+        p.b = b.visit.where;
+        p.leafPair = a.leaf || b.leaf;
+        const double quant = options.quantizationAllowance ? std::sqrt(3.0) / 2 * (a.step + b.step) : 0.0;
+        const double allowed = options.matchTolerance + quant;
+        auto test = [&](const Tile& from, const Tile& to) {
+          for (const auto& v : from.border) {
+            if (!to.box.contains(v, tol)) continue;
+            ++p.checked;
+            const double d = to.grid->nearestVertex(v);
+            p.maxTwinDistance = std::max(p.maxTwinDistance, d);
+            if (d > options.matchTolerance) ++p.beyondMatchTolerance;
+            if (d > allowed) {
+              ++p.withoutTwin;
+              p.maxGap = std::max(p.maxGap, to.grid->closest(v));
+            }
+          }
+        };
+        test(a, b);
+        test(b, a);
+        if (!p.checked) continue;
+        addPair(p.leafPair ? ds.leaf : ds.rebuilt, p);
+        pairs.push_back(std::move(p));
+      }
+    std::sort(pairs.begin(), pairs.end(), [](const PairStat& l, const PairStat& r) {
+      return l.withoutTwin != r.withoutTwin ? l.withoutTwin > r.withoutTwin : l.maxGap > r.maxGap;
+    });
+    if (pairs.size() > options.worstPairs) pairs.resize(options.worstPairs);
+    ds.worst = std::move(pairs);
+    if (ds.rebuilt.withoutTwin) report.cracksOk = false;
+    report.depths.push_back(std::move(ds));
+  }
+
+  // ---- geometric error ---------------------------------------------------------------------------
+  for (const auto& t : tiles)
+    if (t.visit.parent >= 0 &&
+        t.visit.geometricError > tiles[std::size_t(t.visit.parent)].visit.geometricError * (1 + 1e-12) + 1e-12)
+      ++report.errorIncreases;
+  if (options.checkError) {
+    std::vector<std::size_t> leaves;
+    for (std::size_t i = 0; i < tiles.size(); ++i)
+      if (tiles[i].leaf && tiles[i].hasContent) leaves.push_back(i);
+    std::mt19937_64 rng(options.seed);
+    for (std::size_t i = 0; i < tiles.size(); ++i) {
+      const Tile& t = tiles[i];
+      if (t.leaf || !t.hasContent || !t.mesh.triangleCount()) continue;
+      // Leaf triangles that touch the tile's box.
+      Grid fine;
+      for (auto li : leaves) {
+        const Tile& l = tiles[li];
+        if (!l.box.overlaps(t.box, 1e-6)) continue;
+        for (std::size_t f = 0; f < l.mesh.triangleCount(); ++f) {
+          Aabb tb;
+          std::array<Vec3, 3> c{};
+          for (std::size_t k = 0; k < 3; ++k) tb.extend(c[k] = vtx(l.mesh, l.mesh.indices[3 * f + k]));
+          if (!tb.overlaps(t.box, 1e-6)) continue;
+          fine.tri.insert(fine.tri.end(), c.begin(), c.end());
+        }
+      }
+      fine.build();
+      ErrorStat e;
+      e.tile = t.visit.where;
+      e.depth = t.visit.depth;
+      e.declared = t.visit.geometricError;
+      // Tile -> leaves: the tile's vertices (at most half the budget, strided) and area samples.
+      std::vector<Vec3> pts;
+      const std::size_t nv = t.mesh.vertexCount();
+      const std::size_t stride = std::max<std::size_t>(1, nv / std::max<std::size_t>(1, options.errorSamples / 2));
+      for (std::size_t v = 0; v < nv; v += stride) pts.push_back(vtx(t.mesh, std::uint32_t(v)));
+      const auto more = samplePoints(t.grid->tri, options.errorSamples, rng, [](const Vec3&) { return true; });
+      pts.insert(pts.end(), more.begin(), more.end());
+      for (const auto& p : pts) e.tileToLeaves = std::max(e.tileToLeaves, fine.empty() ? 0.0 : fine.closest(p));
+      e.samples = pts.size();
+      // Leaves -> tile: samples of the leaves' surface inside the tile's box.
+      const auto back = samplePoints(fine.tri, options.errorSamples, rng, [&](const Vec3& p) { return t.box.contains(p, 0); });
+      for (const auto& p : back) e.leavesToTile = std::max(e.leavesToTile, t.grid->closest(p));
+      e.flagged = e.declared < e.tileToLeaves;
+      if (e.flagged) ++report.errorFlagged;
+      if (e.declared > 0)
+        report.worstErrorRatio = std::max(report.worstErrorRatio, e.tileToLeaves / e.declared);
+      else if (e.tileToLeaves > 0)
+        report.worstErrorRatio = kInf;
+      report.errors.push_back(std::move(e));
+    }
+  }
+  report.errorOk = report.errorFlagged == 0 && report.errorIncreases == 0;
+
+  // ---- report --------------------------------------------------------------------------------------
+  nlohmann::json j;
+  j["tileset"] = tilesetPath;
+  j["tiles"] = report.tiles;
+  j["contents"] = report.contents;
+  j["options"] = {{"matchTolerance", options.matchTolerance}, {"quantizationAllowance", options.quantizationAllowance},
+                  {"boxTolerance", options.boxTolerance}, {"errorSamples", options.errorSamples}};
+  j["depths"] = nlohmann::json::array();
+  std::ostringstream text;
+  text << tilesetPath << ": " << report.tiles << " tiles, " << report.contents << " contents\n";
+  text << "cracks (twin within " << fmt(options.matchTolerance) << " m"
+       << (options.quantizationAllowance ? " + Draco quantization" : "") << "; boundary = neighbour box + "
+       << fmt(tol) << " m):\n";
+  for (const auto& d : report.depths) {
+    nlohmann::json dj{{"depth", d.depth}, {"tiles", d.tiles}, {"leaves", d.leaves}, {"positionStep", d.positionStep},
+                      {"rebuilt", totalsJson(d.rebuilt)}, {"leaf", totalsJson(d.leaf)}};
+    dj["worstPairs"] = nlohmann::json::array();
+    for (const auto& p : d.worst)
+      dj["worstPairs"].push_back({{"a", p.a}, {"b", p.b}, {"leafPair", p.leafPair}, {"checked", p.checked},
+                                  {"withoutTwin", p.withoutTwin}, {"beyondMatchTolerance", p.beyondMatchTolerance},
+                                  {"maxTwinDistance", p.maxTwinDistance}, {"maxGap", p.maxGap}});
+    j["depths"].push_back(dj);
+    auto line = [&](const char* what, const CrackTotals& t) {
+      text << "    " << what << ": " << t.pairs << " pairs, " << t.checked << " border vertices checked, "
+           << t.withoutTwin << " without twin (" << t.beyondMatchTolerance << " beyond " << fmt(options.matchTolerance)
+           << " m), twin distance max " << fmt(t.maxTwinDistance) << " m, largest gap " << fmt(t.maxGap) << " m\n";
+    };
+    text << "  depth " << d.depth << ": " << d.tiles << " tiles (" << d.leaves << " leaves), Draco position step "
+         << fmt(d.positionStep) << " m\n";
+    if (d.rebuilt.pairs) line("rebuilt pairs", d.rebuilt);
+    if (d.leaf.pairs) line("pairs with a leaf (input property, not failed)", d.leaf);
+    for (const auto& p : d.worst)
+      if (p.withoutTwin)
+        text << "      " << p.withoutTwin << "/" << p.checked << " gap " << fmt(p.maxGap) << " m: " << p.a << " | " << p.b
+             << "\n";
+  }
+  j["cracksOk"] = report.cracksOk;
+  if (options.checkError) {
+    j["geometricError"] = nlohmann::json::array();
+    text << "geometric error (declared vs sampled Hausdorff to the leaves):\n";
+    double worstAbove = 0;
+    for (const auto& e : report.errors) {
+      j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
+                                     {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
+                                     {"samples", e.samples}, {"flagged", e.flagged}});
+      if (e.flagged) {
+        worstAbove = std::max(worstAbove, e.tileToLeaves - e.declared);
+        text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.tileToLeaves)
+             << " m (leaves->tile " << fmt(e.leavesToTile) << " m): " << e.tile << "\n";
+      }
+    }
+    std::map<int, std::array<double, 4>> perDepth;  // max declared, max tileToLeaves, max leavesToTile, count
+    for (const auto& e : report.errors) {
+      auto& a = perDepth[e.depth];
+      a[0] = std::max(a[0], e.declared), a[1] = std::max(a[1], e.tileToLeaves), a[2] = std::max(a[2], e.leavesToTile);
+      a[3] += 1;
+    }
+    for (const auto& [d, a] : perDepth)
+      text << "  depth " << d << ": " << a[3] << " tiles, declared max " << fmt(a[0]) << " m, tile->leaves max "
+           << fmt(a[1]) << " m, leaves->tile max " << fmt(a[2]) << " m\n";
+    text << "  " << report.errors.size() << " tiles measured, " << report.errorFlagged
+         << " flagged, worst measured/declared " << fmt(report.worstErrorRatio) << ", "
+         << report.errorIncreases << " parent->child increases\n";
+    j["errorFlagged"] = report.errorFlagged;
+    j["worstErrorRatio"] = std::isfinite(report.worstErrorRatio) ? nlohmann::json(report.worstErrorRatio) : nlohmann::json(nullptr);
+  }
+  j["errorIncreases"] = report.errorIncreases;
+  j["errorOk"] = report.errorOk;
+  const bool ok = report.cracksOk && (report.errorOk || (!options.checkError && report.errorIncreases == 0));
+  j["ok"] = ok;
+  text << (report.cracksOk ? "cracks: ok" : "cracks: FAILED") << ", geometric error: "
+       << (options.checkError ? (report.errorOk ? "ok" : "FAILED") : (report.errorIncreases ? "FAILED" : "not measured"))
+       << "\n";
+  report.json = std::move(j);
+  report.text = report.diagnostics.summary() + text.str();
+  report.exitCode = ok ? 0 : 1;
+  return report;
+}
+
+}  // namespace citylod::cracks

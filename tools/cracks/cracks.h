@@ -1,0 +1,93 @@
+// `citylod cracks TILESET`: the crack report and the geometric-error honesty check of issue 6.
+//
+// Both work on the decoded content of a tileset (tools/check loadTileMeshes: Draco decoded, glTF
+// node transforms and Y-up to Z-up applied), in the frame of the root tile (dataset frame, metres).
+//
+// Cracks: per depth, every tile's open-border vertices (edges used by one triangle, vertices
+// welded by position) that lie inside a same-depth neighbour's box (expanded by boxTolerance)
+// must have a twin vertex in that neighbour within matchTolerance plus the two tiles' Draco
+// position quantization (sqrt(3)/2 step each). The gap of a vertex without twin is its distance
+// to the neighbour's surface. Pairs where either tile is a leaf (finest level, the input's own
+// tiles) are reported apart and do not fail the check: ContextCapture leaves overlap their
+// neighbours by 10-20 cm and share no vertices.
+//
+// Geometric error: for each tile with content that is not a leaf, the one-sided Hausdorff
+// distance sampled from its mesh to the leaf meshes within its box (tileToLeaves), and the other
+// direction (leavesToTile); a tile is flagged when its declared geometricError < tileToLeaves.
+// Also counts geometricError increases from parent to child.
+#pragma once
+
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "engine/core/diagnostics.h"
+
+namespace citylod::cracks {
+
+struct CracksOptions {
+  double matchTolerance = 1e-3;     ///< metres a twin may lie from the vertex, beyond quantization
+  bool quantizationAllowance = true;///< add sqrt(3)/2 * (stepA + stepB) to matchTolerance
+  double boxTolerance = 0.05;       ///< metres boxes are expanded by for "touching" and "on the boundary"
+  std::size_t worstPairs = 10;      ///< worst pairs listed per depth
+  bool checkError = true;           ///< run the geometric-error honesty check
+  std::size_t errorSamples = 20000; ///< surface samples per tile and direction (plus the tile's vertices, capped)
+  std::uint32_t seed = 1;           ///< sampling seed (deterministic)
+};
+
+struct PairStat {
+  std::string a, b;                 ///< TileVisit::where of the two tiles
+  bool leafPair = false;            ///< either tile is a leaf
+  std::size_t checked = 0;          ///< border vertices of either tile tested against the other
+  std::size_t withoutTwin = 0;      ///< ... farther than the allowed twin distance from every vertex of the other
+  std::size_t beyondMatchTolerance = 0;  ///< ... farther than matchTolerance alone (quantization not allowed)
+  double maxTwinDistance = 0;       ///< largest distance from a checked vertex to the other tile's nearest vertex
+  double maxGap = 0;                ///< largest distance from a vertex without twin to the other tile's surface
+};
+
+struct CrackTotals {
+  std::size_t pairs = 0, checked = 0, withoutTwin = 0, beyondMatchTolerance = 0;
+  double maxTwinDistance = 0, maxGap = 0;
+};
+
+struct DepthStat {
+  int depth = 0;                    ///< 1 = root
+  std::size_t tiles = 0;            ///< tiles with content at this depth
+  std::size_t leaves = 0;           ///< ... of which leaves
+  double positionStep = 0;          ///< largest Draco position quantization step of the depth, metres
+  CrackTotals rebuilt;              ///< pairs of two non-leaf tiles: must be crack-free
+  CrackTotals leaf;                 ///< pairs with a leaf: reported, not failed
+  std::vector<PairStat> worst;      ///< worst pairs (by withoutTwin, then maxGap)
+};
+
+struct ErrorStat {
+  std::string tile;                 ///< TileVisit::where
+  int depth = 0;
+  double declared = 0;              ///< geometricError in tileset.json
+  double tileToLeaves = 0;          ///< sampled one-sided Hausdorff, tile mesh -> leaves within its box
+  double leavesToTile = 0;          ///< sampled one-sided Hausdorff, leaves within its box -> tile mesh
+  std::size_t samples = 0;          ///< samples of the tile -> leaves direction
+  bool flagged = false;             ///< declared < tileToLeaves
+};
+
+struct CracksReport {
+  Diagnostics diagnostics;          ///< loading errors (the tileset checker's) and warnings
+  std::size_t tiles = 0, contents = 0;
+  std::vector<DepthStat> depths;
+  std::vector<ErrorStat> errors;    ///< one per non-leaf tile with content (checkError)
+  std::size_t errorFlagged = 0;     ///< tiles whose declared error < tileToLeaves
+  std::size_t errorIncreases = 0;   ///< parent -> child geometricError increases
+  double worstErrorRatio = 0;       ///< max tileToLeaves / declared
+  bool cracksOk = true;             ///< no rebuilt pair has a vertex without twin
+  bool errorOk = true;              ///< nothing flagged, no increase
+  nlohmann::json json;
+  std::string text;
+  int exitCode = 0;                 ///< 0 ok, 1 cracks or dishonest error, 2 the tileset did not load
+};
+
+/// Loads `tilesetPath` (tileset.json) and measures cracks (and, with options.checkError, the
+/// geometric-error honesty).
+CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& options = {});
+
+}  // namespace citylod::cracks
