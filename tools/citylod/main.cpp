@@ -13,6 +13,7 @@
 #include "engine/pipeline.h"
 #include "storage/tile_store.h"
 #include "tools/check/check.h"
+#include "tools/cracks/cracks.h"
 #include "tools/seams/seams.h"
 #include "tools/serve/serve.h"
 #include "tools/synth/synth.h"
@@ -138,7 +139,24 @@ int main(int argc, char** argv) {
   seams->add_option("--against", seamsAgainst, "original input: per-tile high-pass SSIM");
   seams->add_option("--json", seamsJson, "write the JSON report here");
 
+  std::string crIn, crJson;
+  citylod::cracks::CracksOptions crOpt;
+  bool crNoErr = false;
+  auto* cr = app.add_subcommand("cracks", "border vertices without a twin per level; geometric-error honesty");
+  cr->add_option("tileset", crIn, "tileset.json")->required();
+  cr->add_option("--json", crJson, "write the JSON report here");
+  cr->add_option("--tolerance", crOpt.matchTolerance, "twin distance beyond Draco quantization, metres")->capture_default_str();
+  cr->add_flag("--no-check-error", crNoErr, "skip the Hausdorff geometric-error check");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (*cr) {
+    crOpt.checkError = !crNoErr;
+    const auto r = citylod::cracks::runCracks(crIn, crOpt);
+    std::cout << r.text;
+    if (!crJson.empty()) std::ofstream(crJson) << r.json.dump(2) << "\n";
+    return r.exitCode;
+  }
 
   if (*seams) {
     const auto r = citylod::seams::runSeams(seamsIn, seamsAgainst);
