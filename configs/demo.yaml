@@ -5,5 +5,5 @@ budget:
   memory: 1GiB
 pipeline: [ingest, lod, export]
 lod:
-  texture: downscale
+  texture: rebuild    # rebuild each parent's texture (the default); "downscale" is the baseline
   target_ratio: 0.25

@@ -9,7 +9,7 @@ pipeline: [ingest, lod, export]
 ingest:
   format: osgb
 lod:
-  texture: downscale  # keep chart UVs, halve the children's atlases (baseline mode)
+  texture: rebuild    # rebuild parents' textures; "downscale" keeps chart UVs (baseline, stalls)
   target_ratio: 0.25
   max_atlas_size: 4096
 export:

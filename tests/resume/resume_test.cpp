@@ -32,7 +32,8 @@ using nlohmann::json;
 
 namespace {
 
-const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / "resume";
+// One folder per process: CTest runs this file's tests as separate processes, in parallel.
+const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / ("resume-" + std::to_string(::getpid()));
 const fs::path kBin = fs::path(CITYLOD_BIN_DIR) / "citylod";
 const fs::path kCity = kTmp / "city";
 const fs::path kRef = kTmp / "A";
@@ -203,6 +204,9 @@ class Resume : public ::testing::Test {
     const Exit a = spawn(buildArgs(kRef), kTmp / "A.log");
     ASSERT_EQ(a.code, 0) << slurp(kTmp / "A.log");
     gRefSeconds = a.seconds;
+  }
+  static void TearDownTestSuite() {
+    if (!::testing::Test::HasFailure()) fs::remove_all(kTmp);
   }
 };
 
