@@ -125,7 +125,7 @@ InspectReport render(const std::string& kind, const std::string& path, const std
 
 }  // namespace
 
-InspectReport inspectPath_(const std::string& pathIn) {
+InspectReport inspectAny(const std::string& pathIn) {
   fs::path path(pathIn);
   if (fs::is_directory(path) && fs::exists(path / "tileset.json")) path /= "tileset.json";
   if (path.extension() == ".json") {

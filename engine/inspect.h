@@ -15,6 +15,6 @@ struct InspectReport {
 
 /// Inspects a tileset.json (or a folder holding one), or an input production (any format
 /// planInput reads; a ContextCapture OSGB production is listed per pyramid level).
-InspectReport inspectPath_(const std::string& path);
+InspectReport inspectAny(const std::string& path);
 
 }  // namespace citylod

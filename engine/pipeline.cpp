@@ -42,7 +42,7 @@ struct BuildContext {
   std::map<TileKey, int> pendingChildren;  ///< internal node -> children not finished yet
   std::set<TileKey> internal;
   std::array<std::string, kStageCount> hash;
-  Profiler profiler{{"ingest", "lod", "export"}, false};
+  Profiler profiler;
   std::shared_ptr<spdlog::logger> log;
   std::atomic<std::size_t> failed{0};
   std::atomic<std::size_t> doneCount[kStageCount]{};
@@ -221,7 +221,6 @@ void runExport(BuildContext& c, const TileKey& k) {
     return;
   }
   auto mesh = txn.getMesh(k, true);
-  txn = c.store.read();  // release the snapshot before the long encode
   Diagnostics d;
   std::vector<std::uint8_t> bytes;
   if (mesh) bytes = encodeNode(*mesh, c.cfg.exportOptions, d);

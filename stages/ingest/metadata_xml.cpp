@@ -10,6 +10,8 @@
 // origin transformed to WGS84 geographic 3D (EPSG:4979). "ENU:lat,lon" needs no PROJ CRS.
 #include "stages/ingest/metadata_xml.h"
 
+#include "engine/core/mat4.h"
+
 #include <proj.h>
 
 #include <array>
@@ -118,18 +120,6 @@ struct PjDeleter {
 };
 using CtxPtr = std::unique_ptr<PJ_CONTEXT, CtxDeleter>;
 using PjPtr = std::unique_ptr<PJ, PjDeleter>;
-
-/// Multiplies column-major 4x4 matrices: a * b.
-std::array<double, 16> mul(const std::array<double, 16>& a, const std::array<double, 16>& b) {
-  std::array<double, 16> r{};
-  for (int c = 0; c < 4; ++c)
-    for (int rr = 0; rr < 4; ++rr) {
-      double s = 0;
-      for (int k = 0; k < 4; ++k) s += a[k * 4 + rr] * b[c * 4 + k];
-      r[c * 4 + rr] = s;
-    }
-  return r;
-}
 
 std::string projError(PJ_CONTEXT* ctx) {
   const int e = proj_context_errno(ctx);

@@ -9,6 +9,8 @@
 // decoded twins written here (TilesetCheckOptions::writeDecodedTo) let it check the geometry.
 #include "tools/check/check.h"
 
+#include "engine/core/mat4.h"
+
 #include <array>
 #include <cmath>
 #include <cstring>
@@ -35,30 +37,8 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 using ojson = nlohmann::ordered_json;
 using Vec3 = std::array<double, 3>;
-using Mat4 = std::array<double, 16>;  // column-major
-
-constexpr Mat4 kIdentity{1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
-// glTF Y-up to 3D Tiles Z-up: (x, y, z) -> (x, -z, y).
-constexpr Mat4 kYUpToZUp{1, 0, 0, 0, 0, 0, 1, 0, 0, -1, 0, 0, 0, 0, 0, 1};
-
-Mat4 mul(const Mat4& a, const Mat4& b) {
-  Mat4 r{};
-  for (int c = 0; c < 4; ++c)
-    for (int rr = 0; rr < 4; ++rr) {
-      double s = 0;
-      for (int k = 0; k < 4; ++k) s += a[std::size_t(k * 4 + rr)] * b[std::size_t(c * 4 + k)];
-      r[std::size_t(c * 4 + rr)] = s;
-    }
-  return r;
-}
-Vec3 apply(const Mat4& m, const Vec3& p) {
-  return {m[0] * p[0] + m[4] * p[1] + m[8] * p[2] + m[12], m[1] * p[0] + m[5] * p[1] + m[9] * p[2] + m[13],
-          m[2] * p[0] + m[6] * p[1] + m[10] * p[2] + m[14]};
-}
-Vec3 applyLinear(const Mat4& m, const Vec3& v) {
-  return {m[0] * v[0] + m[4] * v[1] + m[8] * v[2], m[1] * v[0] + m[5] * v[1] + m[9] * v[2],
-          m[2] * v[0] + m[6] * v[1] + m[10] * v[2]};
-}
+Vec3 apply(const Mat4& m, const Vec3& p) { return transformPoint(m, p); }
+Vec3 applyLinear(const Mat4& m, const Vec3& v) { return transformVector(m, v); }
 Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
 Vec3 add(const Vec3& a, const Vec3& b) { return {a[0] + b[0], a[1] + b[1], a[2] + b[2]}; }
 Vec3 scale(const Vec3& a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }

@@ -190,7 +190,7 @@ int main(int argc, char** argv) {
   }
   if (*insp) {
     try {
-      const InspectReport r = inspectPath_(inspectPath);
+      const InspectReport r = inspectAny(inspectPath);
       std::cout << (inspectJson ? r.json.dump(2) + "\n" : r.text);
       return 0;
     } catch (const std::exception& e) {

@@ -54,7 +54,7 @@ bool decodePlacement(const std::string& s, tiles3d::ContentPlacement& p) {
       (*m)[i] = (*it)[i].get<double>();
     }
   }
-  return tiles3d::allFinite(p.datasetFromTile) && tiles3d::allFinite(p.gltfUpFix);
+  return allFinite(p.datasetFromTile) && allFinite(p.gltfUpFix);
 }
 
 // Moves keys that share a cell to the nearest free cell of the same level (rings of growing
@@ -114,7 +114,7 @@ IngestPlan planTiles3d(const std::string& root, const IngestOptions&) {
     s.name = l.name;
     s.format = "3dtiles";
     tiles3d::ContentPlacement p;
-    p.datasetFromTile = tiles3d::mul(ts.datasetFromTileset, l.tilesetFromTile);
+    p.datasetFromTile = mul(ts.datasetFromTileset, l.tilesetFromTile);
     p.gltfUpFix = l.gltfUpFix;
     s.files = {l.path, encodePlacement(p)};
     std::error_code ec;
@@ -143,7 +143,7 @@ IngestResult readTiles3dTile(const SourceRecord& source, const IngestPlan& plan,
     const tiles3d::Tileset ts = tiles3d::loadTileset(plan.root);
     for (const auto& l : ts.leaves)
       if (l.path == path) {
-        placement.datasetFromTile = tiles3d::mul(ts.datasetFromTileset, l.tilesetFromTile);
+        placement.datasetFromTile = mul(ts.datasetFromTileset, l.tilesetFromTile);
         placement.gltfUpFix = l.gltfUpFix;
         placed = true;
         break;

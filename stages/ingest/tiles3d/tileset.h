@@ -8,7 +8,7 @@
 #include "engine/core/diagnostics.h"
 #include "engine/core/georef.h"
 #include "engine/core/mesh.h"
-#include "stages/ingest/tiles3d/mat4.h"
+#include "engine/core/mat4.h"
 
 namespace citylod::tiles3d {
 

@@ -154,10 +154,10 @@ std::map<std::string, Box3> marsBoxes() {
   return out;
 }
 
-Box3 boundsIn(const Mesh& m, const tiles3d::Mat4& frameFromDataset) {
+Box3 boundsIn(const Mesh& m, const Mat4& frameFromDataset) {
   Box3 b;
   for (std::size_t i = 0; i < m.vertexCount(); ++i) {
-    const auto p = tiles3d::transformPoint(frameFromDataset, &m.positions[3 * i]);
+    const auto p = transformPoint(frameFromDataset, &m.positions[3 * i]);
     b.extend(p.data());
   }
   return b;
@@ -222,7 +222,7 @@ TEST(Tiles3dMars, VerticesLieInsideTheirTilesetBoxes) {
   const auto boxes = marsBoxes();
   const tiles3d::Tileset ts = tiles3d::loadTileset(kMars.string());
   ASSERT_FALSE(ts.diagnostics.hasErrors());
-  const tiles3d::Mat4 tilesetFromDataset = tiles3d::rigidInverse(ts.datasetFromTileset);
+  const Mat4 tilesetFromDataset = rigidInverse(ts.datasetFromTileset);
   const IngestPlan plan = planTiles3d(kMars.string(), IngestOptions{});
   ASSERT_EQ(plan.sources.size(), 220u);
   for (const auto& s : plan.sources) {
@@ -245,7 +245,7 @@ TEST(Tiles3dMars, VerticesLieInsideTheirTilesetBoxes) {
   Box3 turned;  // ...and turn the glTF as if it were Y-up: (x, y, z) -> (x, -z, y) in the tile frame
   const Box3 asRead = boundsIn(right.mesh, tilesetFromDataset);
   for (std::size_t i = 0; i < right.mesh.vertexCount(); ++i) {
-    const auto p = tiles3d::transformPoint(tilesetFromDataset, &right.mesh.positions[3 * i]);
+    const auto p = transformPoint(tilesetFromDataset, &right.mesh.positions[3 * i]);
     const double q[3] = {p[0], -p[2], p[1]};
     turned.extend(q);
   }

@@ -1,10 +1,11 @@
-// Column-major 4x4 double matrices as 3D Tiles and glTF write them (element [c*4+r]).
+// Column-major 4x4 double matrices as 3D Tiles and glTF write them (element [c*4+r]); shared by
+// the georeferencing, the 3D Tiles reader and the tileset checker.
 #pragma once
 
 #include <array>
 #include <cmath>
 
-namespace citylod::tiles3d {
+namespace citylod {
 
 using Mat4 = std::array<double, 16>;
 
@@ -31,6 +32,16 @@ inline Mat4 translation(double x, double y, double z) {
   m[13] = y;
   m[14] = z;
   return m;
+}
+
+/// p' = M p for a point (w = 1).
+inline std::array<double, 3> transformPoint(const Mat4& m, const std::array<double, 3>& p) {
+  return {m[0] * p[0] + m[4] * p[1] + m[8] * p[2] + m[12], m[1] * p[0] + m[5] * p[1] + m[9] * p[2] + m[13],
+          m[2] * p[0] + m[6] * p[1] + m[10] * p[2] + m[14]};
+}
+inline std::array<double, 3> transformVector(const Mat4& m, const std::array<double, 3>& v) {
+  return {m[0] * v[0] + m[4] * v[1] + m[8] * v[2], m[1] * v[0] + m[5] * v[1] + m[9] * v[2],
+          m[2] * v[0] + m[6] * v[1] + m[10] * v[2]};
 }
 
 /// p' = M p for a point (w = 1).
@@ -66,4 +77,4 @@ inline bool allFinite(const Mat4& m) {
   return true;
 }
 
-}  // namespace citylod::tiles3d
+}  // namespace citylod
