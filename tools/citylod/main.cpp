@@ -3,11 +3,13 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 
 #include "engine/config.h"
+#include "tools/citylod/commands.h"
 #include "engine/inspect.h"
 #include "engine/convert.h"
 #include "engine/pipeline.h"
@@ -148,7 +150,19 @@ int main(int argc, char** argv) {
   cr->add_option("--tolerance", crOpt.matchTolerance, "twin distance beyond Draco quantization, metres")->capture_default_str();
   cr->add_flag("--no-check-error", crNoErr, "skip the Hausdorff geometric-error check");
 
+  // Subcommands defined in their own files (commands.h), in name order.
+  auto registered = citylod::cli::registeredCommands();
+  std::sort(registered.begin(), registered.end(), [](const auto& a, const auto& b) { return a.name < b.name; });
+  std::vector<std::pair<CLI::App*, citylod::cli::Action>> actions;
+  for (const auto& c : registered) {
+    CLI::App* sub = app.add_subcommand(c.name, c.help);
+    actions.emplace_back(sub, c.setup(*sub));
+  }
+
   CLI11_PARSE(app, argc, argv);
+
+  for (auto& [sub, action] : actions)
+    if (*sub) return action();
 
   if (*cr) {
     crOpt.checkError = !crNoErr;

@@ -1,0 +1,37 @@
+// Subcommands that live in their own file (tools/citylod/cmd_*.cpp): each registers itself with
+// a static `Register`, so adding a command touches no shared file. The tool's library is linked
+// into the CLI by appending it to the global CMake property CITYLOD_CLI_LIBS in its CMakeLists:
+//   set_property(GLOBAL APPEND PROPERTY CITYLOD_CLI_LIBS citylod_compare)
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace citylod::cli {
+
+/// What runs when the subcommand is chosen; returns the exit code.
+using Action = std::function<int()>;
+/// Adds the subcommand's options to `sub` and returns its action (which reads them).
+using Setup = std::function<Action(CLI::App& sub)>;
+
+struct Command {
+  std::string name, help;
+  Setup setup;
+};
+
+inline std::vector<Command>& registeredCommands() {
+  static std::vector<Command> commands;
+  return commands;
+}
+
+struct Register {
+  Register(std::string name, std::string help, Setup setup) {
+    registeredCommands().push_back({std::move(name), std::move(help), std::move(setup)});
+  }
+};
+
+}  // namespace citylod::cli
