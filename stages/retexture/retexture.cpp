@@ -406,6 +406,10 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   const std::vector<std::uint32_t> weld = weldPositions(S, nWeld);
   const std::vector<std::uint32_t> adj = faceAdjacency(S, weld);
   std::vector<std::uint32_t> vote(nf, kNoTexture);
+  // Per face, the largest distance to the finer surface at its vote points and corners: bounds
+  // how far the bake's rays along the normal need to reach on that face (so a texel needs no
+  // closest-point query of its own unless no ray hits).
+  std::vector<double> faceDistance(nf, 0.0);
   {
     static const double kBary[7][2] = {{1. / 3, 1. / 3}, {2. / 3, 1. / 6}, {1. / 6, 2. / 3}, {1. / 6, 1. / 6},
                                        {0.45, 0.45},     {0.1, 0.45},     {0.45, 0.1}};
@@ -421,11 +425,16 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
         const V3 p{b0 * a[0] + b1 * b[0] + b2 * c[0], b0 * a[1] + b1 * b[1] + b2 * c[1], b0 * a[2] + b1 * b[2] + b2 * c[2]};
         const SurfaceHit h = closestFiner(p);
         if (!h.found()) continue;
+        faceDistance[f] = std::max(faceDistance[f], h.distance);
         const std::uint32_t id = sourceChart[h.face];
         int k = 0;
         while (k < n && ids[k] != id) ++k;
         if (k == n) ids[n++] = id;
         ++count[k];
+      }
+      for (const V3& corner : {a, b, c}) {
+        const SurfaceHit h = closestFiner(corner);
+        if (h.found()) faceDistance[f] = std::max(faceDistance[f], h.distance);
       }
       int best = -1;
       for (int k = 0; k < n; ++k)
@@ -785,11 +794,11 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       const V3 p{b0 * a[0] + b1 * b[0] + b2 * c[0], b0 * a[1] + b1 * b[1] + b2 * c[1], b0 * a[2] + b1 * b[2] + b2 * c[2]};
       V3 n = cross(sub(b, a), sub(c, a));
       const double ln = norm(n);
-      SurfaceHit hit = closestFiner(p);
+      SurfaceHit hit;
       bool rayHit = false;
-      if (ln > 0 && hit.found()) {
+      if (ln > 0) {
         n = {n[0] / ln, n[1] / ln, n[2] / ln};
-        const double reach = 2 * hit.distance + options.rayReachTexels / density;
+        const double reach = 2 * faceDistance[job.face] + options.rayReachTexels / density;
         SurfaceHit bestRay;
         for (int sgn = -1; sgn <= 1; sgn += 2) {
           const V3 dir{sgn * n[0], sgn * n[1], sgn * n[2]};
@@ -804,6 +813,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
           rayHit = true;
         }
       }
+      if (!rayHit) hit = closestFiner(p);
       if (!hit.found()) continue;
       if (!rayHit) fellBack[jobStart[ci] + j] = 1;
       std::array<float, 3> col{0, 0, 0};

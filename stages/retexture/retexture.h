@@ -47,7 +47,8 @@ struct RetextureOptions {
   double mergeNormalDegrees = 50;     ///< degrees, normal cone half angle for merged charts
   int votesPerFace = 4;               ///< closest-point samples per face for the chart vote (1..7)
   /// Texels of the new atlas: a bake ray along the face normal (both ways) may travel twice
-  /// the closest-point distance plus this many texels; beyond that the closest point is used.
+  /// the face's distance to the finer surface (largest at its vote points and corners) plus
+  /// this many texels; a texel no ray reaches takes the closest point.
   double rayReachTexels = 2.0;
   /// Refill the finer textures' padding (texels no finer face reads) by push-pull before
   /// sampling, so bilinear lookups at the finer charts' borders do not pull in black.
