@@ -5,7 +5,7 @@ budget:
   memory: 2GiB
   threads: 0          # all cores
 on_error: continue    # failed tiles are reported, the others still built
-pipeline: [ingest, lod, export]
+pipeline: [ingest, colour, lod, export]   # colour: cross-tile balancing before the LOD build (stages/colour)
 ingest:
   format: osgb
 lod:
@@ -15,3 +15,8 @@ lod:
 export:
   image_format: jpeg
   draco: true
+merge:                # depth-first merge pass (stages/merge/README.md); defaults from bench/merge
+  enabled: true
+  min_bytes: 64KiB    # sibling sets smaller than this in total are merged into their parent's place
+  max_ratio: 0.66     # ... or when the parent keeps >= 66% of its children's triangles
+  max_tile_bytes: 4MiB  # never merge into a bigger tile

@@ -164,7 +164,7 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   top.oneOf("on_error", onError, {"continue", "stop"});
   c.stopOnError = onError == "stop";
   top.get("pipeline", c.pipeline);
-  for (const auto& s : c.pipeline) top.oneOf("pipeline", s, {"ingest", "lod", "export"});
+  for (const auto& s : c.pipeline) top.oneOf("pipeline", s, {"ingest", "colour", "lod", "export"});
   if (c.pipeline.empty()) top.check("pipeline", std::string("[]"), false, "must name at least one stage");
 
   Section budget(ctx, top.child("budget"), "budget");
@@ -200,6 +200,27 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.check("jpeg_quality", c.lod.jpegQuality, c.lod.jpegQuality >= 1 && c.lod.jpegQuality <= 100, "must be 1 .. 100");
   lod.finish();
 
+  Section col(ctx, top.child("colour"), "colour");
+  col.get("enabled", c.colour.enabled);
+  col.get("strength", c.colour.field.strength);
+  col.check("strength", c.colour.field.strength, c.colour.field.strength >= 0 && c.colour.field.strength <= 1, "must be 0 .. 1");
+  col.get("smoothness", c.colour.field.falloff);
+  col.check("smoothness", c.colour.field.falloff, c.colour.field.falloff >= 0, "must be >= 0 (metres; 0 = a quarter of the tile)");
+  col.get("tolerance", c.colour.border.tolerance);
+  col.check("tolerance", c.colour.border.tolerance, c.colour.border.tolerance > 0 && c.colour.border.tolerance <= 10,
+            "must be in (0, 10] metres");
+  col.get("gain_weight", c.colour.graph.gainWeight);
+  col.check("gain_weight", c.colour.graph.gainWeight, c.colour.graph.gainWeight > 0, "must be > 0");
+  col.get("data_weight", c.colour.field.dataWeight);
+  col.check("data_weight", c.colour.field.dataWeight, c.colour.field.dataWeight > 0, "must be > 0");
+  col.get("splat_sigma", c.colour.apply.splatSigma);
+  col.check("splat_sigma", c.colour.apply.splatSigma, c.colour.apply.splatSigma >= 0 && c.colour.apply.splatSigma <= 16,
+            "must be 0 .. 16 texels");
+  col.get("jpeg_quality", c.colour.apply.jpegQuality);
+  col.check("jpeg_quality", c.colour.apply.jpegQuality, c.colour.apply.jpegQuality >= 1 && c.colour.apply.jpegQuality <= 100,
+            "must be 1 .. 100");
+  col.finish();
+
   Section ex(ctx, top.child("export"), "export");
   ex.get("image_format", c.exportOptions.imageFormat);
   ex.oneOf("image_format", c.exportOptions.imageFormat, {"jpeg", "webp"});
@@ -221,6 +242,25 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
            c.exportOptions.dracoSpeed >= 0 && c.exportOptions.dracoSpeed <= 10, "must be 0 .. 10");
   ex.get("b3dm", c.exportOptions.b3dm);
   ex.finish();
+
+  Section mg(ctx, top.child("merge"), "merge");
+  mg.get("enabled", c.merge.enabled);
+  auto bytesOrZero = [&](const char* key, std::uint64_t& out) {
+    std::string s;
+    mg.get(key, s);
+    if (s == "0") {
+      out = 0;
+    } else {
+      std::size_t v = std::size_t(out);
+      mg.getBytes(key, v);
+      out = v;
+    }
+  };
+  bytesOrZero("min_bytes", c.merge.minBytes);
+  mg.get("max_ratio", c.merge.maxRatio);
+  mg.check("max_ratio", c.merge.maxRatio, c.merge.maxRatio > 0 && std::isfinite(c.merge.maxRatio), "must be > 0");
+  bytesOrZero("max_tile_bytes", c.merge.maxTileBytes);
+  mg.finish();
   top.finish();
 
   if (c.input.empty()) throw ConfigError(where + ": input: required (the production to process)");
@@ -269,6 +309,16 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::EndMap;
+  e << YAML::Key << "colour" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "enabled" << YAML::Value << c.colour.enabled;
+  e << YAML::Key << "strength" << YAML::Value << c.colour.field.strength;
+  e << YAML::Key << "smoothness" << YAML::Value << c.colour.field.falloff;
+  e << YAML::Key << "tolerance" << YAML::Value << c.colour.border.tolerance;
+  e << YAML::Key << "gain_weight" << YAML::Value << c.colour.graph.gainWeight;
+  e << YAML::Key << "data_weight" << YAML::Value << c.colour.field.dataWeight;
+  e << YAML::Key << "splat_sigma" << YAML::Value << c.colour.apply.splatSigma;
+  e << YAML::Key << "jpeg_quality" << YAML::Value << c.colour.apply.jpegQuality;
+  e << YAML::EndMap;
   e << YAML::Key << "export" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "image_format" << YAML::Value << c.exportOptions.imageFormat;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.exportOptions.jpegQuality;
@@ -278,6 +328,12 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "texcoord_bits" << YAML::Value << c.exportOptions.dracoTexcoordBits;
   e << YAML::Key << "draco_speed" << YAML::Value << c.exportOptions.dracoSpeed;
   e << YAML::Key << "b3dm" << YAML::Value << c.exportOptions.b3dm;
+  e << YAML::EndMap;
+  e << YAML::Key << "merge" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "enabled" << YAML::Value << c.merge.enabled;
+  e << YAML::Key << "min_bytes" << YAML::Value << std::to_string(c.merge.minBytes);
+  e << YAML::Key << "max_ratio" << YAML::Value << c.merge.maxRatio;
+  e << YAML::Key << "max_tile_bytes" << YAML::Value << std::to_string(c.merge.maxTileBytes);
   e << YAML::EndMap;
   e << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
@@ -289,8 +345,13 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   o.precision(17);
   o << "input=" << c.input << ";format=" << c.ingest.format << ";maxtex=" << c.ingest.maxTextureSize
     << ";weld=" << c.ingest.weldTolerance;
-  if (stage != "ingest") {
-    o << ";lod=" << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
+  if (stage != "ingest" && (stage == "colour" || c.runs("colour"))) {
+    const auto& k = c.colour;
+    o << ";colour=" << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","
+      << k.graph.gainWeight << "," << k.field.dataWeight << "," << k.apply.splatSigma << "," << k.apply.jpegQuality;
+  }
+  if (stage != "ingest" && stage != "colour") {
+    o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
       << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality;
   }
   if (stage == "export") {
@@ -298,6 +359,8 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     o << ";export=" << x.imageFormat << "," << x.jpegQuality << "," << x.webpQuality << "," << x.draco << ","
       << x.dracoPositionBits << "," << x.dracoTexcoordBits << "," << x.dracoSpeed << "," << x.b3dm
       << ";out=" << c.output;
+    o << ";merge=" << c.merge.enabled << "," << c.merge.minBytes << "," << c.merge.maxRatio << ","
+      << c.merge.maxTileBytes;
   }
   std::uint64_t h = 1469598103934665603ull;
   for (unsigned char ch : o.str()) h = (h ^ ch) * 1099511628211ull;

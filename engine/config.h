@@ -7,9 +7,11 @@
 #include <string>
 #include <vector>
 
+#include "stages/colour/colour.h"
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
 #include "stages/lod/lod.h"
+#include "stages/merge/merge.h"
 
 namespace citylod {
 
@@ -32,12 +34,14 @@ struct RunConfig {
   std::string report;       ///< `report`: run report JSON; default <output>/report.json
   std::string trace;        ///< `trace`: Chrome-trace JSON of every work item; default none
   bool stopOnError = false; ///< `on_error`: "continue" (default: failed tiles are reported) or "stop"
-  /// `pipeline`: the stages to run, in order. Known: ingest, lod, export.
+  /// `pipeline`: the stages to run, in order. Known: ingest, colour, lod, export.
   std::vector<std::string> pipeline{"ingest", "lod", "export"};
   BudgetOptions budget;
   IngestOptions ingest;
   LodOptions lod;
   ExportOptions exportOptions;
+  colour::ColourOptions colour;  ///< `colour`: cross-tile colour balancing of the leaves (stages/colour/README.md)
+  MergeOptions merge;  ///< `merge`: the depth-first merge pass between lod and export
 
   bool runs(const std::string& stage) const;
 };

@@ -1,6 +1,10 @@
 #include "engine/inspect.h"
 
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
+#include <limits>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -9,6 +13,7 @@
 #include "engine/core/mesh.h"
 #include "stages/ingest/ingest.h"
 #include "stages/ingest/osgb/osgb_reader.h"
+#include "tools/cracks/cracks.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -123,9 +128,67 @@ InspectReport render(const std::string& kind, const std::string& path, const std
   return r;
 }
 
+/// Geometric-error honesty per node (tools/cracks' check alone), summarized per depth (0 = root).
+void checkError(const std::string& tileset, const InspectOptions& options, InspectReport& r) {
+  cracks::CracksOptions co;
+  co.checkCracks = false;
+  co.checkError = true;
+  co.errorSamples = options.errorSamples;
+  const cracks::CracksReport c = cracks::runCracks(tileset, co);
+  std::ostringstream o;
+  o << "\ngeometric error: declared vs sampled Hausdorff distance to the leaves below (max of both ways)\n";
+  char line[240];
+  std::snprintf(line, sizeof line, "%-8s %8s %12s %12s %12s %12s %10s %10s\n", "depth", "nodes", "declared min",
+                "declared max", "measured max", "min ratio", "dishonest", "");
+  o << line;
+  struct Level {
+    std::size_t nodes = 0, dishonest = 0;
+    double declMin = std::numeric_limits<double>::infinity(), declMax = 0, measMax = 0;
+    double ratioMin = std::numeric_limits<double>::infinity();  // declared / measured
+  };
+  std::map<int, Level> lv;
+  for (const auto& e : c.errors) {
+    Level& l = lv[e.depth - 1];
+    ++l.nodes;
+    l.dishonest += e.flagged ? 1 : 0;
+    l.declMin = std::min(l.declMin, e.declared);
+    l.declMax = std::max(l.declMax, e.declared);
+    l.measMax = std::max(l.measMax, e.measured());
+    if (e.measured() > 0) l.ratioMin = std::min(l.ratioMin, e.declared / e.measured());
+  }
+  json levelsJ = json::array();
+  for (const auto& [d, l] : lv) {
+    std::snprintf(line, sizeof line, "%-8d %8zu %12.4g %12.4g %12.4g %12.4g %10zu\n", d, l.nodes, l.declMin, l.declMax,
+                  l.measMax, std::isfinite(l.ratioMin) ? l.ratioMin : 0.0, l.dishonest);
+    o << line;
+    levelsJ.push_back({{"depth", d}, {"nodes", l.nodes}, {"declaredMin", l.declMin}, {"declaredMax", l.declMax},
+                       {"measuredMax", l.measMax},
+                       {"minDeclaredOverMeasured", std::isfinite(l.ratioMin) ? json(l.ratioMin) : json(nullptr)},
+                       {"dishonest", l.dishonest}});
+  }
+  for (const auto& e : c.errors)
+    if (e.flagged)
+      o << "DISHONEST depth " << e.depth - 1 << ": declared " << e.declared << " m < measured " << e.measured()
+        << " m (node->leaves " << e.tileToLeaves << " m, leaves->node " << e.leavesToTile << " m): " << e.tile << "\n";
+  for (const auto& inc : c.increases)
+    o << "INCREASE: child " << inc.child << " declares " << inc.childError << " m > its parent's " << inc.parentError << " m\n";
+  const bool ok = c.exitCode == 0 && c.errorOk;
+  o << c.errors.size() << " nodes measured, " << c.errorFlagged << " dishonest, " << c.errorIncreases
+    << " parent->child increases: " << (ok ? "ok" : "FAILED") << "\n";
+  r.text += c.diagnostics.summary() + o.str();
+  r.json["checkError"] = {{"ok", ok},
+                          {"nodes", c.errors.size()},
+                          {"dishonest", c.errorFlagged},
+                          {"increases", c.errorIncreases},
+                          {"samples", options.errorSamples},
+                          {"levels", levelsJ},
+                          {"report", c.json}};
+  r.exitCode = ok ? 0 : 1;
+}
+
 }  // namespace
 
-InspectReport inspectAny(const std::string& pathIn) {
+InspectReport inspectAny(const std::string& pathIn, const InspectOptions& options) {
   fs::path path(pathIn);
   if (fs::is_directory(path) && fs::exists(path / "tileset.json")) path /= "tileset.json";
   if (path.extension() == ".json") {
@@ -135,8 +198,11 @@ InspectReport inspectAny(const std::string& pathIn) {
     if (ts.is_discarded() || !ts.contains("root")) throw std::runtime_error(path.string() + ": not a tileset.json");
     std::map<int, LevelStats> levels;
     walkTileset(ts["root"], path.parent_path(), 0, levels);
-    return render("tileset", path.string(), levels, "depth");
+    InspectReport r = render("tileset", path.string(), levels, "depth");
+    if (options.checkError) checkError(path.string(), options, r);
+    return r;
   }
+  if (options.checkError) throw std::runtime_error(path.string() + ": --check-error needs a tileset");
   IngestOptions opt;
   IngestPlan plan = planInput(path.string(), opt);
   if (plan.sources.empty()) throw std::runtime_error(plan.diagnostics.summary());

@@ -1,4 +1,17 @@
-// The build pipeline: ingest -> lod -> export over the LMDB store, on the streaming executor.
+// The build pipeline: ingest -> lod -> merge -> export over the LMDB store, on the streaming executor.
+//
+// Phases (runBuild):
+//   1. the tree phase: ingest every tile and build every parent (lod) on one streaming executor;
+//      a parent starts as soon as its children are done, while other tiles are still being read.
+//      A phase that must see every leaf before any parent is built (colour balancing) splits it
+//      in two: ingest only (ready lod jobs are held back), the phase, then the held lod jobs.
+//   2. merge: the depth-first merge pass (stages/merge) computes the output tree from the
+//      finished LOD tree; stored as the meta record "merge.plan".
+//   3. export: one job per output tile with content (the meshes of its store nodes
+//      concatenated), then tileset.json from the output tree.
+// Resume: every job's output and its completion record (with the hash of the options it
+// depends on; for export also the hash of the output tile's content list) go in one
+// transaction, so a killed run redoes only what was not committed.
 //
 // Stage registry (one place): name, concurrency class, working-set estimator, work function.
 // The stage options are parsed in engine/config.cpp; the stage code in stages/ knows nothing
@@ -13,16 +26,20 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
+#include "engine/colour_phase.h"
 #include "engine/profile.h"
+#include "engine/progress.h"
 #include "engine/scheduler.h"
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
 #include "stages/lod/lod.h"
+#include "stages/merge/merge.h"
 #include "storage/tile_store.h"
 
 namespace fs = std::filesystem;
@@ -33,6 +50,8 @@ namespace citylod {
 namespace {
 
 enum StageId : std::uint32_t { kIngest = 0, kLod = 1, kExport = 2, kStageCount = 3 };
+/// Profiler index of the colour phase's jobs (a phase of its own, not a registry stage).
+constexpr std::size_t kColourProfile = 3;
 
 struct BuildContext {
   const RunConfig& cfg;
@@ -49,8 +68,17 @@ struct BuildContext {
   std::size_t totalCount[kStageCount]{};
   std::mutex failMu;
   std::vector<json> failures;
+  /// Tree phase: hold lod jobs back instead of starting them (set while a phase that needs
+  /// every leaf ingested has not run yet); they collect in `heldLod`.
+  bool holdLod = false;
+  std::vector<Job> heldLod;
+  MergePlan output;                      ///< the output tree (phase 2)
+  std::map<TileKey, std::size_t> outputIndex;  ///< output tile key -> index in output.nodes
 
-  BuildContext(const RunConfig& c, TileStore& s, bool trace) : cfg(c), store(s), profiler({"ingest", "lod", "export"}, trace) {}
+  nlohmann::json colourReport;  ///< the colour phase's report (null when it did not run)
+
+  BuildContext(const RunConfig& c, TileStore& s, bool trace)
+      : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour"}, trace) {}
 
   void fail(const char* stage, const TileKey& key, const Diagnostics& d) {
     ++failed;
@@ -103,6 +131,7 @@ void runIngest(BuildContext& c, const TileKey& k) {
     t.eraseFailure("ingest", k);
     t.putDone("ingest", k, DoneRecord{c.hash[kIngest], out});
   });
+  scope.setTriangles(info.triangles);
   scope.finish(src.inputBytes, out, false, false);
 }
 
@@ -192,9 +221,10 @@ void runLod(BuildContext& c, const TileKey& k) {
 // ---- export ---------------------------------------------------------------------------
 
 std::size_t estimateExport(BuildContext& c, const TileKey& k) {
-  auto n = c.store.read().getNode(k);
-  if (!n) return 1 << 20;
-  return std::size_t(n->texels) * 4 + std::size_t(n->triangles) * 120 + (4u << 20);
+  auto it = c.outputIndex.find(k);
+  if (it == c.outputIndex.end()) return 1 << 20;
+  const NodeInfo& n = c.output.nodes[it->second].info;
+  return std::size_t(n.texels) * 4 + std::size_t(n.triangles) * 120 + (4u << 20);
 }
 
 void writeFileAtomic(const fs::path& path, const std::vector<std::uint8_t>& bytes) {
@@ -208,23 +238,40 @@ void writeFileAtomic(const fs::path& path, const std::vector<std::uint8_t>& byte
   fs::rename(tmp, path);
 }
 
+/// The completion hash of an output tile: the export options and what its content is made of.
+std::string exportHash(BuildContext& c, const OutputNode& o) { return c.hash[kExport] + "/" + outputNodeHash(o); }
+
 void runExport(BuildContext& c, const TileKey& k) {
   Profiler::Scope scope(c.profiler, kExport, "export " + k.name());
-  if (c.isDone(kExport, k, "export") && fs::exists(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions))) {
-    scope.finish(0, 0, false, true);
-    return;
+  const OutputNode& o = c.output.nodes.at(c.outputIndex.at(k));
+  const std::string hash = exportHash(c, o);
+  {
+    auto r = c.store.read().getDone("export", k);
+    if (r && r->configHash == hash && fs::exists(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions))) {
+      scope.finish(0, 0, false, true);
+      return;
+    }
   }
-  auto txn = c.store.read();
-  auto info = txn.getNode(k);
-  if (!info || info->triangles == 0) {
-    scope.finish(0, 0, false, false);
-    return;
-  }
-  auto mesh = txn.getMesh(k, true);
   Diagnostics d;
+  std::vector<Mesh> parts;
+  std::uint64_t in = 0;
+  {
+    auto txn = c.store.read();
+    for (const auto& ck : o.content) {
+      auto mesh = txn.getMesh(ck, true);
+      if (!mesh) {
+        d.error(k.name(), "node mesh " + ck.name() + " missing from the store");
+        break;
+      }
+      in += mesh->storedBytes();
+      parts.push_back(std::move(*mesh));
+    }
+  }
   std::vector<std::uint8_t> bytes;
-  if (mesh) bytes = encodeNode(*mesh, c.cfg.exportOptions, d);
-  else d.error(k.name(), "node mesh missing from the store");
+  if (!d.hasErrors()) {
+    const Mesh mesh = concatenateMeshes(std::move(parts));
+    bytes = encodeNode(mesh, c.cfg.exportOptions, d);
+  }
   if (d.hasErrors() || bytes.empty()) {
     if (!d.hasErrors()) d.error(k.name(), "encoder produced no bytes");
     c.fail("export", k, d);
@@ -234,9 +281,41 @@ void runExport(BuildContext& c, const TileKey& k) {
   writeFileAtomic(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions), bytes);
   c.store.write([&](WriteTxn& t) {
     t.eraseFailure("export", k);
-    t.putDone("export", k, DoneRecord{c.hash[kExport], bytes.size()});
+    t.putDone("export", k, DoneRecord{hash, bytes.size()});
   });
-  scope.finish(mesh ? mesh->storedBytes() : 0, bytes.size(), false, false);
+  scope.finish(in, bytes.size(), false, false);
+}
+
+// ---- merge ----------------------------------------------------------------------------
+
+/// Phase 2: the output tree from the finished LOD tree (a pure function of the store's node
+/// records and the merge options), stored as the meta record "merge.plan".
+void planOutput(BuildContext& c) {
+  std::vector<MergeInput> inputs;
+  {
+    auto txn = c.store.read();
+    for (auto& n : txn.listNodes()) {
+      MergeInput m;
+      if (n.triangles > 0) {
+        std::uint64_t tex = 0;
+        for (std::uint32_t i = 0; i < n.textureCount; ++i)
+          if (auto t = txn.getTexture(n.key, std::uint16_t(i))) tex += t->bytes.size();
+        m.bytes = estimateContentBytes(tex, n.triangles);
+      }
+      m.info = std::move(n);
+      inputs.push_back(std::move(m));
+    }
+  }
+  c.output = planMerge(inputs, c.cfg.merge);
+  c.outputIndex.clear();
+  for (std::size_t i = 0; i < c.output.nodes.size(); ++i) c.outputIndex[c.output.nodes[i].info.key] = i;
+  const std::string text = planJson(c.output);
+  c.store.write([&](WriteTxn& t) { t.putMeta("merge.plan", text); });
+  const auto& b = c.output.before;
+  const auto& a = c.output.after;
+  c.log->info("merge: {} sibling set(s) merged: {} tiles in {} levels -> {} tiles in {} levels, est. {:.1f} -> {:.1f} MiB",
+              c.output.merges, b.contents, b.levels, a.contents, a.levels, double(b.bytes) / 1048576.0,
+              double(a.bytes) / 1048576.0);
 }
 
 struct StageEntry {
@@ -345,79 +424,169 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
 
   c.totalCount[kIngest] = c.sources.size();
   c.totalCount[kLod] = c.internal.size();
-  c.totalCount[kExport] = cfg.runs("export") ? c.sources.size() + c.internal.size() : 0;
+  c.totalCount[kExport] = 0;
 
-  std::vector<StageSpec> specs;
-  for (std::uint32_t s = 0; s < kStageCount; ++s) {
-    const StageEntry& e = kRegistry[s];
-    specs.push_back({e.name, e.concurrency, [&c, &e, s](const Job& j) {
-                       e.run(c, j.key);
-                       ++c.doneCount[s];
-                     }});
-  }
-  StreamingExecutor exec(std::move(specs), cfg.budget.memoryBytes, cfg.budget.threads);
+  Progress progress(&c.profiler, {"ingest", "lod", "export", "colour"}, cfg.budget.memoryBytes, log);
+  progress.setTotal(kIngest, c.totalCount[kIngest]);
+  progress.setTotal(kLod, c.totalCount[kLod]);
   std::mutex pendMu;
   std::size_t peakRss = 0;
-  exec.onComplete([&](const Job& j) {
-    std::vector<Job> next;
-    if (cfg.runs("export") && j.stage != kExport) next.push_back({kExport, j.key, estimateExport(c, j.key)});
-    if (j.stage != kExport && j.key.level > 0) {
-      const TileKey p = j.key.parent();
-      std::lock_guard lk(pendMu);
-      if (--c.pendingChildren[p] == 0) next.push_back({kLod, p, estimateLod(c, p)});
+  ExecutorStats stats;
+  stats.stageWaitSeconds.assign(kStageCount, 0.0);
+  // Runs `initial` and their follow-ups on a fresh executor; adds its figures to `stats`.
+  auto runPhase = [&](std::vector<Job> initial) {
+    std::vector<StageSpec> sp;
+    for (std::uint32_t s = 0; s < kStageCount; ++s) {
+      const StageEntry& e = kRegistry[s];
+      sp.push_back({e.name, e.concurrency, [&c, &e, s](const Job& j) {
+                      e.run(c, j.key);
+                      ++c.doneCount[s];
+                    }});
     }
-    return next;
-  });
-  exec.onTick(
-      [&] {
-        peakRss = std::max(peakRss, currentRssBytes());
-        log->info("progress: ingest {}/{}  lod {}/{}  export {}/{}  in flight {:.0f}/{:.0f} MiB  rss {:.0f} MiB",
-                  c.doneCount[kIngest].load(), c.totalCount[kIngest], c.doneCount[kLod].load(),
-                  c.totalCount[kLod], c.doneCount[kExport].load(), c.totalCount[kExport],
-                  double(exec.inFlightBytes()) / 1048576.0, double(cfg.budget.memoryBytes) / 1048576.0,
-                  double(currentRssBytes()) / 1048576.0);
-      },
-      std::chrono::milliseconds(2000));
+    StreamingExecutor exec(std::move(sp), cfg.budget.memoryBytes, cfg.budget.threads);
+    exec.onComplete([&](const Job& j) {
+      std::vector<Job> next;
+      // Tree phase: a parent is ready when all its children are done.
+      if (j.stage != kExport && j.key.level > 0) {
+        const TileKey p = j.key.parent();
+        std::lock_guard lk(pendMu);
+        if (--c.pendingChildren[p] == 0) {
+          Job lod{kLod, p, estimateLod(c, p)};
+          if (c.holdLod) c.heldLod.push_back(lod);
+          else next.push_back(lod);
+        }
+      }
+      return next;
+    });
+    exec.onTick(
+        [&] {
+          peakRss = std::max(peakRss, currentRssBytes());
+          progress.tick(exec.inFlightBytes());
+        },
+        std::chrono::milliseconds(250));
+    const ExecutorStats st = exec.run(std::move(initial));
+    stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, st.peakInFlightBytes);
+    stats.jobs += st.jobs;
+    stats.budgetWaitSeconds += st.budgetWaitSeconds;
+    for (std::size_t s = 0; s < st.stageWaitSeconds.size() && s < kStageCount; ++s)
+      stats.stageWaitSeconds[s] += st.stageWaitSeconds[s];
+  };
 
-  std::vector<Job> initial;
-  for (const auto& [k, s] : c.sources) initial.push_back({kIngest, k, estimateIngest(c, k)});
-  const ExecutorStats stats = exec.run(std::move(initial));
+  // ---- phase 1: the LOD tree (ingest, lod) ----------------------------------------------
+  // A phase that needs every leaf ingested before any parent is built (colour balancing)
+  // sets this: ingest then runs alone, ready lod jobs are held, the phase runs, then the held
+  // lod jobs (and the parents they lead to). Without one, ingest and lod overlap.
+  // The colour phase runs when `colour` is in the pipeline, and also (switched off, to put the
+  // original textures back) when an earlier run of this store balanced the leaves.
+  const bool balancedBefore = store->read().getMeta("colour/graph").has_value();
+  const bool leafBarrier = cfg.runs("colour") || balancedBefore;
+  c.holdLod = leafBarrier;
+  {
+    std::vector<Job> initial;
+    for (const auto& [k, s] : c.sources) initial.push_back({kIngest, k, estimateIngest(c, k)});
+    runPhase(std::move(initial));
+  }
+  if (leafBarrier) {
+    // ---- phase 1b: every leaf is in the store, no parent has been built in this run -------
+    std::vector<TileKey> leaves;
+    {
+      auto txn = store->read();
+      for (const auto& [k, src] : c.sources)
+        if (txn.getNode(k)) leaves.push_back(k);  // tiles that failed ingest have no node
+    }
+    progress.setTotal(kColourProfile, 2 * leaves.size());  // a border job and an apply job per tile
+    colour::ColourOptions co = cfg.colour;
+    co.enabled = cfg.runs("colour") && cfg.colour.enabled;
+    ColourPhaseResult cr = runColourPhase(*store, leaves, co, cfg.budget, stageConfigHash(cfg, "colour"), c.profiler,
+                                          kColourProfile, *log);
+    stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, cr.peakInFlightBytes);
+    c.colourReport = std::move(cr.report);
+    {  // the phase's job count is known now (tiles without a neighbour have no border job)
+      const auto& cp = c.profiler.stages()[kColourProfile];
+      progress.setTotal(kColourProfile, cp.items + cp.skipped + cp.failed);
+    }
+    c.holdLod = false;
+    runPhase(std::move(c.heldLod));
+    c.heldLod.clear();
+  }
+
+  // ---- phase 2: merge (the output tree) ---------------------------------------------------
+  planOutput(c);
+
+  // ---- phase 3: export --------------------------------------------------------------------
+  if (cfg.runs("export")) {
+    std::vector<Job> initial;
+    for (const auto& o : c.output.nodes)
+      if (!o.content.empty()) initial.push_back({kExport, o.info.key, estimateExport(c, o.info.key)});
+    c.totalCount[kExport] = initial.size();
+    progress.setTotal(kExport, c.totalCount[kExport]);
+    runPhase(std::move(initial));
+  }
+  progress.tick(0);  // a last sample with every job counted
+  progress.finish();
   for (std::uint32_t s = 0; s < kStageCount; ++s) c.profiler.setWait(s, stats.stageWaitSeconds[s]);
 
-  // tileset.json from the store: every node with its final info; nodes that failed export lose content.
+  // tileset.json from the output tree; tiles that failed export lose their content.
   auto txn = store->read();
   std::vector<NodeInfo> nodes = txn.listNodes();
-  std::map<int, json> levels;
+  std::map<int, json> levels;  // the store's LOD pyramid, per level
   for (auto& n : nodes) {
-    if (n.triangles > 0 && cfg.runs("export") && txn.getFailure("export", n.key)) n.triangles = 0;
     auto& L = levels[n.key.level];
     if (L.is_null()) L = {{"nodes", 0}, {"triangles", 0}, {"texels", 0}, {"bytes", 0}};
     L["nodes"] = L["nodes"].get<std::uint64_t>() + 1;
     L["triangles"] = L["triangles"].get<std::uint64_t>() + n.triangles;
     L["texels"] = L["texels"].get<std::uint64_t>() + n.texels;
-    if (auto d = txn.getDone("export", n.key)) L["bytes"] = L["bytes"].get<std::uint64_t>() + d->outputBytes;
+  }
+  std::vector<OutputTile> tiles;
+  std::vector<std::uint64_t> tileBytes;  // exported bytes per output tile (0: no content)
+  std::set<std::string> referenced;
+  int outLevels = 0;
+  for (const auto& o : c.output.nodes) {
+    OutputTile t;
+    t.info = o.info;
+    t.parent = o.parent;
+    std::uint64_t b = 0;
+    if (t.info.triangles > 0 && cfg.runs("export")) {
+      auto d = txn.getDone("export", o.info.key);
+      if (txn.getFailure("export", o.info.key) || !d) {
+        t.info.triangles = 0;
+      } else {
+        b = d->outputBytes;
+        referenced.insert(contentPath(o.info.key, cfg.exportOptions));
+      }
+    }
+    if (b) {
+      auto& L = levels[o.info.key.level];
+      L["bytes"] = L["bytes"].get<std::uint64_t>() + b;
+    }
+    tileBytes.push_back(b);
+    outLevels = std::max(outLevels, o.depth + 1);
+    tiles.push_back(std::move(t));
   }
   const auto failures = txn.listFailures();
   txn = store->read();
   summary.tilesetPath = (fs::path(cfg.output) / "tileset.json").string();
   if (cfg.runs("export")) {
-    // Content files the tileset no longer references are stale output of an earlier run (the
-    // content format changed, e.g. export.b3dm toggled, or the node lost its content): remove
-    // them so the folder equals a fresh build's.
-    ExportOptions other = cfg.exportOptions;
-    other.b3dm = !other.b3dm;
-    for (const auto& n : nodes) {
-      std::error_code ec;
-      const fs::path stale = fs::path(cfg.output) / contentPath(n.key, other);
-      const fs::path mine = fs::path(cfg.output) / contentPath(n.key, cfg.exportOptions);
-      fs::remove(stale, ec);
-      fs::remove(stale.string() + ".tmp", ec);
-      if (n.triangles == 0) {
-        fs::remove(mine, ec);
-        fs::remove(mine.string() + ".tmp", ec);
+    // Content files the tileset does not reference are stale output of an earlier run (the
+    // content format or the merge changed, or the tile lost its content): remove them (and
+    // emptied level folders) so the folder equals a fresh build's.
+    const fs::path tilesDir = fs::path(cfg.output) / "tiles";
+    std::error_code ec;
+    if (fs::is_directory(tilesDir, ec)) {
+      std::vector<fs::path> stale, dirs;
+      for (auto it = fs::recursive_directory_iterator(tilesDir, ec); it != fs::recursive_directory_iterator(); ++it) {
+        const fs::path rel = fs::relative(it->path(), cfg.output);
+        const std::string ext = it->path().extension().string();
+        if (it->is_directory()) dirs.push_back(it->path());
+        else if ((ext == ".glb" || ext == ".b3dm" || ext == ".tmp") && !referenced.count(rel.generic_string()))
+          stale.push_back(it->path());
       }
+      for (const auto& f : stale) fs::remove(f, ec);
+      std::sort(dirs.rbegin(), dirs.rend());
+      for (const auto& d : dirs)
+        if (fs::is_empty(d, ec)) fs::remove(d, ec);
     }
-    const std::string js = buildTilesetJson(nodes, c.plan.georef, cfg.exportOptions);
+    const std::string js = buildTilesetJson(tiles, c.plan.georef, cfg.exportOptions);
     std::vector<std::uint8_t> bytes(js.begin(), js.end());
     writeFileAtomic(summary.tilesetPath, bytes);
   }
@@ -426,8 +595,8 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   summary.failedTiles = 0;
   for (const auto& [stage, key, msg] : failures)
     if (stage == "ingest") ++summary.failedTiles;
-  summary.nodes = nodes.size();
-  summary.levels = int(levels.size());
+  summary.nodes = tiles.size();
+  summary.levels = outLevels;
   summary.ok = failures.empty();
   summary.reportPath = cfg.report;
 
@@ -438,21 +607,33 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   report["georeference"] = {{"valid", c.plan.georef.valid}, {"srs", c.plan.georef.srs},
                             {"longitude", c.plan.georef.longitudeDeg}, {"latitude", c.plan.georef.latitudeDeg},
                             {"height", c.plan.georef.height}};
-  json st = json::array();
-  for (const auto& p : c.profiler.stages())
-    st.push_back({{"name", p.name}, {"items", p.items}, {"skipped", p.skipped}, {"failed", p.failed},
-                  {"bytes_in", p.bytesIn}, {"bytes_out", p.bytesOut}, {"wall_seconds", p.wallSeconds},
-                  {"cpu_seconds", p.cpuSeconds}, {"wait_seconds", p.waitSeconds}});
-  report["stages"] = st;
+  report["stages"] = c.profiler.stagesJson();
+  report["threads"] = cfg.budget.threads ? cfg.budget.threads : std::thread::hardware_concurrency();
   json lv = json::array();
   for (auto& [l, v] : levels) {
     v["level"] = l;
     lv.push_back(v);
   }
   report["levels"] = lv;
+  {
+    auto stat = [](const TreeStats& t) {
+      return json{{"nodes", t.nodes}, {"contents", t.contents}, {"levels", t.levels}, {"bytes", t.bytes},
+                  {"mean_bytes", t.meanBytes}, {"median_bytes", t.medianBytes}};
+    };
+    json m;
+    m["enabled"] = cfg.merge.enabled;
+    m["merges"] = c.output.merges;
+    // Bytes: the pass's estimates (encoded textures + geometry), for the LOD tree as is and
+    // for the output tree; "exported" has the output tree's real file sizes.
+    m["before_estimated"] = stat(c.output.before);
+    m["after_estimated"] = stat(c.output.after);
+    m["exported"] = stat(treeStats(tileBytes, outLevels));
+    report["merge"] = m;
+  }
   json fl = json::array();
   for (const auto& [stage, key, msg] : failures) fl.push_back({{"stage", stage}, {"node", key.name()}, {"message", msg}});
   report["failures"] = fl;
+  if (!c.colourReport.is_null()) report["colour"] = c.colourReport;
   report["budget_bytes"] = cfg.budget.memoryBytes;
   report["peak_in_flight_bytes"] = stats.peakInFlightBytes;
   report["budget_wait_seconds"] = stats.budgetWaitSeconds;

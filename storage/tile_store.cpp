@@ -14,6 +14,11 @@
 // growth, so no thread can hold it while waiting for the writer: no deadlock.
 #include "storage/tile_store.h"
 
+#include <cerrno>
+
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <lmdb.h>
 
 #include <algorithm>
@@ -116,7 +121,10 @@ struct TileStore::Impl {
   std::string prefix() const { return "tile store '" + options.path + "': "; }
 
   [[noreturn]] void fail(int rc, const std::string& what) const {
-    throw StoreError(prefix() + what + ": " + mdb_strerror(rc), rc);
+    // LMDB reports a failed page write on a full disk as EIO (or ENOSPC): say what it most
+    // likely is, the store itself is intact (the transaction was not committed).
+    const char* hint = rc == EIO || rc == ENOSPC ? " (disk full? the last transaction was not committed)" : "";
+    throw StoreError(prefix() + what + ": " + mdb_strerror(rc) + hint, rc);
   }
   void check(int rc, const std::string& what) {
     if (rc == MDB_SUCCESS) return;
@@ -150,6 +158,19 @@ struct TileStore::Impl {
   }
 
   // ---- raw operations; the caller holds the gate shared -----------------------------------
+
+  /// Drops the process's mapping of the whole pages inside `v` once its bytes have been
+  /// copied out (the pages stay in the kernel's page cache; a later read faults them back in).
+  /// Without this, every large value read through LMDB's read-only map stays in the process's
+  /// resident set, which grows with the store instead of the budget (bench/scale: 83% of peak
+  /// RSS at 4x). Values under 64 KiB are left alone (not worth a system call).
+  static void releasePages(ByteView v) {
+    if (v.size() < (std::size_t(64) << 10)) return;
+    static const std::uintptr_t page = std::uintptr_t(sysconf(_SC_PAGESIZE));
+    const auto begin = (reinterpret_cast<std::uintptr_t>(v.data()) + page - 1) & ~(page - 1);
+    const auto end = (reinterpret_cast<std::uintptr_t>(v.data()) + v.size()) & ~(page - 1);
+    if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_DONTNEED);
+  }
 
   std::optional<ByteView> get(MDB_txn* txn, MDB_dbi dbi, MDB_val k, const char* db,
                               const std::string& what) {
@@ -342,7 +363,9 @@ std::optional<Mesh> ReadTxn::getMesh(const TileKey& key, bool withTextures) cons
       throw StoreError(s.prefix() + "textures " + what + " is missing (the mesh record lists " +
                        std::to_string(m.textures.size()) + ")");
     m.textures[i] = s.decode("textures", what, [&] { return codec::decodeTexture(*tv); });
+    TileStore::Impl::releasePages(*tv);
   }
+  TileStore::Impl::releasePages(*v);
   return m;
 }
 
@@ -352,7 +375,9 @@ std::optional<Texture> ReadTxn::getTexture(const TileKey& key, std::uint16_t ind
   const std::string what = key.name() + "#" + std::to_string(index);
   const auto v = s.get(t, s.textures, val(ByteView(tk)), "textures", what);
   if (!v) return std::nullopt;
-  return s.decode("textures", what, [&] { return codec::decodeTexture(*v); });
+  Texture tex = s.decode("textures", what, [&] { return codec::decodeTexture(*v); });
+  TileStore::Impl::releasePages(*v);
+  return tex;
 }
 
 std::optional<DoneRecord> ReadTxn::getDone(std::string_view stage, const TileKey& key) const {
@@ -489,7 +514,9 @@ std::unique_ptr<TileStore> TileStore::open(const Options& options) {
   s.check(mdb_env_set_maxdbs(s.env, 16), "mdb_env_set_maxdbs");
   s.check(mdb_env_set_maxreaders(s.env, 1024), "mdb_env_set_maxreaders");
   s.check(mdb_env_set_mapsize(s.env, initial), "mdb_env_set_mapsize");
-  const unsigned flags = MDB_NOTLS | (options.readOnly ? MDB_RDONLY : 0u);
+  // MDB_NORDAHEAD: records are read at random (one node at a time), and read-ahead would only
+  // bring neighbouring records into the process's resident set.
+  const unsigned flags = MDB_NOTLS | MDB_NORDAHEAD | (options.readOnly ? MDB_RDONLY : 0u);
   s.check(mdb_env_open(s.env, options.path.c_str(), flags, 0644), "mdb_env_open");
 
   MDB_txn* txn = nullptr;

@@ -1,7 +1,9 @@
-// bench_pack [CHARTS] [--gutter N] [--max-page N] [--per-atlas]: packs a chart set (chart_file.h)
-// with the CPU path on 1 and 2 threads and the GPU path when present, in one run, and reports
-// net utilization (chart texels without gutter / page texels), gross (with gutter), pages and
-// time; checks that all runs gave the same placements.
+// bench_pack [CHARTS] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
+// [--no-all] [--trials N]: packs a chart set (chart_file.h) with the CPU path on 1 and 2 threads and the GPU
+// path when present, in one run, and reports net utilization (chart texels without gutter / page
+// texels), gross (with gutter), pages and time; checks that all runs gave the same placements.
+// --per-atlas: also each source atlas alone (a markdown table) and all atlases as one queue
+// (packChartSets) on CPU x1, CPU x2 and GPU.
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -32,7 +34,7 @@ void print(const char* label, const PackResult& r, double s) {
   std::printf("%-10s net %6.2f%%  gross %6.2f%%  pages %2zu  chart texels %10zu  page texels %10zu  %8.3f s",
               label, 100 * r.stats.netUtilization, 100 * r.stats.grossUtilization, r.pageSizes.size(),
               r.stats.chartTexels, r.stats.pageTexels, s);
-  std::printf("  sizes");
+  std::printf("  bound %6.2f%%  sizes", 100 * r.stats.netBound);
   for (const auto& p : r.pageSizes) std::printf(" %dx%d", p[0], p[1]);
   if (r.stats.scaledCharts) std::printf("  (%zu charts scaled down)", r.stats.scaledCharts);
   std::printf("\n");
@@ -42,13 +44,15 @@ void print(const char* label, const PackResult& r, double s) {
 int main(int argc, char** argv) {
   std::string path = CITYLOD_PACK_DEFAULT_CHARTS;
   PackOptions o;
-  bool perAtlas = false, skip2 = false;
+  bool perAtlas = false, skip2 = false, skipAll = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--gutter") && i + 1 < argc) o.gutter = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--max-page") && i + 1 < argc) o.maxPageSize = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--per-atlas")) perAtlas = true;
     else if (!std::strcmp(argv[i], "--shared-gutter")) o.sharedGutter = true;
     else if (!std::strcmp(argv[i], "--no-threads2")) skip2 = true;
+    else if (!std::strcmp(argv[i], "--no-all")) skipAll = true;
+    else if (!std::strcmp(argv[i], "--trials") && i + 1 < argc) o.widthTrials = std::atoi(argv[++i]);
     else path = argv[i];
   }
   std::vector<bench::ChartAtlas> atlases;
@@ -64,56 +68,114 @@ int main(int argc, char** argv) {
       all.push_back(c);
       tris += c.triangles.size();
     }
-  std::printf("bench_pack: %s: %zu atlases, %zu charts, %zu triangles; gutter %d%s, max page %d, rotations %d\n",
+  std::printf("bench_pack: %s: %zu atlases, %zu charts, %zu triangles; gutter %d%s, max page %d, rotations %d, width trials %d\n",
               path.c_str(), atlases.size(), all.size(), tris, o.gutter, o.sharedGutter ? " (shared)" : " (owned)",
-              o.maxPageSize, o.rotations);
+              o.maxPageSize, o.rotations, o.widthTrials);
   int rc = 0;
-  double s1 = 0, s2 = 0, sg = 0;
-  o.threads = 1;
-  const PackResult r1 = timed(all, o, s1);
-  o.threads = 2;
-  const PackResult r2 = skip2 ? r1 : timed(all, o, s2);
-  if (!r1.error.empty() || !r2.error.empty()) {
-    std::fprintf(stderr, "bench_pack: %s%s\n", r1.error.c_str(), r2.error.c_str());
-    return 1;
-  }
-  std::printf("all charts together:\n");
-  print("cpu x1", r1, s1);
-  if (!skip2) print("cpu x2", r2, s2);
-  if (!same(r1, r2)) {
-    std::printf("MISMATCH: 1 and 2 threads gave different placements\n");
-    rc = 1;
-  }
   if (cudaAvailable()) {
-    o.useCuda = true;
-    const PackResult rg = timed(all, o, sg);
-    o.useCuda = false;
-    if (!rg.error.empty()) {
-      std::printf("gpu: %s\n", rg.error.c_str());
-      rc = 1;
-    } else {
-      print("gpu", rg, sg);
-      const bool eq = same(r1, rg);
-      std::printf("gpu placements %s cpu placements; speed-up vs cpu x2: %.2fx\n", eq ? "EQUAL" : "DIFFER FROM",
-                  s2 / sg);
-      if (!eq) rc = 1;
+    // Warm-up: the first call creates the CUDA context (not part of the packing time).
+    PackOptions w = o;
+    w.useCuda = true;
+    double s = 0;
+    timed({all.empty() ? Chart{} : all[0]}, w, s);
+    std::printf("gpu warm-up (context creation) %.3f s\n", s);
+  }
+  if (!skipAll) {
+    double s1 = 0, s2 = 0, sg = 0;
+    o.threads = 1;
+    const PackResult r1 = timed(all, o, s1);
+    o.threads = 2;
+    const PackResult r2 = skip2 ? r1 : timed(all, o, s2);
+    if (!r1.error.empty() || !r2.error.empty()) {
+      std::fprintf(stderr, "bench_pack: %s%s\n", r1.error.c_str(), r2.error.c_str());
+      return 1;
     }
-  } else {
-    std::printf("gpu: not available in this build or machine (skipped)\n");
+    std::printf("all charts together:\n");
+    print("cpu x1", r1, s1);
+    if (!skip2) print("cpu x2", r2, s2);
+    if (!same(r1, r2)) {
+      std::printf("MISMATCH: 1 and 2 threads gave different placements\n");
+      rc = 1;
+    }
+    if (cudaAvailable()) {
+      o.useCuda = true;
+      const PackResult rg = timed(all, o, sg);
+      o.useCuda = false;
+      if (!rg.error.empty()) {
+        std::printf("gpu: %s\n", rg.error.c_str());
+        rc = 1;
+      } else {
+        print("gpu", rg, sg);
+        const bool eq = same(r1, rg);
+        std::printf("gpu placements %s cpu placements; speed-up vs cpu x2: %.2fx\n", eq ? "EQUAL" : "DIFFER FROM",
+                    s2 / sg);
+        if (!eq) rc = 1;
+      }
+    } else {
+      std::printf("gpu: not available in this build or machine (skipped)\n");
+    }
   }
   if (perAtlas) {
-    std::printf("per source atlas (cpu x2):\n");
-    double net = 0, area = 0;
-    for (std::size_t i = 0; i < atlases.size(); ++i) {
-      double s = 0;
-      const PackResult r = timed(atlases[i].charts, o, s);
-      char label[32];
-      std::snprintf(label, sizeof label, "atlas %zu", i);
-      print(label, r, s);
+    // Each source atlas alone (CPU 1 thread and GPU), then all atlases as one queue
+    // (packChartSets: the CPU runs sets in parallel on its threads, the GPU in one launch).
+    std::vector<std::vector<Chart>> sets;
+    for (const auto& a : atlases) sets.push_back(a.charts);
+    const bool gpu = cudaAvailable();
+    std::printf("per source atlas (each alone):\n\n| atlas | charts | net | bound | gross | page | CPU x1 | GPU |\n|---|---|---|---|---|---|---|---|\n");
+    double net = 0, area = 0, gross = 0, own = 0, t1 = 0, tg = 0;
+    std::vector<PackResult> alone;
+    for (std::size_t i = 0; i < sets.size(); ++i) {
+      double s = 0, sgpu = 0;
+      o.useCuda = false;
+      o.threads = 1;
+      const PackResult r = timed(sets[i], o, s);
+      std::string gcol = "-";
+      if (gpu) {
+        o.useCuda = true;
+        const PackResult g = timed(sets[i], o, sgpu);
+        o.useCuda = false;
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%.3f s%s", sgpu, same(r, g) ? "" : " DIFFERS");
+        gcol = buf;
+        if (!same(r, g)) rc = 1;
+        tg += sgpu;
+      }
+      t1 += s;
+      std::string page;
+      for (const auto& p : r.pageSizes) page += (page.empty() ? "" : " ") + std::to_string(p[0]) + "x" + std::to_string(p[1]);
+      std::printf("| %zu | %zu | %.2f%% | %.2f%% | %.2f%% | %s | %.3f s | %s |\n", i, sets[i].size(),
+                  100 * r.stats.netUtilization, 100 * r.stats.netBound, 100 * r.stats.grossUtilization, page.c_str(), s,
+                  gcol.c_str());
+      if (r.stats.netBound > 0) own += double(r.stats.chartTexels) / r.stats.netBound;
       net += double(r.stats.chartTexels);
+      gross += double(r.stats.grossTexels);
       area += double(r.stats.pageTexels);
+      alone.push_back(r);
     }
-    std::printf("per-atlas overall net %.2f%%\n", 100 * net / area);
+    std::printf("\nper-atlas overall net %.2f%% (bound %.2f%%), gross %.2f%%; sum of times: CPU x1 %.3f s",
+                100 * net / area, 100 * net / own, 100 * gross / area, t1);
+    if (gpu) std::printf(", GPU (one set per call) %.3f s", tg);
+    std::printf("\n");
+    auto queue = [&](const char* label, bool cuda, unsigned threads) {
+      o.useCuda = cuda;
+      o.threads = threads;
+      const auto t0 = std::chrono::steady_clock::now();
+      const std::vector<PackResult> q = packChartSets(sets, o);
+      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      bool eq = true;
+      for (std::size_t i = 0; i < q.size(); ++i) eq = eq && q[i].error.empty() && same(q[i], alone[i]);
+      std::printf("queue (%zu sets in one packChartSets call) %-8s %8.3f s  placements %s each set alone\n", sets.size(),
+                  label, s, eq ? "EQUAL to" : "DIFFER from");
+      if (!eq) rc = 1;
+      o.useCuda = false;
+      return s;
+    };
+    const double q1 = queue("cpu x1", false, 1), q2 = queue("cpu x2", false, 2);
+    (void)q1;
+    if (gpu) {
+      const double qg = queue("gpu", true, 2);
+      std::printf("queue speed-up gpu vs cpu x2: %.2fx\n", q2 / qg);
+    }
   }
   return rc;
 }

@@ -68,6 +68,11 @@ int main(int argc, char** argv) {
   PackOptions o;
   o.maxPageSize = 512;
   rc |= compare("random, gutter 2, 512 pages", randomCharts(1, 600), o);
+  {
+    PackOptions t = o;
+    t.widthTrials = 3;
+    rc |= compare("random, 3 width trials", randomCharts(4, 400), t);
+  }
   o.gutter = 0;
   o.rotations = 1;
   rc |= compare("random, gutter 0, no rotation", randomCharts(2, 600), o);
@@ -81,6 +86,41 @@ int main(int argc, char** argv) {
   std::vector<Chart> all;
   for (const auto& a : atlases) all.insert(all.end(), a.charts.begin(), a.charts.end());
   rc |= compare("production, gutter 2", all, PackOptions{});
+  PackOptions sh;
+  sh.sharedGutter = true;
+  rc |= compare("production, shared gutter 2", all, sh);
+  // The queue: every atlas's charts as its own set, all in one packChartSets call (one GPU
+  // launch, sets on concurrent block groups), against each set packed alone on the CPU.
+  std::vector<std::vector<Chart>> sets;
+  for (const auto& a : atlases) sets.push_back(a.charts);
+  sets.push_back(randomCharts(3, 300));
+  sets.push_back({});
+  PackOptions q;
+  q.threads = 1;
+  std::size_t diff = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<PackResult> cpu;
+  for (const auto& set : sets) cpu.push_back(packCharts(set, q));
+  const auto t1 = std::chrono::steady_clock::now();
+  q.useCuda = true;
+  const std::vector<PackResult> gpu = packChartSets(sets, q);
+  const auto t2 = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < sets.size(); ++i) {
+    bool eq = gpu[i].error.empty() && cpu[i].pageSizes == gpu[i].pageSizes &&
+              cpu[i].placements.size() == gpu[i].placements.size();
+    for (std::size_t c = 0; eq && c < sets[i].size(); ++c) {
+      const Placement &p = cpu[i].placements[c], &g = gpu[i].placements[c];
+      eq = p.page == g.page && p.x == g.x && p.y == g.y && p.rotation == g.rotation && p.scale == g.scale;
+    }
+    if (!eq) {
+      if (!diff) std::printf("  first differing set: %zu (%s)\n", i, gpu[i].error.c_str());
+      ++diff;
+    }
+  }
+  std::printf("%-28s %6zu sets    %s  cpu x1 %.3f s  gpu %.3f s  (%zu sets differ)\n", "queue: atlases + random",
+              sets.size(), diff ? "DIFFER" : "EQUAL", std::chrono::duration<double>(t1 - t0).count(),
+              std::chrono::duration<double>(t2 - t1).count(), diff);
+  rc |= diff ? 1 : 0;
   std::printf("pack_selfcheck: %s\n", rc ? "FAILED" : "all CPU and GPU placements equal");
   return rc;
 }

@@ -133,6 +133,20 @@ struct GraphOptions {
 std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<BorderLink>& links,
                                    const GraphOptions& options = {});
 
+/// The sums one border contributes to the graph solve's normal equations, per Lab channel, with
+/// X = x - pivot: count, sum XA, sum XB, sum XA^2, sum XB^2, sum XA XB. Lets the engine drop a
+/// border's samples after sampling it (the graph solve then needs O(borders) memory).
+struct LinkMoments {
+  std::uint32_t tileA = 0, tileB = 0;
+  double count = 0;
+  std::array<std::array<double, 5>, 3> sums{};  ///< [channel][XA, XB, XA^2, XB^2, XA*XB]
+};
+LinkMoments momentsOf(const BorderLink& link);
+
+/// solveGraph on border moments: the same normal equations, so the same result up to rounding.
+std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<LinkMoments>& links,
+                                   const GraphOptions& options = {});
+
 /// What the vertex field could not fit at one border sample (the texture varies faster along a
 /// border than the mesh's vertices do): splatted in texture space around the sample.
 struct Splat {
@@ -170,7 +184,7 @@ struct ApplyOptions {
   /// Texels: Gaussian sigma of the residual splats (normalised convolution, faded to 0 about
   /// 3 sigma from the border). Splats only reach texels of the sample triangle's chart when
   /// Mesh::faceChart is set.
-  double splatSigma = 1.0;
+  double splatSigma = 0.7;
 };
 
 /// Rewrites the textures of `mesh` with the correction: every texel gets the low-frequency part plus

@@ -48,7 +48,29 @@ bool TileCorrection::identity() const {
   return true;
 }
 
+LinkMoments momentsOf(const BorderLink& link) {
+  LinkMoments m;
+  m.tileA = link.tileA;
+  m.tileB = link.tileB;
+  m.count = double(link.samples.samples.size());
+  for (const BorderSample& s : link.samples.samples)
+    for (std::size_t c = 0; c < 3; ++c) {
+      const double xa = double(s.labA[c]) - kPivot[c], xb = double(s.labB[c]) - kPivot[c];
+      auto& q = m.sums[c];
+      q[0] += xa, q[1] += xb, q[2] += xa * xa, q[3] += xb * xb, q[4] += xa * xb;
+    }
+  return m;
+}
+
 std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<BorderLink>& links,
+                                   const GraphOptions& options) {
+  std::vector<LinkMoments> m;
+  m.reserve(links.size());
+  for (const BorderLink& l : links) m.push_back(momentsOf(l));
+  return solveGraph(tileCount, m, options);
+}
+
+std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<LinkMoments>& links,
                                    const GraphOptions& options) {
   std::vector<GainOffset> result(tileCount);
   if (tileCount == 0) return result;
@@ -64,24 +86,28 @@ std::vector<GainOffset> solveGraph(std::size_t tileCount, const std::vector<Bord
       trip.emplace_back(oIdx(t), oIdx(t), options.offsetWeight);
       // Unknown gain is g = 1 + dg; we solve for dg so the regulariser's rhs is 0.
     }
-    for (const BorderLink& l : links) {
-      if (l.samples.samples.size() < options.minSamples || l.tileA == l.tileB) continue;
-      const double w = 1.0 / double(l.samples.samples.size());
-      for (const BorderSample& s : l.samples.samples) {
-        // residual: dgA XA + oA - dgB XB - oB + (xA - xB), X = x - pivot
-        const double xa = s.labA[c] - kPivot[c], xb = s.labB[c] - kPivot[c];
-        std::array<Eigen::Index, 4> idx{};
-        std::array<double, 4> coef{};
-        int m = 0;
-        if (options.solveGains) idx[m] = gIdx(l.tileA), coef[m++] = xa;
-        idx[m] = oIdx(l.tileA), coef[m++] = 1;
-        if (options.solveGains) idx[m] = gIdx(l.tileB), coef[m++] = -xb;
-        idx[m] = oIdx(l.tileB), coef[m++] = -1;
-        const double r0 = double(s.labA[c]) - double(s.labB[c]);
-        for (int i = 0; i < m; ++i) {
-          rhs[idx[i]] -= w * coef[i] * r0;
-          for (int j = 0; j < m; ++j) trip.emplace_back(idx[i], idx[j], w * coef[i] * coef[j]);
-        }
+    for (const LinkMoments& l : links) {
+      if (l.count < double(options.minSamples) || l.tileA == l.tileB || l.tileA >= tileCount || l.tileB >= tileCount)
+        continue;
+      // Per sample the residual is dgA XA + oA - dgB XB - oB + (XA - XB), X = x - pivot; each
+      // border weighs 1 in total (w = 1/count). Its normal equations from the moments:
+      const double w = 1.0 / l.count;
+      const auto& q = l.sums[c];
+      const double sA = q[0], sB = q[1], sAA = q[2], sBB = q[3], sAB = q[4], cnt = l.count;
+      std::array<Eigen::Index, 4> idx{};
+      std::array<int, 4> kind{};  // 0 gA, 1 oA, 2 gB, 3 oB
+      int m = 0;
+      if (options.solveGains) idx[std::size_t(m)] = gIdx(l.tileA), kind[std::size_t(m++)] = 0;
+      idx[std::size_t(m)] = oIdx(l.tileA), kind[std::size_t(m++)] = 1;
+      if (options.solveGains) idx[std::size_t(m)] = gIdx(l.tileB), kind[std::size_t(m++)] = 2;
+      idx[std::size_t(m)] = oIdx(l.tileB), kind[std::size_t(m++)] = 3;
+      // sum over samples of coef_i * coef_j, coefs (XA, 1, -XB, -1).
+      const double M[4][4] = {{sAA, sA, -sAB, -sA}, {sA, cnt, -sB, -cnt}, {-sAB, -sB, sBB, sB}, {-sA, -cnt, sB, cnt}};
+      // sum over samples of coef_i * (XA - XB).
+      const double R[4] = {sAA - sAB, sA - sB, sBB - sAB, sB - sA};
+      for (int i = 0; i < m; ++i) {
+        rhs[idx[std::size_t(i)]] -= w * R[kind[std::size_t(i)]];
+        for (int j = 0; j < m; ++j) trip.emplace_back(idx[std::size_t(i)], idx[std::size_t(j)], w * M[kind[std::size_t(i)]][kind[std::size_t(j)]]);
       }
     }
     Eigen::SparseMatrix<double> A(n, n);

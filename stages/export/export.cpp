@@ -480,21 +480,34 @@ ojson boxJson(const Box3& b, double pad) {
 
 std::string buildTilesetJson(const std::vector<NodeInfo>& nodes, const Georeference& georef,
                              const ExportOptions& options) {
+  std::map<TileKey, bool> present;
+  for (const auto& n : nodes) present[n.key] = true;
+  std::vector<OutputTile> tiles;
+  tiles.reserve(nodes.size());
+  for (const auto& n : nodes) {
+    OutputTile t;
+    t.info = n;
+    if (n.key.level > 0 && present.count(n.key.parent())) t.parent = n.key.parent();
+    tiles.push_back(std::move(t));
+  }
+  return buildTilesetJson(tiles, georef, options);
+}
+
+std::string buildTilesetJson(const std::vector<OutputTile>& tiles, const Georeference& georef,
+                             const ExportOptions& options) {
   std::map<TileKey, const NodeInfo*> byKey;
-  for (const auto& n : nodes) byKey[n.key] = &n;
+  for (const auto& t : tiles) byKey[t.info.key] = &t.info;
   std::map<TileKey, std::vector<TileKey>> children;
   std::vector<TileKey> roots;
-  for (const auto& [key, n] : byKey) {
-    if (key.level > 0 && byKey.count(key.parent()))
-      children[key.parent()].push_back(key);
+  for (const auto& t : tiles) {
+    if (t.parent && byKey.count(*t.parent))
+      children[*t.parent].push_back(t.info.key);
     else
-      roots.push_back(key);
+      roots.push_back(t.info.key);
   }
-  // Children by child index (0..3); TileKey order is (level, x, y), so sort explicitly.
-  for (auto& [k, list] : children)
-    std::sort(list.begin(), list.end(), [](const TileKey& a, const TileKey& b) {
-      return a.childIndex() < b.childIndex();
-    });
+  // Children in depth-first key order (by child index for direct children; a merged node's
+  // grandchildren by their quadrant path). TileKey order is (level, x, y), so sort explicitly.
+  for (auto& [k, list] : children) std::sort(list.begin(), list.end(), depthFirstLess);
   std::sort(roots.begin(), roots.end(), depthFirstLess);
 
   // Effective error and bounds, bottom-up.

@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -54,6 +55,18 @@ std::string contentPath(const TileKey& key, const ExportOptions& options);
 /// top-level nodes get a synthetic empty root. asset.version is "1.1" ("1.0" when
 /// options.b3dm, for viewers that predate 1.1). Returns the JSON text (pretty, deterministic).
 std::string buildTilesetJson(const std::vector<NodeInfo>& nodes, const Georeference& georef,
+                             const ExportOptions& options);
+
+/// One tile of an explicit output tree (the merge pass's): the tile's info (key = its place,
+/// content when triangles > 0, content at contentPath(key)) and its parent in the output tree,
+/// which need not be key.parent() (a merged node's children are two levels below its key).
+struct OutputTile {
+  NodeInfo info;
+  std::optional<TileKey> parent;  ///< none for a top tile
+};
+
+/// buildTilesetJson over an explicit tree; every parent named must be in `tiles`.
+std::string buildTilesetJson(const std::vector<OutputTile>& tiles, const Georeference& georef,
                              const ExportOptions& options);
 
 }  // namespace citylod

@@ -1,7 +1,9 @@
 # Shared by the readers: tile grid placement, metadata.xml and georeferencing.
-add_library(citylod_ingest_common STATIC tile_grid.cpp metadata_xml.cpp)
+# jpeg_check: libjpeg(-turbo) directly, for a 1/8-scale decode check of every input JPEG.
+find_package(JPEG REQUIRED)
+add_library(citylod_ingest_common STATIC tile_grid.cpp metadata_xml.cpp jpeg_check.cpp mesh_repair.cpp)
 target_include_directories(citylod_ingest_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(citylod_ingest_common PUBLIC citylod::core citylod_storage PROJ::proj)
+target_link_libraries(citylod_ingest_common PUBLIC citylod::core citylod_storage PROJ::proj PRIVATE JPEG::JPEG)
 citylod_warnings(citylod_ingest_common)
 
 # One library per reader (stages/ingest/<format>/*.cpp) so each builds and tests alone,

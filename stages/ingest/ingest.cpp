@@ -2,6 +2,7 @@
 
 #include <filesystem>
 
+#include "stages/ingest/mesh_repair.h"
 #include "stages/ingest/obj/obj_reader.h"
 #include "stages/ingest/osgb/osgb_reader.h"
 #include "stages/ingest/ply/ply_reader.h"
@@ -79,11 +80,23 @@ IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const 
     r.diagnostics.error(source.files.empty() ? source.name : source.files.front(),
                         std::string("reader failed: ") + e.what());
   }
+  const std::string file = source.files.empty() ? source.name : source.files.front();
   if (!r.diagnostics.hasErrors()) {
     if (auto why = r.mesh.validate(); !why.empty()) {
-      r.diagnostics.error(source.files.empty() ? source.name : source.files.front(), "invalid mesh: " + why);
-    } else if (r.mesh.triangleCount() == 0) {
-      r.diagnostics.error(source.files.empty() ? source.name : source.files.front(), "tile has no triangles");
+      r.diagnostics.error(file, "invalid mesh: " + why);
+    } else {
+      const std::size_t before = r.mesh.triangleCount();
+      const RepairCounts rc = repairTriangles(r.mesh);
+      if (rc.degenerate + rc.duplicate > 0)
+        r.diagnostics.warning(file, "repaired: dropped " + std::to_string(rc.degenerate) + " degenerate and " +
+                                        std::to_string(rc.duplicate) + " duplicate triangles of " +
+                                        std::to_string(before));
+      if (rc.uvOutside > 0)
+        r.diagnostics.warning(file, std::to_string(rc.uvOutside) +
+                                        " vertices have texture coordinates outside [0, 1] (tolerated: the texture "
+                                        "repeats, as glTF's default sampler does)");
+      if (r.mesh.triangleCount() == 0)
+        r.diagnostics.error(file, before == 0 ? "tile has no triangles" : "tile has no triangles left after repair");
     }
   }
   if (r.diagnostics.hasErrors()) r.mesh = Mesh{};

@@ -9,13 +9,20 @@
 //      neighbours: no cracks), then quadric-simplify with UV seams kept (stages/simplify).
 //   (texture: rebuild) 2'-3'. Simplify ignoring UV seams (footprint border still locked) and
 //      rebuild the atlas from the merged children (stages/retexture).
-//   4. geometricError = max(children's errors) + the simplifier's bound, and at least the
-//      metres one texel of the new atlas covers, so viewers refine before the texture blurs.
+//   4. geometricError = max(children's errors) + kErrorSafety x the sampled two-sided Hausdorff
+//      distance between the parent and its merged children (stages/lod/hausdorff.h), and at
+//      least the metres one texel of the new atlas covers, so viewers refine before the texture
+//      blurs. Leaves keep 0. The children's errors bound their distance to the finest input
+//      under them (same rule, by induction), so by the triangle inequality the parent's error
+//      bounds its distance to the finest input under its footprint, both ways, without reading
+//      the leaves; and it is never below a child's (monotone).
 #include "stages/lod/lod.h"
 
+#include "stages/lod/hausdorff.h"
 #include "stages/retexture/retexture.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numeric>
 
@@ -28,6 +35,14 @@ namespace citylod {
 namespace {
 
 constexpr int kGutter = 2;
+
+/// Sampling misses the exact maximum between samples: the measured distance is scaled by this.
+/// (On production5, an independent sampler with 10x the samples, tools/cracks, finds at most
+/// 1.0002x buildParent's maximum at the first rebuilt level, where the chain adds no slack;
+/// tests/cracks checks every node of a production5 build against the leaves with it.)
+constexpr double kErrorSafety = 1.1;
+/// Area samples per direction: one per finer triangle, within these bounds (plus every vertex).
+constexpr std::size_t kMinErrorSamples = 20000, kMaxErrorSamples = 1000000;
 
 struct Placement {
   int page = 0, x = 0, y = 0;  ///< inner rectangle origin (after the gutter)
@@ -111,6 +126,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
   }
 
   const auto fp = frame.footprint(key);
+  Mesh finer;  // the children merged: the parent's error is measured against it
   SimplifyOptions so;
   so.targetRatio = options.targetRatio;
   so.maxError = options.maxErrorFraction * frame.nodeSize(key.level);
@@ -118,7 +134,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     // Simplify freely (UV seams ignored), then rebuild the texture from the merged children.
     std::uint64_t childTexels = 0;
     for (const auto& t : m.textures) childTexels += std::uint64_t(t.width) * t.height;
-    Mesh finer = m;
+    finer = m;
     so.ignoreSeams = true;
     so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
     r.simplify = simplifyMesh(m, so);
@@ -217,6 +233,8 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
 
     // --- 3. simplify with the footprint border locked --------------------------------------
     weldExact(m);
+    finer.positions = m.positions;
+    finer.indices = m.indices;
     so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
     r.simplify = simplifyMesh(m, so);
 
@@ -236,7 +254,21 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     areaTexels += 0.5 * std::abs(double(b[0] - a[0]) * (c[1] - a[1]) - double(c[0] - a[0]) * (b[1] - a[1])) * W * H;
   }
   const double texel = areaTexels > 0 ? std::sqrt(area3 / areaTexels) : 0;
-  r.info.geometricError = std::max(childError + r.simplify.maxError, texel);
+  {
+    const std::size_t samples = std::clamp<std::size_t>(finer.triangleCount(), kMinErrorSamples, kMaxErrorSamples);
+    const std::uint64_t seed = (std::uint64_t(key.level) << 58) ^ (std::uint64_t(key.x) << 29) ^ std::uint64_t(key.y);
+    const auto t0 = std::chrono::steady_clock::now();
+    r.hausdorff = sampledHausdorff(m, finer, samples, seed);
+    r.hausdorffSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+  double measured = r.hausdorff.value();
+  if (!std::isfinite(measured)) {  // one side empty: the whole node is the error
+    const Box3 b = finer.bounds();
+    measured = frame.nodeSize(key.level);
+    if (!b.empty())
+      measured = std::hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]);
+  }
+  r.info.geometricError = std::max(childError + kErrorSafety * measured, texel);
   r.info.contentBounds = m.bounds();
   r.info.subtreeBounds.extend(r.info.contentBounds);
   r.info.triangles = m.triangleCount();

@@ -9,9 +9,15 @@
 #include "engine/core/mesh.h"
 #include "engine/core/node.h"
 #include "stages/ingest/ingest.h"
+#include "stages/lod/hausdorff.h"
 #include "stages/simplify/simplify.h"
 
 namespace citylod {
+
+/// Bumped when buildParent's output changes for the same options (2: geometricError from the
+/// sampled Hausdorff distance). Meant for the lod stage's config hash, so that stores built by
+/// an older version redo their parents on resume.
+inline constexpr int kLodAlgorithmVersion = 2;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -34,6 +40,8 @@ struct LodResult {
   Mesh mesh;
   NodeInfo info;
   SimplifyResult simplify;
+  HausdorffResult hausdorff;  ///< sampled: parent -> merged children (forward), children -> parent
+  double hausdorffSeconds = 0;  ///< wall time of that measurement
   Diagnostics diagnostics;
 };
 

@@ -24,11 +24,14 @@
 //     rows top-down, skips rows whose longest free run is shorter than the template's longest
 //     run, and tries only the x where the template's solid squares (side 4..32) land on free
 //     squares of the page (maps kept per side, 64 columns per word op); the first fit in raster
-//     order is that template's best. Both filters are necessary conditions, so exact. The CUDA search evaluates all candidates of a
-//     band of rows in parallel and reduces with atomicMin on the key: same minimum.
+//     order is that template's best. Both filters are necessary conditions, so exact. The CUDA path (pack_cuda.cu) runs the
+//     whole loop in one persistent kernel: all candidates in increasing bottom row, exact tests,
+//     atomicMin on the key (same minimum), commit on the device, next chart.
 //  5. A new page's width is sized to the remaining work (sqrt of the remaining footprint area
-//     at 80% fill, at least the widest chart's narrow side), its height may grow to
-//     maxPageSize; finished pages are cropped to their content, rounded up to pageMultiple.
+//     at 80% fill, at least the widest chart's narrow side; width trial t scales the sqrt term,
+//     see trialFactor), its height may grow to maxPageSize; finished pages are cropped to
+//     their content, rounded up to pageMultiple. With widthTrials > 1 the trial with the least
+//     page area wins (then fewer pages, then the earlier trial).
 #include "stages/pack/pack.h"
 
 #include <algorithm>
@@ -36,7 +39,9 @@
 #include <bit>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <numeric>
 #include <thread>
@@ -187,6 +192,7 @@ struct Prepared {
   Frame frame;
   std::size_t texels = 0;         // raw raster texels
   std::size_t grossTexels = 0;    // dilated
+  std::size_t ownTexels = 0;      // the least footprint a chart can have: dilated by the part of the gutter it owns
   std::vector<Mask> test;         // per kept template
   std::vector<Mask> commit;
   std::vector<int> rotation;      // rotation of each kept template
@@ -215,6 +221,13 @@ Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
   p.texels = std::size_t(std::count(raw.begin(), raw.end(), std::uint8_t(1)));
   const auto dil = dilate(raw, p.frame.w, p.frame.h, o.gutter);
   p.grossTexels = std::size_t(std::count(dil.begin(), dil.end(), std::uint8_t(1)));
+  if (!o.sharedGutter || o.gutter < 2) {
+    p.ownTexels = o.sharedGutter ? p.texels : p.grossTexels;
+  } else {
+    // Shared gutter g: texels of two charts are > g apart, so their dilations by g/2 are disjoint.
+    const auto half = dilate(raw, p.frame.w, p.frame.h, o.gutter / 2);
+    p.ownTexels = std::size_t(std::count(half.begin(), half.end(), std::uint8_t(1)));
+  }
   const int W = p.frame.w + 2 * o.gutter, H = p.frame.h + 2 * o.gutter;
   const bool rect = double(p.texels) >= kRectFill * double(p.frame.w) * double(p.frame.h);
   const int nrot = o.rotations >= 4 ? 4 : (o.rotations >= 2 ? 2 : 1);
@@ -565,55 +578,65 @@ std::array<float, 2> mapPoint(const Chart& chart, const Placement& placement, fl
 
 bool cudaAvailable() { return detail::cudaDevicePresent(); }
 
-PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options) {
-  PackResult res;
-  PackOptions o = options;
-  o.gutter = std::max(0, o.gutter);
-  o.pageMultiple = std::max(1, o.pageMultiple);
-  if (o.maxPageSize <= 2 * o.gutter + 1 || o.maxPageSize > (1 << 23)) {
-    res.error = "pack: maxPageSize " + std::to_string(o.maxPageSize) + " leaves no room inside a gutter of " +
-                std::to_string(o.gutter);
-    return res;
+bool writeChartSet(const std::string& path, const std::vector<Chart>& charts) {
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) return false;
+  bool ok = std::fwrite("CLCHART1", 1, 8, f) == 8;
+  auto u32 = [&](std::uint32_t v) { ok = ok && std::fwrite(&v, 4, 1, f) == 1; };
+  u32(1);
+  u32(0);
+  u32(0);
+  u32(std::uint32_t(charts.size()));
+  for (const auto& c : charts) {
+    u32(std::uint32_t(c.triangles.size()));
+    ok = ok && std::fwrite(c.triangles.data(), sizeof(float) * 6, c.triangles.size(), f) == c.triangles.size();
   }
-  std::unique_ptr<detail::CudaSearch> cuda;
-  if (o.useCuda) {
-    cuda = std::make_unique<detail::CudaSearch>();
-    const std::string e = cuda->init();
-    if (!e.empty()) {
-      res.error = "pack: CUDA path requested but unusable: " + e;
-      return res;
-    }
-    res.stats.usedCuda = true;
-  }
-  unsigned threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
-  threads = std::min(threads, 4u);  // parallel over templates: at most 4
-  Pool pool(cuda ? 1u : threads);
+  return std::fclose(f) == 0 && ok;
+}
 
+namespace {
+
+// One chart set after preparation: charts' templates, the packing order and, per position k in
+// that order, the width a page opened for chart k gets.
+struct Base {  // what all width trials of one set share
+  std::vector<Prepared> prep;
+  std::vector<std::uint8_t> scaled;
+  std::vector<std::size_t> order;
+};
+struct Job {
+  std::shared_ptr<const Base> base;
+  std::vector<int> newPageW;
+  std::size_t set = 0;
+};
+
+struct Placed {
+  std::uint32_t page = 0;
+  std::uint64_t key = detail::kNoKey;
+};
+using PageInfo = std::array<std::int32_t, 3>;  // wlimit, usedW, usedH
+
+std::shared_ptr<Base> prepareBase(const std::vector<Chart>& charts, const PackOptions& o, unsigned threads) {
+  auto base = std::make_shared<Base>();
   // Prepare every chart (parallel over charts; each result depends on its chart only).
-  std::vector<Prepared> prep(charts.size());
-  std::vector<std::uint8_t> scaled(charts.size(), 0);
+  base->prep.assign(charts.size(), Prepared{});
+  base->scaled.assign(charts.size(), 0);
   {
     const unsigned n = std::max(1u, std::min<unsigned>(threads, unsigned(charts.size())));
     std::vector<std::thread> ts;
     std::atomic<std::size_t> next{0};
-    auto job = [&] {
+    auto work = [&] {
       for (std::size_t i; (i = next.fetch_add(1)) < charts.size();) {
         bool s = false;
-        prep[i] = prepare(charts[i], o, s);
-        scaled[i] = s;
+        base->prep[i] = prepare(charts[i], o, s);
+        base->scaled[i] = s;
       }
     };
-    for (unsigned i = 1; i < n; ++i) ts.emplace_back(job);
-    job();
+    for (unsigned i = 1; i < n; ++i) ts.emplace_back(work);
+    work();
     for (auto& t : ts) t.join();
   }
-  res.placements.assign(charts.size(), Placement{});
-  for (std::size_t i = 0; i < charts.size(); ++i) {
-    res.stats.scaledCharts += scaled[i];
-    res.placements[i].scale = prep[i].frame.scale;
-  }
-
-  std::vector<std::size_t> order;
+  const auto& prep = base->prep;
+  auto& order = base->order;
   for (std::size_t i = 0; i < charts.size(); ++i)
     if (!prep[i].empty) order.push_back(i);
   auto boxArea = [&](std::size_t i) { return std::int64_t(prep[i].commit[0].w) * prep[i].commit[0].h; };
@@ -624,17 +647,38 @@ PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& optio
     if (ma != mb) return ma > mb;
     return a < b;
   });
-  // Suffix sums of footprint area and the widest narrow side, for sizing new pages.
-  std::vector<double> remArea(order.size() + 1, 0);
-  std::vector<int> remSide(order.size() + 1, 0);
+  return base;
+}
+
+// Width trial `trial` scales the width of new pages: 1, 1 - d, 1 + d, 1 - 2d, ... (d = 6%).
+double trialFactor(int trial) { return 1 + 0.06 * ((trial + 1) / 2) * (trial % 2 ? -1 : 1); }
+
+// Per position k in the order, the width a page opened for chart k gets: from the suffix sums
+// of footprint area and the widest narrow side.
+std::vector<int> pageWidths(const Base& base, const PackOptions& o, int trial) {
+  const auto& prep = base.prep;
+  const auto& order = base.order;
+  double remArea = 0;
+  int remSide = 0;
+  std::vector<int> widths(order.size(), 0);
   for (std::size_t k = order.size(); k-- > 0;) {
     const Mask& m = prep[order[k]].commit[0];
-    remArea[k] = remArea[k + 1] + double(prep[order[k]].grossTexels);
-    remSide[k] = std::max(remSide[k + 1], o.rotations >= 2 ? std::min(m.w, m.h) : m.w);
+    remArea += double(prep[order[k]].grossTexels);
+    remSide = std::max(remSide, o.rotations >= 2 ? std::min(m.w, m.h) : m.w);
+    const int w = int(std::ceil(std::sqrt(remArea / kPageFill) * trialFactor(trial)));
+    widths[k] = std::min(o.maxPageSize, roundUp(std::max(w, remSide), o.pageMultiple));
   }
+  return widths;
+}
 
+// The CPU placement loop: per chart in order, the first page where a template fits, and there
+// the minimum key over all valid candidates.
+std::string placeCpu(const Job& job, const PackOptions& o, Pool& pool, std::vector<Placed>& out,
+                     std::vector<PageInfo>& info) {
+  const auto& prep = job.base->prep;
+  const auto& order = job.base->order;
+  out.assign(order.size(), Placed{});
   std::vector<PageGrid> pages;
-  std::vector<std::size_t> pageTexels;
   for (std::size_t k = 0; k < order.size(); ++k) {
     const std::size_t ci = order[k];
     const Prepared& p = prep[ci];
@@ -642,24 +686,9 @@ PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& optio
     std::uint64_t best = detail::kNoKey;
     std::size_t pi = 0;
     for (; pi <= pages.size(); ++pi) {
-      if (pi == pages.size()) {
-        int w = int(std::ceil(std::sqrt(remArea[k] / kPageFill)));
-        w = std::min(o.maxPageSize, roundUp(std::max(w, remSide[k]), o.pageMultiple));
-        pages.push_back(newPage(w, o.maxPageSize));
-        pageTexels.push_back(0);
-        if (cuda && !cuda->addPage(pages.back())) {
-          res.error = "pack: CUDA: " + cuda->error();
-          return res;
-        }
-      }
+      if (pi == pages.size()) pages.push_back(newPage(job.newPageW[k], o.maxPageSize));
       const PageGrid& g = pages[pi];
-      if (cuda) {
-        best = cuda->findBest(int(pi), g, p.test.data(), nt);
-        if (!cuda->error().empty()) {
-          res.error = "pack: CUDA: " + cuda->error();
-          return res;
-        }
-      } else if (pool.size() > 1 && nt > 1) {
+      if (pool.size() > 1 && nt > 1) {
         std::vector<std::uint64_t> keys(std::size_t(nt), detail::kNoKey);
         pool.run(nt, [&](int t) { keys[std::size_t(t)] = searchTemplate(g, p.test[std::size_t(t)], t, g.hlimit); });
         best = *std::min_element(keys.begin(), keys.end());
@@ -671,35 +700,75 @@ PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& optio
         }
       }
       if (best != detail::kNoKey) break;
-      if (pi + 1 == pages.size() && g.usedW == 0) {
-        res.error = "pack: chart " + std::to_string(ci) + " does not fit an empty page (internal error)";
-        return res;
-      }
+      if (pi + 1 == pages.size() && g.usedW == 0)
+        return "pack: chart " + std::to_string(ci) + " does not fit an empty page (internal error)";
     }
     const int t = detail::keyTemplate(best);
     const Mask& cm = p.commit[std::size_t(t)];
-    const int x = detail::keyX(best), y = detail::keyBottom(best) - cm.h;
-    commit(pages[pi], cm, x, y);
-    pageTexels[pi] += p.texels;
-    if (cuda && !cuda->updateRows(int(pi), pages[pi], y, cm.h)) {
-      res.error = "pack: CUDA: " + cuda->error();
-      return res;
-    }
-    Placement& pl = res.placements[ci];
-    pl.page = std::uint32_t(pi);
-    pl.x = x + o.gutter;
-    pl.y = y + o.gutter;
-    pl.rotation = std::uint8_t(p.rotation[std::size_t(t)]);
+    commit(pages[pi], cm, detail::keyX(best), detail::keyBottom(best) - cm.h);
+    out[k] = Placed{std::uint32_t(pi), best};
   }
+  info.clear();
+  for (const auto& g : pages) info.push_back({g.wlimit, g.usedW, g.usedH});
+  return {};
+}
 
-  double net = 0, gross = 0, area = 0;
-  for (std::size_t i = 0; i < prep.size(); ++i) {
-    net += double(prep[i].texels);
-    gross += double(prep[i].grossTexels);
+#ifdef CITYLOD_PACK_CUDA
+detail::GpuJob gpuJob(const Job& job, const PackOptions& o) {
+  detail::GpuJob g;
+  g.hlimit = o.maxPageSize;
+  g.newPageW = job.newPageW;
+  g.chartTmpl.push_back(0);
+  for (std::size_t ci : job.base->order) {
+    const Prepared& p = job.base->prep[ci];
+    for (std::size_t t = 0; t < p.test.size(); ++t) {
+      const Mask& m = p.test[t];
+      detail::GpuTemplate d;
+      d.w = m.w, d.h = m.h, d.words = m.words, d.keyRow = m.keyRow, d.keyOff = m.keyOff, d.keyLen = m.keyLen;
+      d.testOff = std::int64_t(g.bits.size());
+      g.bits.insert(g.bits.end(), m.bits.begin(), m.bits.end());
+      d.commitOff = std::int64_t(g.bits.size());
+      g.bits.insert(g.bits.end(), p.commit[t].bits.begin(), p.commit[t].bits.end());
+      g.tmpl.push_back(d);
+    }
+    g.chartTmpl.push_back(std::int32_t(g.tmpl.size()));
   }
+  return g;
+}
+#endif
+
+void finish(const Job& job, const PackOptions& o, const std::vector<Placed>& placed, const std::vector<PageInfo>& pages,
+            PackResult& res) {
+  const auto& prep = job.base->prep;
+  res.placements.assign(prep.size(), Placement{});
+  for (std::size_t i = 0; i < prep.size(); ++i) {
+    res.stats.scaledCharts += job.base->scaled[i];
+    res.placements[i].scale = prep[i].frame.scale;
+  }
+  std::vector<std::size_t> pageTexels(pages.size(), 0);
+  for (std::size_t k = 0; k < job.base->order.size(); ++k) {
+    const std::size_t ci = job.base->order[k];
+    const Prepared& p = prep[ci];
+    const std::uint64_t best = placed[k].key;
+    const int t = detail::keyTemplate(best);
+    Placement& pl = res.placements[ci];
+    pl.page = placed[k].page;
+    pl.x = detail::keyX(best) + o.gutter;
+    pl.y = detail::keyBottom(best) - p.commit[std::size_t(t)].h + o.gutter;
+    pl.rotation = std::uint8_t(p.rotation[std::size_t(t)]);
+    pageTexels[pl.page] += p.texels;
+  }
+  double net = 0, gross = 0, area = 0, own = 0;
+  for (const auto& p : prep) {
+    net += double(p.texels);
+    gross += double(p.grossTexels);
+    own += double(p.ownTexels);
+  }
+  res.stats.netBound = own > 0 ? net / own : 0;
   for (std::size_t pi = 0; pi < pages.size(); ++pi) {
-    const int w = std::min(roundUp(pages[pi].usedW, o.pageMultiple), std::max(o.maxPageSize, pages[pi].usedW));
-    const int h = std::min(roundUp(pages[pi].usedH, o.pageMultiple), std::max(o.maxPageSize, pages[pi].usedH));
+    const int uw = pages[pi][1], uh = pages[pi][2];
+    const int w = std::min(roundUp(uw, o.pageMultiple), std::max(o.maxPageSize, uw));
+    const int h = std::min(roundUp(uh, o.pageMultiple), std::max(o.maxPageSize, uh));
     res.pageSizes.push_back({w, h});
     const double a = double(w) * double(h);
     area += a;
@@ -710,19 +779,109 @@ PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& optio
   res.stats.pageTexels = std::size_t(area);
   res.stats.netUtilization = area > 0 ? net / area : 0;
   res.stats.grossUtilization = area > 0 ? gross / area : 0;
-  return res;
+}
+
+std::vector<PackResult> packSets(const std::vector<const std::vector<Chart>*>& sets, const PackOptions& options) {
+  std::vector<PackResult> results(sets.size());
+  PackOptions o = options;
+  o.gutter = std::max(0, o.gutter);
+  o.pageMultiple = std::max(1, o.pageMultiple);
+  auto failAll = [&](const std::string& e) {
+    for (auto& r : results) r = PackResult{}, r.error = e;
+    return results;
+  };
+  if (o.maxPageSize <= 2 * o.gutter + 1 || o.maxPageSize > (1 << 23))
+    return failAll("pack: maxPageSize " + std::to_string(o.maxPageSize) + " leaves no room inside a gutter of " +
+                   std::to_string(o.gutter));
+  if (o.useCuda && !detail::cudaDevicePresent()) {
+#ifdef CITYLOD_PACK_CUDA
+    return failAll("pack: CUDA path requested but unusable: no CUDA device");
+#else
+    return failAll("pack: CUDA path requested but unusable: this build has no CUDA path (built without "
+                   "CITYLOD_WITH_CUDA or nvcc)");
+#endif
+  }
+  unsigned threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  const unsigned prepThreads = std::min(threads, 4u);
+  const int trials = std::clamp(o.widthTrials, 1, 16);
+  std::vector<Job> jobs;
+  for (std::size_t i = 0; i < sets.size(); ++i) {
+    const std::shared_ptr<const Base> base = prepareBase(*sets[i], o, prepThreads);
+    for (int t = 0; t < trials; ++t) jobs.push_back(Job{base, pageWidths(*base, o, t), i});
+  }
+  const std::size_t nj = jobs.size();
+  std::vector<std::vector<Placed>> placed(nj);
+  std::vector<std::vector<PageInfo>> pages(nj);
+  std::vector<std::string> errors(nj);
+  if (o.useCuda) {
+#ifdef CITYLOD_PACK_CUDA
+    std::vector<detail::GpuJob> g(nj);
+    std::vector<detail::GpuJob*> gp;
+    for (std::size_t i = 0; i < nj; ++i) {
+      g[i] = gpuJob(jobs[i], o);
+      gp.push_back(&g[i]);
+    }
+    const std::string e = detail::cudaPlace(gp);
+    if (!e.empty()) return failAll("pack: CUDA: " + e);
+    for (std::size_t i = 0; i < nj; ++i) {
+      placed[i].resize(g[i].key.size());
+      for (std::size_t k = 0; k < g[i].key.size(); ++k) placed[i][k] = Placed{g[i].page[k], g[i].key[k]};
+      pages[i] = g[i].pages;
+    }
+#endif
+  } else if (nj == 1) {
+    Pool pool(std::min(threads, 4u));  // parallel over templates: at most 4
+    errors[0] = placeCpu(jobs[0], o, pool, placed[0], pages[0]);
+  } else {
+    // Many jobs (the queue, width trials): one job per thread at a time; results do not depend on the threads.
+    std::atomic<std::size_t> next{0};
+    auto work = [&] {
+      Pool one(1);
+      for (std::size_t i; (i = next.fetch_add(1)) < nj;) errors[i] = placeCpu(jobs[i], o, one, placed[i], pages[i]);
+    };
+    std::vector<std::thread> ts;
+    for (unsigned i = 1; i < std::min<std::size_t>(threads, nj); ++i) ts.emplace_back(work);
+    work();
+    for (auto& t : ts) t.join();
+  }
+  // Per set, the trial with the least page area (then fewest pages, then the first trial).
+  std::vector<double> bestArea(sets.size(), 0);
+  std::vector<std::size_t> bestPages(sets.size(), 0);
+  std::vector<std::uint8_t> have(sets.size(), 0);
+  for (std::size_t i = 0; i < nj; ++i) {
+    const std::size_t si = jobs[i].set;
+    if (!errors[i].empty()) {
+      if (!have[si]) results[si] = PackResult{}, results[si].error = errors[i];
+      continue;
+    }
+    PackResult r;
+    finish(jobs[i], o, placed[i], pages[i], r);
+    r.stats.usedCuda = o.useCuda;
+    const double area = double(r.stats.pageTexels);
+    if (!have[si] || area < bestArea[si] || (area == bestArea[si] && r.pageSizes.size() < bestPages[si])) {
+      bestArea[si] = area;
+      bestPages[si] = r.pageSizes.size();
+      results[si] = std::move(r);
+      have[si] = 1;
+    }
+  }
+  return results;
+}
+
+}  // namespace
+
+PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options) {
+  return std::move(packSets({&charts}, options)[0]);
+}
+
+std::vector<PackResult> packChartSets(const std::vector<std::vector<Chart>>& sets, const PackOptions& options) {
+  std::vector<const std::vector<Chart>*> p;
+  for (const auto& s : sets) p.push_back(&s);
+  return packSets(p, options);
 }
 
 #ifndef CITYLOD_PACK_CUDA
 namespace detail {
-struct CudaSearch::Impl {};
-CudaSearch::CudaSearch() = default;
-CudaSearch::~CudaSearch() = default;
-std::string CudaSearch::init() { return "this build has no CUDA path (built without CITYLOD_WITH_CUDA or nvcc)"; }
-bool CudaSearch::addPage(const PageGrid&) { return false; }
-bool CudaSearch::updateRows(int, const PageGrid&, int, int) { return false; }
-std::uint64_t CudaSearch::findBest(int, const PageGrid&, const Mask*, int) { return kNoKey; }
-std::string CudaSearch::error() const { return "no CUDA path"; }
 bool cudaDevicePresent() { return false; }
 }  // namespace detail
 #endif

@@ -3,7 +3,7 @@
 // Standard C++ only (no other dependency), so the library also builds on a GPU machine that
 // has CUDA and nothing else. The CUDA path (pack_cuda.cu, CITYLOD_WITH_CUDA) evaluates the
 // same candidates with the same score and tie-breaking, so it gives the same placements,
-// bit for bit, as the CPU path.
+// bit for bit, as the CPU path; its whole placement loop runs in one persistent kernel.
 #pragma once
 
 #include <array>
@@ -25,6 +25,8 @@ struct PackOptions {
   int maxPageSize = 4096;    ///< texels per page side; a chart larger than this is scaled down (reported)
   int pageMultiple = 4;      ///< page sides are rounded up to a multiple of this
   int rotations = 4;         ///< templates per chart: 1 (none), 2 (0/90 deg), 4 (right angles)
+  int widthTrials = 1;       ///< pack with this many page widths (x1, x0.94, x1.06, x0.88, ...) and keep the
+                             ///< least page area; the trials run concurrently (GPU: one launch)
   bool useCuda = false;      ///< evaluate candidates on the GPU when built with CUDA and one is present
   unsigned threads = 0;      ///< CPU threads for candidate evaluation, 0 = all (results do not depend on it)
 };
@@ -51,6 +53,9 @@ struct PackStats {
   double netUtilization = 0;    ///< chart texels (rasterized, no gutter) / page texels, all pages
   double grossUtilization = 0;  ///< chart texels with gutter / page texels
   std::vector<double> netPerPage;
+  /// Upper bound of netUtilization for these charts and gutter, whatever the packing: chart
+  /// texels / the texels each chart must own (dilated by the gutter; by gutter/2 when shared).
+  double netBound = 0;
   std::size_t scaledCharts = 0;
   std::size_t chartTexels = 0;  ///< rasterized chart texels, no gutter
   std::size_t grossTexels = 0;  ///< chart texels with their gutter
@@ -71,8 +76,18 @@ struct PackResult {
 /// Working set: about 2 * maxPageSize^2 / 8 bytes per open page plus the charts' bitmaps.
 PackResult packCharts(const std::vector<Chart>& charts, const PackOptions& options);
 
+/// The pack queue: packs many independent chart sets (e.g. many nodes' charts, or one set per
+/// atlas) at once; result i equals packCharts(sets[i], options) bit for bit. On the GPU all
+/// sets go to the device in one launch and run concurrently on groups of thread blocks; on
+/// the CPU the sets run in parallel on `threads` threads.
+std::vector<PackResult> packChartSets(const std::vector<std::vector<Chart>>& sets, const PackOptions& options);
+
 /// Maps a chart-frame point (texels) to page texels for `placement` (same rule as packing).
 std::array<float, 2> mapPoint(const Chart& chart, const Placement& placement, float x, float y);
+
+/// Writes `charts` as a chart-set file (bench/pack/chart_file.h format, one atlas of size 0x0)
+/// for bench_pack; false when the file cannot be written.
+bool writeChartSet(const std::string& path, const std::vector<Chart>& charts);
 
 /// True when this build has the CUDA path and a device is usable.
 bool cudaAvailable();

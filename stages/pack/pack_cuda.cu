@@ -1,9 +1,20 @@
-// CUDA twin of the packer's candidate search (see pack.cpp). For a band of page rows, one
-// thread per (template, y, x) tests the template against the page occupancy with bitwise ANDs
-// of packed 64-bit rows and offers its key (bottom, x, template) to an atomicMin. The minimum
-// of a total order does not depend on the order of the atomics, so the result equals the CPU's.
-// Bands go top-down until no unvisited row can beat the best key. Commits happen on the host,
-// which uploads the changed rows.
+// CUDA twin of the packer's placement loop (see pack.cpp). The whole loop stays on the device:
+// one persistent kernel per call places every chart of every job, without host round trips.
+//
+// A job (one chart set) runs on a group of thread blocks that are all resident at once
+// (cooperative launch); the group synchronises with its own barrier (atomic counter +
+// generation). Many jobs (the pack queue: many nodes' or atlases' chart sets) run at the same
+// time on different groups; a group takes the next job from a counter when it finishes one.
+//
+// Per chart and page, the group's warps take work items (bottom row b, template t, a segment of
+// 32 words of the page row) in increasing b. A lane erodes its 64 columns of the template's
+// key row (the page must be free over the template's longest run there: a necessary condition)
+// and tests the surviving x exactly (bitwise ANDs of packed 64-bit rows), offering the first fit
+// to an atomicMin on the key (bottom, x, template). A warp stops once the best key's bottom is
+// above its next item's. The minimum of a total order does not depend on the order of the
+// atomics or on which warp ran what, so the result equals the CPU's minimum, bit for bit.
+// After a barrier every thread reads the winner; warps commit the mask rows and recompute the
+// rows' longest free runs (warp reduction), and the next chart starts after a second barrier.
 #include <cuda_runtime.h>
 
 #include <algorithm>
@@ -16,164 +27,482 @@
 namespace citylod::pack::detail {
 namespace {
 
-constexpr int kMaxTemplates = 4;
-// Rows per launch. Later rows' threads mostly exit on the key test once a fit is found, so one
-// large band per chart beats many synchronised small ones. CITYLOD_PACK_CUDA_BAND overrides
-// (tuning only: the result does not depend on it).
-constexpr int kBandRows = 4096;
-constexpr int kThreads = 128;
+constexpr int kThreads = 512;
+constexpr unsigned long long kNone = ~0ull;
 
-struct DevMask {
-  int w, h, words, keyRow, keyOff, keyLen;
-  long long offset;  // first word in the template buffer
-};
-struct MaskSet {
-  DevMask m[kMaxTemplates];
-  int n;
+struct DevJob {
+  const GpuTemplate* tmpl;
+  const int* chartTmpl;
+  const unsigned long long* bits;
+  const int* newPageW;
+  unsigned long long* occ;  // poolPages slots of maxStride * hlimit words
+  int* maxRun;              // poolPages * hlimit
+  int* meta;                // per page: wlimit, stride, usedW, usedH
+  int* state;               // pages opened, next chart, status (0 done, 1 out of page slots, 2 error)
+  unsigned* outPage;
+  unsigned long long* outKey;
+  int n, hlimit, maxStride, poolPages;
 };
 
-__device__ bool fitsRowDev(const unsigned long long* occ, int stride, const unsigned long long* mb, int words,
-                           int x, int row) {
-  const unsigned long long* o = occ + (long long)row * stride;
-  for (int k = 0; k < words; ++k) {
-    const unsigned long long b = mb[k];
-    if (!b) continue;
-    const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
-    if (o[wi] & (b << s)) return false;
-    if (s) {
-      const unsigned long long hi = b >> (64 - s);
-      if (hi && (o[wi + 1] & hi)) return false;
+struct Group {
+  unsigned count, gen;
+  int job, pad;
+  unsigned long long best[3];
+};
+
+__device__ __forceinline__ unsigned long long ld(const unsigned long long* p) { return __ldcg(p); }
+__device__ __forceinline__ int ld(const int* p) { return __ldcg(p); }
+__device__ __forceinline__ unsigned long long vload(const unsigned long long* p) {
+  return *(const volatile unsigned long long*)p;
+}
+
+// Barrier over the nb blocks of one group.
+__device__ void groupSync(Group* g, int nb) {
+  __syncthreads();
+  if (nb > 1 && threadIdx.x == 0) {
+    volatile unsigned* vgen = &g->gen;
+    const unsigned gen = *vgen;
+    __threadfence();
+    if (atomicAdd(&g->count, 1u) == unsigned(nb - 1)) {
+      atomicExch(&g->count, 0u);
+      __threadfence();
+      atomicAdd(&g->gen, 1u);
+    } else {
+      while (*vgen == gen) {
+      }
+    }
+    __threadfence();
+  }
+  __syncthreads();
+}
+
+__device__ __forceinline__ unsigned long long makeKeyDev(int bottom, int x, int t) {
+  return ((unsigned long long)(unsigned)bottom << 32) | ((unsigned long long)(unsigned)x << 8) |
+         (unsigned long long)t;
+}
+
+__device__ bool fitsDev(const unsigned long long* occ, int stride, const unsigned long long* mb, int words, int h,
+                        int x, int y) {
+  for (int r = 0; r < h; ++r) {
+    const unsigned long long* o = occ + (long long)(y + r) * stride;
+    for (int k = 0; k < words; ++k) {
+      const unsigned long long b = __ldg(mb + (long long)r * words + k);
+      if (!b) continue;
+      const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
+      if (ld(o + wi) & (b << s)) return false;
+      if (s) {
+        const unsigned long long hi = b >> (64 - s);
+        if (hi && (ld(o + wi + 1) & hi)) return false;
+      }
     }
   }
   return true;
 }
 
-__global__ void evalBand(const unsigned long long* occ, const int* maxRun, int stride, int wlimit, int hlimit,
-                         const unsigned long long* bits, MaskSet ms, int y0, unsigned long long* best) {
-  const int x = blockIdx.x * blockDim.x + threadIdx.x;
-  const int y = y0 + (int)blockIdx.y;
-  const int t = (int)blockIdx.z;
-  if (t >= ms.n) return;
-  const DevMask m = ms.m[t];
-  if (x + m.w > wlimit || y + m.h > hlimit) return;
-  if (maxRun[y + m.keyRow] < m.keyLen) return;
-  const unsigned long long key = ((unsigned long long)(unsigned)(y + m.h) << 32) |
-                                 ((unsigned long long)(unsigned)x << 8) | (unsigned long long)t;
-  if (key >= *(volatile unsigned long long*)best) return;  // stale reads are only larger: safe
-  const unsigned long long* mb = bits + m.offset;
-  if (!fitsRowDev(occ, stride, mb + (long long)m.keyRow * m.words, m.words, x, y + m.keyRow)) return;
-  for (int r = 0; r < m.h; ++r)
-    if (r != m.keyRow && !fitsRowDev(occ, stride, mb + (long long)r * m.words, m.words, x, y + r)) return;
-  atomicMin(best, key);
+// Free-run summary of a run of columns: length, free run at its start, at its end, longest.
+struct Runs {
+  int len, pre, suf, best;
+};
+__device__ __forceinline__ Runs combine(Runs a, Runs b) {
+  if (a.len == 0) return b;
+  if (b.len == 0) return a;
+  Runs r;
+  r.len = a.len + b.len;
+  r.pre = a.pre == a.len ? a.len + b.pre : a.pre;
+  r.suf = b.suf == b.len ? b.len + a.suf : b.suf;
+  r.best = max(max(a.best, b.best), a.suf + b.pre);
+  return r;
+}
+__device__ __forceinline__ Runs wordRuns(unsigned long long occ) {
+  if (occ == 0) return Runs{64, 64, 64, 64};
+  Runs r{64, __ffsll((long long)occ) - 1, __clzll((long long)occ), 0};
+  unsigned long long f = ~occ;
+  int best = 0;
+  while (f) {
+    const int tz = __ffsll((long long)f) - 1;
+    f >>= tz;
+    const int ones = __ffsll((long long)~f) - 1;  // f has a zero above its ones (occ != 0 somewhere)
+    const int run = ones < 0 ? 64 - tz : ones;
+    best = max(best, run);
+    if (ones < 0) break;
+    f >>= ones;
+  }
+  r.best = best;
+  return r;
 }
 
-struct DevPage {
+// Bits i of lo: columns [i, i+len) of the 128-bit window (lo, hi) all set (1 <= len <= 64).
+__device__ __forceinline__ unsigned long long erode(unsigned long long lo, unsigned long long hi, int len) {
+  int span = 1;
+  while (span * 2 <= len) {
+    lo &= (lo >> span) | (hi << (64 - span));
+    hi &= hi >> span;
+    span *= 2;
+  }
+  if (span < len) {
+    const int d = len - span;
+    lo &= (lo >> d) | (hi << (64 - d));
+  }
+  return lo;
+}
+
+__global__ void __launch_bounds__(kThreads, 2)
+    placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
+  const int nb = blocksPerGroup;
+  Group* G = groups + blockIdx.x / nb;
+  const int bInG = int(blockIdx.x) % nb;
+  const int lane = int(threadIdx.x) & 31;
+  const int warpsPerBlock = int(blockDim.x) / 32;
+  const int warpInG = bInG * warpsPerBlock + int(threadIdx.x) / 32, nwarps = nb * warpsPerBlock;
+  const int tid = bInG * int(blockDim.x) + int(threadIdx.x), nthreads = nb * int(blockDim.x);
+  const bool leader = tid == 0;
+  for (;;) {
+    if (leader) {
+      atomicExch(&G->job, atomicAdd(jobCounter, 1));
+      for (int s = 0; s < 3; ++s) G->best[s] = kNone;
+    }
+    groupSync(G, nb);
+    const int j = ld(&G->job);
+    if (j >= njobs) return;
+    const DevJob J = jobs[j];
+    int npages = J.state[0];
+    const int hl = J.hlimit;
+    const long long slotWords = (long long)J.maxStride * hl;
+    unsigned attempt = 0;
+    int status = 0, k = J.state[1];
+    for (; k < J.n && status == 0; ++k) {
+      const int tb = J.chartTmpl[k], nt = J.chartTmpl[k + 1] - tb;
+      int bmin = hl;
+      for (int t = 0; t < nt; ++t) bmin = min(bmin, J.tmpl[tb + t].h);
+      unsigned long long best = kNone;
+      int pi = 0;
+      for (;; ++pi) {
+        if (pi == npages) {
+          if (npages == J.poolPages) {
+            status = 1;
+            break;
+          }
+          const int wl = J.newPageW[k], st = (wl + 63) >> 6;
+          unsigned long long* occ = J.occ + (long long)pi * slotWords;
+          const unsigned long long edge = (wl & 63) ? ~0ull << (wl & 63) : 0ull;
+          for (long long i = tid; i < (long long)hl * st; i += nthreads)
+            __stcg(occ + i, (int(i % st) == st - 1) ? edge : 0ull);
+          for (int y = tid; y < hl; y += nthreads) __stcg(J.maxRun + (long long)pi * hl + y, wl);
+          if (leader) {
+            int* m = J.meta + 4 * pi;
+            __stcg(m + 0, wl);
+            __stcg(m + 1, st);
+            __stcg(m + 2, 0);
+            __stcg(m + 3, 0);
+          }
+          ++npages;
+          groupSync(G, nb);
+        }
+        const int* meta = J.meta + 4 * pi;
+        const int wl = ld(meta + 0), stride = ld(meta + 1);
+        const unsigned long long* occ = J.occ + (long long)pi * slotWords;
+        const int* mr = J.maxRun + (long long)pi * hl;
+        unsigned long long* slot = &G->best[attempt % 3];
+        // Search: items (b, t, seg) in increasing b, spread over the group's warps.
+        const int nseg = (stride + 31) >> 5, perB = nt * nseg;
+        const long long total = (long long)(hl - bmin + 1) * perB;
+        for (long long i = warpInG; i < total; i += nwarps) {
+          const int b = bmin + int(i / perB), rem = int(i % perB), t = rem / nseg, seg = rem % nseg;
+          unsigned long long cur = vload(slot);
+          cur = __shfl_sync(0xffffffffu, cur, 0);
+          if (cur != kNone && int(cur >> 32) < b) break;
+          const GpuTemplate m = J.tmpl[tb + t];
+          const int y = b - m.h, xMax = wl - m.w;
+          if (y < 0 || xMax < 0) continue;
+          if (ld(mr + y + m.keyRow) < m.keyLen) continue;
+          const int x0 = 64 * (seg * 32 + lane);
+          if (x0 > xMax) continue;
+          const int p = x0 + m.keyOff, w0 = p >> 6, s = p & 63;
+          const unsigned long long* row = occ + (long long)(y + m.keyRow) * stride;
+          const unsigned long long f0 = ~ld(row + w0);
+          const unsigned long long f1 = w0 + 1 < stride ? ~ld(row + w0 + 1) : 0ull;
+          const unsigned long long f2 = w0 + 2 < stride ? ~ld(row + w0 + 2) : 0ull;
+          const unsigned long long lo = s ? (f0 >> s) | (f1 << (64 - s)) : f0;
+          const unsigned long long hi = s ? (f1 >> s) | (f2 << (64 - s)) : f1;
+          unsigned long long c = erode(lo, hi, min(m.keyLen, 64));
+          const int lim = xMax - x0;
+          if (lim < 63) c &= (1ull << (lim + 1)) - 1;
+          const unsigned long long* mb = J.bits + m.testOff;
+          for (; c; c &= c - 1) {
+            const int x = x0 + __ffsll((long long)c) - 1;
+            const unsigned long long key = makeKeyDev(b, x, t);
+            if (key >= cur) break;
+            if (fitsDev(occ, stride, mb, m.words, m.h, x, y)) {
+              atomicMin(slot, key);
+              break;
+            }
+          }
+        }
+        groupSync(G, nb);
+        best = vload(slot);
+        if (leader) G->best[(attempt + 2) % 3] = kNone;
+        ++attempt;
+        if (best != kNone) break;
+        if (pi == npages - 1 && ld(meta + 2) == 0) {
+          status = 2;  // does not fit an empty page (internal error)
+          break;
+        }
+      }
+      if (status) break;
+      // Commit: one warp per mask row; then the row's longest free run.
+      const int t = int(best & 0xFF), x = int((best >> 8) & 0xFFFFFF);
+      const GpuTemplate m = J.tmpl[tb + t];
+      const int y = int(best >> 32) - m.h;
+      int* meta = J.meta + 4 * pi;
+      const int stride = ld(meta + 1);
+      unsigned long long* occ = J.occ + (long long)pi * slotWords;
+      const unsigned long long* cb = J.bits + m.commitOff;
+      const int xw = x >> 6, s = x & 63, last = (x + m.w - 1) >> 6, q = (stride + 31) >> 5;
+      for (int r = warpInG; r < m.h; r += nwarps) {
+        unsigned long long* row = occ + (long long)(y + r) * stride;
+        Runs acc{0, 0, 0, 0};
+        const int wEnd = min(stride, (lane + 1) * q);
+        for (int wi = lane * q; wi < wEnd; ++wi) {
+          unsigned long long v = ld(row + wi);
+          if (wi >= xw && wi <= last) {
+            const int jj = wi - xw;
+            unsigned long long add = jj < m.words ? __ldg(cb + (long long)r * m.words + jj) << s : 0ull;
+            if (s && jj >= 1 && jj - 1 < m.words) add |= __ldg(cb + (long long)r * m.words + jj - 1) >> (64 - s);
+            if (add) {
+              v |= add;
+              __stcg(row + wi, v);
+            }
+          }
+          acc = combine(acc, wordRuns(v));
+        }
+        for (int off = 1; off < 32; off <<= 1) {
+          Runs o;
+          o.len = __shfl_down_sync(0xffffffffu, acc.len, off);
+          o.pre = __shfl_down_sync(0xffffffffu, acc.pre, off);
+          o.suf = __shfl_down_sync(0xffffffffu, acc.suf, off);
+          o.best = __shfl_down_sync(0xffffffffu, acc.best, off);
+          if ((lane & (2 * off - 1)) == 0 && lane + off < 32) acc = combine(acc, o);
+        }
+        if (lane == 0) __stcg(J.maxRun + (long long)pi * hl + y + r, acc.best);
+      }
+      if (leader) {
+        __stcg(meta + 2, max(ld(meta + 2), x + m.w));
+        __stcg(meta + 3, max(ld(meta + 3), y + m.h));
+        J.outPage[k] = unsigned(pi);
+        J.outKey[k] = best;
+      }
+      groupSync(G, nb);
+    }
+    if (leader) {
+      J.state[0] = npages;
+      J.state[1] = k;
+      J.state[2] = status;
+    }
+    groupSync(G, nb);
+  }
+}
+
+struct DevBuffers {
+  GpuTemplate* tmpl = nullptr;
+  int* chartTmpl = nullptr;
+  unsigned long long* bits = nullptr;
+  int* newPageW = nullptr;
   unsigned long long* occ = nullptr;
   int* maxRun = nullptr;
+  int* meta = nullptr;
+  int* state = nullptr;
+  unsigned* outPage = nullptr;
+  unsigned long long* outKey = nullptr;
+  void release() {
+    cudaFree(tmpl);
+    cudaFree(chartTmpl);
+    cudaFree(bits);
+    cudaFree(newPageW);
+    cudaFree(occ);
+    cudaFree(maxRun);
+    cudaFree(meta);
+    cudaFree(state);
+    cudaFree(outPage);
+    cudaFree(outKey);
+    *this = DevBuffers{};
+  }
 };
 
-}  // namespace
-
-struct CudaSearch::Impl {
-  std::vector<DevPage> pages;
-  unsigned long long* bits = nullptr;
-  std::size_t bitsCap = 0;
-  unsigned long long* best = nullptr;
+struct Checker {
   std::string err;
-  bool check(cudaError_t e, const char* what) {
+  bool operator()(cudaError_t e, const char* what) {
     if (e == cudaSuccess) return true;
     if (err.empty()) err = std::string(what) + ": " + cudaGetErrorString(e);
     return false;
   }
 };
 
-CudaSearch::CudaSearch() : impl_(std::make_unique<Impl>()) {}
-CudaSearch::~CudaSearch() {
-  for (auto& p : impl_->pages) {
-    cudaFree(p.occ);
-    cudaFree(p.maxRun);
-  }
-  cudaFree(impl_->bits);
-  cudaFree(impl_->best);
+template <class T>
+bool upload(Checker& ck, T*& dst, const T* src, std::size_t n) {
+  if (!ck(cudaMalloc(&dst, std::max<std::size_t>(1, n) * sizeof(T)), "cudaMalloc")) return false;
+  return n == 0 || ck(cudaMemcpy(dst, src, n * sizeof(T), cudaMemcpyHostToDevice), "upload");
 }
 
-std::string CudaSearch::init() {
+}  // namespace
+
+std::string cudaPlace(std::vector<GpuJob*>& jobs) {
   if (!cudaDevicePresent()) return "no CUDA device";
-  if (!impl_->check(cudaMalloc(&impl_->best, sizeof(unsigned long long)), "cudaMalloc")) return impl_->err;
-  return {};
-}
-
-std::string CudaSearch::error() const { return impl_->err; }
-
-bool CudaSearch::addPage(const PageGrid& page) {
-  DevPage d;
-  const std::size_t words = std::size_t(page.stride) * page.hlimit;
-  if (!impl_->check(cudaMalloc(&d.occ, words * 8), "cudaMalloc page") ||
-      !impl_->check(cudaMalloc(&d.maxRun, std::size_t(page.hlimit) * 4), "cudaMalloc page")) {
-    cudaFree(d.occ);
-    return false;
-  }
-  impl_->pages.push_back(d);
-  return updateRows(int(impl_->pages.size()) - 1, page, 0, page.hlimit);
-}
-
-bool CudaSearch::updateRows(int index, const PageGrid& page, int y0, int n) {
-  const DevPage& d = impl_->pages[std::size_t(index)];
-  const std::size_t off = std::size_t(y0) * page.stride, cnt = std::size_t(n) * page.stride;
-  return impl_->check(cudaMemcpy(d.occ + off, page.occ.data() + off, cnt * 8, cudaMemcpyHostToDevice), "upload") &&
-         impl_->check(cudaMemcpy(d.maxRun + y0, page.maxRun.data() + y0, std::size_t(n) * 4, cudaMemcpyHostToDevice),
-                      "upload");
-}
-
-std::uint64_t CudaSearch::findBest(int index, const PageGrid& page, const Mask* masks, int count) {
-  if (count > kMaxTemplates) count = kMaxTemplates;
-  MaskSet ms{};
-  ms.n = count;
-  std::vector<unsigned long long> host;
-  int hmin = page.hlimit, maxW = 0;
-  for (int t = 0; t < count; ++t) {
-    const Mask& m = masks[t];
-    ms.m[t] = DevMask{m.w, m.h, m.words, m.keyRow, m.keyOff, m.keyLen, (long long)host.size()};
-    host.insert(host.end(), m.bits.begin(), m.bits.end());
-    hmin = std::min(hmin, m.h);
-    maxW = std::max(maxW, m.w);
-  }
-  (void)maxW;
-  if (host.size() > impl_->bitsCap) {
-    cudaFree(impl_->bits);
-    impl_->bitsCap = std::max(host.size(), impl_->bitsCap * 2);
-    if (!impl_->check(cudaMalloc(&impl_->bits, impl_->bitsCap * 8), "cudaMalloc templates")) return kNoKey;
-  }
-  if (!impl_->check(cudaMemcpy(impl_->bits, host.data(), host.size() * 8, cudaMemcpyHostToDevice), "upload"))
-    return kNoKey;
-  // First row any template could use (a pruning only: rows before it fail the maxRun test).
-  int yStart = page.hlimit;
-  for (int y = 0; y < page.hlimit && yStart == page.hlimit; ++y)
-    for (int t = 0; t < count; ++t) {
-      const Mask& m = masks[t];
-      if (y + m.h <= page.hlimit && page.maxRun[std::size_t(y + m.keyRow)] >= m.keyLen) {
-        yStart = y;
-        break;
-      }
-    }
-  unsigned long long best = kNoKey;
-  if (!impl_->check(cudaMemcpy(impl_->best, &best, 8, cudaMemcpyHostToDevice), "upload")) return kNoKey;
-  const DevPage& d = impl_->pages[std::size_t(index)];
-  static const int band = [] {
-    const char* e = std::getenv("CITYLOD_PACK_CUDA_BAND");
-    return e && std::atoi(e) > 0 ? std::min(std::atoi(e), 65535) : kBandRows;
+  Checker ck;
+  int dev = 0, sms = 0, coop = 0, bps = 0;
+  if (!ck(cudaGetDevice(&dev), "cudaGetDevice") ||
+      !ck(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, dev), "attribute") ||
+      !ck(cudaDeviceGetAttribute(&coop, cudaDevAttrCooperativeLaunch, dev), "attribute") ||
+      !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel, kThreads, 0), "occupancy"))
+    return ck.err;
+  bps = std::max(1, std::min(bps, 2));
+  static const int blocksEnv = [] {
+    const char* e = std::getenv("CITYLOD_PACK_CUDA_BLOCKS");  // tuning only: results do not depend on it
+    return e ? std::atoi(e) : 0;
   }();
-  for (int y0 = yStart; y0 + hmin <= page.hlimit; y0 += band) {
-    if (best != kNoKey && keyBottom(best) < y0 + hmin) break;
-    const int rows = std::min(band, page.hlimit - hmin - y0 + 1);
-    const dim3 grid(unsigned((page.wlimit + kThreads - 1) / kThreads), unsigned(rows), unsigned(count));
-    evalBand<<<grid, kThreads>>>(d.occ, d.maxRun, page.stride, page.wlimit, page.hlimit, impl_->bits, ms, y0,
-                                 impl_->best);
-    if (!impl_->check(cudaGetLastError(), "evalBand") ||
-        !impl_->check(cudaMemcpy(&best, impl_->best, 8, cudaMemcpyDeviceToHost), "download"))
-      return kNoKey;
+  int gridMax = sms * bps;
+  if (blocksEnv > 0) gridMax = std::min(gridMax, blocksEnv);
+
+  std::vector<DevBuffers> buf(jobs.size());
+  std::vector<DevJob> dj(jobs.size());
+  auto cleanup = [&] {
+    for (auto& b : buf) b.release();
+  };
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    GpuJob& J = *jobs[i];
+    DevBuffers& B = buf[i];
+    const int n = int(J.newPageW.size());
+    int maxW = 64;
+    for (int w : J.newPageW) maxW = std::max(maxW, w);
+    const int maxStride = (maxW + 63) / 64;
+    double box = 0;
+    for (int k = 0; k < n; ++k) box += double(J.tmpl[std::size_t(J.chartTmpl[k])].w) * J.tmpl[std::size_t(J.chartTmpl[k])].h;
+    const double first = n ? double(J.newPageW[0]) * J.hlimit : 1;
+    static const int poolEnv = [] {
+      const char* e = std::getenv("CITYLOD_PACK_CUDA_PAGES");  // first page slots per set (tuning/tests only)
+      return e ? std::atoi(e) : 0;
+    }();
+    const int pool = poolEnv > 0 ? poolEnv : std::max(1, std::min(n, 1 + int(box / (0.5 * first))));
+    if (!upload(ck, B.tmpl, J.tmpl.data(), J.tmpl.size()) ||
+        !upload(ck, B.chartTmpl, J.chartTmpl.data(), J.chartTmpl.size()) ||
+        !upload(ck, B.bits, reinterpret_cast<const unsigned long long*>(J.bits.data()), J.bits.size()) ||
+        !upload(ck, B.newPageW, J.newPageW.data(), J.newPageW.size()) ||
+        !ck(cudaMalloc(&B.occ, std::size_t(pool) * maxStride * J.hlimit * 8), "cudaMalloc pages") ||
+        !ck(cudaMalloc(&B.maxRun, std::size_t(pool) * J.hlimit * 4), "cudaMalloc pages") ||
+        !ck(cudaMalloc(&B.meta, std::size_t(pool) * 16), "cudaMalloc pages") ||
+        !ck(cudaMalloc(&B.state, 16), "cudaMalloc") || !ck(cudaMemset(B.state, 0, 16), "memset") ||
+        !ck(cudaMalloc(&B.outPage, std::max(1, n) * sizeof(unsigned)), "cudaMalloc") ||
+        !ck(cudaMalloc(&B.outKey, std::max(1, n) * sizeof(unsigned long long)), "cudaMalloc")) {
+      cleanup();
+      return ck.err;
+    }
+    dj[i] = DevJob{B.tmpl, B.chartTmpl, B.bits, B.newPageW, B.occ, B.maxRun, B.meta, B.state,
+                   B.outPage, B.outKey, n, J.hlimit, maxStride, pool};
   }
-  return best;
+  DevJob* djDev = nullptr;
+  Group* groups = nullptr;
+  int* counter = nullptr;
+  auto cleanupAll = [&] {
+    cleanup();
+    cudaFree(djDev);
+    cudaFree(groups);
+    cudaFree(counter);
+  };
+  if (!ck(cudaMalloc(&djDev, std::max<std::size_t>(1, dj.size()) * sizeof(DevJob)), "cudaMalloc") ||
+      !ck(cudaMalloc(&groups, std::size_t(gridMax) * sizeof(Group)), "cudaMalloc") ||
+      !ck(cudaMalloc(&counter, sizeof(int)), "cudaMalloc")) {
+    cleanupAll();
+    return ck.err;
+  }
+  std::vector<int> pending(jobs.size());
+  for (std::size_t i = 0; i < jobs.size(); ++i) pending[i] = int(i);
+  while (!pending.empty()) {
+    std::vector<DevJob> launch;
+    for (int i : pending) launch.push_back(dj[std::size_t(i)]);
+    int njobs = int(launch.size());
+    int perGroup = std::max(1, gridMax / njobs);
+    const int ngroups = std::max(1, gridMax / perGroup);
+    const int grid = ngroups * perGroup;
+    if (!ck(cudaMemcpy(djDev, launch.data(), launch.size() * sizeof(DevJob), cudaMemcpyHostToDevice), "upload") ||
+        !ck(cudaMemset(groups, 0, std::size_t(ngroups) * sizeof(Group)), "memset") ||
+        !ck(cudaMemset(counter, 0, sizeof(int)), "memset")) {
+      cleanupAll();
+      return ck.err;
+    }
+    void* args[] = {&djDev, &njobs, &perGroup, &groups, &counter};
+    const cudaError_t le = coop ? cudaLaunchCooperativeKernel((const void*)placeKernel, dim3(unsigned(grid)),
+                                                              dim3(kThreads), args, 0, nullptr)
+                                : cudaLaunchKernel((const void*)placeKernel, dim3(unsigned(grid)), dim3(kThreads),
+                                                   args, 0, nullptr);
+    if (!ck(le, "placeKernel launch") || !ck(cudaDeviceSynchronize(), "placeKernel")) {
+      cleanupAll();
+      return ck.err;
+    }
+    std::vector<int> again;
+    for (int i : pending) {
+      int st[4] = {};
+      DevBuffers& B = buf[std::size_t(i)];
+      DevJob& D = dj[std::size_t(i)];
+      if (!ck(cudaMemcpy(st, B.state, 16, cudaMemcpyDeviceToHost), "download")) {
+        cleanupAll();
+        return ck.err;
+      }
+      if (st[2] == 2) {
+        cleanupAll();
+        return "a chart does not fit an empty page (internal error)";
+      }
+      if (st[2] != 1) continue;
+      // Out of page slots: double them, keep the pages so far, and resume at chart st[1].
+      const int pool = D.poolPages * 2;
+      unsigned long long* occ = nullptr;
+      int *mr = nullptr, *meta = nullptr;
+      const std::size_t slot = std::size_t(D.maxStride) * D.hlimit;
+      if (!ck(cudaMalloc(&occ, std::size_t(pool) * slot * 8), "cudaMalloc pages") ||
+          !ck(cudaMalloc(&mr, std::size_t(pool) * D.hlimit * 4), "cudaMalloc pages") ||
+          !ck(cudaMalloc(&meta, std::size_t(pool) * 16), "cudaMalloc pages") ||
+          !ck(cudaMemcpy(occ, B.occ, std::size_t(D.poolPages) * slot * 8, cudaMemcpyDeviceToDevice), "copy") ||
+          !ck(cudaMemcpy(mr, B.maxRun, std::size_t(D.poolPages) * D.hlimit * 4, cudaMemcpyDeviceToDevice), "copy") ||
+          !ck(cudaMemcpy(meta, B.meta, std::size_t(D.poolPages) * 16, cudaMemcpyDeviceToDevice), "copy") ||
+          !ck(cudaMemset(B.state + 2, 0, 4), "memset")) {
+        cudaFree(occ);
+        cudaFree(mr);
+        cudaFree(meta);
+        cleanupAll();
+        return ck.err;
+      }
+      cudaFree(B.occ);
+      cudaFree(B.maxRun);
+      cudaFree(B.meta);
+      B.occ = D.occ = occ;
+      B.maxRun = D.maxRun = mr;
+      B.meta = D.meta = meta;
+      D.poolPages = pool;
+      again.push_back(i);
+    }
+    pending.swap(again);
+  }
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    GpuJob& J = *jobs[i];
+    DevBuffers& B = buf[i];
+    const std::size_t n = J.newPageW.size();
+    int st[4] = {};
+    J.page.assign(n, 0);
+    J.key.assign(n, 0);
+    if (!ck(cudaMemcpy(st, B.state, 16, cudaMemcpyDeviceToHost), "download") ||
+        (n && !ck(cudaMemcpy(J.page.data(), B.outPage, n * 4, cudaMemcpyDeviceToHost), "download")) ||
+        (n && !ck(cudaMemcpy(J.key.data(), B.outKey, n * 8, cudaMemcpyDeviceToHost), "download"))) {
+      cleanupAll();
+      return ck.err;
+    }
+    std::vector<int> meta(std::size_t(st[0]) * 4);
+    if (st[0] && !ck(cudaMemcpy(meta.data(), B.meta, meta.size() * 4, cudaMemcpyDeviceToHost), "download")) {
+      cleanupAll();
+      return ck.err;
+    }
+    J.pages.clear();
+    for (int p = 0; p < st[0]; ++p) J.pages.push_back({meta[std::size_t(p) * 4], meta[std::size_t(p) * 4 + 2], meta[std::size_t(p) * 4 + 3]});
+  }
+  cleanupAll();
+  return {};
 }
 
 bool cudaDevicePresent() {

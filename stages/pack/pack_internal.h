@@ -2,6 +2,7 @@
 // Not part of the public interface.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -44,27 +45,28 @@ struct PageGrid {
   std::vector<std::uint8_t> sqRowAny[4];  ///< whether row y of freeSq[l] has any bit
 };
 
-/// The GPU candidate search. One instance per packCharts call (not shared between threads).
-class CudaSearch {
- public:
-  CudaSearch();
-  ~CudaSearch();
-  CudaSearch(const CudaSearch&) = delete;
-  CudaSearch& operator=(const CudaSearch&) = delete;
-  /// Empty when usable, else why not.
-  std::string init();
-  /// Registers page `index` (== number of pages added before) and uploads it whole.
-  bool addPage(const PageGrid& page);
-  /// Uploads rows [y0, y0+n) of page `index` (occupancy and maxRun).
-  bool updateRows(int index, const PageGrid& page, int y0, int n);
-  /// Minimum key over all valid (template, y, x) on page `index`; kNoKey when none fits.
-  std::uint64_t findBest(int index, const PageGrid& page, const Mask* masks, int count);
-  std::string error() const;
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
+/// One chart set prepared for the GPU placement loop (pack_cuda.cu). Charts are in packing
+/// order; chart k's templates are tmpl[chartTmpl[k] .. chartTmpl[k+1]).
+struct GpuTemplate {
+  std::int32_t w = 0, h = 0, words = 0, keyRow = 0, keyOff = 0, keyLen = 0;
+  std::int64_t testOff = 0, commitOff = 0;  ///< first word of the test / commit mask in `bits`
 };
+struct GpuJob {
+  int hlimit = 0;                         ///< page height limit (maxPageSize)
+  std::vector<std::int32_t> chartTmpl;    ///< n + 1 entries
+  std::vector<GpuTemplate> tmpl;
+  std::vector<std::uint64_t> bits;
+  std::vector<std::int32_t> newPageW;     ///< width of a page opened for chart k
+  // Results: per chart (packing order) its page and winning key; per page wlimit, usedW, usedH.
+  std::vector<std::uint32_t> page;
+  std::vector<std::uint64_t> key;
+  std::vector<std::array<std::int32_t, 3>> pages;
+};
+
+/// Places every job's charts on the GPU: the whole loop (search, deterministic reduction,
+/// commit, next chart) runs in one persistent kernel; jobs run concurrently on block groups.
+/// Empty when done, else why not.
+std::string cudaPlace(std::vector<GpuJob*>& jobs);
 
 bool cudaDevicePresent();
 

@@ -14,8 +14,10 @@
 #include "stages/retexture/retexture.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <deque>
 #include <map>
@@ -658,6 +660,9 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   pack::PackOptions po;
   po.gutter = gutter;
   po.maxPageSize = int(options.maxAtlasSize);
+#ifdef CITYLOD_RETEXTURE_USE_PACK
+  po.useCuda = pack::cudaAvailable();  // the GPU path when built with CUDA and a device is present
+#endif
   pack::PackResult packed;
   std::vector<pack::Chart> pcharts(charts.size());
   for (int attempt = 0; attempt < 6; ++attempt) {
@@ -672,6 +677,11 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
         }
         pc.triangles.push_back(tri);
       }
+    }
+    if (const char* dump = std::getenv("CITYLOD_RETEXTURE_DUMP_CHARTS"); dump && attempt == 0) {
+      // The charts of this parent node, in texels, for bench_pack (one file per call).
+      static std::atomic<int> dumped{0};
+      pack::writeChartSet(std::string(dump) + "." + std::to_string(dumped++) + ".charts", pcharts);
     }
 #ifdef CITYLOD_RETEXTURE_USE_PACK
     packed = pack::packCharts(pcharts, po);
@@ -690,6 +700,9 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   r.stats.texelsPerMetre = density;
   const std::size_t nPages = packed.pageSizes.size();
   r.stats.pages = nPages;
+#ifdef CITYLOD_RETEXTURE_USE_PACK
+  r.stats.packPath = packed.stats.usedCuda ? "stages/pack (GPU)" : "stages/pack (CPU)";
+#endif
 
   // Page coordinates of every chart corner.
   auto pagePoint = [&](std::size_t ci, float x, float y) -> std::array<float, 2> {

@@ -68,6 +68,7 @@ struct RetextureStats {
   double finerTexelsPerMetre = 0;     ///< area-weighted median density of the finer mesh
   double seconds = 0;                 ///< wall time of retexture()
   double bakeSeconds = 0;             ///< wall time of the bake step
+  std::string packPath = "shelf";     ///< chart placement that ran: "shelf", "stages/pack (CPU)" or "stages/pack (GPU)"
 };
 
 struct RetextureResult {

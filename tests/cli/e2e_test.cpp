@@ -248,11 +248,15 @@ TEST_F(Cli, ConfigFileRunWritesB3dmAndResolvedConfig) {
   EXPECT_FALSE(chk.diagnostics.hasErrors()) << chk.diagnostics.summary();
   const json trace = readJson(out / "trace.json");
   ASSERT_TRUE(trace.contains("traceEvents"));
-  EXPECT_GT(trace["traceEvents"].size(), 8u) << "one event per work item";
+  std::size_t items = 0;
   for (const auto& e : trace["traceEvents"]) {
-    EXPECT_EQ(e["ph"], "X");
+    const std::string ph = e.value("ph", "");
+    EXPECT_TRUE(ph == "X" || ph == "M" || ph == "C") << "work items, thread names, memory counters: " << e.dump();
+    if (ph != "X") continue;
+    ++items;
     EXPECT_GE(e["dur"].get<double>(), 0.0);
   }
+  EXPECT_GT(items, 8u) << "one event per work item";
 }
 
 TEST_F(Cli, ConfigErrorsNameTheirPlace) {

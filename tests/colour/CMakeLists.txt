@@ -1,1 +1,2 @@
 citylod_add_test(test_colour SOURCES colour_test.cpp seams_test.cpp LIBS citylod_colour citylod_seams citylod_ingest LABELS colour)
+citylod_add_test(test_colour_phase SOURCES phase_test.cpp LIBS citylod_engine citylod_colour citylod_seams citylod_perturb citylod_ingest LABELS colour)

@@ -162,9 +162,9 @@ TEST(ColourRealData, MarsSeamsShrinkAndDetailStays) {
   std::printf("Mars after:  mean %.3f p95 %.3f; high-pass SSIM mean %.4f min %.4f\n", after.mean, after.p95, after.detailMean, after.detailMin);
   std::printf("Mars: read+measure %.2f s, balance %.2f s, measure+ssim %.2f s\n", sec(t0, t1), sec(t1, t2), sec(t2, t3));
   EXPECT_GT(before.borders.size(), 300u) << "the leaf tiles form a connected quadtree";
-  // Measured with the defaults of this slice: mean 1.379 -> 0.492 (-64%; issue 5 asks -70%, not met yet),
-  // p95 5.38 -> 1.74 (-68%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.959.
-  EXPECT_LE(after.mean, 0.37 * before.mean) << "mean seam dE down >= 63% (target 70%)";
+  // Measured with the defaults (splat sigma 0.7): mean 1.368 -> 0.464 (-66%; issue 5 asks -70%, not met),
+  // p95 5.31 -> ~1.62 (-70%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.959.
+  EXPECT_LE(after.mean, 0.36 * before.mean) << "mean seam dE down >= 64% (target 70%)";
   EXPECT_LE(after.p95, 0.40 * before.p95) << "p95 seam dE down >= 60%";
   EXPECT_GE(after.detailMean, 0.97) << "interior high-pass SSIM";
   EXPECT_GE(after.detailMin, 0.93) << "no tile loses its detail";

@@ -11,6 +11,7 @@
 #include "engine/core/mesh.h"
 #include "engine/core/node.h"
 #include "stages/export/export.h"
+#include "engine/inspect.h"
 #include "tools/cracks/cracks.h"
 
 namespace fs = std::filesystem;
@@ -196,4 +197,87 @@ TEST(Cracks, MeasureTilesetFromEnvironment) {
   if (const char* j = std::getenv("CITYLOD_CRACKS_JSON")) std::ofstream(j) << r.json.dump(2) << "\n";
   EXPECT_TRUE(r.cracksOk);
   EXPECT_TRUE(r.errorOk);
+}
+
+// ---- honest geometric error: `citylod inspect --check-error` (issue 6 item 2) ------------------
+
+TEST(Cracks, InspectCheckErrorCatchesUnderDeclaredAndIncreases) {
+  // A leaf holds a 3 m spike the root lacks: the root is close to the leaves (root -> leaves
+  // ~0), but the leaves are 3 m from the root. Declaring 0.5 m is dishonest.
+  auto spike = [](double x, double y) { return x == 5.0 && y == 5.0 ? 3.0 : 0.0; };
+  const Mesh a = gridMesh(0, 0, 10, 20, spike), b = gridMesh(10, 0, 10, 20, flat);
+  const Mesh root = merged(gridMesh(0, 0, 10, 5, flat), gridMesh(10, 0, 10, 5, flat));
+  const auto dishonest = writeTileset("underdeclared", root, a, b, 0.5, 0, false);
+  const InspectReport r = inspectAny(dishonest, InspectOptions{true, 5000});
+  EXPECT_EQ(r.exitCode, 1) << r.text;
+  ASSERT_TRUE(r.json.contains("checkError")) << r.text;
+  EXPECT_EQ(r.json["checkError"]["dishonest"], 1) << r.text;
+  EXPECT_NE(r.text.find("DISHONEST depth 0"), std::string::npos) << r.text;
+  const auto& lvl = r.json["checkError"]["levels"][0];
+  EXPECT_EQ(lvl["depth"], 0);
+  EXPECT_NEAR(lvl["measuredMax"].get<double>(), 3.0, 1e-3) << r.text;
+  EXPECT_NEAR(lvl["declaredMax"].get<double>(), 0.5, 1e-9);
+  // The same through the CLI: exit code 1.
+  const std::string bin = std::string(CITYLOD_BIN_DIR) + "/citylod";
+  EXPECT_NE(std::system((bin + " inspect --check-error " + dishonest + " > /dev/null").c_str()), 0);
+  // Declaring 3.2 m is honest.
+  const auto honest = writeTileset("overdeclared", root, a, b, 3.2, 0, false);
+  const InspectReport ok = inspectAny(honest, InspectOptions{true, 5000});
+  EXPECT_EQ(ok.exitCode, 0) << ok.text;
+  EXPECT_EQ(ok.json["checkError"]["dishonest"], 0);
+  EXPECT_EQ(std::system((bin + " inspect --check-error " + honest + " > /dev/null").c_str()), 0);
+  // A child declaring more than its parent fails even when every node is honest.
+  const Mesh aa = gridMesh(0, 0, 10, 20, flat);
+  const auto increase = writeTileset("increase", merged(aa, b), aa, b, 1.0, 0.5, true);
+  {  // The exporter keeps errors monotone: edit the root's down to 0.2 by hand.
+    nlohmann::json ts;
+    std::ifstream(increase) >> ts;
+    ts["root"]["geometricError"] = 0.2;
+    std::ofstream(increase) << ts.dump(2);
+  }
+  const InspectReport inc = inspectAny(increase, InspectOptions{true, 5000});
+  EXPECT_EQ(inc.json["checkError"]["dishonest"], 0) << inc.text;
+  EXPECT_EQ(inc.json["checkError"]["increases"], 2) << inc.text;
+  EXPECT_EQ(inc.exitCode, 1) << inc.text;
+  // Without --check-error, nothing is measured and inspect succeeds.
+  EXPECT_EQ(inspectAny(dishonest).exitCode, 0);
+  EXPECT_FALSE(inspectAny(dishonest).json.contains("checkError"));
+}
+
+// Production5, cropped to three adjacent tiles (symlinks) and built end to end: every rebuilt
+// node's declared geometricError covers the sampled Hausdorff distance to the leaves below it
+// (both ways, measured by tools/cracks, independent of the LOD stage's own Embree sampler), and
+// no child declares more than its parent.
+TEST(Cracks, Production5CropErrorsAreHonestAndMonotone) {
+  const fs::path data = fs::path(CITYLOD_DATA_DIR) / "cc-osgb-production5";
+  if (!fs::exists(data / "metadata.xml")) GTEST_SKIP() << "no " << data;
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "cracks" / "p5crop";
+  fs::remove_all(dir);
+  fs::create_directories(dir / "in" / "Data");
+  fs::create_symlink(data / "metadata.xml", dir / "in" / "metadata.xml");
+  for (const char* t : {"Tile_+000_+013", "Tile_+000_+014", "Tile_+000_+015"})
+    fs::create_directory_symlink(data / "Data" / t, dir / "in" / "Data" / t);
+  const std::string bin = std::string(CITYLOD_BIN_DIR) + "/citylod";
+  ASSERT_EQ(std::system((bin + " build " + (dir / "in").string() + " " + (dir / "out").string() + " > " +
+                         (dir / "build.log").string() + " 2>&1").c_str()), 0)
+      << "see " << (dir / "build.log");
+  cracks::CracksOptions o;
+  o.errorSamples = 20000;
+  const auto r = cracks::runCracks((dir / "out" / "tileset.json").string(), o);
+  std::cout << r.text;
+  std::ofstream(dir / "cracks.json") << r.json.dump(2) << "\n";
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.text;
+  ASSERT_GE(r.errors.size(), 2u) << "at least two rebuilt levels\n" << r.text;
+  for (const auto& e : r.errors) {
+    EXPECT_FALSE(e.flagged) << e.tile << ": declared " << e.declared << " m < measured " << e.measured() << " m";
+    EXPECT_GT(e.leaves, 0u);
+    EXPECT_GT(e.measured(), 0.0) << "a simplified node is never exactly the input";
+  }
+  EXPECT_EQ(r.errorFlagged, 0u) << r.text;
+  EXPECT_EQ(r.errorIncreases, 0u) << r.text;
+  EXPECT_TRUE(r.errorOk);
+  // The CLI agrees (exit 0).
+  EXPECT_EQ(std::system((bin + " inspect --check-error " + (dir / "out").string() + " > " + (dir / "inspect.txt").string())
+                            .c_str()),
+            0);
 }

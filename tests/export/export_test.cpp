@@ -512,6 +512,37 @@ TEST(Tileset, ThreeLevelTreeIsMonotonicContainedAndOrdered) {
   EXPECT_GE(rb.c[2] + rb.h[2], 25.0);
 }
 
+TEST(Tileset, ExplicitOutputTreeSkipsALevel) {
+  // The merge pass's output: the root carries the L1 content (key L0, error of L1) and its
+  // children are the L2 nodes, two levels below its key.
+  auto nodes = threeLevelNodes();
+  std::vector<OutputTile> tiles;
+  for (const auto& n : nodes) {
+    if (n.key.level == 1) continue;
+    OutputTile t;
+    t.info = n;
+    if (n.key.level == 2) t.parent = TileKey{0, 0, 0};
+    tiles.push_back(t);
+  }
+  const json ts = json::parse(buildTilesetJson(tiles, Georeference{}, ExportOptions{}));
+  const json& root = ts["root"];
+  int depth = 0, count = 0;
+  walk(root, nullptr, 1, depth, count);
+  EXPECT_EQ(depth, 2);
+  ASSERT_EQ(root["children"].size(), 2u);
+  EXPECT_EQ(root["children"][0]["content"]["uri"], "tiles/L2/L2_0_0.glb");
+  EXPECT_EQ(root["children"][1]["content"]["uri"], "tiles/L2/L2_1_1.glb");
+  // The implicit-parent overload gives the same text for the same tree.
+  std::vector<OutputTile> implicit;
+  for (const auto& n : nodes) {
+    OutputTile t;
+    t.info = n;
+    if (n.key.level > 0) t.parent = n.key.parent();
+    implicit.push_back(t);
+  }
+  EXPECT_EQ(buildTilesetJson(implicit, Georeference{}, ExportOptions{}), buildTilesetJson(nodes, Georeference{}, ExportOptions{}));
+}
+
 TEST(Tileset, RootCarriesTheGeoreferenceTransform) {
   Georeference g;
   g.valid = true;

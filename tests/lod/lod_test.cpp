@@ -1,7 +1,10 @@
 // The parent builder (texture: downscale) on hand-built children.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <map>
 
 #include <opencv2/imgcodecs.hpp>
@@ -190,4 +193,133 @@ TEST(Lod, RebuildReachesTheTargetWhereSeamsWouldStall) {
   ASSERT_FALSE(rebuilt.diagnostics.hasErrors()) << rebuilt.diagnostics.summary();
   EXPECT_GT(double(down.mesh.triangleCount()) / in, 0.9) << "chart soup stalls the seam-keeping simplifier";
   EXPECT_LT(double(rebuilt.mesh.triangleCount()) / in, 0.3) << "rebuild reaches the 25% target";
+}
+
+// ---- honest geometric error (issue 6 item 2) -------------------------------------------------
+
+namespace {
+/// An n x n grid over [x0, x0+size]^2 at height z(x, y), no texture.
+template <class Height>
+Mesh plainGrid(double x0, double y0, double size, int n, Height z) {
+  Mesh m;
+  for (int j = 0; j <= n; ++j)
+    for (int i = 0; i <= n; ++i) {
+      const double x = x0 + size * i / n, y = y0 + size * j / n;
+      m.positions.insert(m.positions.end(), {x, y, z(i, j)});
+    }
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const auto a = std::uint32_t(j * (n + 1) + i), b = a + 1, c = a + std::uint32_t(n + 1), d = c + 1;
+      m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
+      m.faceTexture.insert(m.faceTexture.end(), {kNoTexture, kNoTexture});
+    }
+  return m;
+}
+}  // namespace
+
+TEST(Hausdorff, KnownDistancesBothWays) {
+  const Mesh flat = plainGrid(0, 0, 10, 20, [](int, int) { return 0.0; });
+  const Mesh lifted = plainGrid(0, 0, 10, 7, [](int, int) { return 0.4; });
+  const HausdorffResult h = sampledHausdorff(lifted, flat, 5000, 7);
+  EXPECT_NEAR(h.forward.max, 0.4, 1e-6);
+  EXPECT_NEAR(h.backward.max, 0.4, 1e-6);
+  EXPECT_NEAR(h.forward.mean, 0.4, 1e-6);
+  EXPECT_EQ(h.forward.samples, 5000u + 64u) << "area samples plus every vertex";
+  // A 3 m spike on one vertex: far from the flat mesh one way (its tip), not the other.
+  const Mesh spike = plainGrid(0, 0, 10, 20, [](int i, int j) { return i == 10 && j == 10 ? 3.0 : 0.0; });
+  const HausdorffResult s = sampledHausdorff(spike, flat, 2000, 7);
+  EXPECT_NEAR(s.forward.max, 3.0, 1e-9) << "the tip is a vertex: always sampled";
+  EXPECT_EQ(s.forward.worst, (std::array<double, 3>{5.0, 5.0, 3.0})) << "and reported where it is";
+  EXPECT_LT(s.backward.max, 0.5);
+  EXPECT_NEAR(s.value(), 3.0, 1e-9);
+  // Deterministic.
+  const HausdorffResult again = sampledHausdorff(spike, flat, 2000, 7);
+  EXPECT_EQ(again.forward.max, s.forward.max);
+  EXPECT_EQ(again.backward.max, s.backward.max);
+  EXPECT_EQ(again.backward.mean, s.backward.mean);
+  // Empty target: infinitely far.
+  EXPECT_TRUE(std::isinf(sampledDistance(flat, Mesh{}, 10, 1).max));
+}
+
+TEST_P(LodModes, GeometricErrorBoundsTheMeasuredDistanceToTheChildren) {
+  // Children with 4 m towers (one vertex each): simplification flattens or keeps them, and the
+  // declared error must cover whatever it did, on top of the children's own errors.
+  const QuadtreeFrame f = frame();
+  const TileKey parent{1, 0, 0};
+  std::vector<std::pair<NodeInfo, Mesh>> kids;
+  for (int c = 0; c < 4; ++c) {
+    auto k = child(parent.child(c), f, 24, {90, 90, 90}, 0.1 * c);
+    // Raise a few vertices into towers.
+    for (std::size_t v = 0; v < k.second.vertexCount(); v += 97) k.second.positions[3 * v + 2] += 4.0;
+    kids.push_back(std::move(k));
+  }
+  Mesh merged;
+  for (const auto& k : kids) merged.append(Mesh(k.second));
+  LodResult r = buildParent(parent, kids, f, mode(GetParam()));
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  const double childErr = 0.3;
+  EXPECT_GE(r.info.geometricError, childErr + r.hausdorff.value()) << "safety factor >= 1";
+  EXPECT_GT(r.hausdorff.value(), 0.0);
+  EXPECT_GT(r.hausdorff.forward.samples, 20000u);
+  // An independent re-measurement (other seed, 4x the samples) stays within the declared error.
+  const HausdorffResult check = sampledHausdorff(r.mesh, merged, 200000, 12345);
+  EXPECT_LE(childErr + check.value(), r.info.geometricError)
+      << "declared " << r.info.geometricError << ", measured " << check.forward.max << " / " << check.backward.max;
+  // Leaves keep their 0; a parent of an empty merge inherits the children's error.
+  std::vector<std::pair<NodeInfo, Mesh>> none;
+  NodeInfo emptyChild;
+  emptyChild.key = parent.child(0);
+  emptyChild.geometricError = 0.7;
+  none.push_back({emptyChild, Mesh{}});
+  EXPECT_EQ(buildParent(parent, none, f, mode(GetParam())).info.geometricError, 0.7);
+}
+
+// Measurement (not part of CI): the whole production5 pyramid built in memory with buildParent,
+// per level the declared errors and the time the Hausdorff measurement takes out of buildParent.
+// CITYLOD_LOD_MEASURE=1 ./test_lod --gtest_filter=Lod.MeasureProduction5Pyramid
+TEST(Lod, MeasureProduction5Pyramid) {
+  if (!std::getenv("CITYLOD_LOD_MEASURE")) GTEST_SKIP() << "set CITYLOD_LOD_MEASURE=1";
+  IngestOptions io;
+  const IngestPlan plan = planInput(std::string(CITYLOD_DATA_DIR) + "/cc-osgb-production5", io);
+  ASSERT_FALSE(plan.sources.empty()) << plan.diagnostics.summary();
+  std::map<TileKey, std::pair<NodeInfo, Mesh>> level;
+  for (const auto& src : plan.sources) {
+    IngestResult res = readTile(src, plan, io);
+    ASSERT_FALSE(res.diagnostics.hasErrors()) << res.diagnostics.summary();
+    NodeInfo n;
+    n.key = src.key;
+    n.triangles = res.mesh.triangleCount();
+    n.sourceTriangles = n.triangles;
+    n.contentBounds = n.subtreeBounds = res.mesh.bounds();
+    level[src.key] = {n, std::move(res.mesh)};
+  }
+  LodOptions o;
+  for (int l = plan.frame.leafLevel - 1; l >= 0; --l) {
+    std::map<TileKey, std::vector<std::pair<NodeInfo, Mesh>>> groups;
+    for (auto& [k, v] : level) groups[k.parent()].push_back(std::move(v));
+    level.clear();
+    double build = 0, haus = 0, emin = 1e300, emax = 0;
+    for (auto& [pk, kids] : groups) {
+      const auto t0 = std::chrono::steady_clock::now();
+      LodResult r = buildParent(pk, std::move(kids), plan.frame, o);
+      build += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      haus += r.hausdorffSeconds;
+      ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+      emin = std::min(emin, r.info.geometricError);
+      emax = std::max(emax, r.info.geometricError);
+      std::printf("L%d %s: %zu tris, parent->children %.3f m, children->parent %.3f m, declared %.3f m, %.2f s of %.2f s\n",
+                  l, pk.name().c_str(), r.mesh.triangleCount(), r.hausdorff.forward.max, r.hausdorff.backward.max,
+                  r.info.geometricError, r.hausdorffSeconds,
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      // Where the worst children -> parent sample lies: metres inside the footprint, height.
+      const auto fp = plan.frame.footprint(pk);
+      const auto& w = r.hausdorff.backward.worst;
+      const double inside = std::min({w[0] - fp[0], fp[2] - w[0], w[1] - fp[1], fp[3] - w[1]});
+      std::printf("    worst children->parent sample at %.2f m inside the footprint, z %.1f m (node z %.1f .. %.1f m)\n",
+                  inside, w[2], r.info.contentBounds.min[2], r.info.contentBounds.max[2]);
+      level[pk] = {r.info, std::move(r.mesh)};
+    }
+    std::printf("level %d: %zu nodes, declared %.3f .. %.3f m, Hausdorff %.2f s of buildParent %.2f s\n", l,
+                groups.size(), emin, emax, haus, build);
+  }
 }

@@ -369,3 +369,39 @@ TEST(Pack, CudaMatchesCpuBitForBit) {
     EXPECT_TRUE(samePlacements(cpu, gpu));
   }
 }
+
+TEST(Pack, QueueOfSetsEqualsEachSetPackedAlone) {
+  std::vector<std::vector<Chart>> sets;
+  for (unsigned s = 0; s < 4; ++s) sets.push_back(randomCharts(40 + s, 60 + 40 * int(s), s % 2 == 1, 24));
+  sets.push_back({});
+  sets.push_back(handMade());
+  PackOptions o;
+  o.maxPageSize = 256;
+  o.threads = 2;
+  const std::vector<PackResult> q = packChartSets(sets, o);
+  ASSERT_EQ(q.size(), sets.size());
+  for (std::size_t i = 0; i < sets.size(); ++i) {
+    o.threads = 1;
+    const PackResult alone = packCharts(sets[i], o);
+    EXPECT_TRUE(samePlacements(q[i], alone)) << "set " << i;
+    expectValid(sets[i], o, q[i]);
+  }
+}
+
+TEST(Pack, WidthTrialsPackValidlyAndNeverUseMoreArea) {
+  const auto cs = randomCharts(77, 300, true, 32);
+  PackOptions o;
+  const PackResult one = packCharts(cs, o);
+  o.widthTrials = 5;
+  o.threads = 1;
+  const PackResult five = packCharts(cs, o);
+  expectValid(cs, o, five);
+  EXPECT_LE(five.stats.pageTexels, one.stats.pageTexels) << "the first trial is the single-width packing";
+  EXPECT_LE(five.stats.netUtilization, five.stats.netBound + 1e-12);
+  o.threads = 3;
+  EXPECT_TRUE(samePlacements(five, packCharts(cs, o))) << "trials are deterministic whatever the threads";
+  if (cudaAvailable()) {
+    o.useCuda = true;
+    EXPECT_TRUE(samePlacements(five, packCharts(cs, o))) << "GPU trials equal the CPU's";
+  }
+}

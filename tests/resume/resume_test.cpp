@@ -147,9 +147,11 @@ std::vector<std::string> buildArgs(const fs::path& out, const std::string& threa
   return {"build", kCity.string(), out.string(), "--threads", threads, "--memory", "512MiB"};
 }
 
-/// The store of a finished build: every node has a mesh, a completion record for ingest (leaf)
-/// or lod (internal) and one for export; no failure records. Returns the node keys.
-std::vector<std::string> checkStore(const fs::path& out) {
+/// The store of a finished build: every node has a mesh and a completion record for ingest
+/// (leaf) or lod (internal); every tile of the output tree (the merge plan, meta "merge.plan")
+/// with content has an export record, and no other node has one; no failure records. Returns
+/// the node keys.
+std::vector<std::string> checkStore(const fs::path& out, std::size_t* exports = nullptr) {
   std::vector<std::string> keys;
   citylod::TileStore::Options so;
   so.path = (out / ".store").string();
@@ -160,14 +162,27 @@ std::vector<std::string> checkStore(const fs::path& out) {
   EXPECT_EQ(sources.size(), 16u);
   const auto nodes = txn.listNodes();
   EXPECT_GT(nodes.size(), sources.size());
+  const auto planText = txn.getMeta("merge.plan");
+  EXPECT_TRUE(planText.has_value()) << "no merge plan in the store";
+  std::map<std::string, bool> tileHasContent;
+  const json plan = planText ? json::parse(*planText) : json::object();
+  if (plan.contains("nodes"))
+    for (const auto& t : plan["nodes"]) tileHasContent[t["key"].get<std::string>()] = !t["content"].empty();
+  EXPECT_FALSE(tileHasContent.empty());
+  std::size_t exported = 0;
   for (const auto& n : nodes) {
     keys.push_back(n.key.name());
     EXPECT_TRUE(txn.getMesh(n.key, false).has_value()) << n.key.name() << ": node without a mesh";
     const bool ingest = txn.getDone("ingest", n.key).has_value();
     const bool lod = txn.getDone("lod", n.key).has_value();
     EXPECT_TRUE(ingest != lod) << n.key.name() << ": done ingest " << ingest << ", done lod " << lod;
-    EXPECT_TRUE(txn.getDone("export", n.key).has_value()) << n.key.name() << ": no export record";
+    const bool exp = txn.getDone("export", n.key).has_value();
+    const auto it = tileHasContent.find(n.key.name());
+    const bool want = it != tileHasContent.end() && it->second;
+    EXPECT_EQ(exp, want) << n.key.name() << ": export record " << exp << ", output tile with content " << want;
+    exported += exp;
   }
+  if (exports) *exports = exported;
   for (const auto& s : sources) EXPECT_TRUE(txn.getNode(s.key).has_value()) << s.name << ": source without a node";
   const auto failures = txn.listFailures();
   for (const auto& [stage, key, msg] : failures) ADD_FAILURE() << "failure record " << stage << " " << key.name() << ": " << msg;
@@ -214,7 +229,7 @@ TEST_F(Resume, KilledRunsResumeToTheUninterruptedOutput) {
   ASSERT_GT(gRefSeconds, 0) << "reference build failed";
   const auto ref = hashOutput(kRef);
   ASSERT_TRUE(ref.count("tileset.json"));
-  ASSERT_GT(ref.size(), 16u);
+  ASSERT_GT(ref.size(), 4u);
   const auto refKeys = checkStore(kRef);
 
   const fs::path b = kTmp / "B";
@@ -283,19 +298,21 @@ TEST_F(Resume, ConfigChangeIsDetectedAndRedoneToTheFreshResult) {
   // export, not ingest), then export.b3dm (export only, new content paths).
   Exit e = spawn({"build", "-c", writeConfig(c, "").string()}, kTmp / "C0.log");
   ASSERT_EQ(e.code, 0) << slurp(kTmp / "C0.log");
-  const std::size_t nodes = checkStore(c).size();
+  std::size_t exports0 = 0, exports = 0;
+  const std::size_t nodes = checkStore(c, &exports0).size();
   const std::size_t leaves = 16, internal = nodes - leaves;
+  ASSERT_GT(exports0, 0u);
 
   e = spawn({"build", "-c", writeConfig(c, "export: {draco_speed: 3}\n").string()}, kTmp / "C1.log");
   ASSERT_EQ(e.code, 0) << slurp(kTmp / "C1.log");
   std::string log = slurp(kTmp / "C1.log");
-  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+  EXPECT_EQ(redone(log, "export"), long(exports0)) << log;
   EXPECT_EQ(redone(log, "ingest"), -1) << log;
   EXPECT_EQ(redone(log, "lod"), -1) << log;
   json rep = readJson(c / "report.json");
   EXPECT_EQ(itemsRun(rep, "ingest"), 0);
   EXPECT_EQ(itemsRun(rep, "lod"), 0);
-  EXPECT_EQ(itemsRun(rep, "export"), long(nodes));
+  EXPECT_EQ(itemsRun(rep, "export"), long(exports0));
 
   const std::string both = "export: {draco_speed: 3}\nlod: {target_ratio: 0.3}\n";
   e = spawn({"build", "-c", writeConfig(c, both).string()}, kTmp / "C2.log");
@@ -303,11 +320,25 @@ TEST_F(Resume, ConfigChangeIsDetectedAndRedoneToTheFreshResult) {
   log = slurp(kTmp / "C2.log");
   EXPECT_EQ(redone(log, "ingest"), -1) << log;
   EXPECT_EQ(redone(log, "lod"), long(internal)) << log;
-  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+  EXPECT_EQ(redone(log, "export"), long(exports0)) << log;
   rep = readJson(c / "report.json");
   EXPECT_EQ(itemsRun(rep, "ingest"), 0);
   EXPECT_EQ(itemsRun(rep, "lod"), long(internal));
-  EXPECT_EQ(itemsRun(rep, "export"), long(nodes));
+  checkStore(c, &exports);
+  EXPECT_EQ(itemsRun(rep, "export"), long(exports));
+
+  // The merge options change (sibling sets below 1 MiB merged: this small city collapses):
+  // export only, and the output tree follows.
+  const std::size_t exports2 = exports;
+  const std::string bigMerge = both + "merge: {min_bytes: 1MiB}\n";
+  e = spawn({"build", "-c", writeConfig(c, bigMerge).string()}, kTmp / "C2m.log");
+  ASSERT_EQ(e.code, 0) << slurp(kTmp / "C2m.log");
+  log = slurp(kTmp / "C2m.log");
+  EXPECT_EQ(redone(log, "lod"), -1) << log;
+  EXPECT_EQ(redone(log, "export"), long(exports2)) << log;
+  checkStore(c, &exports);
+  EXPECT_LT(exports, exports2) << "merged tiles replace several nodes";
+  EXPECT_EQ(hashOutput(c).size(), exports + 1) << "stale content files of unmerged nodes are removed";
 
   // The content format changes (glb -> b3dm): every node is exported again and the old .glb
   // files must not be left behind.
@@ -316,7 +347,8 @@ TEST_F(Resume, ConfigChangeIsDetectedAndRedoneToTheFreshResult) {
   ASSERT_EQ(e.code, 0) << slurp(kTmp / "C3.log");
   log = slurp(kTmp / "C3.log");
   EXPECT_EQ(redone(log, "lod"), -1) << log;
-  EXPECT_EQ(redone(log, "export"), long(nodes)) << log;
+  EXPECT_EQ(redone(log, "export"), long(exports)) << log;
+  checkStore(c, &exports);
 
   // A rerun with the same config redoes nothing and says nothing about config changes.
   e = spawn({"build", "-c", writeConfig(c, b3dm).string()}, kTmp / "C4.log");
@@ -332,7 +364,7 @@ TEST_F(Resume, ConfigChangeIsDetectedAndRedoneToTheFreshResult) {
   const auto hc = hashOutput(c), hd = hashOutput(d);
   const std::string diff = diffOutputs(hd, hc);
   EXPECT_TRUE(diff.empty()) << "rebuilt output differs from a fresh build with the new options:\n" << diff;
-  EXPECT_EQ(hc.size(), nodes + 1) << "one content file per node plus tileset.json";
+  EXPECT_EQ(hc.size(), exports + 1) << "one content file per output tile plus tileset.json";
   checkStore(c);
   EXPECT_TRUE(tmpFiles(c).empty());
 }

@@ -119,6 +119,36 @@ TEST(Synth, SameSeedGivesByteIdenticalFilesAndAnotherSeedDoesNot) {
       << "tiles differ from each other";
 }
 
+TEST(Synth, ThreadCountDoesNotChangeTheFilesOrTheStats) {
+  // Tiles are generated concurrently (one tile per worker, streamed to disk); the files and
+  // the stats (row-major order) must not depend on how many workers there are.
+  SynthOptions o = smallCity();
+  o.tilesX = 3;
+  o.tilesY = 2;
+  o.colourDrift = 0.3;
+  const fs::path one = tmpDir("threads_1"), many = tmpDir("threads_4");
+  o.threads = 1;
+  SynthStats s1, s4;
+  ASSERT_FALSE(synthesizeCity(one.string(), o, &s1).hasErrors());
+  o.threads = 4;
+  ASSERT_FALSE(synthesizeCity(many.string(), o, &s4).hasErrors());
+  std::size_t n1 = 0, n4 = 0;
+  EXPECT_EQ(hashTree(one, &n1), hashTree(many, &n4));
+  EXPECT_EQ(n1, 1u + 6u * 3u);
+  EXPECT_EQ(n1, n4);
+  ASSERT_EQ(s1.tiles.size(), 6u);
+  ASSERT_EQ(s4.tiles.size(), 6u);
+  EXPECT_EQ(s1.triangles, s4.triangles);
+  for (std::size_t i = 0; i < 6; ++i) {
+    EXPECT_EQ(s4.tiles[i].ix, int(i % 3)) << "row-major order, y outer";
+    EXPECT_EQ(s4.tiles[i].iy, int(i / 3));
+    EXPECT_EQ(s4.tiles[i].name, s1.tiles[i].name);
+    EXPECT_EQ(s4.tiles[i].gain, s1.tiles[i].gain);
+  }
+  o.threads = -1;
+  EXPECT_TRUE(synthesizeCity(tmpDir("threads_bad").string(), o, nullptr).hasErrors());
+}
+
 TEST(Synth, WritesTheContextCaptureLayoutWithMetadata) {
   const fs::path root = tmpDir("layout");
   SynthOptions o = smallCity();

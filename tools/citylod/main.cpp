@@ -119,6 +119,12 @@ int main(int argc, char** argv) {
   auto* insp = app.add_subcommand("inspect", "levels, nodes, triangles, texels and bytes per level");
   insp->add_option("path", inspectPath, "an input production or an output tileset.json/folder")->required();
   insp->add_flag("--json", inspectJson, "print JSON");
+  InspectOptions inspectOpt;
+  insp->add_flag("--check-error", inspectOpt.checkError,
+                 "tilesets: per node, declared geometricError vs sampled Hausdorff to the leaves below; "
+                 "exit 1 if any is dishonest or larger than its parent's");
+  insp->add_option("--error-samples", inspectOpt.errorSamples, "area samples per node and direction (--check-error)")
+      ->capture_default_str();
 
   std::string checkPath, decodedTo;
   auto* chk = app.add_subcommand("check", "check a tileset against the 3D Tiles 1.1 rules");
@@ -204,9 +210,9 @@ int main(int argc, char** argv) {
   }
   if (*insp) {
     try {
-      const InspectReport r = inspectAny(inspectPath);
+      const InspectReport r = inspectAny(inspectPath, inspectOpt);
       std::cout << (inspectJson ? r.json.dump(2) + "\n" : r.text);
-      return 0;
+      return r.exitCode;
     } catch (const std::exception& e) {
       std::cerr << "citylod inspect: " << e.what() << "\n";
       return 1;

@@ -343,6 +343,7 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
     if (tiles[i].hasContent && tiles[i].mesh.triangleCount()) byDepth[tiles[i].visit.depth].push_back(i);
   const double tol = options.boxTolerance;
   for (const auto& [depth, ids] : byDepth) {
+    if (!options.checkCracks) break;
     DepthStat ds;
     ds.depth = depth;
     ds.tiles = ids.size();
@@ -391,53 +392,62 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   }
 
   // ---- geometric error ---------------------------------------------------------------------------
-  for (const auto& t : tiles)
-    if (t.visit.parent >= 0 &&
-        t.visit.geometricError > tiles[std::size_t(t.visit.parent)].visit.geometricError * (1 + 1e-12) + 1e-12)
+  for (const auto& t : tiles) {
+    if (t.visit.parent < 0) continue;
+    const Tile& parent = tiles[std::size_t(t.visit.parent)];
+    if (t.visit.geometricError > parent.visit.geometricError * (1 + 1e-12) + 1e-12) {
       ++report.errorIncreases;
+      if (report.increases.size() < options.worstPairs)
+        report.increases.push_back({parent.visit.where, t.visit.where, parent.visit.geometricError, t.visit.geometricError});
+    }
+  }
   if (options.checkError) {
-    std::vector<std::size_t> leaves;
-    for (std::size_t i = 0; i < tiles.size(); ++i)
-      if (tiles[i].leaf && tiles[i].hasContent) leaves.push_back(i);
+    // The finest input over a tile's footprint: the leaves below it (their overlaps and skirts
+    // included, the neighbours' not).
+    std::vector<std::vector<std::size_t>> below(tiles.size());
+    for (std::size_t i = 0; i < tiles.size(); ++i) {
+      if (!tiles[i].leaf || !tiles[i].hasContent || !tiles[i].mesh.triangleCount()) continue;
+      for (std::ptrdiff_t a = tiles[i].visit.parent; a >= 0; a = tiles[std::size_t(a)].visit.parent) below[std::size_t(a)].push_back(i);
+    }
     std::mt19937_64 rng(options.seed);
+    // A mesh's vertices (at most 2 x errorSamples, strided) and errorSamples area samples.
+    auto pointsOf = [&](const std::vector<Vec3>& tri) {
+      std::vector<Vec3> pts;
+      const std::size_t cap = std::max<std::size_t>(1, 2 * options.errorSamples);
+      const std::size_t stride = std::max<std::size_t>(1, (tri.size() + cap - 1) / cap);
+      for (std::size_t v = 0; v < tri.size(); v += stride) pts.push_back(tri[v]);
+      const auto more = samplePoints(tri, options.errorSamples, rng, [](const Vec3&) { return true; });
+      pts.insert(pts.end(), more.begin(), more.end());
+      return pts;
+    };
     for (std::size_t i = 0; i < tiles.size(); ++i) {
       const Tile& t = tiles[i];
       if (t.leaf || !t.hasContent || !t.mesh.triangleCount()) continue;
-      // Leaf triangles that touch the tile's box.
       Grid fine;
-      for (auto li : leaves) {
+      for (auto li : below[i]) {
         const Tile& l = tiles[li];
-        if (!l.box.overlaps(t.box, 1e-6)) continue;
-        for (std::size_t f = 0; f < l.mesh.triangleCount(); ++f) {
-          Aabb tb;
-          std::array<Vec3, 3> c{};
-          for (std::size_t k = 0; k < 3; ++k) tb.extend(c[k] = vtx(l.mesh, l.mesh.indices[3 * f + k]));
-          if (!tb.overlaps(t.box, 1e-6)) continue;
-          fine.tri.insert(fine.tri.end(), c.begin(), c.end());
-        }
+        for (auto vi : l.mesh.indices) fine.tri.push_back(vtx(l.mesh, vi));
       }
       fine.build();
       ErrorStat e;
       e.tile = t.visit.where;
       e.depth = t.visit.depth;
       e.declared = t.visit.geometricError;
-      // Tile -> leaves: the tile's vertices (at most half the budget, strided) and area samples.
-      std::vector<Vec3> pts;
-      const std::size_t nv = t.mesh.vertexCount();
-      const std::size_t stride = std::max<std::size_t>(1, nv / std::max<std::size_t>(1, options.errorSamples / 2));
-      for (std::size_t v = 0; v < nv; v += stride) pts.push_back(vtx(t.mesh, std::uint32_t(v)));
-      const auto more = samplePoints(t.grid->tri, options.errorSamples, rng, [](const Vec3&) { return true; });
-      pts.insert(pts.end(), more.begin(), more.end());
+      e.leaves = below[i].size();
+      // Tile -> leaves.
+      const auto pts = pointsOf(t.grid->tri);
       for (const auto& p : pts) e.tileToLeaves = std::max(e.tileToLeaves, fine.empty() ? 0.0 : fine.closest(p));
       e.samples = pts.size();
-      // Leaves -> tile: samples of the leaves' surface inside the tile's box.
-      const auto back = samplePoints(fine.tri, options.errorSamples, rng, [&](const Vec3& p) { return t.box.contains(p, 0); });
+      // Leaves -> tile.
+      const auto back = pointsOf(fine.tri);
       for (const auto& p : back) e.leavesToTile = std::max(e.leavesToTile, t.grid->closest(p));
-      e.flagged = e.declared < e.tileToLeaves;
+      e.backSamples = back.size();
+      const double measured = e.measured();
+      e.flagged = e.declared < measured;
       if (e.flagged) ++report.errorFlagged;
       if (e.declared > 0)
-        report.worstErrorRatio = std::max(report.worstErrorRatio, e.tileToLeaves / e.declared);
-      else if (e.tileToLeaves > 0)
+        report.worstErrorRatio = std::max(report.worstErrorRatio, measured / e.declared);
+      else if (measured > 0)
         report.worstErrorRatio = kInf;
       report.errors.push_back(std::move(e));
     }
@@ -454,9 +464,10 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   j["depths"] = nlohmann::json::array();
   std::ostringstream text;
   text << tilesetPath << ": " << report.tiles << " tiles, " << report.contents << " contents\n";
-  text << "cracks (twin within " << fmt(options.matchTolerance) << " m"
-       << (options.quantizationAllowance ? " + Draco quantization" : "") << "; boundary = neighbour box + "
-       << fmt(tol) << " m):\n";
+  if (options.checkCracks)
+    text << "cracks (twin within " << fmt(options.matchTolerance) << " m"
+         << (options.quantizationAllowance ? " + Draco quantization" : "") << "; boundary = neighbour box + "
+         << fmt(tol) << " m):\n";
   for (const auto& d : report.depths) {
     nlohmann::json dj{{"depth", d.depth}, {"tiles", d.tiles}, {"leaves", d.leaves}, {"positionStep", d.positionStep},
                       {"rebuilt", totalsJson(d.rebuilt)}, {"leaf", totalsJson(d.leaf)}};
@@ -483,30 +494,45 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   j["cracksOk"] = report.cracksOk;
   if (options.checkError) {
     j["geometricError"] = nlohmann::json::array();
-    text << "geometric error (declared vs sampled Hausdorff to the leaves):\n";
+    text << "geometric error (declared vs sampled Hausdorff to the leaves below):\n";
     double worstAbove = 0;
     for (const auto& e : report.errors) {
       j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
                                      {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
-                                     {"samples", e.samples}, {"flagged", e.flagged}});
+                                     {"measured", e.measured()}, {"samples", e.samples}, {"backSamples", e.backSamples},
+                                     {"leaves", e.leaves}, {"flagged", e.flagged}});
       if (e.flagged) {
-        worstAbove = std::max(worstAbove, e.tileToLeaves - e.declared);
-        text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.tileToLeaves)
-             << " m (leaves->tile " << fmt(e.leavesToTile) << " m): " << e.tile << "\n";
+        worstAbove = std::max(worstAbove, e.measured() - e.declared);
+        text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.measured())
+             << " m (tile->leaves " << fmt(e.tileToLeaves) << " m, leaves->tile " << fmt(e.leavesToTile) << " m): " << e.tile
+             << "\n";
       }
     }
-    std::map<int, std::array<double, 4>> perDepth;  // max declared, max tileToLeaves, max leavesToTile, count
+    // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min declared/measured.
+    std::map<int, std::array<double, 7>> perDepth;
     for (const auto& e : report.errors) {
-      auto& a = perDepth[e.depth];
-      a[0] = std::max(a[0], e.declared), a[1] = std::max(a[1], e.tileToLeaves), a[2] = std::max(a[2], e.leavesToTile);
-      a[3] += 1;
+      auto it = perDepth.find(e.depth);
+      if (it == perDepth.end()) it = perDepth.emplace(e.depth, std::array<double, 7>{kInf, 0, 0, 0, 0, 0, kInf}).first;
+      auto& a = it->second;
+      a[0] = std::min(a[0], e.declared), a[1] = std::max(a[1], e.declared);
+      a[2] = std::max(a[2], e.tileToLeaves), a[3] = std::max(a[3], e.leavesToTile);
+      a[4] += 1, a[5] += e.flagged ? 1 : 0;
+      if (e.measured() > 0) a[6] = std::min(a[6], e.declared / e.measured());
     }
-    for (const auto& [d, a] : perDepth)
-      text << "  depth " << d << ": " << a[3] << " tiles, declared max " << fmt(a[0]) << " m, tile->leaves max "
-           << fmt(a[1]) << " m, leaves->tile max " << fmt(a[2]) << " m\n";
+    j["perDepth"] = nlohmann::json::array();
+    for (const auto& [d, a] : perDepth) {
+      text << "  depth " << d << ": " << a[4] << " tiles, declared " << fmt(a[0]) << " .. " << fmt(a[1])
+           << " m, tile->leaves max " << fmt(a[2]) << " m, leaves->tile max " << fmt(a[3]) << " m, " << a[5]
+           << " flagged, smallest declared/measured " << (std::isfinite(a[6]) ? fmt(a[6]) : std::string("-")) << "\n";
+      j["perDepth"].push_back({{"depth", d}, {"tiles", a[4]}, {"declaredMin", a[0]}, {"declaredMax", a[1]},
+                               {"tileToLeavesMax", a[2]}, {"leavesToTileMax", a[3]}, {"flagged", a[5]},
+                               {"minDeclaredOverMeasured", std::isfinite(a[6]) ? nlohmann::json(a[6]) : nlohmann::json(nullptr)}});
+    }
     text << "  " << report.errors.size() << " tiles measured, " << report.errorFlagged
          << " flagged, worst measured/declared " << fmt(report.worstErrorRatio) << ", "
          << report.errorIncreases << " parent->child increases\n";
+    for (const auto& inc : report.increases)
+      text << "  INCREASE parent " << fmt(inc.parentError) << " m < child " << fmt(inc.childError) << " m: " << inc.child << "\n";
     j["errorFlagged"] = report.errorFlagged;
     j["worstErrorRatio"] = std::isfinite(report.worstErrorRatio) ? nlohmann::json(report.worstErrorRatio) : nlohmann::json(nullptr);
   }
@@ -514,7 +540,8 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   j["errorOk"] = report.errorOk;
   const bool ok = report.cracksOk && (report.errorOk || (!options.checkError && report.errorIncreases == 0));
   j["ok"] = ok;
-  text << (report.cracksOk ? "cracks: ok" : "cracks: FAILED") << ", geometric error: "
+  text << (!options.checkCracks ? "cracks: not measured" : report.cracksOk ? "cracks: ok" : "cracks: FAILED")
+       << ", geometric error: "
        << (options.checkError ? (report.errorOk ? "ok" : "FAILED") : (report.errorIncreases ? "FAILED" : "not measured"))
        << "\n";
   report.json = std::move(j);

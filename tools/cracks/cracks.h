@@ -11,10 +11,14 @@
 // tiles) are reported apart and do not fail the check: ContextCapture leaves overlap their
 // neighbours by 10-20 cm and share no vertices.
 //
-// Geometric error: for each tile with content that is not a leaf, the one-sided Hausdorff
-// distance sampled from its mesh to the leaf meshes within its box (tileToLeaves), and the other
-// direction (leavesToTile); a tile is flagged when its declared geometricError < tileToLeaves.
-// Also counts geometricError increases from parent to child.
+// Geometric error: for each tile with content that is not a leaf, the sampled Hausdorff
+// distance between its mesh and the finest input over its footprint, i.e. the leaves below it
+// (their own overlaps and skirts included, the neighbours' not): tile -> leaves (tileToLeaves)
+// and leaves -> tile (leavesToTile), each from the mesh's vertices (at most 2 x errorSamples,
+// strided) plus errorSamples area-uniform points. A tile is flagged (dishonest) when its declared
+// geometricError < max(tileToLeaves, leavesToTile). Also counts geometricError increases from
+// parent to child. This is an implementation independent of the one the LOD stage uses to set
+// the errors (stages/lod/hausdorff: Embree); `citylod inspect --check-error` runs it alone.
 #pragma once
 
 #include <cstdint>
@@ -31,6 +35,7 @@ struct CracksOptions {
   bool quantizationAllowance = true;///< add sqrt(3)/2 * (stepA + stepB) to matchTolerance
   double boxTolerance = 0.05;       ///< metres boxes are expanded by for "touching" and "on the boundary"
   std::size_t worstPairs = 10;      ///< worst pairs listed per depth
+  bool checkCracks = true;          ///< run the crack check
   bool checkError = true;           ///< run the geometric-error honesty check
   std::size_t errorSamples = 20000; ///< surface samples per tile and direction (plus the tile's vertices, capped)
   std::uint32_t seed = 1;           ///< sampling seed (deterministic)
@@ -68,7 +73,15 @@ struct ErrorStat {
   double tileToLeaves = 0;          ///< sampled one-sided Hausdorff, tile mesh -> leaves within its box
   double leavesToTile = 0;          ///< sampled one-sided Hausdorff, leaves within its box -> tile mesh
   std::size_t samples = 0;          ///< samples of the tile -> leaves direction
-  bool flagged = false;             ///< declared < tileToLeaves
+  std::size_t backSamples = 0;      ///< samples of the leaves -> tile direction
+  std::size_t leaves = 0;           ///< leaf tiles below
+  bool flagged = false;             ///< declared < measured()
+  double measured() const { return tileToLeaves > leavesToTile ? tileToLeaves : leavesToTile; }
+};
+
+struct ErrorIncrease {
+  std::string parent, child;        ///< TileVisit::where
+  double parentError = 0, childError = 0;
 };
 
 struct CracksReport {
@@ -76,9 +89,10 @@ struct CracksReport {
   std::size_t tiles = 0, contents = 0;
   std::vector<DepthStat> depths;
   std::vector<ErrorStat> errors;    ///< one per non-leaf tile with content (checkError)
-  std::size_t errorFlagged = 0;     ///< tiles whose declared error < tileToLeaves
+  std::size_t errorFlagged = 0;     ///< tiles whose declared error < measured()
   std::size_t errorIncreases = 0;   ///< parent -> child geometricError increases
-  double worstErrorRatio = 0;       ///< max tileToLeaves / declared
+  std::vector<ErrorIncrease> increases;  ///< the first worstPairs of them
+  double worstErrorRatio = 0;       ///< max measured() / declared
   bool cracksOk = true;             ///< no rebuilt pair has a vertex without twin
   bool errorOk = true;              ///< nothing flagged, no increase
   nlohmann::json json;

@@ -7,11 +7,13 @@
 #include "tools/synth/synth.h"
 
 #include <algorithm>
+#include <atomic>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -600,6 +602,7 @@ Diagnostics synthesizeCity(const std::string& outDir, const SynthOptions& o, Syn
   if (!(o.colourDrift >= 0 && o.colourDrift <= 1)) bad("colourDrift must be 0..1");
   if (o.jpegQuality < 1 || o.jpegQuality > 100) bad("jpegQuality must be 1..100");
   if (o.srs.empty()) bad("srs must not be empty");
+  if (o.threads < 0 || o.threads > 256) bad("threads must be 0..256");
   if (diag.hasErrors()) return diag;
   if (stats) *stats = SynthStats{};
 
@@ -618,30 +621,59 @@ Diagnostics synthesizeCity(const std::string& outDir, const SynthOptions& o, Syn
 
   const int lotsPerSide = std::max(1, int(std::ceil(std::sqrt(double(o.buildingsPerTile)) - 1e-9)));
   const double lot = o.tileSize / lotsPerSide;
-  for (int iy = 0; iy < o.tilesY; ++iy)
-    for (int ix = 0; ix < o.tilesX; ++ix) {
+  // One tile per task: each tile's content depends only on the options and its index, so
+  // the files are the same whatever the thread count; memory is `threads` tiles at a time.
+  // Tiles are claimed in row-major order; on the first error no new tile starts.
+  const std::size_t count = std::size_t(o.tilesX) * std::size_t(o.tilesY);
+  std::vector<SynthTileInfo> infos(count);
+  std::vector<Diagnostics> diags(count);
+  std::atomic<std::size_t> nextTile{0};
+  std::atomic<bool> failed{false};
+  auto worker = [&] {
+    for (std::size_t t = nextTile++; t < count && !failed; t = nextTile++) {
+      const int ix = int(t % std::size_t(o.tilesX)), iy = int(t / std::size_t(o.tilesX));
       const std::string name = tileName(ix, iy);
       const fs::path dir = root / "Data" / name;
-      fs::create_directories(dir, ec);
-      if (ec) {
-        diag.error(dir.string(), "cannot create folder: " + ec.message());
-        return diag;
+      std::error_code dec;
+      fs::create_directories(dir, dec);
+      Diagnostics& d = diags[t];
+      if (dec) {
+        d.error(dir.string(), "cannot create folder: " + dec.message());
+        failed = true;
+        return;
       }
       TileGen tg{o, ix, iy, lotsPerSide, lot, std::min(4.0, 0.1 * lot), std::min(1.5, 0.05 * lot), {}, 0};
-      SynthTileInfo info;
+      SynthTileInfo& info = infos[t];
       info.name = name;
       info.ix = ix;
       info.iy = iy;
       try {
-        if (!buildTile(tg, diag, dir.string()) || !writeTile(dir, tg, info, diag)) return diag;
+        if (!buildTile(tg, d, dir.string()) || !writeTile(dir, tg, info, d)) failed = true;
       } catch (const std::exception& e) {  // cv::Exception, std::bad_alloc
-        diag.error(dir.string(), std::string("tile generation failed: ") + e.what());
-        return diag;
+        d.error(dir.string(), std::string("tile generation failed: ") + e.what());
+        failed = true;
       }
-      if (stats) {
-        stats->triangles += info.groundTriangles + info.buildingTriangles;
-        stats->tiles.push_back(std::move(info));
-      }
+    }
+  };
+  unsigned threads = o.threads > 0 ? unsigned(o.threads) : std::max(1u, std::thread::hardware_concurrency());
+  threads = unsigned(std::min<std::size_t>(threads, count));
+  if (threads <= 1) {
+    worker();
+  } else {
+    std::vector<std::thread> pool;
+    for (unsigned i = 0; i < threads; ++i) pool.emplace_back(worker);
+    for (auto& th : pool) th.join();
+  }
+  for (std::size_t t = 0; t < count; ++t) {
+    if (diags[t].hasErrors()) {
+      diag.merge(diags[t]);
+      return diag;
+    }
+  }
+  if (stats)
+    for (auto& info : infos) {
+      stats->triangles += info.groundTriangles + info.buildingTriangles;
+      stats->tiles.push_back(std::move(info));
     }
   return diag;
 }

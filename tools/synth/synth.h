@@ -20,7 +20,10 @@
 //    windows, roof textures), shelf-packed into the tile's atlas with a 2-pixel gutter.
 //
 // Deterministic: the same options give byte-identical files (own PRNG and noise, no clocks,
-// fixed JPEG quality). Generated one tile at a time: memory is one tile's mesh and atlas.
+// fixed JPEG quality), whatever `threads` is. Streamed tile by tile: each worker builds one
+// tile's mesh and atlas, writes its files and frees them, so memory is `threads` tiles
+// (about 3 x textureSize^2 + 120 bytes per triangle each) whatever the city's size; a
+// 64 x 64 city of 2048^2 atlases and ~100k triangles per tile is 4096 such steps.
 #pragma once
 
 #include <array>
@@ -43,6 +46,7 @@ struct SynthOptions {
   double colourDrift = 0;       ///< 0..1: per-tile, per-channel gain drawn from [1-d/2, 1+d/2]; 0 = none; default 0
   std::string srs = "ENU:22.5,113.38";  ///< written to metadata.xml <SRS> (origin 0,0,0); default ENU:22.5,113.38
   int jpegQuality = 90;         ///< JPEG quality of the atlases, 1..100; default 90
+  int threads = 0;              ///< tiles generated at once, 0..256; 0 = all cores; the files do not depend on it; default 0
 };
 
 /// What one generated tile holds (for tests: the expected counts and the applied colour gain).

@@ -253,9 +253,31 @@ IngestPlan planObj(const std::string& rootArg, const IngestOptions& /*options*/)
   }
   std::vector<TileKey> keys;
   if (allGrid && tiles.size() > 0) {
-    std::set<std::pair<int, int>> cells;
-    for (const auto& g : grid) cells.insert({g.ix, g.iy});
-    if (cells.size() != grid.size()) allGrid = false;
+    // Two spellings of one cell ("Tile_+1_+0", "Tile_+001_+000") would get one key: the later
+    // one is left out, as the OSGB reader does.
+    std::map<std::pair<int, int>, std::size_t> cells;
+    std::vector<bool> keep(grid.size(), true);
+    for (std::size_t i = 0; i < grid.size(); ++i) {
+      const auto [it, fresh] = cells.try_emplace({grid[i].ix, grid[i].iy}, i);
+      if (fresh) continue;
+      keep[i] = false;
+      plan.diagnostics.warning(tiles[i].dir.string(), "tile " + tiles[i].name + " names the same grid cell (" +
+                                                          std::to_string(grid[i].ix) + ", " + std::to_string(grid[i].iy) +
+                                                          ") as " + tiles[it->second].name + "; left out");
+    }
+    std::size_t w = 0;
+    for (std::size_t i = 0; i < grid.size(); ++i)
+      if (keep[i]) {
+        if (w != i) {
+          grid[w] = grid[i];
+          boxes[w] = boxes[i];
+          plan.sources[w] = std::move(plan.sources[i]);
+        }
+        ++w;
+      }
+    grid.resize(w);
+    boxes.resize(w);
+    plan.sources.resize(w);
   }
   if (allGrid) {
     plan.frame = placeGridTiles(grid, keys);

@@ -1,6 +1,7 @@
 // Reading one ContextCapture .osgb with OpenSceneGraph: scene walk, triangles, embedded JPEGs.
 // See osgb_file.h for the texture mapping rule.
 #include "stages/ingest/osgb/osgb_file.h"
+#include "stages/ingest/jpeg_check.h"
 
 #include <osg/Geode>
 #include <osg/Geometry>
@@ -10,7 +11,9 @@
 #include <osg/PagedLOD>
 #include <osg/Texture>
 #include <osg/TriangleIndexFunctor>
+#include <osgDB/InputStream>
 #include <osgDB/ObjectWrapper>
+#include <osgDB/Serializer>
 #include <osgDB/Options>
 #include <osgDB/ReaderWriter>
 #include <osgDB/Registry>
@@ -49,6 +52,42 @@ std::uint32_t le32(const std::string& b, std::size_t at) {
 
 /// The osgb plugin and the serializer wrappers are loaded once, before any concurrent read:
 /// plugin loading is the part of osgDB whose thread safety we do not want to depend on.
+// OSG 3.6's VectorSerializer pushes whatever readObject gives back, null included, and hands the
+// list to Geometry::setPrimitiveSetList, which dereferences every entry: a truncated or
+// corrupted .osgb segfaulted there (tests/badinput, TruncatedOsgb). This reads the same bytes
+// (binary: u32 count, then the objects) but stops at the first failure or null entry and never
+// reserves more than the stream can hold.
+class SafePrimitiveSetListSerializer
+    : public osgDB::VectorSerializer<osg::Geometry, osg::Geometry::PrimitiveSetList> {
+ public:
+  using Base = osgDB::VectorSerializer<osg::Geometry, osg::Geometry::PrimitiveSetList>;
+  SafePrimitiveSetListSerializer()
+      : Base("PrimitiveSetList", &osg::Geometry::getPrimitiveSetList, &osg::Geometry::getPrimitiveSetList,
+             &osg::Geometry::setPrimitiveSetList, osgDB::BaseSerializer::RW_OBJECT, 0) {}
+  bool read(osgDB::InputStream& is, osg::Object& obj) override {
+    if (!is.isBinary()) return Base::read(is, obj);
+    auto& geometry = static_cast<osg::Geometry&>(obj);
+    unsigned int size = 0;
+    is >> size;
+    if (is.getException() != nullptr) return false;
+    osg::Geometry::PrimitiveSetList list;
+    for (unsigned int i = 0; i < size; ++i) {
+      osg::ref_ptr<osg::PrimitiveSet> value;
+      is >> value;
+      if (is.getException() != nullptr || !value) return false;
+      list.push_back(value);
+    }
+    if (!list.empty()) geometry.setPrimitiveSetList(list);
+    return true;
+  }
+};
+
+void hardenGeometryWrapper(osgDB::ObjectWrapper* w) {
+  if (w == nullptr) return;
+  for (auto& ser : w->getSerializerList())
+    if (ser.valid() && ser->getName() == "PrimitiveSetList") ser = new SafePrimitiveSetListSerializer;
+}
+
 osgDB::ReaderWriter* osgbReaderWriter() {
   static std::once_flag once;
   static osgDB::ReaderWriter* rw = nullptr;
@@ -73,6 +112,7 @@ osgDB::ReaderWriter* osgbReaderWriter() {
                           "osg::Vec3Array", "osg::Vec2Array", "osg::VertexBufferObject",
                           "osg::ElementBufferObject"})
       wm->findWrapper(c);
+    hardenGeometryWrapper(wm->findWrapper("osg::Geometry"));
   });
   return rw;
 }
@@ -432,6 +472,12 @@ bool readFile(const std::string& path, FileContent& out, Diagnostics& diagnostic
         t.height = j.height;
         t.channels = j.channels;
         t.bytes.assign(bytes.begin() + std::ptrdiff_t(j.offset), bytes.begin() + std::ptrdiff_t(j.offset + j.size));
+        std::uint32_t w = 0, h = 0;
+        if (const std::string why = checkJpegDecodes(t.bytes.data(), t.bytes.size(), w, h); !why.empty()) {
+          diagnostics.error(path, "embedded texture " + col.images[i]->getFileName() +
+                                      " (JPEG) cannot be decoded cleanly: " + why);
+          ok = false;
+        }
         ++out.imagesKept;
       }
     } else {

@@ -132,7 +132,10 @@ IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
   std::vector<SourceRecord> sources;
   for (const auto& d : dirs) {
     const std::string name = d.filename().string();
-    if (name.rfind("Tile_", 0) != 0) continue;
+    if (name.rfind("Tile_", 0) != 0) {
+      plan.diagnostics.warning(d.string(), "folder name is not Tile_<+x>_<+y>; skipped");
+      continue;
+    }
     GridTile gt;
     if (!parseTileGridName(name, gt.ix, gt.iy)) {
       plan.diagnostics.warning(d.string(), "tile folder name is not Tile_<+x>_<+y>; skipped");

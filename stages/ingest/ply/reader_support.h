@@ -20,6 +20,7 @@
 
 #include "engine/core/diagnostics.h"
 #include "engine/core/mesh.h"
+#include "stages/ingest/jpeg_check.h"
 
 namespace citylod::ingest_detail {
 
@@ -119,9 +120,13 @@ inline bool loadTextureFile(const std::string& path, std::uint32_t maxSize, Text
                          " pixels, larger than maxTextureSize " + std::to_string(maxSize));
     return false;
   }
-  if (t.format == ImageFormat::Jpeg &&
-      (t.bytes.size() < 4 || t.bytes[t.bytes.size() - 2] != 0xFF || t.bytes[t.bytes.size() - 1] != 0xD9))
-    diag.warning(path, "JPEG does not end with an EOI marker (truncated?)");
+  if (t.format == ImageFormat::Jpeg) {
+    std::uint32_t w = 0, h = 0;
+    if (const std::string why = checkJpegDecodes(t.bytes.data(), t.bytes.size(), w, h); !why.empty()) {
+      diag.error(path, "JPEG cannot be decoded cleanly: " + why);
+      return false;
+    }
+  }
   out = std::move(t);
   return true;
 }

@@ -26,6 +26,7 @@
 #endif
 
 #include "stages/gltf/glb.h"
+#include "stages/ingest/jpeg_check.h"
 #include "stages/ingest/tiles3d/image_header.h"
 
 namespace citylod::tiles3d {
@@ -540,6 +541,13 @@ struct Reader {
       error(tag + " is " + std::to_string(t.width) + "x" + std::to_string(t.height) +
             ", larger than maxTextureSize " + std::to_string(options.maxTextureSize));
       return kNoTexture;
+    }
+    if (t.format == ImageFormat::Jpeg) {
+      std::uint32_t w = 0, h = 0;
+      if (const std::string why = checkJpegDecodes(t.bytes.data(), t.bytes.size(), w, h); !why.empty()) {
+        error(tag + " (JPEG) cannot be decoded cleanly: " + why);
+        return kNoTexture;
+      }
     }
     const auto id = static_cast<std::uint32_t>(mesh.textures.size());
     mesh.textures.push_back(std::move(t));

@@ -1,0 +1,16 @@
+#!/bin/bash
+# One device call for the pack benchmark (GPU machine with CUDA, CMake and ninja only):
+#   run from the repository root; writes logs to $OUT (or /tmp/pack-out).
+set -o pipefail
+OUT=${OUT:-/tmp/pack-out}
+mkdir -p "$OUT"
+nvidia-smi -L; lscpu | grep "Model name"; date -u
+cmake -S stages/pack -B /tmp/b -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CUDA_ARCHITECTURES=90 >"$OUT/cmake.log" 2>&1 &&
+  ninja -C /tmp/b >"$OUT/build.log" 2>&1 || { tail -30 "$OUT/build.log"; exit 1; }
+B=/tmp/b/bench-pack
+timeout 150 $B/pack_selfcheck 2>&1 | tee "$OUT/selfcheck.txt"
+timeout 200 $B/bench_pack --per-atlas 2>&1 | tee "$OUT/bench.txt"
+for f in tile012_parent_r025 tile013_parent_r025; do
+  timeout 60 $B/bench_pack bench/pack/data/$f.charts 2>&1 | tee "$OUT/$f.txt"
+done
+date -u

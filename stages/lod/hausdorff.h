@@ -1,0 +1,45 @@
+// Sampled Hausdorff distance between two triangle meshes, for the honest geometric error of a
+// parent node (issue 6 item 2).
+//
+// Definition. For meshes A and B, the one-sided sampled distance d(A -> B) is the largest
+// distance from a sample point of A to the closest point of B's surface. The samples of A are
+// all its vertices plus `samples` points drawn area-uniformly over its triangles (a fixed-seed
+// generator, so the result is deterministic). The two-sided value is max(d(A -> B), d(B -> A)).
+// Closest points come from the Embree BVH of stages/retexture (surface_query).
+//
+// In buildParent, A is the simplified parent and B the merge of its children (the finer level,
+// i.e. exactly the input under the parent's footprint: the children's own overlaps and skirts
+// included, no neighbour's). With the children's errors measured the same way against their
+// own subtrees, the triangle inequality makes max(child error) + d(parent, children) an upper
+// bound of the distance between the parent and the finest input under it, in both directions.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+
+#include "engine/core/mesh.h"
+
+namespace citylod {
+
+struct SampledDistance {
+  double max = 0;           ///< metres, largest sample distance (0 when `from` is empty)
+  double mean = 0;          ///< metres, mean over the samples
+  std::size_t samples = 0;  ///< points measured (vertices + area samples)
+  std::array<double, 3> worst{0, 0, 0};  ///< the sample at `max` (the first one, in sample order)
+};
+
+struct HausdorffResult {
+  SampledDistance forward;   ///< a -> b
+  SampledDistance backward;  ///< b -> a
+  double value() const { return forward.max > backward.max ? forward.max : backward.max; }
+};
+
+/// One-sided sampled distance from `from`'s surface to `to`'s surface (see the header comment).
+/// An empty `to` with a non-empty `from` gives +infinity.
+SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed);
+
+/// Two-sided sampled Hausdorff distance between a and b.
+HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed);
+
+}  // namespace citylod

@@ -1,0 +1,104 @@
+// The CUDA placement loop (stages/pack/pack_cuda.cu) compiled as C++ against a host emulation
+// of CUDA (cuda_emu/cuda_runtime.h: blocks and lanes as std::threads), against the CPU path:
+// checks the GPU algorithm (item order, key-row erosion, exact tests, atomicMin winner, commit
+// and longest-free-run reduction, group barriers, page slots running out and the relaunch,
+// several sets on concurrent block groups) where no GPU exists, e.g. in CI. The real GPU runs
+// pack_selfcheck and test_pack's CudaMatchesCpuBitForBit.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <random>
+
+#include "stages/pack/pack.h"
+
+using namespace citylod::pack;
+
+namespace {
+
+std::vector<Chart> charts(unsigned seed, int n, float maxSide) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0, 1);
+  std::vector<Chart> cs;
+  for (int i = 0; i < n; ++i) {
+    Chart c;
+    const float w = 1 + maxSide * u(rng), h = 1 + maxSide * u(rng), ox = 500 * u(rng), oy = 500 * u(rng);
+    if (i % 2) {
+      c.triangles.push_back({ox, oy, ox + w, oy, ox + w, oy + h});
+      c.triangles.push_back({ox, oy, ox + w, oy + h, ox, oy + h});
+    } else {
+      c.triangles.push_back({ox, oy, ox + w, oy + h * u(rng), ox + w * u(rng), oy + h});
+    }
+    if (i % 11 == 5) c.triangles.clear();
+    cs.push_back(c);
+  }
+  return cs;
+}
+
+void expectSame(const PackResult& a, const PackResult& b) {
+  ASSERT_EQ(a.error, "");
+  ASSERT_EQ(b.error, "");
+  EXPECT_TRUE(b.stats.usedCuda);
+  ASSERT_EQ(a.pageSizes, b.pageSizes);
+  ASSERT_EQ(a.placements.size(), b.placements.size());
+  for (std::size_t i = 0; i < a.placements.size(); ++i) {
+    const Placement &p = a.placements[i], &q = b.placements[i];
+    EXPECT_TRUE(p.page == q.page && p.x == q.x && p.y == q.y && p.rotation == q.rotation && p.scale == q.scale)
+        << "chart " << i << ": cpu " << p.page << " " << p.x << " " << p.y << " r" << int(p.rotation) << ", gpu "
+        << q.page << " " << q.x << " " << q.y << " r" << int(q.rotation);
+  }
+}
+
+PackResult onGpu(const std::vector<Chart>& cs, PackOptions o, int sms, int threads) {
+  setenv("EMU_SMS", std::to_string(sms).c_str(), 1);
+  setenv("EMU_THREADS", std::to_string(threads).c_str(), 1);
+  o.useCuda = true;
+  return packCharts(cs, o);
+}
+
+}  // namespace
+
+TEST(PackCudaEmu, OneWarpManyPagesAndPageSlotsRunningOut) {
+  setenv("CITYLOD_PACK_CUDA_PAGES", "1", 1);  // read once: every set starts with 1 page slot
+  const auto cs = charts(2, 30, 18);
+  PackOptions o;
+  o.maxPageSize = 40;
+  const PackResult cpu = packCharts(cs, o);
+  EXPECT_GE(cpu.pageSizes.size(), 3u) << "the case must need page slots beyond the first";
+  expectSame(cpu, onGpu(cs, o, 1, 32));
+}
+
+TEST(PackCudaEmu, GroupOfTwoBlocksSharedGutterNoRotation) {
+  const auto cs = charts(4, 24, 12);
+  PackOptions o;
+  o.maxPageSize = 48;
+  o.sharedGutter = true;
+  o.rotations = 1;
+  expectSame(packCharts(cs, o), onGpu(cs, o, 2, 32));
+}
+
+TEST(PackCudaEmu, WideChartsAndSeveralWarpsPerBlock) {
+  // Charts wider than 64 texels: multi-word masks and key runs clipped to 64 columns.
+  auto cs = charts(5, 8, 90);
+  const auto small = charts(6, 8, 8);
+  cs.insert(cs.end(), small.begin(), small.end());
+  PackOptions o;
+  o.maxPageSize = 300;
+  o.gutter = 3;
+  expectSame(packCharts(cs, o), onGpu(cs, o, 1, 64));
+}
+
+TEST(PackCudaEmu, QueueOfSetsOnConcurrentGroupsEqualsEachSetAlone) {
+  std::vector<std::vector<Chart>> sets;
+  for (unsigned s = 0; s < 4; ++s) sets.push_back(charts(20 + s, 5 + 3 * int(s), 10));
+  sets.push_back({});
+  PackOptions o;
+  o.maxPageSize = 64;
+  o.widthTrials = 2;
+  setenv("EMU_SMS", "3", 1);
+  setenv("EMU_THREADS", "32", 1);
+  o.useCuda = true;
+  const std::vector<PackResult> q = packChartSets(sets, o);
+  o.useCuda = false;
+  ASSERT_EQ(q.size(), sets.size());
+  for (std::size_t i = 0; i < sets.size(); ++i) expectSame(packCharts(sets[i], o), q[i]);
+}

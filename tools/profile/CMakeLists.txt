@@ -1,0 +1,5 @@
+add_library(citylod_profile STATIC profile.cpp)
+target_include_directories(citylod_profile PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(citylod_profile PUBLIC nlohmann_json::nlohmann_json yaml-cpp)
+citylod_warnings(citylod_profile)
+set_property(GLOBAL APPEND PROPERTY CITYLOD_CLI_LIBS citylod_profile)
