@@ -439,7 +439,17 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
     for (std::uint32_t s = 0; s < kStageCount; ++s) {
       const StageEntry& e = kRegistry[s];
       sp.push_back({e.name, e.concurrency, [&c, &e, s](const Job& j) {
-                      e.run(c, j.key);
+                      // A stage that throws on one tile fails that tile, not the run; the
+                      // store giving out (StoreError) still stops it (resumable).
+                      try {
+                        e.run(c, j.key);
+                      } catch (const StoreError&) {
+                        throw;
+                      } catch (const std::exception& ex) {
+                        Diagnostics d;
+                        d.error(j.key.name(), std::string(e.name) + " threw: " + ex.what());
+                        c.fail(e.name, j.key, d);
+                      }
                       ++c.doneCount[s];
                     }});
     }
