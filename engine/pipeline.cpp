@@ -227,15 +227,27 @@ std::size_t estimateExport(BuildContext& c, const TileKey& k) {
   return std::size_t(n.texels) * 4 + std::size_t(n.triangles) * 120 + (4u << 20);
 }
 
+/// The output folder cannot be written (disk full, permissions): the environment gave out, not
+/// the tile; the run stops and can be resumed.
+class OutputError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 void writeFileAtomic(const fs::path& path, const std::vector<std::uint8_t>& bytes) {
-  fs::create_directories(path.parent_path());
   const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream o(tmp, std::ios::binary | std::ios::trunc);
-    o.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-    if (!o) throw std::runtime_error(tmp.string() + ": cannot write (disk full?)");
+  try {
+    fs::create_directories(path.parent_path());
+    {
+      std::ofstream o(tmp, std::ios::binary | std::ios::trunc);
+      o.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+      o.close();
+      if (!o) throw OutputError(tmp.string() + ": cannot write (disk full?)");
+    }
+    fs::rename(tmp, path);
+  } catch (const fs::filesystem_error& e) {
+    throw OutputError(path.string() + ": " + e.what());
   }
-  fs::rename(tmp, path);
 }
 
 /// The completion hash of an output tile: the export options and what its content is made of.
@@ -440,10 +452,15 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
       const StageEntry& e = kRegistry[s];
       sp.push_back({e.name, e.concurrency, [&c, &e, s](const Job& j) {
                       // A stage that throws on one tile fails that tile, not the run; the
-                      // store giving out (StoreError) still stops it (resumable).
+                      // environment giving out (store, output folder, memory) still stops it
+                      // (resumable).
                       try {
                         e.run(c, j.key);
                       } catch (const StoreError&) {
+                        throw;
+                      } catch (const OutputError&) {
+                        throw;
+                      } catch (const std::bad_alloc&) {
                         throw;
                       } catch (const std::exception& ex) {
                         Diagnostics d;
