@@ -5,6 +5,8 @@
 // built, the failures are in report.json and the exit code is 1.
 #include <gtest/gtest.h>
 
+#include "tests/common/run_command.h"
+
 #include <osg/Geode>
 #include <osg/Geometry>
 #include <osg/PagedLOD>
@@ -117,21 +119,9 @@ void dropLines(const fs::path& obj, const std::string& prefix) {
   writeText(obj, out);
 }
 
-struct CmdResult {
-  int code = -1;
-  std::string out;
-};
-CmdResult run(const std::string& cmd) {
-  CmdResult r;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), int(buf.size()), p)) r.out += buf.data();
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using citylod::test_support::CmdResult;
+using citylod::test_support::q;
+using citylod::test_support::run;
 
 /// Copies the root files of production5's tiles `tiles` (their L15 children absent: the root
 /// file is the finest level) with metadata.xml into `dir`.

@@ -3,6 +3,8 @@
 // store readable, and the run resumes to the same output once there is room.
 #include <gtest/gtest.h>
 
+#include "tests/common/run_command.h"
+
 #include <sys/mount.h>
 
 #include <array>
@@ -28,21 +30,9 @@ fs::path tmpDir(const std::string& name) {
   fs::create_directories(d);
   return d;
 }
-struct CmdResult {
-  int code = -1;
-  std::string out;
-};
-CmdResult run(const std::string& cmd) {
-  CmdResult r;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), int(buf.size()), p)) r.out += buf.data();
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using citylod::test_support::CmdResult;
+using citylod::test_support::q;
+using citylod::test_support::run;
 std::string readText(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);
   std::ostringstream s;

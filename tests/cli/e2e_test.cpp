@@ -3,6 +3,8 @@
 // gltf-validator (on the glb files and on their Draco-decoded twins).
 #include <gtest/gtest.h>
 
+#include "tests/common/run_command.h"
+
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -24,24 +26,9 @@ const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / "cli";
 const fs::path kBin = fs::path(CITYLOD_BIN_DIR) / "citylod";
 const fs::path kSrc = CITYLOD_SOURCE_DIR;
 
-struct CmdResult {
-  int code = -1;
-  std::string out;
-};
-
-CmdResult run(const std::string& cmd) {
-  CmdResult r;
-  const std::string full = cmd + " 2>&1";
-  FILE* p = popen(full.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), int(buf.size()), p)) r.out += buf.data();
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using citylod::test_support::CmdResult;
+using citylod::test_support::q;
+using citylod::test_support::run;
 
 json readJson(const fs::path& p) {
   std::ifstream in(p);

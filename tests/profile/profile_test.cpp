@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/common/run_command.h"
+
 #include <array>
 #include <cstdio>
 #include <cstring>
@@ -26,23 +28,9 @@ namespace {
 const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / "profile";
 const fs::path kBin = fs::path(CITYLOD_BIN_DIR) / "citylod";
 
-struct CmdResult {
-  int code = -1;
-  std::string out;
-};
-
-CmdResult run(const std::string& cmd) {
-  CmdResult r;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), int(buf.size()), p)) r.out += buf.data();
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
+using citylod::test_support::CmdResult;
+using citylod::test_support::q;
+using citylod::test_support::run;
 
 json readJson(const fs::path& p) {
   std::ifstream in(p);
