@@ -1,6 +1,6 @@
 // bench_pack [CHARTS] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
-// [--no-all] [--trials N]: packs a chart set (chart_file.h) with the CPU path on 1 and 2 threads and the GPU
-// path when present, in one run, and reports net utilization (chart texels without gutter / page
+// [--no-all] [--trials N] [--gpu-only]: packs a chart set (chart_file.h) with the CPU path on 1
+// and 2 threads and the GPU path when present (--gpu-only: the GPU alone, for tuning runs), in one run, and reports net utilization (chart texels without gutter / page
 // texels), gross (with gutter), pages and time; checks that all runs gave the same placements.
 // --per-atlas: also each source atlas alone (a markdown table) and all atlases as one queue
 // (packChartSets) on CPU x1, CPU x2 and GPU.
@@ -44,7 +44,7 @@ void print(const char* label, const PackResult& r, double s) {
 int main(int argc, char** argv) {
   std::string path = CITYLOD_PACK_DEFAULT_CHARTS;
   PackOptions o;
-  bool perAtlas = false, skip2 = false, skipAll = false;
+  bool perAtlas = false, skip2 = false, skipAll = false, gpuOnly = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--gutter") && i + 1 < argc) o.gutter = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--max-page") && i + 1 < argc) o.maxPageSize = std::atoi(argv[++i]);
@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--shared-gutter")) o.sharedGutter = true;
     else if (!std::strcmp(argv[i], "--no-threads2")) skip2 = true;
     else if (!std::strcmp(argv[i], "--no-all")) skipAll = true;
+    else if (!std::strcmp(argv[i], "--gpu-only")) gpuOnly = true;
     else if (!std::strcmp(argv[i], "--trials") && i + 1 < argc) o.widthTrials = std::atoi(argv[++i]);
     else path = argv[i];
   }
@@ -79,6 +80,19 @@ int main(int argc, char** argv) {
     double s = 0;
     timed({all.empty() ? Chart{} : all[0]}, w, s);
     std::printf("gpu warm-up (context creation) %.3f s\n", s);
+  }
+  if (gpuOnly && cudaAvailable()) {
+    // GPU time alone (tuning runs, e.g. with CITYLOD_PACK_CUDA_BLOCKS); equality is checked above
+    // by a full run.
+    double sg = 0;
+    o.useCuda = true;
+    const PackResult rg = timed(all, o, sg);
+    if (!rg.error.empty()) {
+      std::printf("gpu: %s\n", rg.error.c_str());
+      return 1;
+    }
+    print("gpu", rg, sg);
+    return 0;
   }
   if (!skipAll) {
     double s1 = 0, s2 = 0, sg = 0;

@@ -1,6 +1,7 @@
 #!/bin/bash
 # One device call for the pack benchmark (GPU machine with CUDA, CMake and ninja only):
 #   run from the repository root; writes logs to $OUT (or /tmp/pack-out).
+#   bash bench/pack/run_device.sh
 set -o pipefail
 OUT=${OUT:-/tmp/pack-out}
 mkdir -p "$OUT"
@@ -12,5 +13,9 @@ timeout 150 $B/pack_selfcheck 2>&1 | tee "$OUT/selfcheck.txt"
 timeout 200 $B/bench_pack --per-atlas 2>&1 | tee "$OUT/bench.txt"
 for f in tile012_parent_r025 tile013_parent_r025; do
   timeout 60 $B/bench_pack bench/pack/data/$f.charts 2>&1 | tee "$OUT/$f.txt"
+done
+# Grid size sweep on the largest set (tuning only: placements do not depend on it).
+for nb in 16 33 66 132 264; do
+  echo "blocks $nb: $(CITYLOD_PACK_CUDA_BLOCKS=$nb timeout 60 $B/bench_pack --gpu-only | grep '^gpu ')" | tee -a "$OUT/blocks.txt"
 done
 date -u

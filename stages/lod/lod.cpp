@@ -142,7 +142,9 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     ro.maxAtlasSize = options.maxAtlasSize;
     ro.jpegQuality = options.jpegQuality;
     ro.maxTexels = std::max<std::uint64_t>(childTexels / 2, 64 * 64);
+    ro.packer = options.packer;
     RetextureResult rr = retexture(m, finer, ro);
+    r.packPath = rr.stats.packPath;
     r.diagnostics.merge(rr.diagnostics);
     if (rr.diagnostics.hasErrors() || rr.mesh.triangleCount() == 0) {
       if (!r.diagnostics.hasErrors()) r.diagnostics.error(r.info.source, "texture reconstruction produced no mesh");

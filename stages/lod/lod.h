@@ -17,7 +17,7 @@ namespace citylod {
 /// Bumped when buildParent's output changes for the same options (2: geometricError from the
 /// sampled Hausdorff distance). Meant for the lod stage's config hash, so that stores built by
 /// an older version redo their parents on resume.
-inline constexpr int kLodAlgorithmVersion = 2;
+inline constexpr int kLodAlgorithmVersion = 3;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -34,6 +34,8 @@ struct LodOptions {
   /// target on chart soup; this bound stops it accepting very costly collapses there.
   double maxErrorFraction = 0.005;
   int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
+  /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".
+  std::string packer = "atlas";
 };
 
 struct LodResult {
@@ -42,6 +44,7 @@ struct LodResult {
   SimplifyResult simplify;
   HausdorffResult hausdorff;  ///< sampled: parent -> merged children (forward), children -> parent
   double hausdorffSeconds = 0;  ///< wall time of that measurement
+  std::string packPath;         ///< rebuilt atlas: the chart placement that ran (RetextureStats::packPath)
   Diagnostics diagnostics;
 };
 

@@ -201,6 +201,26 @@ struct Prepared {
 
 void findSquare(Mask& m);
 
+// Mask::runs of a test mask (key row first).
+void maskRuns(Mask& m) {
+  m.runs.clear();
+  auto rowRuns = [&](int r) {
+    const std::uint64_t* row = &m.bits[std::size_t(r) * m.words];
+    for (int c = 0; c < m.w;) {
+      if (!((row[c >> 6] >> (c & 63)) & 1u)) {
+        ++c;
+        continue;
+      }
+      const int a = c;
+      while (c < m.w && ((row[c >> 6] >> (c & 63)) & 1u)) ++c;
+      m.runs.push_back(std::uint64_t(r) | (std::uint64_t(a) << 16) | (std::uint64_t(c - a) << 32));
+    }
+  };
+  rowRuns(m.keyRow);
+  for (int r = 0; r < m.h; ++r)
+    if (r != m.keyRow) rowRuns(r);
+}
+
 Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
   Prepared p;
   scaled = false;
@@ -239,6 +259,7 @@ Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
     for (const auto& t : p.test) dup = dup || sameMask(t, test);
     if (dup) continue;
     findSquare(test);
+    maskRuns(test);
     p.test.push_back(std::move(test));
     if (o.sharedGutter) {
       // Commit the chart's own texels only: the next chart's dilated test keeps it `gutter` away.
@@ -304,41 +325,10 @@ PageGrid newPage(int wlimit, int hlimit) {
   for (int l = 0; l < 4; ++l) {
     g.freeSq[l].assign(g.occ.size(), 0);
     g.rowSq[l].assign(g.occ.size(), 0);
-    g.sqRowAny[l].assign(std::size_t(hlimit), 0);
+    g.sqWords[l].assign(std::size_t(hlimit) * std::size_t((g.stride + 63) / 64), 0);
   }
   updateSquares(g, 0, hlimit, 0, wlimit);
   return g;
-}
-
-bool fitsRow(const PageGrid& g, const Mask& m, int x, int y, int r) {
-  const std::uint64_t* occ = &g.occ[std::size_t(y + r) * g.stride];
-  const std::uint64_t* mb = &m.bits[std::size_t(r) * m.words];
-  for (int k = 0; k < m.words; ++k) {
-    const std::uint64_t b = mb[k];
-    if (!b) continue;
-    const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
-    if (occ[wi] & (b << s)) return false;
-    if (s && (b >> (64 - s)) && (occ[wi + 1] & (b >> (64 - s)))) return false;
-  }
-  return true;
-}
-
-bool fits(const PageGrid& g, const Mask& m, int x, int y) {
-  if (!fitsRow(g, m, x, y, m.keyRow)) return false;
-  for (int r = 0; r < m.h; ++r)
-    if (r != m.keyRow && !fitsRow(g, m, x, y, r)) return false;
-  return true;
-}
-
-// Next column >= x whose bit is `v`, or `end`.
-int nextBit(const std::uint64_t* row, int x, int end, bool v) {
-  while (x < end) {
-    const std::uint64_t w = v ? row[x >> 6] : ~row[x >> 6];
-    const std::uint64_t rest = w >> (x & 63);
-    if (rest) return std::min(end, x + std::countr_zero(rest));
-    x = (x | 63) + 1;
-  }
-  return end;
 }
 
 // Horizontal erosion of one word of a packed row: bit i = AND of row bits i..i+side-1
@@ -420,11 +410,51 @@ void updateSquares(PageGrid& g, int y0, int y1, int x0, int x1) {
         g.freeSq[l][std::size_t(y) * g.stride + w] = v;
       }
     for (int y = std::max(0, y0 - side + 1); y < y1; ++y) {
-      std::uint64_t any = 0;
-      for (int w = 0; w < g.stride; ++w) any |= g.freeSq[l][std::size_t(y) * g.stride + w];
-      g.sqRowAny[l][std::size_t(y)] = any != 0;
+      const int aw = (g.stride + 63) / 64;
+      std::uint64_t* words = &g.sqWords[l][std::size_t(y) * std::size_t(aw)];
+      std::fill(words, words + aw, std::uint64_t(0));
+      for (int w = 0; w < g.stride; ++w)
+        if (g.freeSq[l][std::size_t(y) * g.stride + w]) words[w >> 6] |= std::uint64_t(1) << (w & 63);
     }
   }
+}
+
+// Bit i of the result: bits [i, i + len) of the 128-bit window (lo, hi) all set, 1 <= len <= 64.
+inline std::uint64_t erodeAny(std::uint64_t lo, std::uint64_t hi, int len) {
+  int span = 1;
+  while (span * 2 <= len) {
+    lo &= (lo >> span) | (hi << (64 - span));
+    hi &= hi >> span;
+    span *= 2;
+  }
+  if (span < len) {
+    const int d = len - span;
+    lo &= (lo >> d) | (hi << (64 - d));
+  }
+  return lo;
+}
+
+// The placements x0 + i (bits of c) of `m` with its top row on page row y that are free on
+// every run of the mask: exact, 64 placements at a time.
+std::uint64_t exactWord(const PageGrid& g, const Mask& m, int x0, int y, std::uint64_t c) {
+  const int stride = g.stride;
+  for (const std::uint64_t run : m.runs) {
+    const int r = int(run & 0xFFFFu), a = int((run >> 16) & 0xFFFFu), len = int(run >> 32);
+    const std::uint64_t* row = &g.occ[std::size_t(y + r) * std::size_t(stride)];
+    for (int c0 = 0; c0 < len && c; c0 += 64) {
+      const int l = std::min(64, len - c0), p = x0 + a + c0, w0 = p >> 6, s = p & 63;
+      const std::uint64_t f0 = w0 < stride ? ~row[w0] : 0, f1 = w0 + 1 < stride ? ~row[w0 + 1] : 0;
+      std::uint64_t lo = f0, hi = f1;
+      if (s) {
+        const std::uint64_t f2 = w0 + 2 < stride ? ~row[w0 + 2] : 0;
+        lo = (f0 >> s) | (f1 << (64 - s));
+        hi = (f1 >> s) | (f2 << (64 - s));
+      }
+      c &= erodeAny(lo, hi, l);
+    }
+    if (!c) break;
+  }
+  return c;
 }
 
 // First fit of `m` in raster order with y <= yMax; the key for template t, or kNoKey.
@@ -442,36 +472,44 @@ std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) 
       const std::uint64_t lo = i < g.stride ? r[i] : 0, hi = i + 1 < g.stride ? r[i + 1] : 0;
       return sh ? (lo >> sh) | (hi << (64 - sh)) : lo;
     };
-    const std::vector<std::uint8_t>& any = g.sqRowAny[lvl];
+    const int aw = (g.stride + 63) / 64, sw = m.sqX >> 6, lastW = xMax >> 6;
+    auto wordSet = [&](const std::uint64_t* wa, int w) { return w < g.stride && ((wa[w >> 6] >> (w & 63)) & 1u); };
     for (int y = 0; y <= yMax; ++y) {
-      if (!any[std::size_t(y + m.sqY)] || g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
-      for (int x0 = 0; x0 <= xMax; x0 += 64) {
+      if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
+      const std::uint64_t* wa = &g.sqWords[lvl][std::size_t(y + m.sqY) * std::size_t(aw)];
+      // Candidate words W of x: the solid square lands in freeSq words W + sw and W + sw + 1.
+      std::uint64_t todo = 0;
+      if (aw == 1) {
+        todo = (wa[0] >> sw) | (sw + 1 < 64 ? wa[0] >> (sw + 1) : 0);
+        if (lastW < 63) todo &= (std::uint64_t(2) << lastW) - 1;
+      }
+      for (int W = aw == 1 ? (todo ? std::countr_zero(todo) : 64) : 0; W <= lastW;) {
+        if (aw != 1 && !wordSet(wa, W + sw) && !wordSet(wa, W + sw + 1)) {
+          ++W;
+          continue;
+        }
+        const int x0 = 64 * W;
+        if (aw == 1) {
+          todo &= todo - 1;
+          W = todo ? std::countr_zero(todo) : 64;
+        } else {
+          ++W;
+        }
         std::uint64_t c = bits64(g.freeSq[lvl], y + m.sqY, x0 + m.sqX);
         if (xMax - x0 < 63) c &= (std::uint64_t(1) << (xMax - x0 + 1)) - 1;
         for (std::size_t k = 0; c && k < m.probes.size(); ++k)
           c &= bits64(g.freeSq[m.probes[k].level], y + m.probes[k].y, x0 + m.probes[k].x);
-        for (; c; c &= c - 1) {
-          const int x = x0 + std::countr_zero(c);
-          if (fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
-        }
+        if (c && (c = exactWord(g, m, x0, y, c))) return detail::makeKey(y + m.h, x0 + std::countr_zero(c), t);
       }
     }
     return detail::kNoKey;
   }
   for (int y = 0; y <= yMax; ++y) {
     if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
-    const std::uint64_t* row = &g.occ[std::size_t(y + m.keyRow) * g.stride];
-    int from = 0;
-    while (from < g.wlimit) {
-      const int a = nextBit(row, from, g.wlimit, false);
-      if (a >= g.wlimit) break;
-      const int b = nextBit(row, a, g.wlimit, true);
-      from = b;
-      if (b - a < m.keyLen) continue;
-      const int lo = std::max(0, a - m.keyOff), hi = std::min(xMax, b - m.keyLen - m.keyOff);
-      for (int x = lo; x <= hi; ++x)
-        if (fits(g, m, x, y)) return detail::makeKey(y + m.h, x, t);
-      if (hi >= xMax) break;
+    for (int x0 = 0; x0 <= xMax; x0 += 64) {
+      std::uint64_t c = ~std::uint64_t(0);
+      if (xMax - x0 < 63) c &= (std::uint64_t(1) << (xMax - x0 + 1)) - 1;
+      if ((c = exactWord(g, m, x0, y, c))) return detail::makeKey(y + m.h, x0 + std::countr_zero(c), t);
     }
   }
   return detail::kNoKey;

@@ -18,6 +18,7 @@
 #include <cuda_runtime.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 #include <vector>
@@ -29,9 +30,28 @@ namespace {
 
 constexpr int kThreads = 512;
 constexpr unsigned long long kNone = ~0ull;
+constexpr unsigned kFull = 0xffffffffu;
+constexpr int kLaneRuns = 24;  // templates with at most this many row runs: one lane tests 64 x exactly
+
+constexpr int kSampledRuns = 8;  // larger templates: runs each lane tests on its own before the warp's exact test
+
+// A template as the search uses it: the test mask as runs of set bits per row (row | a << 16 |
+// len << 32: row r of the mask is set over columns [a, a + len)), each row's longest run (for
+// the longest-free-run pre-test) and the key row (the longest run of all).
+struct DevTmpl {
+  int w, h, words, keyRow, keyOff, keyLen, nruns, pad;
+  long long runOff, rowLenOff, commitOff;
+};
+
+// Optional counters (CITYLOD_PACK_CUDA_STATS=1): where the placement loop spends its time.
+enum Stat { kItems, kItemsPassed, kWordTests, kCyclesSearch, kCyclesCommit, kCharts, kStatCount };
 
 struct DevJob {
-  const GpuTemplate* tmpl;
+  const DevTmpl* tmpl;
+  const unsigned long long* runs;
+  const int* rowLen;
+  unsigned long long* stats;  // kStatCount counters or null
+  int flags;                  // tuning (CITYLOD_PACK_CUDA_FLAGS): 1 = L1 search reads, 2 = one word per lane
   const int* chartTmpl;
   const unsigned long long* bits;
   const int* newPageW;
@@ -52,6 +72,10 @@ struct Group {
 
 __device__ __forceinline__ unsigned long long ld(const unsigned long long* p) { return __ldcg(p); }
 __device__ __forceinline__ int ld(const int* p) { return __ldcg(p); }
+// Search-time reads of the occupancy: through L1 when `l1` (the group barrier's fence makes the
+// previous commit visible), else L2 only.
+__device__ __forceinline__ unsigned long long ldo(const unsigned long long* p, bool l1) { return l1 ? *p : __ldcg(p); }
+__device__ __forceinline__ int ldo(const int* p, bool l1) { return l1 ? *p : __ldcg(p); }
 __device__ __forceinline__ unsigned long long vload(const unsigned long long* p) {
   return *(const volatile unsigned long long*)p;
 }
@@ -79,24 +103,6 @@ __device__ void groupSync(Group* g, int nb) {
 __device__ __forceinline__ unsigned long long makeKeyDev(int bottom, int x, int t) {
   return ((unsigned long long)(unsigned)bottom << 32) | ((unsigned long long)(unsigned)x << 8) |
          (unsigned long long)t;
-}
-
-__device__ bool fitsDev(const unsigned long long* occ, int stride, const unsigned long long* mb, int words, int h,
-                        int x, int y) {
-  for (int r = 0; r < h; ++r) {
-    const unsigned long long* o = occ + (long long)(y + r) * stride;
-    for (int k = 0; k < words; ++k) {
-      const unsigned long long b = __ldg(mb + (long long)r * words + k);
-      if (!b) continue;
-      const int pos = x + 64 * k, wi = pos >> 6, s = pos & 63;
-      if (ld(o + wi) & (b << s)) return false;
-      if (s) {
-        const unsigned long long hi = b >> (64 - s);
-        if (hi && (ld(o + wi + 1) & hi)) return false;
-      }
-    }
-  }
-  return true;
 }
 
 // Free-run summary of a run of columns: length, free run at its start, at its end, longest.
@@ -146,6 +152,59 @@ __device__ __forceinline__ unsigned long long erode(unsigned long long lo, unsig
   return lo;
 }
 
+// v & (bit i: page columns [p + i, p + i + len) of `row` all free), 1 <= len <= 64; columns past
+// the row's stride count as occupied.
+__device__ __forceinline__ unsigned long long runFree(const unsigned long long* row, int stride, int p, int len,
+                                                      unsigned long long v, bool l1) {
+  const int w0 = p >> 6, s = p & 63;
+  const unsigned long long f0 = w0 < stride ? ~ldo(row + w0, l1) : 0ull;
+  const unsigned long long f1 = w0 + 1 < stride ? ~ldo(row + w0 + 1, l1) : 0ull;
+  unsigned long long lo = f0, hi = f1;
+  if (s) {
+    // Window bits up to 62 + len are read: the third word only when they reach it.
+    const unsigned long long f2 = (s + len >= 66 && w0 + 2 < stride) ? ~ldo(row + w0 + 2, l1) : 0ull;
+    lo = (f0 >> s) | (f1 << (64 - s));
+    hi = (f1 >> s) | (f2 << (64 - s));
+  }
+  return v & erode(lo, hi, len);
+}
+
+// Exact test of the 64 placements x0 + i (bits of v) of a template whose top row is page row y,
+// over its runs first, first + step, ...: the bits of v whose placement is free on those runs.
+__device__ unsigned long long exactRuns(const unsigned long long* occ, int stride, int y, const unsigned long long* runs,
+                                        int first, int n, int step, int x0, unsigned long long v, bool l1) {
+  for (int ri = first; ri < n && v; ri += step) {
+    const unsigned long long R = __ldg(runs + ri);
+    const int r = int(R & 0xFFFFu), a = int((R >> 16) & 0xFFFFu), len = int(R >> 32);
+    const unsigned long long* row = occ + (long long)(y + r) * stride;
+    for (int c0 = 0; c0 < len && v; c0 += 64) v = runFree(row, stride, x0 + a + c0, min(64, len - c0), v, l1);
+  }
+  return v;
+}
+
+// Candidates among the 64 placements x0 + i of template m with its top row on page row y:
+// the key row's longest run must be free there (and, for a large template, a few sampled runs
+// too: each lane on its own word, independent loads); placements past xMax are dropped.
+__device__ __forceinline__ unsigned long long wordCandidates(const unsigned long long* occ, int stride, int y,
+                                                             const DevTmpl& m, const unsigned long long* runs,
+                                                             bool laneExact, int x0, int xMax, bool l1) {
+  unsigned long long c =
+      runFree(occ + (long long)(y + m.keyRow) * stride, stride, x0 + m.keyOff, min(m.keyLen, 64), ~0ull, l1);
+  const int lim = xMax - x0;
+  if (lim < 63) c &= (1ull << (lim + 1)) - 1;
+  if (!laneExact && c) {
+#ifdef __CUDACC__
+#pragma unroll
+#endif
+    for (int q = 0; q < kSampledRuns; ++q) {
+      const unsigned long long R = __ldg(runs + (long long)q * (m.nruns - 1) / (kSampledRuns - 1));
+      const int r = int(R & 0xFFFFu), a = int((R >> 16) & 0xFFFFu), len = int(R >> 32);
+      c = runFree(occ + (long long)(y + r) * stride, stride, x0 + a, min(len, 64), c, l1);
+    }
+  }
+  return c;
+}
+
 __global__ void __launch_bounds__(kThreads, 2)
     placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
   const int nb = blocksPerGroup;
@@ -165,16 +224,20 @@ __global__ void __launch_bounds__(kThreads, 2)
     const int j = ld(&G->job);
     if (j >= njobs) return;
     const DevJob J = jobs[j];
+    const bool l1 = (J.flags & 1) != 0;
+    const int wordStep = (J.flags & 2) ? 32 : 64;
     int npages = J.state[0];
     const int hl = J.hlimit;
     const long long slotWords = (long long)J.maxStride * hl;
     unsigned attempt = 0;
+    unsigned long long nItems = 0, nPassed = 0, nWordTests = 0, cyclesSearch = 0, cyclesCommit = 0, nCharts = 0;
     int status = 0, k = J.state[1];
     for (; k < J.n && status == 0; ++k) {
       const int tb = J.chartTmpl[k], nt = J.chartTmpl[k + 1] - tb;
       int bmin = hl;
       for (int t = 0; t < nt; ++t) bmin = min(bmin, J.tmpl[tb + t].h);
       unsigned long long best = kNone;
+      const long long tSearch = J.stats ? clock64() : 0;
       int pi = 0;
       for (;; ++pi) {
         if (pi == npages) {
@@ -203,38 +266,96 @@ __global__ void __launch_bounds__(kThreads, 2)
         const unsigned long long* occ = J.occ + (long long)pi * slotWords;
         const int* mr = J.maxRun + (long long)pi * hl;
         unsigned long long* slot = &G->best[attempt % 3];
-        // Search: items (b, t, seg) in increasing b, spread over the group's warps.
-        const int nseg = (stride + 31) >> 5, perB = nt * nseg;
-        const long long total = (long long)(hl - bmin + 1) * perB;
+        // Search: items (b, t) in increasing b, spread over the group's warps.
+        const long long total = (long long)(hl - bmin + 1) * nt;
         for (long long i = warpInG; i < total; i += nwarps) {
-          const int b = bmin + int(i / perB), rem = int(i % perB), t = rem / nseg, seg = rem % nseg;
-          unsigned long long cur = vload(slot);
-          cur = __shfl_sync(0xffffffffu, cur, 0);
+          const int b = bmin + int(i / nt), t = int(i % nt);
+          unsigned long long cur = __shfl_sync(kFull, vload(slot), 0);
           if (cur != kNone && int(cur >> 32) < b) break;
-          const GpuTemplate m = J.tmpl[tb + t];
+          const DevTmpl m = J.tmpl[tb + t];
           const int y = b - m.h, xMax = wl - m.w;
           if (y < 0 || xMax < 0) continue;
-          if (ld(mr + y + m.keyRow) < m.keyLen) continue;
-          const int x0 = 64 * (seg * 32 + lane);
-          if (x0 > xMax) continue;
-          const int p = x0 + m.keyOff, w0 = p >> 6, s = p & 63;
-          const unsigned long long* row = occ + (long long)(y + m.keyRow) * stride;
-          const unsigned long long f0 = ~ld(row + w0);
-          const unsigned long long f1 = w0 + 1 < stride ? ~ld(row + w0 + 1) : 0ull;
-          const unsigned long long f2 = w0 + 2 < stride ? ~ld(row + w0 + 2) : 0ull;
-          const unsigned long long lo = s ? (f0 >> s) | (f1 << (64 - s)) : f0;
-          const unsigned long long hi = s ? (f1 >> s) | (f2 << (64 - s)) : f1;
-          unsigned long long c = erode(lo, hi, min(m.keyLen, 64));
-          const int lim = xMax - x0;
-          if (lim < 63) c &= (1ull << (lim + 1)) - 1;
-          const unsigned long long* mb = J.bits + m.testOff;
-          for (; c; c &= c - 1) {
-            const int x = x0 + __ffsll((long long)c) - 1;
-            const unsigned long long key = makeKeyDev(b, x, t);
-            if (key >= cur) break;
-            if (fitsDev(occ, stride, mb, m.words, m.h, x, y)) {
-              atomicMin(slot, key);
-              break;
+          ++nItems;
+          // Necessary: the page rows have free runs as long as the template rows' longest; the
+          // lanes check 32 rows at once (every row of a short template; spread rows and the key
+          // row of a tall one).
+          {
+            bool ok = true;
+            if (lane < m.h) {
+              const int r = m.h <= 32 ? lane : lane == 31 ? m.keyRow : int((long long)lane * (m.h - 1) / 30);
+              ok = ldo(mr + y + r, l1) >= __ldg(J.rowLen + m.rowLenOff + r);
+            }
+            if (__ballot_sync(kFull, !ok)) continue;
+          }
+          ++nPassed;
+          const unsigned long long* runs = J.runs + m.runOff;
+          const bool laneExact = m.nruns <= kLaneRuns;
+          // A small template's runs: lane l holds run l, the lanes read them by shuffles.
+          const unsigned long long myRun = (laneExact && lane < m.nruns) ? __ldg(runs + lane) : 0ull;
+          const int nW = xMax / 64 + 1;
+          bool done = false;
+          // Each lane takes two 64-column words of the row, W0 + lane and W0 + 32 + lane.
+          for (int W0 = 0; W0 < nW && !done; W0 += wordStep) {
+            if (makeKeyDev(b, 64 * W0, t) >= cur) break;
+            const int xa = 64 * (W0 + lane), xb = xa + 64 * 32;
+            unsigned long long ca =
+                W0 + lane < nW ? wordCandidates(occ, stride, y, m, runs, laneExact, xa, xMax, l1) : 0ull;
+            unsigned long long cb = wordStep == 64 && W0 + 32 + lane < nW
+                                        ? wordCandidates(occ, stride, y, m, runs, laneExact, xb, xMax, l1)
+                                        : 0ull;
+            if (laneExact) {
+              // Exact: every run, four at a time (independent loads), on both words.
+              for (int r0 = 0; r0 < m.nruns; r0 += 4) {
+                if (!__ballot_sync(kFull, (ca | cb) != 0)) break;
+#ifdef __CUDACC__
+#pragma unroll
+#endif
+                for (int q = 0; q < 4; ++q) {
+                  const int ri = r0 + q;
+                  const unsigned long long R = __shfl_sync(kFull, myRun, ri & 31);
+                  if (ri >= m.nruns) continue;
+                  const int r = int(R & 0xFFFFu), a = int((R >> 16) & 0xFFFFu), len = int(R >> 32);
+                  const unsigned long long* row = occ + (long long)(y + r) * stride;
+                  for (int c0 = 0; c0 < len; c0 += 64) {
+                    const int l = min(64, len - c0);
+                    if (ca) ca = runFree(row, stride, xa + a + c0, l, ca, l1);
+                    if (cb) cb = runFree(row, stride, xb + a + c0, l, cb, l1);
+                  }
+                }
+              }
+            }
+            for (int half = 0; half < wordStep / 32 && !done; ++half) {
+              const unsigned long long c = half ? cb : ca;
+              const int Wb = W0 + 32 * half;
+              const unsigned ballot = __ballot_sync(kFull, c != 0);
+              if (laneExact) {
+                if (ballot) {
+                  const int src = __ffs(int(ballot)) - 1;
+                  const unsigned long long cs = __shfl_sync(kFull, c, src);
+                  const unsigned long long key = makeKeyDev(b, 64 * (Wb + src) + __ffsll((long long)cs) - 1, t);
+                  if (lane == 0 && key < cur) atomicMin(slot, key);
+                  done = true;
+                }
+                continue;
+              }
+              // Large template: the warp tests one 64-column word at a time, lanes over the runs.
+              for (unsigned rest = ballot; rest; rest &= rest - 1) {
+                const int src = __ffs(int(rest)) - 1, xw = 64 * (Wb + src);
+                cur = __shfl_sync(kFull, vload(slot), 0);
+                if (makeKeyDev(b, xw, t) >= cur) {
+                  done = true;
+                  break;
+                }
+                ++nWordTests;
+                unsigned long long v = __shfl_sync(kFull, c, src);
+                v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1);
+                for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
+                if (v) {
+                  if (lane == 0) atomicMin(slot, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
+                  done = true;
+                  break;
+                }
+              }
             }
           }
         }
@@ -249,9 +370,12 @@ __global__ void __launch_bounds__(kThreads, 2)
         }
       }
       if (status) break;
+      const long long tCommit = J.stats ? clock64() : 0;
+      cyclesSearch += (unsigned long long)(tCommit - tSearch);
+      ++nCharts;
       // Commit: one warp per mask row; then the row's longest free run.
       const int t = int(best & 0xFF), x = int((best >> 8) & 0xFFFFFF);
-      const GpuTemplate m = J.tmpl[tb + t];
+      const DevTmpl m = J.tmpl[tb + t];
       const int y = int(best >> 32) - m.h;
       int* meta = J.meta + 4 * pi;
       const int stride = ld(meta + 1);
@@ -292,6 +416,19 @@ __global__ void __launch_bounds__(kThreads, 2)
         J.outKey[k] = best;
       }
       groupSync(G, nb);
+      if (J.stats) cyclesCommit += (unsigned long long)(clock64() - tCommit);
+    }
+    if (J.stats) {
+      if (lane == 0) {
+        atomicAdd(J.stats + kItems, nItems);
+        atomicAdd(J.stats + kItemsPassed, nPassed);
+        atomicAdd(J.stats + kWordTests, nWordTests);
+      }
+      if (leader) {
+        atomicAdd(J.stats + kCyclesSearch, cyclesSearch);
+        atomicAdd(J.stats + kCyclesCommit, cyclesCommit);
+        atomicAdd(J.stats + kCharts, nCharts);
+      }
     }
     if (leader) {
       J.state[0] = npages;
@@ -303,7 +440,9 @@ __global__ void __launch_bounds__(kThreads, 2)
 }
 
 struct DevBuffers {
-  GpuTemplate* tmpl = nullptr;
+  DevTmpl* tmpl = nullptr;
+  unsigned long long* runs = nullptr;
+  int* rowLen = nullptr;
   int* chartTmpl = nullptr;
   unsigned long long* bits = nullptr;
   int* newPageW = nullptr;
@@ -315,6 +454,8 @@ struct DevBuffers {
   unsigned long long* outKey = nullptr;
   void release() {
     cudaFree(tmpl);
+    cudaFree(runs);
+    cudaFree(rowLen);
     cudaFree(chartTmpl);
     cudaFree(bits);
     cudaFree(newPageW);
@@ -343,6 +484,47 @@ bool upload(Checker& ck, T*& dst, const T* src, std::size_t n) {
   return n == 0 || ck(cudaMemcpy(dst, src, n * sizeof(T), cudaMemcpyHostToDevice), "upload");
 }
 
+// The search's view of a job's templates: runs per mask row, probe rows (see DevTmpl).
+void searchTemplates(const GpuJob& J, std::vector<DevTmpl>& out, std::vector<unsigned long long>& runs,
+                     std::vector<int>& rowLen) {
+  out.clear();
+  runs.clear();
+  rowLen.clear();
+  for (const GpuTemplate& g : J.tmpl) {
+    DevTmpl d{};
+    d.w = g.w, d.h = g.h, d.words = g.words, d.keyRow = g.keyRow, d.keyOff = g.keyOff, d.keyLen = g.keyLen;
+    d.commitOff = g.commitOff;
+    d.runOff = (long long)runs.size();
+    d.rowLenOff = (long long)rowLen.size();
+    for (int r = 0; r < g.h; ++r) {
+      const std::uint64_t* row = J.bits.data() + g.testOff + std::int64_t(r) * g.words;
+      int longest = 0;
+      const int cols = g.words * 64;
+      for (int c = 0; c < cols;) {
+        if (!((row[c >> 6] >> (c & 63)) & 1u)) {
+          ++c;
+          continue;
+        }
+        const int a = c;
+        while (c < cols && ((row[c >> 6] >> (c & 63)) & 1u)) ++c;
+        runs.push_back((unsigned long long)r | ((unsigned long long)a << 16) | ((unsigned long long)(c - a) << 32));
+        longest = std::max(longest, c - a);
+      }
+      rowLen.push_back(longest);
+    }
+    d.nruns = int((long long)runs.size() - d.runOff);
+    out.push_back(d);
+  }
+}
+
+bool statsWanted() {
+  static const bool on = [] {
+    const char* e = std::getenv("CITYLOD_PACK_CUDA_STATS");  // diagnostics only
+    return e && *e && *e != '0';
+  }();
+  return on;
+}
+
 }  // namespace
 
 std::string cudaPlace(std::vector<GpuJob*>& jobs) {
@@ -364,9 +546,17 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
 
   std::vector<DevBuffers> buf(jobs.size());
   std::vector<DevJob> dj(jobs.size());
+  unsigned long long* stats = nullptr;
   auto cleanup = [&] {
     for (auto& b : buf) b.release();
+    cudaFree(stats);
+    stats = nullptr;
   };
+  if (statsWanted() && (!ck(cudaMalloc(&stats, kStatCount * sizeof(unsigned long long)), "cudaMalloc") ||
+                        !ck(cudaMemset(stats, 0, kStatCount * sizeof(unsigned long long)), "memset"))) {
+    cleanup();
+    return ck.err;
+  }
   for (std::size_t i = 0; i < jobs.size(); ++i) {
     GpuJob& J = *jobs[i];
     DevBuffers& B = buf[i];
@@ -382,7 +572,12 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       return e ? std::atoi(e) : 0;
     }();
     const int pool = poolEnv > 0 ? poolEnv : std::max(1, std::min(n, 1 + int(box / (0.5 * first))));
-    if (!upload(ck, B.tmpl, J.tmpl.data(), J.tmpl.size()) ||
+    std::vector<DevTmpl> dt;
+    std::vector<unsigned long long> runs;
+    std::vector<int> rowLen;
+    searchTemplates(J, dt, runs, rowLen);
+    if (!upload(ck, B.tmpl, dt.data(), dt.size()) || !upload(ck, B.runs, runs.data(), runs.size()) ||
+        !upload(ck, B.rowLen, rowLen.data(), rowLen.size()) ||
         !upload(ck, B.chartTmpl, J.chartTmpl.data(), J.chartTmpl.size()) ||
         !upload(ck, B.bits, reinterpret_cast<const unsigned long long*>(J.bits.data()), J.bits.size()) ||
         !upload(ck, B.newPageW, J.newPageW.data(), J.newPageW.size()) ||
@@ -395,7 +590,11 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       cleanup();
       return ck.err;
     }
-    dj[i] = DevJob{B.tmpl, B.chartTmpl, B.bits, B.newPageW, B.occ, B.maxRun, B.meta, B.state,
+    static const int flagsEnv = [] {
+      const char* e = std::getenv("CITYLOD_PACK_CUDA_FLAGS");  // tuning only: results do not depend on it
+      return e ? std::atoi(e) : 0;
+    }();
+    dj[i] = DevJob{B.tmpl, B.runs, B.rowLen, stats, flagsEnv, B.chartTmpl, B.bits, B.newPageW, B.occ, B.maxRun, B.meta, B.state,
                    B.outPage, B.outKey, n, J.hlimit, maxStride, pool};
   }
   DevJob* djDev = nullptr;
@@ -500,6 +699,17 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
     }
     J.pages.clear();
     for (int p = 0; p < st[0]; ++p) J.pages.push_back({meta[std::size_t(p) * 4], meta[std::size_t(p) * 4 + 2], meta[std::size_t(p) * 4 + 3]});
+  }
+  if (stats) {
+    unsigned long long c[kStatCount] = {};
+    if (ck(cudaMemcpy(c, stats, sizeof(c), cudaMemcpyDeviceToHost), "download")) {
+      const double n = c[kCharts] ? double(c[kCharts]) : 1.0;
+      std::fprintf(stderr,
+                   "pack cuda stats: %zu sets on %d blocks, %llu charts placed; per chart: %.0f items, %.0f past the "
+                   "row test, %.1f word tests (warp exact), %.0f search + %.0f commit cycles (group leader)\n",
+                   jobs.size(), gridMax, c[kCharts], double(c[kItems]) / n, double(c[kItemsPassed]) / n,
+                   double(c[kWordTests]) / n, double(c[kCyclesSearch]) / n, double(c[kCyclesCommit]) / n);
+    }
   }
   cleanupAll();
   return {};

@@ -20,6 +20,9 @@ struct Mask {
   int sq = 0, sqX = 0, sqY = 0;  ///< largest solid square (side 4..32, power of 2) and where; 0: none
   struct Probe { int level, x, y; };
   std::vector<Probe> probes;     ///< further solid squares (level: side 4<<level) spread over the shape
+  /// Runs of set bits, row | a << 16 | len << 32 (row `row` set over columns [a, a + len)), the
+  /// key row's runs first: the CPU search tests 64 placements at a time against them.
+  std::vector<std::uint64_t> runs;
 };
 
 /// Candidate key, smaller is better: bottom edge (y + h) first, then x, then template index.
@@ -42,7 +45,9 @@ struct PageGrid {
   /// freeSq[l]: bit (x, y) set when the square of side 4<<l at (x, y) is free (l = 0..3);
   /// rowSq[l]: the horizontal runs it is made of. A CPU pruning only.
   std::vector<std::uint64_t> freeSq[4], rowSq[4];
-  std::vector<std::uint8_t> sqRowAny[4];  ///< whether row y of freeSq[l] has any bit
+  /// sqWords[l]: per row of freeSq[l], (stride + 63) / 64 words whose bit w says word w of that
+  /// row has a bit set (the search visits only those words).
+  std::vector<std::uint64_t> sqWords[4];
 };
 
 /// One chart set prepared for the GPU placement loop (pack_cuda.cu). Charts are in packing

@@ -210,9 +210,8 @@ void orientChart(std::vector<V2>& uv) {
   for (auto& p : uv) p = {p[0] - lo[0], p[1] - lo[1]};
 }
 
-#ifndef CITYLOD_RETEXTURE_USE_PACK
-/// Built-in placement used until citylod::pack::packCharts is linked: rectangles (chart box +
-/// gutter), tallest first, on shelves of near-square pages. Deterministic.
+/// The "shelf" placement: rectangles (chart box + gutter), tallest first, on shelves of
+/// near-square pages. Deterministic; fast, less dense than stages/pack.
 pack::PackResult shelfPack(const std::vector<pack::Chart>& charts, const pack::PackOptions& o) {
   pack::PackResult r;
   const std::size_t n = charts.size();
@@ -269,8 +268,6 @@ pack::PackResult shelfPack(const std::vector<pack::Chart>& charts, const pack::P
   }
   return r;
 }
-
-#endif  // CITYLOD_RETEXTURE_USE_PACK
 
 struct TexelJob {
   std::uint32_t page, x, y, face;
@@ -660,9 +657,9 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   pack::PackOptions po;
   po.gutter = gutter;
   po.maxPageSize = int(options.maxAtlasSize);
-#ifdef CITYLOD_RETEXTURE_USE_PACK
-  po.useCuda = pack::cudaAvailable();  // the GPU path when built with CUDA and a device is present
-#endif
+  const bool shelf = options.packer == "shelf";
+  // The GPU path when built with CUDA and a device is present (same placements as the CPU's).
+  po.useCuda = !shelf && options.useGpu && pack::cudaAvailable();
   pack::PackResult packed;
   std::vector<pack::Chart> pcharts(charts.size());
   for (int attempt = 0; attempt < 6; ++attempt) {
@@ -683,11 +680,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       static std::atomic<int> dumped{0};
       pack::writeChartSet(std::string(dump) + "." + std::to_string(dumped++) + ".charts", pcharts);
     }
-#ifdef CITYLOD_RETEXTURE_USE_PACK
-    packed = pack::packCharts(pcharts, po);
-#else
-    packed = shelfPack(pcharts, po);
-#endif
+    packed = shelf ? shelfPack(pcharts, po) : pack::packCharts(pcharts, po);
     if (!packed.error.empty()) {
       r.diagnostics.error("", "retexture: packing failed: " + packed.error);
       return r;
@@ -700,18 +693,13 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   r.stats.texelsPerMetre = density;
   const std::size_t nPages = packed.pageSizes.size();
   r.stats.pages = nPages;
-#ifdef CITYLOD_RETEXTURE_USE_PACK
-  r.stats.packPath = packed.stats.usedCuda ? "stages/pack (GPU)" : "stages/pack (CPU)";
-#endif
+  r.stats.packPath = shelf ? "shelf" : packed.stats.usedCuda ? "stages/pack (GPU)" : "stages/pack (CPU)";
 
   // Page coordinates of every chart corner.
   auto pagePoint = [&](std::size_t ci, float x, float y) -> std::array<float, 2> {
     const auto& pl = packed.placements[ci];
-#ifdef CITYLOD_RETEXTURE_USE_PACK
-    return pack::mapPoint(pcharts[ci], pl, x, y);
-#else
+    if (!shelf) return pack::mapPoint(pcharts[ci], pl, x, y);
     return {x * pl.scale + float(pl.x), y * pl.scale + float(pl.y)};
-#endif
   };
   std::vector<std::vector<std::array<float, 2>>> pageUv(charts.size());
   for (std::size_t i = 0; i < charts.size(); ++i) {

@@ -53,6 +53,11 @@ struct RetextureOptions {
   /// Refill the finer textures' padding (texels no finer face reads) by push-pull before
   /// sampling, so bilinear lookups at the finer charts' borders do not pull in black.
   bool fillSourcePadding = true;
+  /// Chart placement: "atlas" = stages/pack, the hybrid rectangle/polygon packer with rotated
+  /// templates (its GPU path when `useGpu`, built with CUDA and a device present: the same
+  /// placements either way); "shelf" = chart boxes on shelves (fast, about a quarter less dense).
+  std::string packer = "atlas";
+  bool useGpu = true;
 };
 
 struct RetextureStats {

@@ -102,3 +102,23 @@ TEST(PackCudaEmu, QueueOfSetsOnConcurrentGroupsEqualsEachSetAlone) {
   ASSERT_EQ(q.size(), sets.size());
   for (std::size_t i = 0; i < sets.size(); ++i) expectSame(packCharts(sets[i], o), q[i]);
 }
+
+TEST(PackCudaEmu, PageRowsWiderThan2048Texels) {
+  // Rows of more than 32 words: the search walks a row in chunks of 32 words (one per lane).
+  std::vector<Chart> cs;
+  auto rect = [&](float x, float y, float w, float h) {
+    Chart c;
+    c.triangles.push_back({x, y, x + w, y, x + w, y + h});
+    c.triangles.push_back({x, y, x + w, y + h, x, y + h});
+    cs.push_back(c);
+  };
+  rect(3, 5, 1900, 1900);  // the page gets ~2130 columns; the small charts go right of it
+  for (int i = 0; i < 9; ++i) rect(float(i), 0, 18 + float(i % 3), 20);
+  PackOptions o;
+  o.maxPageSize = 2600;
+  const PackResult cpu = packCharts(cs, o);
+  bool far = false;
+  for (const Placement& p : cpu.placements) far = far || p.x >= 2048;
+  EXPECT_TRUE(far) << "the case must place a chart beyond column 2048";
+  expectSame(cpu, onGpu(cs, o, 1, 64));
+}

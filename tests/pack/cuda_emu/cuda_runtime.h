@@ -47,6 +47,18 @@ template <class T> T __shfl_down_sync(unsigned, T v, int off) {
   if (src > 31) src = int(threadIdx.x % 32);
   return emuShfl(v, src);
 }
+template <class T> T __shfl_xor_sync(unsigned, T v, int mask) { return emuShfl(v, int(threadIdx.x % 32) ^ mask); }
+inline unsigned __ballot_sync(unsigned, int pred) {
+  auto& w = emuBlock->warps[threadIdx.x / 32];
+  w.v[threadIdx.x % 32] = pred ? 1u : 0u;
+  w.bar->arrive_and_wait();
+  unsigned r = 0;
+  for (int i = 0; i < 32; ++i) r |= unsigned(w.v[i] != 0) << i;
+  w.bar->arrive_and_wait();
+  return r;
+}
+inline long long clock64() { return 0; }
+inline int __ffs(int v) { return v ? __builtin_ctz(unsigned(v)) + 1 : 0; }
 template <class T> T __ldg(const T* p) { return *p; }
 template <class T> T __ldcg(const T* p) { return __atomic_load_n(p, __ATOMIC_RELAXED); }
 template <class T> void __stcg(T* p, T v) { __atomic_store_n(p, v, __ATOMIC_RELAXED); }
