@@ -198,6 +198,8 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
             "must be in (0, 1]");
   lod.get("jpeg_quality", c.lod.jpegQuality);
   lod.check("jpeg_quality", c.lod.jpegQuality, c.lod.jpegQuality >= 1 && c.lod.jpegQuality <= 100, "must be 1 .. 100");
+  lod.get("packer", c.lod.packer);
+  lod.oneOf("packer", c.lod.packer, {"atlas", "shelf"});
   lod.finish();
 
   Section col(ctx, top.child("colour"), "colour");
@@ -308,6 +310,7 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "border_tolerance" << YAML::Value << c.lod.borderTolerance;
   e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
+  e << YAML::Key << "packer" << YAML::Value << c.lod.packer;
   e << YAML::EndMap;
   e << YAML::Key << "colour" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "enabled" << YAML::Value << c.colour.enabled;
@@ -352,7 +355,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   }
   if (stage != "ingest" && stage != "colour") {
     o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
-      << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality;
+      << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality << "," << c.lod.packer;
   }
   if (stage == "export") {
     const auto& x = c.exportOptions;

@@ -39,6 +39,7 @@
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
 #include "stages/lod/lod.h"
+#include "stages/pack/pack.h"
 #include "stages/merge/merge.h"
 #include "storage/tile_store.h"
 
@@ -76,6 +77,7 @@ struct BuildContext {
   std::map<TileKey, std::size_t> outputIndex;  ///< output tile key -> index in output.nodes
 
   nlohmann::json colourReport;  ///< the colour phase's report (null when it did not run)
+  std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
 
   BuildContext(const RunConfig& c, TileStore& s, bool trace)
       : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour"}, trace) {}
@@ -196,6 +198,10 @@ void runLod(BuildContext& c, const TileKey& k) {
     }
     info = r.info;
     mesh = std::move(r.mesh);
+    if (!r.packPath.empty()) {
+      std::lock_guard lk(c.failMu);
+      ++c.packPaths[r.packPath];
+    }
   } else {
     // No rebuilt levels: an empty node that only groups its children.
     info.key = k;
@@ -373,7 +379,7 @@ void invalidateChanged(BuildContext& c) {
 
 }  // namespace
 
-BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log) {
+BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log, const BuildScope& scope) {
   const auto t0 = std::chrono::steady_clock::now();
   BuildSummary summary;
   fs::create_directories(cfg.output);
@@ -397,6 +403,18 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   if (c.plan.diagnostics.hasErrors() && c.plan.sources.empty())
     throw std::runtime_error("cannot read the input:\n" + c.plan.diagnostics.summary());
   if (c.plan.sources.empty()) throw std::runtime_error(cfg.input + ": no input tiles found");
+  // A part (scope.roots): only the tiles under its roots; the tree stops at the roots.
+  const bool part = !scope.roots.empty();
+  auto topLevel = [&](const TileKey& k) -> int {  // the level a tile's ancestors stop at (-1: outside)
+    if (!part) return 0;
+    for (const auto& r : scope.roots)
+      if (k.level >= r.level && (k.x >> (k.level - r.level)) == r.x && (k.y >> (k.level - r.level)) == r.y) return r.level;
+    return -1;
+  };
+  if (part) {
+    std::erase_if(c.plan.sources, [&](const SourceRecord& s) { return topLevel(s.key) < 0; });
+    if (c.plan.sources.empty()) throw std::runtime_error(cfg.input + ": no input tiles under this part's subtree roots");
+  }
   log->info("{} input: {} tiles, leaf level {}, {}", c.plan.format, c.plan.sources.size(), c.plan.frame.leafLevel,
             c.plan.georef.valid ? fmt::format("origin {:.5f}E {:.5f}N", c.plan.georef.longitudeDeg, c.plan.georef.latitudeDeg)
                                 : std::string("not georeferenced"));
@@ -405,7 +423,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   for (const auto& s : c.plan.sources) c.sources[s.key] = s;
   for (const auto& s : c.plan.sources) {
     TileKey k = s.key;
-    while (k.level > 0) {
+    while (k.level > topLevel(s.key)) {
       k = k.parent();
       c.internal.insert(k);
     }
@@ -414,7 +432,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
     std::set<TileKey> childSeen;
     for (const auto& s : c.plan.sources) {
       TileKey k = s.key;
-      while (k.level > 0) {
+      while (k.level > topLevel(s.key)) {
         if (!childSeen.insert(k).second) break;
         ++c.pendingChildren[k.parent()];
         k = k.parent();
@@ -474,7 +492,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
     exec.onComplete([&](const Job& j) {
       std::vector<Job> next;
       // Tree phase: a parent is ready when all its children are done.
-      if (j.stage != kExport && j.key.level > 0) {
+      if (j.stage != kExport && j.key.level > 0 && c.internal.count(j.key.parent())) {
         const TileKey p = j.key.parent();
         std::lock_guard lk(pendMu);
         if (--c.pendingChildren[p] == 0) {
@@ -538,10 +556,10 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   }
 
   // ---- phase 2: merge (the output tree) ---------------------------------------------------
-  planOutput(c);
+  if (!part) planOutput(c);
 
   // ---- phase 3: export --------------------------------------------------------------------
-  if (cfg.runs("export")) {
+  if (cfg.runs("export") && !part) {
     std::vector<Job> initial;
     for (const auto& o : c.output.nodes)
       if (!o.content.empty()) initial.push_back({kExport, o.info.key, estimateExport(c, o.info.key)});
@@ -592,8 +610,8 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   }
   const auto failures = txn.listFailures();
   txn = store->read();
-  summary.tilesetPath = (fs::path(cfg.output) / "tileset.json").string();
-  if (cfg.runs("export")) {
+  summary.tilesetPath = part ? std::string() : (fs::path(cfg.output) / "tileset.json").string();
+  if (cfg.runs("export") && !part) {
     // Content files the tileset does not reference are stale output of an earlier run (the
     // content format or the merge changed, or the tile lost its content): remove them (and
     // emptied level folders) so the folder equals a fresh build's.
@@ -661,6 +679,15 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log)
   for (const auto& [stage, key, msg] : failures) fl.push_back({{"stage", stage}, {"node", key.name()}, {"message", msg}});
   report["failures"] = fl;
   if (!c.colourReport.is_null()) report["colour"] = c.colourReport;
+  {
+    // Which chart placement rebuilt the atlases (parents built in this run): stages/pack on the
+    // GPU when CUDA is built in and a device is present, else its CPU path (same placements).
+    json pk = {{"packer", cfg.lod.packer}, {"gpu_available", pack::cudaAvailable()}};
+    json paths = json::object();
+    for (const auto& [path, n] : c.packPaths) paths[path] = n;
+    pk["atlases_by_path"] = paths;
+    report["pack"] = pk;
+  }
   report["budget_bytes"] = cfg.budget.memoryBytes;
   report["peak_in_flight_bytes"] = stats.peakInFlightBytes;
   report["budget_wait_seconds"] = stats.budgetWaitSeconds;

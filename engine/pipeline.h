@@ -3,10 +3,12 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include <spdlog/logger.h>
 
 #include "engine/config.h"
+#include "engine/core/tile_key.h"
 
 namespace citylod {
 
@@ -20,8 +22,15 @@ struct BuildSummary {
   bool ok = false;           ///< false if any tile or node failed
 };
 
+/// A part of a build (subtree jobs, engine/jobs.h): with `roots` set, only the input tiles at
+/// or below one of the roots are ingested and only the parents at or below a root are built
+/// (lod); no merge pass, no export, no tileset.json. Empty: the whole build.
+struct BuildScope {
+  std::vector<TileKey> roots;
+};
+
 /// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless
 /// on_error: stop); environment errors (store, disk) throw and leave the run resumable.
-BuildSummary runBuild(const RunConfig& config, std::shared_ptr<spdlog::logger> log);
+BuildSummary runBuild(const RunConfig& config, std::shared_ptr<spdlog::logger> log, const BuildScope& scope = {});
 
 }  // namespace citylod

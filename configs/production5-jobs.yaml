@@ -1,0 +1,27 @@
+# production5 for subtree jobs (citylod plan / build-job / merge-jobs; engine/jobs.h).
+# Like production5.yaml but without the colour stage: colour balancing is global (one graph
+# solve over every tile border) and subtree jobs do not support it yet (plan refuses it).
+#   build/bin/citylod plan configs/production5-jobs.yaml --jobs 3 --out out/production5-plan
+#   sbatch out/production5-plan/citylod.sbatch        # or: build-job --manifest ... --job K
+#   build/bin/citylod merge-jobs out/production5-plan/manifest.json
+input: ../../shared/data/cc-osgb-production5
+output: ../out/production5-jobs
+budget:
+  memory: 2GiB
+  threads: 0          # all cores (a job's --threads / Slurm's --cpus-per-task override it)
+on_error: continue
+pipeline: [ingest, lod, export]
+ingest:
+  format: osgb
+lod:
+  texture: rebuild
+  target_ratio: 0.25
+  max_atlas_size: 4096
+export:
+  image_format: jpeg
+  draco: true
+merge:
+  enabled: true
+  min_bytes: 64KiB
+  max_ratio: 0.66
+  max_tile_bytes: 4MiB
