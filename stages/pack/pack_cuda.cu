@@ -51,7 +51,7 @@ struct DevJob {
   const unsigned long long* runs;
   const int* rowLen;
   unsigned long long* stats;  // kStatCount counters or null
-  int flags;                  // tuning (CITYLOD_PACK_CUDA_FLAGS): 1 = L1 search reads, 2 = one word per lane
+  int flags;                  // tuning (CITYLOD_PACK_CUDA_FLAGS): 1 = search reads through L1 (unmeasured)
   const int* chartTmpl;
   const unsigned long long* bits;
   const int* newPageW;
@@ -225,7 +225,6 @@ __global__ void __launch_bounds__(kThreads, 2)
     if (j >= njobs) return;
     const DevJob J = jobs[j];
     const bool l1 = (J.flags & 1) != 0;
-    const int wordStep = (J.flags & 2) ? 32 : 64;
     int npages = J.state[0];
     const int hl = J.hlimit;
     const long long slotWords = (long long)J.maxStride * hl;
@@ -290,71 +289,42 @@ __global__ void __launch_bounds__(kThreads, 2)
           ++nPassed;
           const unsigned long long* runs = J.runs + m.runOff;
           const bool laneExact = m.nruns <= kLaneRuns;
-          // A small template's runs: lane l holds run l, the lanes read them by shuffles.
-          const unsigned long long myRun = (laneExact && lane < m.nruns) ? __ldg(runs + lane) : 0ull;
           const int nW = xMax / 64 + 1;
           bool done = false;
-          // Each lane takes two 64-column words of the row, W0 + lane and W0 + 32 + lane.
-          for (int W0 = 0; W0 < nW && !done; W0 += wordStep) {
+          // Each lane takes one 64-column word of the row: W0 + lane.
+          for (int W0 = 0; W0 < nW && !done; W0 += 32) {
             if (makeKeyDev(b, 64 * W0, t) >= cur) break;
-            const int xa = 64 * (W0 + lane), xb = xa + 64 * 32;
-            unsigned long long ca =
-                W0 + lane < nW ? wordCandidates(occ, stride, y, m, runs, laneExact, xa, xMax, l1) : 0ull;
-            unsigned long long cb = wordStep == 64 && W0 + 32 + lane < nW
-                                        ? wordCandidates(occ, stride, y, m, runs, laneExact, xb, xMax, l1)
-                                        : 0ull;
+            const int x0 = 64 * (W0 + lane);
+            unsigned long long c = W0 + lane < nW ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, l1) : 0ull;
+            // A small template: every run, exactly, by each lane on its own word.
+            if (laneExact && c) c = exactRuns(occ, stride, y, runs, 0, m.nruns, 1, x0, c, l1);
+            const unsigned ballot = __ballot_sync(kFull, c != 0);
             if (laneExact) {
-              // Exact: every run, four at a time (independent loads), on both words.
-              for (int r0 = 0; r0 < m.nruns; r0 += 4) {
-                if (!__ballot_sync(kFull, (ca | cb) != 0)) break;
-#ifdef __CUDACC__
-#pragma unroll
-#endif
-                for (int q = 0; q < 4; ++q) {
-                  const int ri = r0 + q;
-                  const unsigned long long R = __shfl_sync(kFull, myRun, ri & 31);
-                  if (ri >= m.nruns) continue;
-                  const int r = int(R & 0xFFFFu), a = int((R >> 16) & 0xFFFFu), len = int(R >> 32);
-                  const unsigned long long* row = occ + (long long)(y + r) * stride;
-                  for (int c0 = 0; c0 < len; c0 += 64) {
-                    const int l = min(64, len - c0);
-                    if (ca) ca = runFree(row, stride, xa + a + c0, l, ca, l1);
-                    if (cb) cb = runFree(row, stride, xb + a + c0, l, cb, l1);
-                  }
-                }
+              if (ballot) {
+                const int src = __ffs(int(ballot)) - 1;
+                const unsigned long long cs = __shfl_sync(kFull, c, src);
+                const unsigned long long key = makeKeyDev(b, 64 * (W0 + src) + __ffsll((long long)cs) - 1, t);
+                if (lane == 0 && key < cur) atomicMin(slot, key);
+                done = true;
               }
+              continue;
             }
-            for (int half = 0; half < wordStep / 32 && !done; ++half) {
-              const unsigned long long c = half ? cb : ca;
-              const int Wb = W0 + 32 * half;
-              const unsigned ballot = __ballot_sync(kFull, c != 0);
-              if (laneExact) {
-                if (ballot) {
-                  const int src = __ffs(int(ballot)) - 1;
-                  const unsigned long long cs = __shfl_sync(kFull, c, src);
-                  const unsigned long long key = makeKeyDev(b, 64 * (Wb + src) + __ffsll((long long)cs) - 1, t);
-                  if (lane == 0 && key < cur) atomicMin(slot, key);
-                  done = true;
-                }
-                continue;
+            // A large template: the warp tests one word at a time, lanes over the runs.
+            for (unsigned rest = ballot; rest; rest &= rest - 1) {
+              const int src = __ffs(int(rest)) - 1, xw = 64 * (W0 + src);
+              cur = __shfl_sync(kFull, vload(slot), 0);
+              if (makeKeyDev(b, xw, t) >= cur) {
+                done = true;
+                break;
               }
-              // Large template: the warp tests one 64-column word at a time, lanes over the runs.
-              for (unsigned rest = ballot; rest; rest &= rest - 1) {
-                const int src = __ffs(int(rest)) - 1, xw = 64 * (Wb + src);
-                cur = __shfl_sync(kFull, vload(slot), 0);
-                if (makeKeyDev(b, xw, t) >= cur) {
-                  done = true;
-                  break;
-                }
-                ++nWordTests;
-                unsigned long long v = __shfl_sync(kFull, c, src);
-                v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1);
-                for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
-                if (v) {
-                  if (lane == 0) atomicMin(slot, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
-                  done = true;
-                  break;
-                }
+              ++nWordTests;
+              unsigned long long v = __shfl_sync(kFull, c, src);
+              v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1);
+              for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
+              if (v) {
+                if (lane == 0) atomicMin(slot, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
+                done = true;
+                break;
               }
             }
           }
