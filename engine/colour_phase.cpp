@@ -169,25 +169,30 @@ std::optional<colour::BorderSamples> decodeBorder(const std::string& s, std::uin
   return out;
 }
 
-/// The graph solution: "CGS1", u64 graphHash, u32 tiles, per tile 3 f64 gains then 3 f64 offsets.
+/// The graph solution: "CGS2", u64 graphHash, u32 tiles, per tile 3 f64 Lab gains, 3 f64 Lab
+/// offsets, 3 f64 sRGB gammas, 3 f64 sRGB log gains (colour::GainOffset).
 std::string encodeGraph(std::uint64_t hash, const std::vector<colour::GainOffset>& g) {
   Writer w;
-  w.raw("CGS1", 4);
+  w.raw("CGS2", 4);
   w.put(hash);
   w.put(std::uint32_t(g.size()));
   for (const auto& x : g) {
     for (double v : x.gain) w.put(v);
     for (double v : x.offset) w.put(v);
+    for (double v : x.rgbGamma) w.put(v);
+    for (double v : x.rgbLogGain) w.put(v);
   }
   return std::move(w.s);
 }
 std::optional<std::vector<colour::GainOffset>> decodeGraph(const std::string& s, std::uint64_t hash, std::size_t tiles) {
   Reader r{s};
-  if (!r.magic("CGS1") || r.get<std::uint64_t>() != hash || r.get<std::uint32_t>() != tiles) return std::nullopt;
+  if (!r.magic("CGS2") || r.get<std::uint64_t>() != hash || r.get<std::uint32_t>() != tiles) return std::nullopt;
   std::vector<colour::GainOffset> g(tiles);
   for (auto& x : g) {
     for (double& v : x.gain) v = r.get<double>();
     for (double& v : x.offset) v = r.get<double>();
+    for (double& v : x.rgbGamma) v = r.get<double>();
+    for (double& v : x.rgbLogGain) v = r.get<double>();
   }
   if (!r.ok || r.at != s.size()) return std::nullopt;
   return g;
@@ -529,7 +534,12 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   double gainMin = 1, gainMax = 1, offMin = 0, offMax = 0;
   for (std::size_t p = 0; p < pairs.size(); ++p)
     if (sampleCount[p] > 0) ++links, samples += sampleCount[p];
+  double gammaMin = 1, gammaMax = 1, logGainMin = 0, logGainMax = 0;
   for (const auto& g : graph) {
+    for (std::size_t c = 0; c < 3; ++c) {
+      gammaMin = std::min(gammaMin, g.rgbGamma[c]), gammaMax = std::max(gammaMax, g.rgbGamma[c]);
+      logGainMin = std::min(logGainMin, g.rgbLogGain[c]), logGainMax = std::max(logGainMax, g.rgbLogGain[c]);
+    }
     gainMin = std::min(gainMin, g.gain[0]), gainMax = std::max(gainMax, g.gain[0]);
     offMin = std::min(offMin, g.offset[0]), offMax = std::max(offMax, g.offset[0]);
   }
@@ -551,6 +561,8 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       {"tilesBalancedBefore", balancedBefore},
       {"gainL", {gainMin, gainMax}},
       {"offsetL", {offMin, offMax}},
+      {"gammaRgb", {gammaMin, gammaMax}},
+      {"logGainRgb", {logGainMin, logGainMax}},
       {"peakInFlightBytes", result.peakInFlightBytes},
       {"budgetBytes", budget.memoryBytes},
       {"largestJobBytes", largestJob},

@@ -350,7 +350,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     << ";weld=" << c.ingest.weldTolerance;
   if (stage != "ingest" && (stage == "colour" || c.runs("colour"))) {
     const auto& k = c.colour;
-    o << ";colour=" << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","
+    o << ";colour=v" << colour::kColourAlgorithmVersion << "," << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","
       << k.graph.gainWeight << "," << k.field.dataWeight << "," << k.apply.splatSigma << "," << k.apply.jpegQuality;
   }
   if (stage != "ingest" && stage != "colour") {

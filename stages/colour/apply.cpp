@@ -4,6 +4,9 @@
 // pixel labels), so the bilinear filter and mipmaps never pull in an uncorrected gutter.
 #include <tbb/parallel_for.h>
 
+#include <Eigen/Sparse>
+#include <Eigen/SparseCholesky>
+
 #include <algorithm>
 #include <cmath>
 #include <opencv2/imgcodecs.hpp>
@@ -101,6 +104,116 @@ void splat(const Mesh& mesh, std::uint32_t tex, const std::vector<Splat>& splats
     }
 }
 
+// Border band solve: per-texel offsets near the border samples such that the bilinear read of the
+// corrected texture at every sample point carries exactly the sample's target (the half difference
+// to the other side), least squares with a membrane term between 4-neighbour texels of the band and
+// texels outside it held at 0, so the correction fades out over `band` texels. A deconvolution,
+// where the splats above are a blur: texel-scale differences between the two tiles' source images
+// are matched at the border instead of averaged away. `off` holds the rasterised field already; the
+// data term fits what it still lacks at each sample (read bilinearly, as the sampler does).
+void solveBand(const Mesh& mesh, std::uint32_t tex, const TileCorrection& corr, const ApplyOptions& options,
+               const cv::Mat& triId, cv::Mat& off) {
+  const int W = off.cols, H = off.rows;
+  const bool charts = mesh.faceChart.size() == mesh.triangleCount();
+  auto chartOf = [&](int x, int y) -> std::int64_t {
+    if (!charts) return 0;
+    const int t = triId.at<int>(y, x);
+    return t < 0 ? -1 : std::int64_t(mesh.faceChart[std::size_t(t)]);
+  };
+  struct Row {
+    std::array<int, 4> texel;  // y * W + x
+    std::array<float, 4> w;
+    Lab r;
+  };
+  std::vector<Row> rows;
+  cv::Mat idx(H, W, CV_32S, cv::Scalar(-1));
+  std::vector<int> texels;  // unknowns, y * W + x
+  auto addUnknown = [&](int x, int y) {
+    int& i = idx.at<int>(y, x);
+    if (i < 0) i = int(texels.size()), texels.push_back(y * W + x);
+  };
+  for (const Splat& sp : corr.splats) {
+    if (sp.at.triangle >= mesh.triangleCount() || detail::faceTex(mesh, sp.at.triangle) != tex) continue;
+    double u = 0, v = 0;
+    Lab fit{0, 0, 0};
+    for (std::size_t k = 0; k < 3; ++k) {
+      const std::size_t vi = mesh.indices[3 * std::size_t(sp.at.triangle) + k];
+      u += sp.at.bary[k] * mesh.uvs[2 * vi];
+      v += sp.at.bary[k] * mesh.uvs[2 * vi + 1];
+      if (vi < corr.vertexOffset.size())
+        for (std::size_t c = 0; c < 3; ++c) fit[c] += sp.at.bary[k] * corr.vertexOffset[vi][c];
+    }
+    const double x = std::clamp(u * W - 0.5, 0.0, double(W - 1)), y = std::clamp(v * H - 0.5, 0.0, double(H - 1));
+    const int x0 = int(x), y0 = int(y), x1 = std::min(x0 + 1, W - 1), y1 = std::min(y0 + 1, H - 1);
+    const float fx = float(x - x0), fy = float(y - y0);
+    Row r;
+    r.texel = {y0 * W + x0, y0 * W + x1, y1 * W + x0, y1 * W + x1};
+    r.w = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+    for (std::size_t c = 0; c < 3; ++c) {
+      // The target (field fit + residual) minus what the rasterised field already puts there.
+      float have = 0;
+      for (std::size_t k = 0; k < 4; ++k) have += r.w[k] * off.ptr<float>(r.texel[k] / W)[3 * (r.texel[k] % W) + int(c)];
+      r.r[c] = fit[c] + sp.residual[c] - have;
+    }
+    rows.push_back(r);
+  }
+  if (rows.empty()) return;
+  for (const Row& r : rows)
+    for (int t : r.texel) addUnknown(t % W, t / W);
+  // Grow the band by `band` texels (4-neighbours within the same chart) for the fade-out.
+  const int band = std::max(0, options.bandTexels);
+  std::size_t begin = 0;
+  for (int ring = 0; ring < band; ++ring) {
+    const std::size_t end = texels.size();
+    for (std::size_t i = begin; i < end; ++i) {
+      const int x = texels[i] % W, y = texels[i] / W;
+      const std::int64_t ch = chartOf(x, y);
+      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+      for (int k = 0; k < 4; ++k)
+        if (nx[k] >= 0 && nx[k] < W && ny[k] >= 0 && ny[k] < H && (ch < 0 || chartOf(nx[k], ny[k]) == ch ||
+                                                                  chartOf(nx[k], ny[k]) < 0))
+          addUnknown(nx[k], ny[k]);
+    }
+    begin = end;
+  }
+  const auto n = Eigen::Index(texels.size());
+  std::vector<Eigen::Triplet<double>> trip;
+  trip.reserve(texels.size() * 5 + rows.size() * 16);
+  const double ws = 1.0, eps = options.bandScreening, wd = options.bandDataWeight;
+  for (std::size_t i = 0; i < texels.size(); ++i) {
+    const int x = texels[i] % W, y = texels[i] / W;
+    const std::int64_t ch = chartOf(x, y);
+    double diag = eps;
+    const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+    for (int k = 0; k < 4; ++k) {
+      if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
+      const std::int64_t nc = chartOf(nx[k], ny[k]);
+      if (ch >= 0 && nc >= 0 && nc != ch) continue;  // another chart: not a neighbour on the surface
+      diag += ws;  // a neighbour outside the band is held at 0: the fade-out
+      const int j = idx.at<int>(ny[k], nx[k]);
+      if (j >= 0) trip.emplace_back(Eigen::Index(i), j, -ws);
+    }
+    trip.emplace_back(Eigen::Index(i), Eigen::Index(i), diag);
+  }
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(n, 3);
+  for (const Row& r : rows)
+    for (std::size_t a = 0; a < 4; ++a) {
+      const int ia = idx.at<int>(r.texel[a] / W, r.texel[a] % W);
+      for (std::size_t b = 0; b < 4; ++b)
+        trip.emplace_back(ia, idx.at<int>(r.texel[b] / W, r.texel[b] % W), wd * r.w[a] * r.w[b]);
+      for (std::size_t c = 0; c < 3; ++c) rhs(ia, Eigen::Index(c)) += wd * r.w[a] * r.r[c];
+    }
+  Eigen::SparseMatrix<double> A(n, n);
+  A.setFromTriplets(trip.begin(), trip.end());
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(A);
+  if (solver.info() != Eigen::Success) return;
+  const Eigen::MatrixXd f = solver.solve(rhs);
+  for (std::size_t i = 0; i < texels.size(); ++i) {
+    float* o = off.ptr<float>(texels[i] / W) + 3 * (texels[i] % W);
+    for (std::size_t c = 0; c < 3; ++c) o[c] += float(f(Eigen::Index(i), Eigen::Index(c)));
+  }
+}
+
 }  // namespace
 
 Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyOptions& options) {
@@ -109,8 +222,13 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
   std::vector<Lab> vo = corr.vertexOffset;
   vo.resize(mesh.vertexCount(), Lab{0, 0, 0});
   // sRGB byte -> linear-free LUT of L* for grey, used for the grey fast path.
+  // Part 1 of the low-frequency correction (per sRGB channel, GainOffset::applyRgb) as LUTs.
+  const GainOffset& g = corr.lowFrequency;
+  std::array<std::array<float, 256>, 3> rgbLut{};
+  for (std::size_t c = 0; c < 3; ++c)
+    for (int i = 0; i < 256; ++i) rgbLut[c][std::size_t(i)] = g.applyRgb(c, float(i) / 255.f);
   std::array<float, 256> greyL{};
-  for (int i = 0; i < 256; ++i) greyL[std::size_t(i)] = greyToL(float(i) / 255.f);
+  for (int i = 0; i < 256; ++i) greyL[std::size_t(i)] = greyToL(rgbLut[1][std::size_t(i)]);
 
   for (std::uint32_t tex = 0; tex < mesh.textures.size(); ++tex) {
     Texture& t = mesh.textures[tex];
@@ -145,8 +263,8 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
             if (l > 0 && std::size_t(l) < byLabel.size()) off.at<cv::Vec3f>(y, x) = byLabel[std::size_t(l)];
           }
     }
-    splat(mesh, tex, corr.splats, options.splatSigma, triId, off);
-    const GainOffset& g = corr.lowFrequency;
+    if (options.bandTexels >= 0) solveBand(mesh, tex, corr, options, triId, off);
+    else splat(mesh, tex, corr.splats, options.splatSigma, triId, off);
     tbb::parallel_for(0, H, [&](int y) {
       std::uint8_t* row = img.ptr<std::uint8_t>(y);
       const float* o = off.ptr<float>(y);
@@ -156,7 +274,8 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
           const float L = float(g.gain[0] * (greyL[px[0]] - 50.0) + 50.0 + g.offset[0]) + o[3 * x];
           px[0] = std::uint8_t(std::lround(lToGrey(L) * 255.f));
         } else {
-          Lab lab = g.apply(srgbToLab(px[2] / 255.f, px[1] / 255.f, px[0] / 255.f));
+          Lab lab = srgbToLab(rgbLut[0][px[2]], rgbLut[1][px[1]], rgbLut[2][px[0]]);
+          for (std::size_t c = 0; c < 3; ++c) lab[c] = float(g.gain[c] * (lab[c] - (c ? 0.0 : 50.0)) + (c ? 0.0 : 50.0) + g.offset[c]);
           for (std::size_t c = 0; c < 3; ++c) lab[c] += o[3 * x + int(c)];
           const auto rgb = labToSrgb(lab);
           px[0] = std::uint8_t(std::lround(rgb[2] * 255.f));

@@ -102,14 +102,36 @@ BorderSamples sampleBorder(const TileSampler& a, const TileSampler& b, const Bor
 /// Convenience: builds both samplers.
 BorderSamples sampleBorder(const Mesh& a, const Mesh& b, double tolerance, const BorderOptions& options = {});
 
-/// Low-frequency correction of one tile: per Lab channel c, x' = gain[c] * (x - pivot[c]) + pivot[c] + offset[c]
-/// with pivot (50, 0, 0).
+/// Which sample pairs of a border the solves use: those whose per-channel Lab difference lies
+/// within `k` robust standard deviations (1.4826 MAD, at least `floor` Lab units) of the border's
+/// median difference. Two tiles' source photos rarely agree everywhere in an overlap strip
+/// (facades, moving objects, chart gutters read at chart edges): those pairs are outliers that
+/// would bend the tile-wide gains (used by momentsOf, hence the graph solve). The field and band
+/// solves and the seam metric use all samples.
+std::vector<char> inlierMask(const BorderSamples& samples, double k = 3.0, double floor = 1.0);
+
+/// Low-frequency correction of one tile, in two parts applied in this order:
+///  1. per sRGB channel c (R, G, B), an affine map in log space (a gamma and a gain):
+///     X = log(v + d) - P,  X' = rgbGamma[c] * X + rgbLogGain[c],  v' = exp(X' + P) - d
+///     (d = kLogDelta, P = log(0.5 + d)); exactly the inverse of v' = k v^gamma up to d;
+///  2. per Lab channel c, x' = gain[c] * (x - pivot[c]) + pivot[c] + offset[c] with pivot (50, 0, 0).
 struct GainOffset {
   std::array<double, 3> gain{1, 1, 1};
   std::array<double, 3> offset{0, 0, 0};
+  std::array<double, 3> rgbGamma{1, 1, 1};
+  std::array<double, 3> rgbLogGain{0, 0, 0};
   Lab apply(const Lab& x) const;
+  /// Part 1 on one sRGB channel value in 0..1 (clamped).
+  float applyRgb(std::size_t channel, float v) const;
+  bool hasRgb(double eps = 1e-6) const;
   bool identity(double eps = 1e-6) const;
 };
+inline constexpr double kLogDelta = 0.02;
+
+/// Bumped when balancing's output changes for the same options (2: log-RGB gamma/gain model,
+/// outlier rejection, border band solve). Part of the colour stage's config hash, so a store
+/// balanced by an older version balances again on resume.
+inline constexpr int kColourAlgorithmVersion = 2;
 
 /// One edge of the colour graph.
 struct BorderLink {
@@ -118,6 +140,19 @@ struct BorderLink {
 };
 
 struct GraphOptions {
+  /// LabGainOffset: per tile and Lab channel a gain (pulled to 1 by gainWeight) and offset. LogRgb: per tile
+  /// and sRGB channel an affine map of log(v) (GainOffset part 1: a gain and a gamma, which is what
+  /// camera exposure, tone curve and white balance differences are), pulled weakly to identity by
+  /// logGainWeight and anchored per connected component so that the mean gamma and the mean log
+  /// gain over its tiles stay 1 and 0 (the production keeps its mean colour; without an anchor
+  /// every gamma would collapse towards 0, all tiles flat).
+  /// Auto (default): LogRgb when any border's samples carry colour (a*, b* not all 0), else
+  /// LabGainOffset. Measured: LogRgb on the grey Mars set flattens detail (high-pass SSIM min 0.90
+  /// against 0.96), LabGainOffset on production5's perturbation (3 tiles) leaves ΔE 3.9 to the clean
+  /// textures against 3.2 (stages/colour/README.md).
+  enum class Model { Auto, LabGainOffset, LogRgb };
+  Model model = Model::Auto;
+  double logGainWeight = 0.3;  ///< LogRgb: pull of each gamma to 1, relative to a border (weight 1)
   /// Weight pulling each gain to 1, in (L* units)^2 per unit of gain deviation squared, relative to a
   /// border (each border weighs 1 in total, whatever its sample count). Large: prefer offsets,
   /// which keep the detail's contrast (what the high-pass SSIM measures).
@@ -140,6 +175,8 @@ struct LinkMoments {
   std::uint32_t tileA = 0, tileB = 0;
   double count = 0;
   std::array<std::array<double, 5>, 3> sums{};  ///< [channel][XA, XB, XA^2, XB^2, XA*XB]
+  /// The same sums of X = log(v + kLogDelta) - log(0.5 + kLogDelta), v the sRGB channel (R, G, B).
+  std::array<std::array<double, 5>, 3> logSums{};
 };
 LinkMoments momentsOf(const BorderLink& link);
 
@@ -185,6 +222,12 @@ struct ApplyOptions {
   /// 3 sigma from the border). Splats only reach texels of the sample triangle's chart when
   /// Mesh::faceChart is set.
   double splatSigma = 0.7;
+  /// Texels: the border band solve (least-squares per-texel offsets that make the bilinear read at
+  /// every border sample carry its target exactly, fading to 0 over this many texels beyond the
+  /// samples' footprints). Negative: splat the residuals instead (splatSigma).
+  int bandTexels = 3;
+  double bandDataWeight = 100;  ///< weight of a sample's fit against one texel pair's smoothness
+  double bandScreening = 0.05;  ///< pull of each band texel towards 0 (per texel)
 };
 
 /// Rewrites the textures of `mesh` with the correction: every texel gets the low-frequency part plus

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <random>
 
@@ -72,6 +74,16 @@ TEST(Colour, TwoTilesOfDifferentGainMeetAfterBalancing) {
   ASSERT_EQ(after.size(), 1u);
   const double deAfter = meanDeltaE(after[0].samples);
   EXPECT_LT(deAfter, 0.1 * deBefore) << "seam must drop by 90%: before " << deBefore << " after " << deAfter;
+  // ... in the middle: both sides end near the mean of the two sides before (not one side moved).
+  auto meanL = [](const BorderSamples& s, bool a) {
+    double sum = 0;
+    for (const auto& p : s.samples) sum += a ? p.labA[0] : p.labB[0];
+    return sum / double(s.samples.size());
+  };
+  const double middle = 0.5 * (meanL(before[0].samples, true) + meanL(before[0].samples, false));
+  EXPECT_GT(std::abs(meanL(before[0].samples, true) - middle), 5.0) << "the fixture's sides are far from the middle";
+  EXPECT_NEAR(meanL(after[0].samples, true), middle, 1.0);
+  EXPECT_NEAR(meanL(after[0].samples, false), middle, 1.0);
 }
 
 TEST(Colour, ColourTilesWithWhiteBalanceShiftMeet) {
@@ -112,6 +124,45 @@ TEST(Colour, GraphSolveRecoversAKnownOffset) {
   EXPECT_NEAR(g[0].offset[0], 5.0, 0.01);
   EXPECT_NEAR(g[1].offset[0], -5.0, 0.01);
   EXPECT_TRUE(g[2].identity()) << "a tile with no border keeps the identity";
+}
+
+TEST(Colour, LogRgbGraphUndoesAKnownGammaAndGainAndKeepsTheMean) {
+  // Tile 1 shows tile 0's colours through v' = 0.85 v^1.2 (red x1.05): the log-RGB model can
+  // express that exactly; the anchor keeps the mean gamma at 1 and the mean log gain at 0.
+  BorderLink l;
+  l.tileA = 0;
+  l.tileB = 1;
+  auto perturb = [](float v, double k) { return float(std::clamp(k * 0.85 * std::pow(double(v), 1.2), 0.0, 1.0)); };
+  for (int i = 0; i < 200; ++i) {
+    const float r = 0.15f + 0.7f * float(i % 10) / 9, g = 0.2f + 0.6f * float(i % 7) / 6, b = 0.1f + 0.8f * float(i % 13) / 12;
+    BorderSample s;
+    s.labA = srgbToLab(r, g, b);
+    s.labB = srgbToLab(perturb(r, 1.05), perturb(g, 1), perturb(b, 1));
+    l.samples.samples.push_back(s);
+  }
+  GraphOptions o;
+  o.logGainWeight = 1e-4;
+  ASSERT_EQ(o.model, GraphOptions::Model::Auto) << "colour samples pick LogRgb by themselves";
+  const auto go = solveGraph(2, {l}, o);
+  double worst = 0, mean = 0;
+  for (const auto& s : l.samples.samples) {
+    const double d = ciede2000(go[0].apply(s.labA), go[1].apply(s.labB));
+    worst = std::max(worst, d), mean += d / double(l.samples.samples.size());
+  }
+  // Not exactly 0: the model is affine in log(v + 0.02), the perturbation in log(v).
+  EXPECT_LT(mean, 0.3) << "both sides agree after the correction";
+  EXPECT_LT(worst, 1.0);
+  for (std::size_t c = 0; c < 3; ++c) {
+    EXPECT_NEAR(go[0].rgbGamma[c] + go[1].rgbGamma[c], 2.0, 1e-6) << "mean gamma anchored";
+    EXPECT_NEAR(go[0].rgbLogGain[c] + go[1].rgbLogGain[c], 0.0, 1e-6) << "mean log gain anchored";
+    EXPECT_GT(go[0].rgbGamma[c], go[1].rgbGamma[c]) << "tile 1 (gamma 1.2) gets the smaller gamma";
+  }
+  o.model = GraphOptions::Model::LabGainOffset;
+  const auto lab = solveGraph(2, {l}, o);
+  double worstLab = 0;
+  for (const auto& s : l.samples.samples) worstLab = std::max(worstLab, ciede2000(lab[0].apply(s.labA), lab[1].apply(s.labB)));
+  EXPECT_GT(worstLab, 2 * worst) << "a Lab gain/offset cannot express a gamma";
+  std::printf("known gamma: LogRgb mean %.3f worst %.3f; LabGainOffset worst %.3f\n", mean, worst, worstLab);
 }
 
 TEST(Seams, ZeroForSeamlessPairAndGrowsWithOffset) {
@@ -162,9 +213,9 @@ TEST(ColourRealData, MarsSeamsShrinkAndDetailStays) {
   std::printf("Mars after:  mean %.3f p95 %.3f; high-pass SSIM mean %.4f min %.4f\n", after.mean, after.p95, after.detailMean, after.detailMin);
   std::printf("Mars: read+measure %.2f s, balance %.2f s, measure+ssim %.2f s\n", sec(t0, t1), sec(t1, t2), sec(t2, t3));
   EXPECT_GT(before.borders.size(), 300u) << "the leaf tiles form a connected quadtree";
-  // Measured with the defaults (splat sigma 0.7): mean 1.368 -> 0.464 (-66%; issue 5 asks -70%, not met),
-  // p95 5.31 -> ~1.62 (-70%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.959.
-  EXPECT_LE(after.mean, 0.36 * before.mean) << "mean seam dE down >= 64% (target 70%)";
+  // Measured with the defaults (border band solve): mean 1.368 -> 0.232 (-83%; issue 5 asks -70%),
+  // p95 5.31 -> 0.71 (-87%; asks -60%), high-pass SSIM mean 0.993 (asks 0.97), min 0.961.
+  EXPECT_LE(after.mean, 0.30 * before.mean) << "mean seam dE down >= 70%";
   EXPECT_LE(after.p95, 0.40 * before.p95) << "p95 seam dE down >= 60%";
   EXPECT_GE(after.detailMean, 0.97) << "interior high-pass SSIM";
   EXPECT_GE(after.detailMin, 0.93) << "no tile loses its detail";

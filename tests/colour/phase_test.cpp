@@ -3,7 +3,12 @@
 #include <gtest/gtest.h>
 #include <spdlog/spdlog.h>
 
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
+#include <thread>
 #include <opencv2/imgcodecs.hpp>
 
 #include "engine/colour_phase.h"
@@ -73,12 +78,29 @@ spdlog::logger& quietLog() {
   return *log;
 }
 
+// Largest growth of the process's anonymous RSS (heap, stacks; not the store's file-backed map)
+// over its value before the phase, sampled every millisecond while it runs.
+std::size_t lastPeakAnonGrowth = 0;
+
 ColourPhaseResult run(Ingested& in, const colour::ColourOptions& o, std::size_t budget, const std::string& hash) {
   Profiler profiler({"colour"}, false);
   BudgetOptions b;
   b.memoryBytes = budget;
   b.threads = 2;
-  return runColourPhase(*in.store, in.keys, o, b, hash, profiler, 0, quietLog());
+  const std::size_t base = readRss().anonymous;
+  std::atomic<bool> stop{false};
+  std::atomic<std::size_t> peak{base};
+  std::thread sampler([&] {
+    while (!stop) {
+      peak = std::max(peak.load(), readRss().anonymous);
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  });
+  ColourPhaseResult r = runColourPhase(*in.store, in.keys, o, b, hash, profiler, 0, quietLog());
+  stop = true;
+  sampler.join();
+  lastPeakAnonGrowth = peak - base;
+  return r;
 }
 
 const std::string kMars = std::string(CITYLOD_DATA_DIR) + "/mars-jpl-landform-3dtiles/tileset.json";
@@ -104,10 +126,17 @@ TEST(ColourPhase, BalancesMarsWithinASmallBudgetResumesAndRerunsFromOriginals) {
   EXPECT_GT(r1.report["bordersSampled"].get<std::size_t>(), 150u);
   const auto balanced = allTextureBytes(in);
   const seams::SeamReport after = seams::measureSeams(fromStore(in), nullptr);
-  std::printf("phase: seam dE mean %.3f -> %.3f, p95 %.3f -> %.3f; peak in flight %zu of %zu (decoded textures %zu)\n",
-              before.mean, after.mean, before.p95, after.p95, r1.peakInFlightBytes, budget, in.decodedBytes);
-  EXPECT_LT(after.mean, 0.45 * before.mean);
-  EXPECT_LT(after.p95, 0.45 * before.p95);
+  const std::size_t rssGrowth = lastPeakAnonGrowth;
+  std::printf("phase: seam dE mean %.3f -> %.3f, p95 %.3f -> %.3f; peak in flight %zu of %zu (decoded textures %zu); "
+              "peak anonymous RSS growth %zu\n",
+              before.mean, after.mean, before.p95, after.p95, r1.peakInFlightBytes, budget, in.decodedBytes, rssGrowth);
+  // The memory acceptance: what the phase really holds (not only its estimates) stays within the
+  // budget, itself below the decoded textures of the tiles it balances. The first run of the
+  // process also pays one-time costs (TBB worker threads, their malloc arenas): measured 9.3 MB
+  // here against 5.7 MB for the warm apply pass below; allowed 4 MiB on top of the budget.
+  EXPECT_LE(rssGrowth, budget + (4u << 20)) << "peak anonymous RSS growth of the phase (first, cold run)";
+  EXPECT_LT(after.mean, 0.30 * before.mean);
+  EXPECT_LT(after.p95, 0.40 * before.p95);
 
   // Resume: nothing is resampled, solved or rewritten.
   const ColourPhaseResult r2 = run(in, options, budget, "h1");
@@ -120,6 +149,8 @@ TEST(ColourPhase, BalancesMarsWithinASmallBudgetResumesAndRerunsFromOriginals) {
   colour::ColourOptions half = options;
   half.field.strength = 0.5;
   const ColourPhaseResult r3 = run(in, half, budget, "h2");
+  std::printf("phase, apply pass only (threads and allocator arenas warm): peak anonymous RSS growth %zu\n", lastPeakAnonGrowth);
+  EXPECT_LE(lastPeakAnonGrowth, budget) << "warm: the phase's peak anonymous RSS growth stays within the budget";
   EXPECT_EQ(r3.report["bordersSampled"], 0) << r3.report.dump();
   EXPECT_EQ(r3.report["tilesSkipped"], 0) << r3.report.dump();
   EXPECT_EQ(r3.report["tilesBalancedBefore"].get<std::size_t>(), r1.report["tilesChanged"].get<std::size_t>());
@@ -167,12 +198,11 @@ namespace {
 
 // Mean CIEDE2000 between two versions of the same tiles, at the texel under every triangle's UV
 // centroid (what the surface shows, not the atlas padding).
-double meanDeltaEToReference(const Ingested& in, const std::vector<Mesh>& reference) {
+double meanDeltaE(const std::vector<Mesh>& meshes, const std::vector<Mesh>& reference) {
   double sum = 0;
   std::size_t count = 0;
-  auto txn = in.store->read();
-  for (std::size_t i = 0; i < in.keys.size(); ++i) {
-    const Mesh m = *txn.getMesh(in.keys[i], true);
+  for (std::size_t i = 0; i < meshes.size(); ++i) {
+    const Mesh& m = meshes[i];
     const Mesh& r = reference[i];
     for (std::uint32_t t = 0; t < m.textures.size(); ++t) {
       auto dec = [](const Texture& x) {
@@ -198,6 +228,13 @@ double meanDeltaEToReference(const Ingested& in, const std::vector<Mesh>& refere
   return count ? sum / double(count) : 0;
 }
 
+double meanDeltaEToReference(const Ingested& in, const std::vector<Mesh>& reference) {
+  std::vector<Mesh> meshes;
+  auto txn = in.store->read();
+  for (const auto& k : in.keys) meshes.push_back(*txn.getMesh(k, true));
+  return meanDeltaE(meshes, reference);
+}
+
 }  // namespace
 
 // Issue 5's known-answer test: production5 with a per-tile gain / gamma / white-balance
@@ -206,9 +243,11 @@ double meanDeltaEToReference(const Ingested& in, const std::vector<Mesh>& refere
 TEST(ColourPhase, Production5PerturbationIsUndone) {
   const std::string input = std::string(CITYLOD_DATA_DIR) + "/cc-osgb-production5";
   if (!fs::exists(input)) GTEST_SKIP() << "no " << input;
-  // The first 3 of the 6 tiles (a 1x3 strip, 2 borders) keep it fast.
-  Ingested in = ingest(input, std::string(CITYLOD_TEST_TMP) + "/colour_phase/p5", 3);
-  ASSERT_EQ(in.keys.size(), 3u);
+  // The first 3 of the 6 tiles (a 1x3 strip, 2 borders) keep it fast; CITYLOD_P5_TILES=6 measures
+  // the whole production (the figures of stages/colour/README.md).
+  const std::size_t tileCount = std::getenv("CITYLOD_P5_TILES") ? std::stoul(std::getenv("CITYLOD_P5_TILES")) : 3;
+  Ingested in = ingest(input, std::string(CITYLOD_TEST_TMP) + "/colour_phase/p5", tileCount);
+  ASSERT_EQ(in.keys.size(), tileCount);
   std::vector<Mesh> unperturbed;
   for (const auto& k : in.keys) unperturbed.push_back(*in.store->read().getMesh(k, true));
   const seams::SeamReport clean = seams::measureSeams(fromStore(in), nullptr);
@@ -221,22 +260,67 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
   }
   const seams::SeamReport perturbed = seams::measureSeams(fromStore(in), nullptr);
   const double dePerturbed = meanDeltaEToReference(in, unperturbed);
+  // What no balancing can undo: seams only see differences between tiles, so the perturbation's
+  // common mode over the tiles (geometric mean gain and white balance, mean gamma) stays. The floor
+  // of the ΔE to the unperturbed textures is that common mode applied to every tile.
+  perturb::TilePerturbation common;
+  common.gain = 0, common.gamma = 0, common.wb = {0, 0, 0};
+  for (const auto& name : in.names) {
+    const auto p = perturb::perturbationFor(name, po);
+    common.gain += std::log(p.gain) / double(tileCount), common.gamma += p.gamma / double(tileCount);
+    for (std::size_t c = 0; c < 3; ++c) common.wb[c] += std::log(p.wb[c]) / double(tileCount);
+  }
+  common.gain = std::exp(common.gain);
+  for (double& w : common.wb) w = std::exp(w);
+  double deFloor = 0;
+  {
+    std::vector<Mesh> floorTiles = unperturbed;
+    for (auto& m : floorTiles)
+      for (auto& t : m.textures) ASSERT_TRUE(perturb::perturbTexture(t, common, po.jpegQuality));
+    deFloor = meanDeltaE(floorTiles, unperturbed);
+  }
+  double deJpeg = 0;  // one more JPEG generation (what the balanced output adds even where it changes nothing)
+  {
+    std::vector<Mesh> again = unperturbed;
+    for (auto& m : again)
+      for (auto& t : m.textures) ASSERT_TRUE(perturb::perturbTexture(t, perturb::TilePerturbation{}, colour::ApplyOptions{}.jpegQuality));
+    deJpeg = meanDeltaE(again, unperturbed);
+  }
+  std::printf("production5: one JPEG generation (q%d) alone: dE %.3f\n", colour::ApplyOptions{}.jpegQuality, deJpeg);
 
   // A border job holds two of the three tiles decoded: the budget lies between that and all three.
   const std::size_t budget = in.decodedBytes * 17 / 20;
-  const ColourPhaseResult r = run(in, colour::ColourOptions{}, budget, "p5");
+  colour::ColourOptions copt;
+  if (const char* e = std::getenv("CITYLOD_P5_OPTIONS")) {
+    const std::string x = e;
+    if (x.find("nofield") != std::string::npos) copt.field.dataWeight = 1e-9, copt.field.splatResidual = false;
+    if (x.find("noband") != std::string::npos) copt.field.splatResidual = false;
+    if (x.find("lab") != std::string::npos) copt.graph.model = colour::GraphOptions::Model::LabGainOffset;
+    if (auto k = x.find("w="); k != std::string::npos) copt.graph.logGainWeight = std::stod(x.substr(k + 2));
+    if (auto k = x.find("tol="); k != std::string::npos) copt.border.tolerance = std::stod(x.substr(k + 4));
+    if (auto k = x.find("q="); k != std::string::npos) copt.apply.jpegQuality = std::stoi(x.substr(k + 2));
+    if (x.find("clean") != std::string::npos)
+      for (std::size_t i = 0; i < in.keys.size(); ++i)
+        in.store->write([&](WriteTxn& w) { w.putNode(*w.getNode(in.keys[i]), unperturbed[i]); });
+  }
+  const ColourPhaseResult r = run(in, copt, budget, "p5");
+  const std::size_t p5Growth = lastPeakAnonGrowth;
   EXPECT_EQ(r.failedTiles, 0u);
   // One tile's apply job (its largest texture as float Lab offsets, its field's factorisation) is
   // larger than this budget: it runs alone, nothing else beside it.
   EXPECT_LE(r.peakInFlightBytes, std::max(budget, r.report["largestJobBytes"].get<std::size_t>())) << r.report.dump();
   const seams::SeamReport after = seams::measureSeams(fromStore(in), nullptr);
   const double deAfter = meanDeltaEToReference(in, unperturbed);
-  std::printf("production5: seam dE clean %.3f, perturbed %.3f, balanced %.3f; dE to clean: perturbed %.3f, balanced %.3f; "
-              "peak in flight %zu of %zu (decoded %zu)\n",
-              clean.mean, perturbed.mean, after.mean, dePerturbed, deAfter, r.peakInFlightBytes, budget, in.decodedBytes);
-  // Issue 5 asks <= 3; measured 4.1 on all 6 tiles: the perturbation's mean over the tiles (the
-  // common mode) is not observable from the seams and stays (see stages/colour/README.md).
-  EXPECT_LT(deAfter, 0.85 * dePerturbed) << "mean dE to the unperturbed textures shrinks";
+  std::printf("production5 (%zu tiles): seam dE clean %.3f, perturbed %.3f, balanced %.3f; dE to clean: perturbed %.3f, "
+              "balanced %.3f, common-mode floor %.3f (gain %.3f gamma %.3f); peak in flight %zu of %zu (decoded %zu); "
+              "peak anonymous RSS growth %zu\n",
+              tileCount, clean.mean, perturbed.mean, after.mean, dePerturbed, deAfter, deFloor, common.gain, common.gamma,
+              r.peakInFlightBytes, budget, in.decodedBytes, p5Growth);
+  // Issue 5 asks <= 3; measured 3.21 here (floor 2.84) and 3.21 on all 6 tiles (floor 1.78): the
+  // perturbation's mean over the tiles (the common mode) is not observable from the seams and
+  // stays, and the clean tiles' own disagreement is corrected too (see stages/colour/README.md).
+  EXPECT_LT(deAfter, 0.65 * dePerturbed) << "mean dE to the unperturbed textures shrinks";
+  EXPECT_LT(deAfter, deFloor + 0.6) << "close to what a seam-based method can reach";
   EXPECT_LE(after.mean, 1.2 * clean.mean) << "seam dE back within 20% of the production's own";
 }
 

@@ -240,3 +240,196 @@ SeamsResult runSeams(const std::string& input, const std::string& against, const
 }
 
 }  // namespace citylod::seams
+
+// ---- before/after picture of one border ----
+namespace citylod::seams {
+namespace {
+
+using V3 = std::array<double, 3>;
+V3 pos(const Mesh& m, std::uint32_t v) { return {m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]}; }
+V3 cross(const V3& a, const V3& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
+double dot3(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+V3 normalised(V3 v) {
+  const double l = std::sqrt(dot3(v, v));
+  if (l > 0)
+    for (double& x : v) x /= l;
+  return v;
+}
+
+// Per output pixel: which mesh (0/1, -1 none), its texture and the UV there.
+struct Hit {
+  int mesh = -1;
+  std::uint32_t tex = 0;
+  float u = 0, v = 0;
+  double depth = -1e300;
+};
+
+void rasterise(const Mesh& m, int which, const V3& c, const V3& ex, const V3& ey, const V3& n, double scale, int S,
+               std::vector<Hit>& hits) {
+  for (std::size_t t = 0; t < m.triangleCount(); ++t) {
+    std::array<double, 3> px{}, py{}, pz{};
+    std::array<std::uint32_t, 3> vi{};
+    for (int k = 0; k < 3; ++k) {
+      vi[std::size_t(k)] = m.indices[3 * t + std::size_t(k)];
+      V3 p = pos(m, vi[std::size_t(k)]);
+      for (int i = 0; i < 3; ++i) p[std::size_t(i)] -= c[std::size_t(i)];
+      px[std::size_t(k)] = dot3(p, ex) / scale + S / 2.0;
+      py[std::size_t(k)] = S / 2.0 - dot3(p, ey) / scale;
+      pz[std::size_t(k)] = dot3(p, n);
+    }
+    const double det = (px[1] - px[0]) * (py[2] - py[0]) - (px[2] - px[0]) * (py[1] - py[0]);
+    if (std::abs(det) < 1e-12) continue;
+    const int x0 = std::max(0, int(std::floor(std::min({px[0], px[1], px[2]})))), x1 = std::min(S - 1, int(std::ceil(std::max({px[0], px[1], px[2]}))));
+    const int y0 = std::max(0, int(std::floor(std::min({py[0], py[1], py[2]})))), y1 = std::min(S - 1, int(std::ceil(std::max({py[0], py[1], py[2]}))));
+    const std::uint32_t tex = m.faceTexture.size() == m.triangleCount() ? m.faceTexture[t] : 0;
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        const double cx = x + 0.5, cy = y + 0.5;
+        const double b1 = ((cx - px[0]) * (py[2] - py[0]) - (px[2] - px[0]) * (cy - py[0])) / det;
+        const double b2 = ((px[1] - px[0]) * (cy - py[0]) - (cx - px[0]) * (py[1] - py[0])) / det;
+        const double b0 = 1 - b1 - b2;
+        if (b0 < -1e-9 || b1 < -1e-9 || b2 < -1e-9) continue;
+        const double z = b0 * pz[0] + b1 * pz[1] + b2 * pz[2];
+        Hit& h = hits[std::size_t(y) * std::size_t(S) + std::size_t(x)];
+        if (z <= h.depth) continue;
+        h.depth = z, h.mesh = which, h.tex = tex;
+        h.u = float(b0 * m.uvs[2 * vi[0]] + b1 * m.uvs[2 * vi[1]] + b2 * m.uvs[2 * vi[2]]);
+        h.v = float(b0 * m.uvs[2 * vi[0] + 1] + b1 * m.uvs[2 * vi[1] + 1] + b2 * m.uvs[2 * vi[2] + 1]);
+      }
+  }
+}
+
+cv::Mat shade(const std::vector<Hit>& hits, int S, const std::array<const Mesh*, 2>& meshes) {
+  std::array<std::vector<cv::Mat>, 2> images;
+  for (int i = 0; i < 2; ++i)
+    for (const Texture& t : meshes[std::size_t(i)]->textures) {
+      cv::Mat img;
+      try {
+        img = cv::imdecode(cv::Mat(1, int(t.bytes.size()), CV_8U, const_cast<std::uint8_t*>(t.bytes.data())), cv::IMREAD_COLOR);
+      } catch (const cv::Exception&) {
+        img.release();
+      }
+      images[std::size_t(i)].push_back(img);
+    }
+  cv::Mat out(S, S, CV_8UC3, cv::Scalar(40, 40, 40));
+  for (int y = 0; y < S; ++y)
+    for (int x = 0; x < S; ++x) {
+      const Hit& h = hits[std::size_t(y) * std::size_t(S) + std::size_t(x)];
+      if (h.mesh < 0 || h.tex >= images[std::size_t(h.mesh)].size() || images[std::size_t(h.mesh)][h.tex].empty()) continue;
+      const cv::Mat& img = images[std::size_t(h.mesh)][h.tex];
+      const float fx = std::clamp(h.u * float(img.cols) - 0.5f, 0.f, float(img.cols - 1));
+      const float fy = std::clamp(h.v * float(img.rows) - 0.5f, 0.f, float(img.rows - 1));
+      cv::Mat px;
+      cv::getRectSubPix(img, cv::Size(1, 1), cv::Point2f(fx, fy), px);
+      out.at<cv::Vec3b>(y, x) = px.at<cv::Vec3b>(0, 0);
+    }
+  return out;
+}
+
+}  // namespace
+
+PictureResult borderPicture(const TileSet& input, const PictureOptions& o, const SeamsOptions& metric) {
+  PictureResult r;
+  const std::uint32_t n = std::uint32_t(input.names.size());
+  std::vector<Mesh> tiles;
+  std::vector<Box3> bounds;
+  for (std::uint32_t i = 0; i < n; ++i) bounds.push_back(input.read(i).bounds());
+  // Balancing: all borders (its own sampling), the graph, then the field of the two tiles only.
+  const auto links = colour::collectBorders(bounds, input.read, o.colour.border, metric.cacheTiles);
+  const auto graph = colour::solveGraph(n, links, o.colour.graph);
+  // The border: the named one, or the worst by the metric.
+  const SeamReport before = measureSeams(input, nullptr, metric);
+  std::uint32_t ia = n, ib = n;
+  auto indexOf = [&](const std::string& name) {
+    for (std::uint32_t i = 0; i < n; ++i)
+      if (input.names[i] == name) return i;
+    return n;
+  };
+  if (!o.a.empty()) {
+    ia = indexOf(o.a), ib = indexOf(o.b);
+  } else {
+    const BorderStat* worst = nullptr;
+    for (const auto& b : before.borders)
+      if (!worst || b.mean * double(b.samples) > worst->mean * double(worst->samples)) worst = &b;
+    if (worst) ia = indexOf(worst->a), ib = indexOf(worst->b);
+  }
+  if (ia >= n || ib >= n) {
+    r.diagnostics.error("", o.a.empty() ? "no border between tiles" : "no tile named " + (indexOf(o.a) >= n ? o.a : o.b));
+    return r;
+  }
+  r.a = input.names[ia], r.b = input.names[ib];
+  for (const auto& b : before.borders)
+    if ((b.a == r.a && b.b == r.b) || (b.a == r.b && b.b == r.a)) r.seamBefore = b.mean;
+  const Mesh a0 = input.read(ia), b0 = input.read(ib);
+  Mesh a1 = a0, b1 = b0;
+  colour::balanceTile(a1, ia, graph, links, o.colour, &r.diagnostics);
+  colour::balanceTile(b1, ib, graph, links, o.colour, &r.diagnostics);
+  {
+    const std::vector<Mesh> pair{a1, b1};
+    const SeamReport after = measureSeams({{r.a, r.b}, [&](std::uint32_t i) { return pair[i]; }}, nullptr, metric);
+    r.seamAfter = after.borders.empty() ? 0 : after.borders[0].mean;
+  }
+  // The border's points (metric sampling on the input) give the window's centre and extent.
+  const colour::BorderSamples bs = colour::sampleBorder(a0, b0, metric.border.tolerance, metric.border);
+  if (bs.samples.empty()) {
+    r.diagnostics.error("", r.a + " and " + r.b + " share no border");
+    return r;
+  }
+  std::vector<V3> pts;
+  V3 c{0, 0, 0};
+  for (const auto& s : bs.samples) {
+    V3 p{0, 0, 0};
+    for (int k = 0; k < 3; ++k) {
+      const V3 v = pos(a0, a0.indices[3 * std::size_t(s.a.triangle) + std::size_t(k)]);
+      for (int i = 0; i < 3; ++i) p[std::size_t(i)] += s.a.bary[std::size_t(k)] * v[std::size_t(i)];
+    }
+    pts.push_back(p);
+    for (int i = 0; i < 3; ++i) c[std::size_t(i)] += p[std::size_t(i)] / double(bs.samples.size());
+  }
+  double len = 0;
+  for (const V3& p : pts) len = std::max(len, std::sqrt(dot3({p[0] - c[0], p[1] - c[1], p[2] - c[2]}, {p[0] - c[0], p[1] - c[1], p[2] - c[2]})));
+  const double radius = o.radius > 0 ? o.radius : std::max(len * 2 / 3, 1e-3);
+  // Mean normal of both tiles' triangles within the window; the image x axis along the border.
+  V3 nrm{0, 0, 0};
+  for (const Mesh* m : {&a0, &b0})
+    for (std::size_t t = 0; t < m->triangleCount(); ++t) {
+      const V3 p0 = pos(*m, m->indices[3 * t]), p1 = pos(*m, m->indices[3 * t + 1]), p2 = pos(*m, m->indices[3 * t + 2]);
+      const V3 d{p0[0] - c[0], p0[1] - c[1], p0[2] - c[2]};
+      if (dot3(d, d) > 4 * radius * radius) continue;
+      const V3 w = cross({p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]}, {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]});
+      for (int i = 0; i < 3; ++i) nrm[std::size_t(i)] += w[std::size_t(i)];
+    }
+  nrm = normalised(nrm);
+  if (dot3(nrm, nrm) == 0) nrm = {0, 0, 1};
+  // Border direction: principal axis of the border points (power iteration on their covariance).
+  V3 dir{1, 0.3, 0.1};
+  for (int it = 0; it < 30; ++it) {
+    V3 next{0, 0, 0};
+    for (const V3& p : pts) {
+      const V3 d{p[0] - c[0], p[1] - c[1], p[2] - c[2]};
+      const double k = dot3(d, dir);
+      for (int i = 0; i < 3; ++i) next[std::size_t(i)] += k * d[std::size_t(i)];
+    }
+    if (dot3(next, next) == 0) break;
+    dir = normalised(next);
+  }
+  const double along = dot3(dir, nrm);
+  V3 ex{dir[0] - along * nrm[0], dir[1] - along * nrm[1], dir[2] - along * nrm[2]};
+  ex = normalised(ex);
+  if (dot3(ex, ex) == 0) ex = normalised(cross(nrm, {0.3, 1, 0.1}));
+  const V3 ey = normalised(cross(nrm, ex));
+  const int S = std::max(16, o.size);
+  const double scale = 2 * radius / S;
+  std::vector<Hit> hits(std::size_t(S) * std::size_t(S));
+  rasterise(a0, 0, c, ex, ey, nrm, scale, S, hits);
+  rasterise(b0, 1, c, ex, ey, nrm, scale, S, hits);
+  const cv::Mat left = shade(hits, S, {&a0, &b0}), right = shade(hits, S, {&a1, &b1});
+  cv::Mat both(S, 2 * S + 6, CV_8UC3, cv::Scalar(255, 255, 255));
+  left.copyTo(both(cv::Rect(0, 0, S, S)));
+  right.copyTo(both(cv::Rect(S + 6, 0, S, S)));
+  if (!cv::imencode(".jpg", both, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, o.jpegQuality}))
+    r.diagnostics.error("", "JPEG encoding failed");
+  return r;
+}
+
+}  // namespace citylod::seams

@@ -77,6 +77,26 @@ SeamReport measureSeams(const TileSet& input, const TileSet* against, const Seam
 double highPassSsim(const Texture& original, const Texture& changed, double sigma, const Mesh* coverage = nullptr,
                     std::uint32_t textureIndex = 0);
 
+/// A before/after picture of one border: both tiles' textured surfaces around the border, seen
+/// along the mean surface normal there (orthographic, z-buffered, bilinear texture reads), the
+/// input on the left, the balanced tiles on the right.
+struct PictureOptions {
+  std::string a, b;        ///< tile names of the border; empty: the largest seam (mean ΔE x samples)
+  int size = 400;          ///< pixels per panel (square)
+  double radius = 0;       ///< metres: half the side of the window; 0 = a third of the border's length
+  int jpegQuality = 88;
+  colour::ColourOptions colour;  ///< the balancing (in memory, over all tiles of the input)
+};
+struct PictureResult {
+  std::string a, b;
+  double seamBefore = 0, seamAfter = 0;  ///< mean ΔE2000 of that border (metric sampling)
+  std::vector<std::uint8_t> jpeg;
+  Diagnostics diagnostics;
+};
+/// Balances `input` in memory (collectBorders, solveGraph, balanceTile on the border's two tiles)
+/// and renders the picture. Errors (no border, unknown tile) in `diagnostics`, jpeg empty.
+PictureResult borderPicture(const TileSet& input, const PictureOptions& options, const SeamsOptions& metric = {});
+
 /// The CLI entry: JSON report, text report and exit code (0 ok, 1 input unusable).
 struct SeamsResult {
   nlohmann::json json;
