@@ -401,8 +401,8 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
     else if (d.severity == Severity::Warning) log->warn("{}: {}", d.file, d.message);
   }
   if (c.plan.diagnostics.hasErrors() && c.plan.sources.empty())
-    throw std::runtime_error("cannot read the input:\n" + c.plan.diagnostics.summary());
-  if (c.plan.sources.empty()) throw std::runtime_error(cfg.input + ": no input tiles found");
+    throw ConfigError("cannot read the input:\n" + c.plan.diagnostics.summary());  // exit 2: bad input, not environment
+  if (c.plan.sources.empty()) throw ConfigError(cfg.input + ": no input tiles found");
   // A part (scope.roots): only the tiles under its roots; the tree stops at the roots.
   const bool part = !scope.roots.empty();
   auto topLevel = [&](const TileKey& k) -> int {  // the level a tile's ancestors stop at (-1: outside)

@@ -10,9 +10,13 @@
 #include <osg/Geode>
 #include <osg/Geometry>
 #include <osg/PagedLOD>
+#include <osgDB/Options>
 #include <osgDB/WriteFile>
 
+#include <algorithm>
 #include <array>
+#include <chrono>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -160,9 +164,8 @@ TEST(BadInput, TruncatedOsgbFailsTheTileNamingTheFile) {
 }
 
 TEST(BadInput, CorruptedOsgbHeaderFailsTheTileNamingTheFile) {
-  // Corruption of the header (magic, version) and of the embedded JPEGs (next test) is caught.
-  // Corruption inside OSG's serialized scene graph is not reliably: OpenSceneGraph 3.6's
-  // deserializer trusts counts and can allocate or loop for minutes (stages/ingest/README.md).
+  // Corruption of the header (magic, version); of the scene graph and the embedded JPEGs: the
+  // next tests.
   const fs::path prod = rootOnlyProduction(tmpDir("osgb_corrupt"), {"Tile_+000_+013"});
   const fs::path f = prod / "Data/Tile_+000_+013/Tile_+000_+013.osgb";
   const std::string bytes = readText(f);
@@ -180,6 +183,75 @@ TEST(BadInput, CorruptedOsgbHeaderFailsTheTileNamingTheFile) {
     for (const auto& d : r.diagnostics.items) named = named || (d.severity == Severity::Error && fs::path(d.file) == f);
     EXPECT_TRUE(named) << r.diagnostics.summary();
   }
+}
+
+// Regressions (tests/fuzz/known_failures/osgb): timeout-*: a corrupted string length inside the
+// scene graph made OpenSceneGraph's own binary iterator resize a std::string to gigabytes (a 10 s
+// fuzzer timeout, minutes outside the fuzzer); our bounds-checked iterator (osgb_stream.h) fails
+// the file at the length. crash-5d09*: a header type word outside OSG's enum (UBSan); crash-64a0*:
+// an image id naming a PagedLOD (OSG static_casts it to osg::Image); crash-4ec5*: a node id naming
+// its own ancestor (a cycle: stack overflow); slow-unit-*: a DrawArrays count of billions.
+TEST(BadInput, OsgbKnownFuzzFailuresFailFastNamingTheFile) {
+  const fs::path known = fs::path(CITYLOD_SOURCE_DIR) / "tests/fuzz/known_failures/osgb";
+  std::vector<fs::path> inputs;
+  for (const auto& e : fs::directory_iterator(known)) inputs.push_back(e.path());
+  ASSERT_FALSE(inputs.empty());
+  const fs::path dir = tmpDir("osgb_known_failures");
+  for (const auto& in : inputs) {
+    SCOPED_TRACE(in.filename().string());
+    const fs::path f = dir / "Tile_+000_+000.osgb";
+    fs::copy_file(in, f, fs::copy_options::overwrite_existing);
+    osgb::FileContent c;
+    Diagnostics d;
+    const auto t0 = std::chrono::steady_clock::now();
+    const bool ok = osgb::readFile(f.string(), c, d);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_LT(s, 1.0) << "reading took " << s << " s";
+    EXPECT_FALSE(ok);
+    const bool timeout = in.filename().string().rfind("timeout-", 0) == 0;
+    EXPECT_TRUE(has(d, Severity::Error, f, timeout ? "OpenSceneGraph cannot read the file: corrupt OSG binary: string of" : ""))
+        << d.summary();
+  }
+}
+
+// Scene-graph corruption: 4-byte words all through a real root file (structure, arrays,
+// embedded JPEG) overwritten with huge, negative and zero counts. Every read ends quickly,
+// and either fails naming the file or yields a valid mesh; the string, count and array cases
+// must be among the failures.
+TEST(BadInput, CorruptedOsgbSceneGraphFailsFastOrReadsValid) {
+  const fs::path src = kP5 / "Data/Tile_+000_+013/Tile_+000_+013.osgb";
+  const std::string bytes = readText(src);
+  ASSERT_GT(bytes.size(), 4096u);
+  const fs::path f = tmpDir("osgb_scene_corrupt") / "Tile_+000_+013.osgb";
+  std::size_t failed = 0, read = 0;
+  double worst = 0;
+  // Dense over the first 2 KiB (header, class names, counts), then a stride over the rest.
+  std::vector<std::size_t> at;
+  for (std::size_t i = 20; i < 2048; i += 12) at.push_back(i);
+  for (std::size_t i = 2048; i + 4 < bytes.size(); i += bytes.size() / 40) at.push_back(i);
+  for (std::size_t pos : at)
+    for (std::uint32_t v : {0x7fffffffu, 0xffffffffu, 0x00ffffffu, 0u}) {
+      std::string bad = bytes;
+      std::memcpy(bad.data() + pos, &v, 4);
+      writeText(f, bad);
+      osgb::FileContent c;
+      Diagnostics d;
+      const auto t0 = std::chrono::steady_clock::now();
+      const bool ok = osgb::readFile(f.string(), c, d);
+      worst = std::max(worst, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      if (ok) {
+        ++read;
+        EXPECT_EQ(c.mesh.validate(), "") << "byte " << pos << " value " << v;
+      } else {
+        ++failed;
+        bool named = false;
+        for (const auto& i : d.items) named = named || (i.severity == Severity::Error && fs::path(i.file) == f);
+        EXPECT_TRUE(named) << "byte " << pos << " value " << v << ": " << d.summary();
+      }
+    }
+  EXPECT_LT(worst, 2.0) << "slowest corrupted read " << worst << " s";
+  EXPECT_GT(failed, at.size()) << "failed " << failed << ", read " << read;
+  std::printf("corrupted osgb: %zu reads failed, %zu read, slowest %.3f s\n", failed, read, worst);
 }
 
 TEST(BadInput, OsgbEmbeddedJpegThatFailsToDecodeFailsTheTile) {
@@ -200,7 +272,8 @@ TEST(BadInput, OsgbEmbeddedJpegThatFailsToDecodeFailsTheTile) {
 namespace {
 /// An OSGB tile written by OpenSceneGraph itself (not ContextCapture): a PagedLOD with an
 /// inline Geode and one child file; `triangles` = 0 makes the inline geometry empty.
-void writeOsgTile(const fs::path& file, int triangles, const std::string& childFile) {
+void writeOsgTile(const fs::path& file, int triangles, const std::string& childFile,
+                  const std::string& osgOptions = "") {
   osg::ref_ptr<osg::PagedLOD> lod = new osg::PagedLOD;
   osg::ref_ptr<osg::Geode> geode = new osg::Geode;
   if (triangles > 0) {
@@ -222,9 +295,28 @@ void writeOsgTile(const fs::path& file, int triangles, const std::string& childF
   lod->setCenter({0, 0, 0});
   lod->setRadius(10);
   fs::create_directories(file.parent_path());
-  ASSERT_TRUE(osgDB::writeNodeFile(*lod, file.string()));
+  osg::ref_ptr<osgDB::Options> o = new osgDB::Options(osgOptions);
+  ASSERT_TRUE(osgDB::writeNodeFile(*lod, file.string(), o.get()));
 }
 }  // namespace
+
+// A compressed .osgb (OSG's zlib compressor) is refused by name: OSG would inflate the rest of
+// the file with no bound on its size.
+TEST(BadInput, CompressedOsgbFailsTheTileNamingTheFile) {
+  const fs::path f = tmpDir("osgb_compressed") / "Tile_+000_+000.osgb";
+  writeOsgTile(f, 4, "", "Compressor=zlib");
+  osgb::FileContent c;
+  Diagnostics d;
+  EXPECT_FALSE(osgb::readFile(f.string(), c, d));
+  EXPECT_TRUE(has(d, Severity::Error, f, "compressed OSG binary files are not supported (compressor \"zlib\")"))
+      << d.summary();
+  // The same scene uncompressed reads.
+  writeOsgTile(f, 4, "");
+  osgb::FileContent c2;
+  Diagnostics d2;
+  EXPECT_TRUE(osgb::readFile(f.string(), c2, d2)) << d2.summary();
+  EXPECT_EQ(c2.mesh.triangleCount(), 4u);
+}
 
 TEST(BadInput, OsgbFromOtherProducersIsReadOrNamed) {
   const fs::path prod = tmpDir("osgb_other");
@@ -558,6 +650,25 @@ TEST(BadInput, UnknownOrUnsupportedSrsIsAnErrorNamingMetadataXml) {
     EXPECT_NE(r.code, 0) << r.out;
     EXPECT_NE(r.code, 1) << "not a tile failure: the input as a whole is unusable\n" << r.out;
     EXPECT_NE(r.out.find((city / "metadata.xml").string()), std::string::npos) << r.out;
+  }
+}
+
+// One SRS rule across the readers with metadata.xml: the OSGB reader stops the run too (it used
+// to go on, not georeferenced, on a warning).
+TEST(BadInput, UnknownSrsInOsgbMetadataStopsTheRunToo) {
+  for (const std::string srs : {"EPSG:999999", "WGS 84 / please guess"}) {
+    SCOPED_TRACE(srs);
+    const fs::path prod = rootOnlyProduction(tmpDir("osgb_srs"), {"Tile_+000_+012"});
+    std::string meta = readText(prod / "metadata.xml");
+    meta = std::regex_replace(meta, std::regex("<SRS>[^<]*</SRS>"), "<SRS>" + srs + "</SRS>");
+    writeText(prod / "metadata.xml", meta);
+    const IngestPlan plan = planInput(prod.string(), IngestOptions{});
+    EXPECT_TRUE(has(plan.diagnostics, Severity::Error, prod / "metadata.xml", "SRS")) << plan.diagnostics.summary();
+    EXPECT_TRUE(plan.sources.empty());
+    const CmdResult r = run(q(kBin) + " build " + q(prod) + " " + q(prod.parent_path() / "osgb_srs_out"));
+    EXPECT_NE(r.code, 0) << r.out;
+    EXPECT_NE(r.code, 1) << "not a tile failure: the input as a whole is unusable\n" << r.out;
+    EXPECT_NE(r.out.find((prod / "metadata.xml").string()), std::string::npos) << r.out;
   }
 }
 

@@ -2,7 +2,8 @@
 #   CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DCITYLOD_FUZZ=ON \
 #     -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address,undefined" ...
 #   ninja -C build-fuzz citylod_fuzzers
-# (`./run fuzz` does exactly that and runs each for a bounded time; RESULTS.md has the runs.)
+# (`./run fuzz` does exactly that and runs each for a bounded time; `./run test` builds the whole
+# suite in the same dir and runs it under the sanitizers first; RESULTS.md has the runs.)
 option(CITYLOD_FUZZ "Build the libFuzzer harnesses of tests/fuzz (clang only)" OFF)
 if(NOT CITYLOD_FUZZ)
   return()
@@ -31,3 +32,15 @@ citylod_fuzzer(obj citylod_ingest)
 citylod_fuzzer(mtl citylod_ingest)
 citylod_fuzzer(ply citylod_ingest)
 citylod_fuzzer(osgb citylod_ingest_osgb)
+
+# Every seed and every kept failure input (known_failures/<name>/) once through its harness, as a
+# ctest in this (sanitizer) build: the regression tests of the inputs fuzzing found.
+foreach(name codec glb content tileset metadata jpeg obj mtl ply osgb)
+  file(GLOB _inputs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name}/*
+       ${CMAKE_CURRENT_SOURCE_DIR}/known_failures/${name}/*)
+  if(_inputs)
+    add_test(NAME fuzz_${name}_inputs COMMAND fuzz_${name} -timeout=10 -rss_limit_mb=2048 ${_inputs})
+    set_tests_properties(fuzz_${name}_inputs PROPERTIES LABELS fuzz TIMEOUT 300
+      ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+  endif()
+endforeach()

@@ -1,6 +1,6 @@
-// libFuzzer: one ContextCapture .osgb file through osgb::readFile (OpenSceneGraph's deserializer,
-// not instrumented, plus our scene walk and embedded-JPEG mapping). See RESULTS.md: OSG itself
-// hangs or allocates without bound on some corrupted scene graphs, so CI does not run this one.
+// libFuzzer: one ContextCapture .osgb file through osgb::readFile: OpenSceneGraph's deserializers
+// (not instrumented) fed by our bounds-checked iterator (stages/ingest/osgb/osgb_stream.h), then
+// our scene walk and embedded-JPEG mapping. See RESULTS.md for what it found.
 #include <cstdlib>
 
 #include "stages/ingest/osgb/osgb_file.h"

@@ -67,6 +67,9 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
     std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
               << "   (then open http://127.0.0.1:8080/)\n";
     return s.ok ? 0 : 1;
+  } catch (const ConfigError& e) {
+    log->error("{}", e.what());  // the input as a whole is unusable (unreadable, bad metadata.xml / SRS)
+    return 2;
   } catch (const StoreError& e) {
     log->error("store: {} (the run can be resumed once this is fixed)", e.what());
     return 3;

@@ -2,6 +2,7 @@
 // See osgb_file.h for the texture mapping rule.
 #include "stages/ingest/osgb/osgb_file.h"
 #include "stages/ingest/jpeg_check.h"
+#include "stages/ingest/osgb/osgb_stream.h"
 
 #include <osg/Geode>
 #include <osg/Geometry>
@@ -9,6 +10,7 @@
 #include <osg/MatrixTransform>
 #include <osg/NodeVisitor>
 #include <osg/PagedLOD>
+#include <osg/PrimitiveSet>
 #include <osg/Texture>
 #include <osg/TriangleIndexFunctor>
 #include <osgDB/InputStream>
@@ -105,6 +107,7 @@ osgDB::ReaderWriter* osgbReaderWriter() {
     rw = reg->getReaderWriterForExtension("osgb");
     reg->getReaderWriterForExtension("jpg");
     reg->getReaderWriterForExtension("jpeg");
+    reg->getReaderWriterForExtension("png");
     auto* wm = reg->getObjectWrapperManager();
     for (const char* c : {"osg::PagedLOD", "osg::Group", "osg::Geode", "osg::Geometry", "osg::StateSet",
                           "osg::Material", "osg::Texture2D", "osg::Image", "osg::MatrixTransform",
@@ -113,6 +116,7 @@ osgDB::ReaderWriter* osgbReaderWriter() {
                           "osg::ElementBufferObject"})
       wm->findWrapper(c);
     hardenGeometryWrapper(wm->findWrapper("osg::Geometry"));
+    hardenOsgWrappers();  // after the Geometry fix: its list gets the count check too
   });
   return rw;
 }
@@ -146,20 +150,29 @@ class Collector : public osg::NodeVisitor {
   std::string problem;  // first structural problem found
 
   void apply(osg::Node& node) override {
+    if (!enter(node)) return;
     noteStateSet(node.getStateSet());
     traverse(node);
+    path_.pop_back();
   }
 
   void apply(osg::Transform& t) override {
+    if (!enter(t)) return;
     noteStateSet(t.getStateSet());
     osg::Matrixd m = matrices_.back();
     t.computeLocalToWorldMatrix(m, this);
     matrices_.push_back(m);
     traverse(t);
     matrices_.pop_back();
+    path_.pop_back();
   }
 
   void apply(osg::PagedLOD& lod) override {
+    if (!enter(lod)) return;
+    struct Leave {
+      std::vector<const osg::Node*>& p;
+      ~Leave() { p.pop_back(); }
+    } leave{path_};
     noteStateSet(lod.getStateSet());
     const unsigned nFiles = lod.getNumFileNames();
     for (unsigned i = 0; i < nFiles; ++i) {
@@ -221,6 +234,27 @@ class Collector : public osg::NodeVisitor {
         p.uvs.clear();
       }
     }
+    // DrawArrays and DrawArrayLengths carry a vertex range, not indices: a corrupt one would
+    // make the triangle functor below emit billions of indices.
+    for (unsigned i = 0; i < g.getNumPrimitiveSets(); ++i) {
+      const osg::PrimitiveSet* ps = g.getPrimitiveSet(i);
+      long long first = 0, total = 0;
+      if (const auto* da = dynamic_cast<const osg::DrawArrays*>(ps)) {
+        first = da->getFirst();
+        total = da->getCount();
+      } else if (const auto* dl = dynamic_cast<const osg::DrawArrayLengths*>(ps)) {
+        first = dl->getFirst();
+        for (const GLsizei len : *dl) total += len < 0 ? -(1LL << 40) : len;
+      } else {
+        continue;
+      }
+      if (first < 0 || total < 0 || first + total > static_cast<long long>(n)) {
+        if (problem.empty())
+          problem = "a primitive set draws vertices " + std::to_string(first) + " to " + std::to_string(first + total) +
+                    " of a vertex array of " + std::to_string(n);
+        return;
+      }
+    }
     osg::TriangleIndexFunctor<TriangleSink> tris;
     tris.out = &p.indices;
     g.accept(tris);
@@ -237,6 +271,21 @@ class Collector : public osg::NodeVisitor {
   }
 
  private:
+  /// Cycles and absurd depths (a corrupt file; the reader refuses the cycles it can see) stop
+  /// the walk with a problem instead of recursing for ever.
+  bool enter(const osg::Node& node) {
+    if (std::find(path_.begin(), path_.end(), &node) != path_.end()) {
+      if (problem.empty()) problem = "the scene graph contains a cycle";
+      return false;
+    }
+    if (path_.size() >= 256) {
+      if (problem.empty()) problem = "the scene graph is nested deeper than 256 levels";
+      return false;
+    }
+    path_.push_back(&node);
+    return true;
+  }
+
   void noteStateSet(const osg::StateSet* ss) {
     if (!ss) return;
     const auto& list = ss->getTextureAttributeList();
@@ -252,6 +301,7 @@ class Collector : public osg::NodeVisitor {
   }
 
   std::vector<osg::Matrixd> matrices_;
+  std::vector<const osg::Node*> path_;
 };
 
 /// Re-encodes a decoded osg::Image as JPEG. OSG's row 0 is t = 0 (the bottom as OpenGL sees
@@ -405,25 +455,21 @@ bool readFile(const std::string& path, FileContent& out, Diagnostics& diagnostic
     diagnostics.error(path, "OpenSceneGraph has no osgb reader plugin (osgdb_osg)");
     return false;
   }
-  osg::ref_ptr<osg::Node> root;
-  try {
-    osg::ref_ptr<osgDB::Options> opts = new osgDB::Options;
-    opts->setObjectCacheHint(osgDB::Options::CACHE_NONE);
-    std::istringstream in(bytes);
-    osgDB::ReaderWriter::ReadResult rr = rw->readNode(in, opts.get());
-    if (!rr.validNode()) {
-      const std::string msg = rr.message();
-      diagnostics.error(path, "OpenSceneGraph cannot read the file" + (msg.empty() ? std::string() : ": " + msg));
-      return false;
-    }
-    root = rr.getNode();
-  } catch (const std::exception& e) {
-    diagnostics.error(path, std::string("OpenSceneGraph failed reading the file: ") + e.what());
+  // Our bounds-checked iterator instead of the plugin's (osgb_stream.h): a corrupt count or
+  // length fails the file at once instead of allocating gigabytes or looping over it.
+  std::string readError;
+  osg::ref_ptr<osg::Node> root = readOsgbScene(bytes, readError);
+  if (!root) {
+    diagnostics.error(path, "OpenSceneGraph cannot read the file: " + readError);
     return false;
   }
 
   Collector col;
   root->accept(col);
+  if (!col.problem.empty()) {  // before getBound(): OSG's bound computation recurses too
+    diagnostics.error(path, col.problem);
+    return false;
+  }
   const osg::BoundingSphere bs = root->getBound();
   if (bs.valid()) {
     out.center = {bs.center().x(), bs.center().y(), bs.center().z()};

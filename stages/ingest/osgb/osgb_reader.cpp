@@ -112,12 +112,12 @@ IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
 
   const fs::path meta = rootPath / "metadata.xml";
   if (fs::is_regular_file(meta, ec)) {
+    // The rule of every reader with metadata.xml (OBJ too): optional, but a broken one or an
+    // unknown / unsupported SRS stops the run: the output would be misplaced, silently.
     ProductionMetadata md;
     if (parseMetadataXml(meta.string(), md, plan.diagnostics))
       plan.georef = georeferenceFrom(md, meta.string(), plan.diagnostics);
-    // An unusable SRS leaves the production in local coordinates; not fatal.
-    for (auto& d : plan.diagnostics.items)
-      if (d.severity == Severity::Error) d.severity = Severity::Warning;
+    if (plan.diagnostics.hasErrors()) return plan;
   } else {
     plan.diagnostics.warning(meta.string(), "no metadata.xml: the output is not georeferenced");
   }
