@@ -105,6 +105,20 @@ ColourPhaseResult run(Ingested& in, const colour::ColourOptions& o, std::size_t 
 
 const std::string kMars = std::string(CITYLOD_DATA_DIR) + "/mars-jpl-landform-3dtiles/tileset.json";
 
+// Under AddressSanitizer the process's RSS is the sanitizer's (shadow memory, quarantine), not
+// the phase's: the RSS checks are skipped there (the budget accounting is still checked).
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kSanitized = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
+#else
+constexpr bool kSanitized = false;
+#endif
+
 }  // namespace
 
 TEST(ColourPhase, BalancesMarsWithinASmallBudgetResumesAndRerunsFromOriginals) {
@@ -134,7 +148,9 @@ TEST(ColourPhase, BalancesMarsWithinASmallBudgetResumesAndRerunsFromOriginals) {
   // budget, itself below the decoded textures of the tiles it balances. The first run of the
   // process also pays one-time costs (TBB worker threads, their malloc arenas): measured 9.3 MB
   // here against 5.7 MB for the warm apply pass below; allowed 4 MiB on top of the budget.
-  EXPECT_LE(rssGrowth, budget + (4u << 20)) << "peak anonymous RSS growth of the phase (first, cold run)";
+  if (!kSanitized) {
+    EXPECT_LE(rssGrowth, budget + (4u << 20)) << "peak anonymous RSS growth of the phase (first, cold run)";
+  }
   EXPECT_LT(after.mean, 0.30 * before.mean);
   EXPECT_LT(after.p95, 0.40 * before.p95);
 
@@ -150,7 +166,11 @@ TEST(ColourPhase, BalancesMarsWithinASmallBudgetResumesAndRerunsFromOriginals) {
   half.field.strength = 0.5;
   const ColourPhaseResult r3 = run(in, half, budget, "h2");
   std::printf("phase, apply pass only (threads and allocator arenas warm): peak anonymous RSS growth %zu\n", lastPeakAnonGrowth);
-  EXPECT_LE(lastPeakAnonGrowth, budget) << "warm: the phase's peak anonymous RSS growth stays within the budget";
+  if (!kSanitized) {
+    EXPECT_LE(lastPeakAnonGrowth, budget) << "warm: the phase's peak anonymous RSS growth stays within the budget";
+  } else {
+    std::printf("RSS checks skipped: AddressSanitizer build\n");
+  }
   EXPECT_EQ(r3.report["bordersSampled"], 0) << r3.report.dump();
   EXPECT_EQ(r3.report["tilesSkipped"], 0) << r3.report.dump();
   EXPECT_EQ(r3.report["tilesBalancedBefore"].get<std::size_t>(), r1.report["tilesChanged"].get<std::size_t>());
