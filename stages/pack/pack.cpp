@@ -419,21 +419,6 @@ void updateSquares(PageGrid& g, int y0, int y1, int x0, int x1) {
   }
 }
 
-// Bit i of the result: bits [i, i + len) of the 128-bit window (lo, hi) all set, 1 <= len <= 64.
-inline std::uint64_t erodeAny(std::uint64_t lo, std::uint64_t hi, int len) {
-  int span = 1;
-  while (span * 2 <= len) {
-    lo &= (lo >> span) | (hi << (64 - span));
-    hi &= hi >> span;
-    span *= 2;
-  }
-  if (span < len) {
-    const int d = len - span;
-    lo &= (lo >> d) | (hi << (64 - d));
-  }
-  return lo;
-}
-
 // The placements x0 + i (bits of c) of `m` with its top row on page row y that are free on
 // every run of the mask: exact, 64 placements at a time.
 std::uint64_t exactWord(const PageGrid& g, const Mask& m, int x0, int y, std::uint64_t c) {
@@ -450,7 +435,7 @@ std::uint64_t exactWord(const PageGrid& g, const Mask& m, int x0, int y, std::ui
         lo = (f0 >> s) | (f1 << (64 - s));
         hi = (f1 >> s) | (f2 << (64 - s));
       }
-      c &= erodeAny(lo, hi, l);
+      c &= detail::erodeWindow(lo, hi, l);
     }
     if (!c) break;
   }

@@ -6,15 +6,17 @@
 // generation). Many jobs (the pack queue: many nodes' or atlases' chart sets) run at the same
 // time on different groups; a group takes the next job from a counter when it finishes one.
 //
-// Per chart and page, the group's warps take work items (bottom row b, template t, a segment of
-// 32 words of the page row) in increasing b. A lane erodes its 64 columns of the template's
-// key row (the page must be free over the template's longest run there: a necessary condition)
-// and tests the surviving x exactly (bitwise ANDs of packed 64-bit rows), offering the first fit
-// to an atomicMin on the key (bottom, x, template). A warp stops once the best key's bottom is
-// above its next item's. The minimum of a total order does not depend on the order of the
-// atomics or on which warp ran what, so the result equals the CPU's minimum, bit for bit.
-// After a barrier every thread reads the winner; warps commit the mask rows and recompute the
-// rows' longest free runs (warp reduction), and the next chart starts after a second barrier.
+// Per chart and page, the group's warps take work items (bottom row b, template t) in
+// increasing b. A warp checks 32 of the template's rows at once against the page rows' longest
+// free runs (a necessary condition), then each lane takes a 64-column word of the row and tests
+// its 64 placements at once on the template's row runs (erosion of the page's free bits by each
+// run's length: exact for small templates; for large ones a few sampled runs, then the warp tests
+// the surviving words one by one, lanes over the runs). The first fit goes to an atomicMin on the
+// key (bottom, x, template); a warp stops once the best key's bottom is above its next item's.
+// The minimum of a total order does not depend on the order of the atomics or on which warp ran
+// what, so the result equals the CPU's minimum, bit for bit. After a barrier every thread reads
+// the winner; warps commit the mask rows and recompute the rows' longest free runs (warp
+// reduction), and the next chart starts after a second barrier.
 #include <cuda_runtime.h>
 
 #include <algorithm>
@@ -137,20 +139,6 @@ __device__ __forceinline__ Runs wordRuns(unsigned long long occ) {
   return r;
 }
 
-// Bits i of lo: columns [i, i+len) of the 128-bit window (lo, hi) all set (1 <= len <= 64).
-__device__ __forceinline__ unsigned long long erode(unsigned long long lo, unsigned long long hi, int len) {
-  int span = 1;
-  while (span * 2 <= len) {
-    lo &= (lo >> span) | (hi << (64 - span));
-    hi &= hi >> span;
-    span *= 2;
-  }
-  if (span < len) {
-    const int d = len - span;
-    lo &= (lo >> d) | (hi << (64 - d));
-  }
-  return lo;
-}
 
 // v & (bit i: page columns [p + i, p + i + len) of `row` all free), 1 <= len <= 64; columns past
 // the row's stride count as occupied.
@@ -166,7 +154,7 @@ __device__ __forceinline__ unsigned long long runFree(const unsigned long long* 
     lo = (f0 >> s) | (f1 << (64 - s));
     hi = (f1 >> s) | (f2 << (64 - s));
   }
-  return v & erode(lo, hi, len);
+  return v & erodeWindow(lo, hi, len);
 }
 
 // Exact test of the 64 placements x0 + i (bits of v) of a template whose top row is page row y,

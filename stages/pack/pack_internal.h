@@ -8,7 +8,29 @@
 #include <string>
 #include <vector>
 
+#if defined(__CUDACC__)
+#define CITYLOD_PACK_HD __host__ __device__ __forceinline__
+#else
+#define CITYLOD_PACK_HD inline
+#endif
+
 namespace citylod::pack::detail {
+
+/// Bit i of the result: bits [i, i + len) of the 128-bit window (lo, hi) all set, 1 <= len <= 64.
+/// The run test of both searches (pack.cpp, pack_cuda.cu).
+CITYLOD_PACK_HD std::uint64_t erodeWindow(std::uint64_t lo, std::uint64_t hi, int len) {
+  int span = 1;
+  while (span * 2 <= len) {
+    lo &= (lo >> span) | (hi << (64 - span));
+    hi &= hi >> span;
+    span *= 2;
+  }
+  if (span < len) {
+    const int d = len - span;
+    lo &= (lo >> d) | (hi << (64 - d));
+  }
+  return lo;
+}
 
 /// A packed bitmap: `words` 64-bit words per row, bit i of word k is column 64k+i.
 /// keyRow/keyOff/keyLen: the longest run of set bits (first one in raster order); a
