@@ -1,6 +1,5 @@
 // `citylod build-job --manifest M --job K` and `citylod merge-jobs MANIFEST`: one part of a
 // planned build (`citylod plan`), and the merge of all parts into one tileset (engine/jobs.h).
-#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <cstdlib>
@@ -22,14 +21,6 @@ struct JobArgs {
   std::string output;
   bool verbose = false;
 };
-
-std::shared_ptr<spdlog::logger> jobsLogger(bool verbose) {
-  auto log = spdlog::get("citylod");
-  if (!log) log = spdlog::stderr_color_mt("citylod");
-  log->set_pattern("%^[%H:%M:%S %l]%$ %v");
-  log->set_level(verbose ? spdlog::level::debug : spdlog::level::info);
-  return log;
-}
 
 /// Runs `body` with the exit codes of `citylod build`: 2 refused (config, manifest, parts),
 /// 3 the environment gave out (resumable).
@@ -68,7 +59,7 @@ citylod::cli::Register regJob(
       sub.add_option("--threads", a->threads, "worker threads (overrides budget.threads; 0 keeps it)");
       sub.add_flag("-v,--verbose", a->verbose, "debug logging");
       return [a] {
-        auto log = jobsLogger(a->verbose);
+        auto log = citylod::cli::logger(a->verbose);
         return guarded(*log, [&] {
           int job = a->job;
           if (job < 0) {
@@ -98,7 +89,7 @@ citylod::cli::Register regMerge(
       sub.add_option("--threads", a->threads, "worker threads (overrides budget.threads; 0 keeps it)");
       sub.add_flag("-v,--verbose", a->verbose, "debug logging");
       return [a] {
-        auto log = jobsLogger(a->verbose);
+        auto log = citylod::cli::logger(a->verbose);
         return guarded(*log, [&] {
           const auto m = citylod::jobs::readManifest(a->manifest);
           auto cfg = citylod::jobs::loadJobConfig(m, a->config);

@@ -1,7 +1,6 @@
 // `citylod plan CONFIG --jobs N --out DIR`: a city as subtree jobs (engine/jobs.h): cuts the
 // quadtree, balances the subtrees over N jobs by input bytes, writes DIR/manifest.json and the
 // Slurm scripts (citylod.sbatch array, merge.sbatch, submit.sh).
-#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <iostream>
@@ -17,14 +16,6 @@ struct PlanArgs {
   citylod::jobs::PlanOptions options;
   bool verbose = false;
 };
-
-std::shared_ptr<spdlog::logger> jobsLogger(bool verbose) {
-  auto log = spdlog::get("citylod");
-  if (!log) log = spdlog::stderr_color_mt("citylod");
-  log->set_pattern("%^[%H:%M:%S %l]%$ %v");
-  log->set_level(verbose ? spdlog::level::debug : spdlog::level::info);
-  return log;
-}
 
 citylod::cli::Register reg(
     "plan", "split a build into N subtree jobs: job manifest and a Slurm array script (then build-job, merge-jobs)",
@@ -46,7 +37,7 @@ citylod::cli::Register reg(
       sub.add_option("--citylod", o.slurm.citylod, "citylod executable the jobs run (default: this one)");
       sub.add_flag("-v,--verbose", a->verbose, "debug logging");
       return [a] {
-        auto log = jobsLogger(a->verbose);
+        auto log = citylod::cli::logger(a->verbose);
         try {
           const auto m = citylod::jobs::planJobs(a->config, a->options, *log);
           const std::string dir = m.dir;

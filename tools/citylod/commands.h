@@ -5,8 +5,11 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -33,5 +36,14 @@ struct Register {
     registeredCommands().push_back({std::move(name), std::move(help), std::move(setup)});
   }
 };
+
+/// The CLI's logger ("citylod", stderr, coloured), created on first use: info, or debug when verbose.
+inline std::shared_ptr<spdlog::logger> logger(bool verbose) {
+  auto log = spdlog::get("citylod");
+  if (!log) log = spdlog::stderr_color_mt("citylod");
+  log->set_pattern("%^[%H:%M:%S %l]%$ %v");
+  log->set_level(verbose ? spdlog::level::debug : spdlog::level::info);
+  return log;
+}
 
 }  // namespace citylod::cli
