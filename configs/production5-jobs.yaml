@@ -1,6 +1,6 @@
 # production5 for subtree jobs (citylod plan / build-job / merge-jobs; engine/jobs.h).
-# Like production5.yaml but without the colour stage: colour balancing is global (one graph
-# solve over every tile border) and subtree jobs do not support it yet (plan refuses it).
+# Like production5.yaml. Colour balancing is global (one graph solve over every tile border):
+# the plan does that share once (colour.plan beside the manifest), each part balances its leaves.
 #   build/bin/citylod plan configs/production5-jobs.yaml --jobs 3 --out out/production5-plan
 #   sbatch out/production5-plan/citylod.sbatch        # or: build-job --manifest ... --job K
 #   build/bin/citylod merge-jobs out/production5-plan/manifest.json
@@ -10,7 +10,7 @@ budget:
   memory: 2GiB
   threads: 0          # all cores (a job's --threads / Slurm's --cpus-per-task override it)
 on_error: continue
-pipeline: [ingest, lod, export]
+pipeline: [ingest, colour, lod, export]
 ingest:
   format: osgb
 lod:

@@ -240,16 +240,118 @@ std::size_t estimateColourApplyBytes(const Mesh& mesh, std::size_t encodedBytes)
   return meshBytes(mesh) + 2 * encodedBytes + 48 * largest + 600 * mesh.vertexCount() + 64 * mesh.triangleCount();
 }
 
+// ---- the plan's global share (subtree jobs) ----
+// "CGP1", u32 tiles, per tile 9-byte key, u8 present, 6 f64 bounds (min, max), u64 originalHash;
+// u32 borders, per border u32 a, u32 b, u64 n, n bytes (the CBS1 record); u64 n, n bytes (CGS2).
+std::string encodeColourGlobal(const ColourGlobal& g) {
+  Writer w;
+  w.raw("CGP1", 4);
+  w.put(std::uint32_t(g.tiles.size()));
+  for (const auto& t : g.tiles) {
+    const auto k = t.key.encode();
+    w.raw(k.data(), k.size());
+    w.put(std::uint8_t(t.present));
+    for (double v : t.bounds.min) w.put(v);
+    for (double v : t.bounds.max) w.put(v);
+    w.put(t.originalHash);
+  }
+  w.put(std::uint32_t(g.borders.size()));
+  for (const auto& b : g.borders) {
+    w.put(b.a);
+    w.put(b.b);
+    w.put(std::uint64_t(b.record.size()));
+    w.raw(b.record.data(), b.record.size());
+  }
+  w.put(std::uint64_t(g.graph.size()));
+  w.raw(g.graph.data(), g.graph.size());
+  return std::move(w.s);
+}
+
+std::optional<ColourGlobal> decodeColourGlobal(const std::string& s) {
+  Reader r{s};
+  if (!r.magic("CGP1")) return std::nullopt;
+  ColourGlobal g;
+  const auto n = r.get<std::uint32_t>();
+  if (!r.ok || std::size_t(n) * 66 > s.size() - r.at) return std::nullopt;
+  g.tiles.resize(n);
+  for (auto& t : g.tiles) {
+    std::uint8_t k[9];
+    for (auto& b : k) b = r.get<std::uint8_t>();
+    if (!r.ok) return std::nullopt;
+    t.key = TileKey::decode(k);
+    t.present = r.get<std::uint8_t>() != 0;
+    for (double& v : t.bounds.min) v = r.get<double>();
+    for (double& v : t.bounds.max) v = r.get<double>();
+    t.originalHash = r.get<std::uint64_t>();
+  }
+  for (std::size_t i = 1; i < g.tiles.size(); ++i)
+    if (!depthFirstLess(g.tiles[i - 1].key, g.tiles[i].key)) return std::nullopt;
+  const auto nb = r.get<std::uint32_t>();
+  if (!r.ok || std::size_t(nb) * 16 > s.size() - r.at) return std::nullopt;
+  g.borders.resize(nb);
+  auto bytes = [&](std::string& out) {
+    const auto len = r.get<std::uint64_t>();
+    if (!r.ok || len > s.size() - r.at) return r.ok = false;
+    out.assign(s, r.at, std::size_t(len));
+    r.at += std::size_t(len);
+    return true;
+  };
+  for (auto& b : g.borders) {
+    b.a = r.get<std::uint32_t>();
+    b.b = r.get<std::uint32_t>();
+    if (!r.ok || b.a >= n || b.b >= n || b.a == b.b || !bytes(b.record)) return std::nullopt;
+  }
+  if (!bytes(g.graph) || r.at != s.size()) return std::nullopt;
+  return g;
+}
+
+void importColourGlobal(TileStore& store, const ColourGlobal& g, const std::vector<TileKey>& onlyTiles) {
+  std::vector<TileKey> only = onlyTiles;
+  std::sort(only.begin(), only.end(), depthFirstLess);
+  auto wanted = [&](std::uint32_t i) {
+    return only.empty() || std::binary_search(only.begin(), only.end(), g.tiles[i].key, depthFirstLess);
+  };
+  store.write([&](WriteTxn& w) {
+    for (const auto& b : g.borders) {
+      if (!wanted(b.a) && !wanted(b.b)) continue;
+      const std::string key = borderKey(g.tiles[b.a].key, g.tiles[b.b].key);
+      if (w.getMeta(key) != b.record) w.putMeta(key, b.record);
+    }
+    if (w.getMeta("colour/graph") != g.graph) w.putMeta("colour/graph", g.graph);
+  });
+}
+
+std::vector<std::pair<std::string, std::string>> colourLeafRecords(const ReadTxn& txn, const TileKey& key) {
+  std::vector<std::pair<std::string, std::string>> out;
+  if (auto raw = txn.getMeta(origKey(key))) out.emplace_back(origKey(key), std::move(*raw));
+  return out;
+}
+
 ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& leafKeys,
                                  const colour::ColourOptions& options, const BudgetOptions& budget,
                                  const std::string& configHash, Profiler& profiler, std::size_t profilerStage,
-                                 spdlog::logger& log) {
+                                 spdlog::logger& log, const ColourPhaseScope& part) {
   ColourPhaseResult result;
   const auto tStart = Clock::now();
   std::vector<TileKey> leaves = leafKeys;
   std::sort(leaves.begin(), leaves.end(), depthFirstLess);
   leaves.erase(std::unique(leaves.begin(), leaves.end()), leaves.end());
+  const std::vector<TileKey> localKeys = leaves;
+  // A part of a planned build: the index space is the plan's tiles; only ours are balanced.
+  std::vector<char> local;
+  if (part.global) {
+    std::vector<TileKey> all;
+    for (const auto& t : part.global->tiles) all.push_back(t.key);
+    for (const auto& k : leaves)
+      if (!std::binary_search(all.begin(), all.end(), k, depthFirstLess))
+        throw ConfigError("colour: tile " + k.name() + " is not in the colour plan (the input changed since plan): plan again");
+    local.assign(all.size(), 0);
+    for (std::size_t i = 0; i < all.size(); ++i)
+      local[i] = std::binary_search(leaves.begin(), leaves.end(), all[i], depthFirstLess) ? 1 : 0;
+    leaves = std::move(all);
+  }
   const std::uint32_t n = std::uint32_t(leaves.size());
+  if (!part.global) local.assign(n, 1);
   std::map<TileKey, std::uint32_t> indexOf;
   for (std::uint32_t i = 0; i < n; ++i) indexOf[leaves[i]] = i;
 
@@ -260,6 +362,13 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     for (std::uint32_t i = 0; i < n; ++i) {
       TileState& s = tiles[i];
       s.key = leaves[i];
+      if (!local[i]) {  // another part's tile: what the plan saw
+        const auto& g = part.global->tiles[i];
+        s.present = g.present;
+        s.bounds = g.bounds;
+        s.currentHash = s.originalHash = g.originalHash;
+        continue;
+      }
       auto mesh = txn.getMesh(s.key, false);
       if (!mesh || mesh->triangleCount() == 0) continue;
       s.present = true;
@@ -288,6 +397,13 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       s.applyBytes = estimateColourApplyBytes(*mesh, encoded);
     }
   }
+  if (part.global)
+    for (std::uint32_t i = 0; i < n; ++i) {
+      const auto& g = part.global->tiles[i];
+      if (local[i] && (tiles[i].present != g.present || tiles[i].originalHash != g.originalHash))
+        throw ConfigError("colour: tile " + leaves[i].name() +
+                          " differs from the colour plan's (its mesh or original textures changed since plan): plan again");
+    }
   std::size_t restoredTiles = 0, balancedBefore = 0;
   for (const auto& s : tiles) balancedBefore += s.fromBackup;
 
@@ -348,6 +464,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     graphHash = fnv(v, sizeof v, graphHash);
   }
   const std::string doneHash = configHash + "/" + hex(graphHash);
+  if (part.global) importColourGlobal(store, *part.global, localKeys);
 
   // ---- 1. border samples ----
   std::vector<Box3> bounds(n);
@@ -388,7 +505,12 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   const auto t1 = Clock::now();
   {
     std::vector<Job> jobs;
-    for (std::uint32_t a = 0; a < n; ++a) {
+    if (part.global)  // a part samples nothing: the plan has every border touching its tiles
+      for (std::size_t p = 0; p < pairs.size(); ++p)
+        if (!pairDone[p] && (local[pairs[p].first] || local[pairs[p].second]))
+          throw ConfigError("colour: the colour plan has no border samples of " + leaves[pairs[p].first].name() + " | " +
+                            leaves[pairs[p].second].name() + " (plan again)");
+    for (std::uint32_t a = 0; a < n && !part.global; ++a) {
       // a decoded (its encoded bytes dropped once decoded), and one b at a time while it is decoded.
       std::size_t largestB = 0;
       bool any = false;
@@ -453,6 +575,8 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     if (auto raw = txn.getMeta("colour/graph"))
       if (auto g = decodeGraph(*raw, graphHash, n)) graph = std::move(*g), graphReused = true;
   }
+  if (!graphReused && part.global)
+    throw ConfigError("colour: the colour plan's graph solution is not for these tiles and options (plan again)");
   if (!graphReused) {
     std::vector<colour::LinkMoments> live;
     for (std::size_t p = 0; p < pairs.size(); ++p)
@@ -463,6 +587,26 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   }
   const double graphSeconds = since(t2);
 
+  if (part.planOut) {  // the plan: the global share, no tile is balanced here
+    ColourGlobal& g = *part.planOut;
+    g = {};
+    for (const auto& s : tiles) g.tiles.push_back({s.key, s.present, s.bounds, s.originalHash});
+    ReadTxn txn = store.read();
+    for (std::size_t p = 0; p < pairs.size(); ++p)
+      if (auto raw = txn.getMeta(borderKey(leaves[pairs[p].first], leaves[pairs[p].second])))
+        g.borders.push_back({pairs[p].first, pairs[p].second, std::move(*raw)});
+    g.graph = encodeGraph(graphHash, graph);
+    std::size_t samples = 0;
+    for (std::size_t p = 0; p < pairs.size(); ++p) samples += sampleCount[p];
+    result.peakInFlightBytes = stats1.peakInFlightBytes;
+    result.report = {{"enabled", true}, {"plan", true}, {"tiles", n}, {"borders", g.borders.size()}, {"samples", samples},
+                     {"bordersSampled", sampledBorders}, {"bordersReused", reusedBorders}, {"graphReused", graphReused},
+                     {"seconds", {{"border", borderSeconds}, {"graph", graphSeconds}, {"total", since(tStart)}}}};
+    log.info("colour plan: {} tiles, {} borders ({} sampled, {} reused), {} samples, graph solved", n, g.borders.size(),
+             sampledBorders, reusedBorders, samples);
+    return result;
+  }
+
   // ---- 3. field solve + apply, one tile per job ----
   const auto t3 = Clock::now();
   std::size_t skipped = 0, changed = 0, unchanged = 0, failed = 0;
@@ -470,7 +614,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     std::vector<Job> jobs;
     ReadTxn txn = store.read();
     for (std::uint32_t i = 0; i < n; ++i) {
-      if (!tiles[i].present) continue;
+      if (!tiles[i].present || !local[i]) continue;
       auto d = txn.getDone("colour", leaves[i]);
       if (d && d->configHash == doneHash) {
         ++skipped;
@@ -547,7 +691,8 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   result.peakInFlightBytes = std::max(stats1.peakInFlightBytes, stats2.peakInFlightBytes);
   result.report = {
       {"enabled", true},
-      {"tiles", n},
+      {"tiles", localKeys.size()},
+      {"tilesInPlan", part.global ? nlohmann::json(n) : nlohmann::json()},
       {"candidatePairs", pairs.size()},
       {"borders", links},
       {"samples", samples},

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -15,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "engine/colour_phase.h"
 #include "stages/ingest/ingest.h"
 
 namespace fs = std::filesystem;
@@ -94,6 +96,18 @@ double imbalance(const std::vector<std::vector<Subtree>>& jobs) {
 }
 
 constexpr const char* kCompleteMeta = "job.complete";
+
+/// The manifest's colour plan, checked against the manifest's hash.
+ColourGlobal loadColourPlan(const Manifest& m) {
+  const std::string path = (fs::path(m.dir) / m.colourPlan).string();
+  if (!fs::is_regular_file(path)) throw JobsError(path + ": the colour plan is missing (plan again)");
+  const std::string bytes = readText(path);
+  if (fnvHex(bytes) != m.colourPlanHash)
+    throw JobsError(path + ": the colour plan's hash differs from the manifest's (changed since plan: plan again)");
+  auto g = decodeColourGlobal(bytes);
+  if (!g) throw JobsError(path + ": the colour plan is unreadable (truncated or not a colour plan: plan again)");
+  return std::move(*g);
+}
 
 }  // namespace
 
@@ -221,6 +235,7 @@ std::string manifestJson(const Manifest& m) {
   j["input_bytes"] = m.inputBytes;
   j["balance"] = "input_bytes";
   j["all_tiles"] = m.allTiles;
+  j["colour_plan"] = m.colourPlan.empty() ? json() : json{{"file", m.colourPlan}, {"hash", m.colourPlanHash}};
   json jobs = json::array();
   for (const auto& p : m.jobs) {
     json jp;
@@ -261,6 +276,12 @@ Manifest readManifest(const std::string& path) {
     m.tiles = j.at("tiles").get<std::size_t>();
     m.inputBytes = j.at("input_bytes").get<std::uint64_t>();
     m.allTiles = j.at("all_tiles").get<std::vector<std::string>>();
+    if (j.contains("colour_plan") && !j["colour_plan"].is_null()) {
+      m.colourPlan = j["colour_plan"].at("file").get<std::string>();
+      m.colourPlanHash = j["colour_plan"].at("hash").get<std::string>();
+      if (m.colourPlan.empty() || fs::path(m.colourPlan).is_absolute() || m.colourPlan.find("..") != std::string::npos)
+        throw JobsError(path + ": colour_plan.file must be a file name in the plan's folder");
+    }
     for (const auto& jp : j.at("jobs")) {
       JobPart p;
       p.id = jp.at("id").get<int>();
@@ -346,10 +367,6 @@ std::string slurmMergeScript(const Manifest& m, const SlurmOptions& o, const Run
 Manifest planJobs(const std::string& configPath, const PlanOptions& o, spdlog::logger& log) {
   if (o.jobs < 1) throw JobsError("--jobs must be at least 1");
   const RunConfig cfg = loadConfig(configPath);
-  if (cfg.runs("colour"))
-    throw JobsError(configPath +
-                    ": pipeline has 'colour': colour balancing is global (one graph solve over every tile border) "
-                    "and subtree jobs do not support it yet; remove 'colour' from 'pipeline' to plan jobs");
   const IngestPlan plan = planInput(cfg.input, cfg.ingest);
   if (plan.sources.empty())
     throw JobsError(cfg.input + ": no input tiles found" + (plan.diagnostics.items.empty() ? "" : "\n" + plan.diagnostics.summary()));
@@ -392,6 +409,32 @@ Manifest planJobs(const std::string& configPath, const PlanOptions& o, spdlog::l
     p.store = (fs::path(p.output) / ".store").string();
     m.jobs.push_back(std::move(p));
   }
+  if (cfg.runs("colour") && cfg.colour.enabled) {
+    // Colour balancing is global (one graph solve over every tile border): the plan ingests
+    // every tile once, samples every border and solves the graph, so that each part applies
+    // the corrections a single-machine build would (no seam between jobs). The plan's store is
+    // dropped afterwards (the parts ingest their own tiles); a killed plan resumes from it.
+    const fs::path cdir = dir / "colour-plan";
+    RunConfig pc = cfg;
+    pc.output = cdir.string();
+    pc.store = (cdir / ".store").string();
+    pc.report = (cdir / "report.json").string();
+    pc.trace.clear();
+    log.info("plan: colour balancing: ingesting all {} tiles to sample every border and solve the tile graph once ({})",
+             plan.sources.size(), cdir.string());
+    ColourGlobal g;
+    BuildScope sc;
+    sc.colourPlanOut = &g;
+    runBuild(pc, std::shared_ptr<spdlog::logger>(&log, [](spdlog::logger*) {}), sc);
+    const std::string bytes = encodeColourGlobal(g);
+    writeText(dir / "colour.plan", bytes);
+    m.colourPlan = "colour.plan";
+    m.colourPlanHash = fnvHex(bytes);
+    std::error_code ec;
+    fs::remove_all(cdir / ".store", ec);
+    log.info("plan: colour plan {} ({:.1f} MiB: {} tiles, {} borders)", (dir / "colour.plan").string(),
+             double(bytes.size()) / 1048576.0, g.tiles.size(), g.borders.size());
+  }
   writeText(dir / "manifest.json", manifestJson(m));
   writeText(dir / "citylod.sbatch", slurmArrayScript(m, o.slurm, cfg), true);
   writeText(dir / "merge.sbatch", slurmMergeScript(m, o.slurm, cfg), true);
@@ -421,7 +464,6 @@ RunConfig loadJobConfig(const Manifest& m, const std::string& configPath) {
   if (h != m.configHash)
     throw JobsError(path + ": config hash " + h + " differs from the manifest's " + m.configHash +
                     " (the input, ingest, lod options or pipeline changed since plan): plan again");
-  if (cfg.runs("colour")) throw JobsError(path + ": subtree jobs do not support 'colour' in the pipeline yet");
   return cfg;
 }
 
@@ -446,6 +488,11 @@ BuildSummary buildPart(const RunConfig& config, const Manifest& m, int job, std:
             m.cutLevel);
   BuildScope scope;
   scope.roots = p.roots();
+  std::optional<ColourGlobal> colour;
+  if (!m.colourPlan.empty() && cfg.runs("colour")) {
+    colour = loadColourPlan(m);
+    scope.colour = &*colour;
+  }
   BuildSummary s = runBuild(cfg, log, scope);
   if (s.tiles != p.tiles)
     log->warn("job {}: {} tiles found under its roots, the manifest says {} (the input changed since plan?)", job, s.tiles,
@@ -578,9 +625,14 @@ BuildSummary mergeParts(const RunConfig& config, const Manifest& m, std::shared_
         auto mesh = txn.getMesh(info.key, true);
         if (!mesh) continue;
         bytes += mesh->storedBytes();
+        // A balanced leaf brings its colour records (original textures, completion record).
+        const auto colourRecords = colourLeafRecords(txn, info.key);
+        const auto colourDone = txn.getDone("colour", info.key);
         dst->write([&](WriteTxn& t) {
           t.putNode(info, *mesh);
           t.putDone(stage, info.key, *done);
+          for (const auto& [k, v] : colourRecords) t.putMeta(k, v);
+          if (colourDone) t.putDone("colour", info.key, *colourDone);
         });
         ++copied;
       }
@@ -589,6 +641,12 @@ BuildSummary mergeParts(const RunConfig& config, const Manifest& m, std::shared_
   log->info("merge-jobs: {} parts checked; {} nodes copied ({:.1f} MiB), {} already there, in {:.1f} s", m.jobs.size(), copied,
             double(bytes) / 1048576.0, skipped,
             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  if (!m.colourPlan.empty() && config.runs("colour")) {
+    // Every border's samples and the graph: the merged store's colour phase then finds every
+    // leaf balanced (the parts' completion records) and changes nothing.
+    auto dst = TileStore::open(so);
+    importColourGlobal(*dst, loadColourPlan(m));
+  }
   return runBuild(config, log);
 }
 

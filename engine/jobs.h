@@ -13,7 +13,9 @@
 //           ingest and subtree lod is found done, so only the levels above the cut are built, then
 //           the merge pass and export of the whole tree. The result equals a single-machine build
 //           of the same config (tests/jobs).
-// Not supported yet: `colour` in the pipeline (balancing is global; plan refuses such a config).
+// Colour balancing (`colour` in the pipeline) is global: plan ingests every tile once, samples
+// every border and solves the tile graph (colour.plan beside the manifest); each part balances
+// its own leaves with the plan's graph and border samples, as a single build would.
 #pragma once
 
 #include <cstdint>
@@ -65,6 +67,9 @@ struct Manifest {
   std::size_t tiles = 0;
   std::uint64_t inputBytes = 0;
   std::vector<std::string> allTiles;  ///< every input tile name at plan time (sorted)
+  /// With colour balancing: the plan's colour solution (ColourGlobal, engine/colour_phase.h),
+  /// a file in `dir`, and the FNV-1a hash of its bytes. Empty without colour.
+  std::string colourPlan, colourPlanHash;
   std::vector<JobPart> jobs;
 };
 
@@ -124,7 +129,8 @@ struct PlanOptions {
 };
 
 /// Plans `configPath` into options.outDir: manifest.json, citylod.sbatch, merge.sbatch,
-/// submit.sh, logs/. Returns the manifest. JobsError for a config with colour, too few tiles.
+/// submit.sh, logs/ (and colour.plan with colour balancing). Returns the manifest. JobsError for
+/// too few tiles.
 Manifest planJobs(const std::string& configPath, const PlanOptions& options, spdlog::logger& log);
 
 /// Manifest JSON text and back (JobsError naming the file on a bad one).

@@ -524,7 +524,10 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   // The colour phase runs when `colour` is in the pipeline, and also (switched off, to put the
   // original textures back) when an earlier run of this store balanced the leaves.
   const bool balancedBefore = store->read().getMeta("colour/graph").has_value();
-  const bool leafBarrier = cfg.runs("colour") || balancedBefore;
+  const bool colourPlan = scope.colourPlanOut != nullptr;
+  if (colourPlan && (part || !cfg.runs("colour")))
+    throw std::logic_error("runBuild: the colour plan pass is for a whole build with colour in its pipeline");
+  const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan;
   c.holdLod = leafBarrier;
   {
     std::vector<Job> initial;
@@ -542,8 +545,11 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
     progress.setTotal(kColourProfile, 2 * leaves.size());  // a border job and an apply job per tile
     colour::ColourOptions co = cfg.colour;
     co.enabled = cfg.runs("colour") && cfg.colour.enabled;
+    ColourPhaseScope cs;
+    cs.global = scope.colour;
+    cs.planOut = scope.colourPlanOut;
     ColourPhaseResult cr = runColourPhase(*store, leaves, co, cfg.budget, stageConfigHash(cfg, "colour"), c.profiler,
-                                          kColourProfile, *log);
+                                          kColourProfile, *log, cs);
     stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, cr.peakInFlightBytes);
     c.colourReport = std::move(cr.report);
     {  // the phase's job count is known now (tiles without a neighbour have no border job)
@@ -551,15 +557,16 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       progress.setTotal(kColourProfile, cp.items + cp.skipped + cp.failed);
     }
     c.holdLod = false;
-    runPhase(std::move(c.heldLod));
+    if (!colourPlan) runPhase(std::move(c.heldLod));  // the plan's colour pass stops here
     c.heldLod.clear();
   }
 
   // ---- phase 2: merge (the output tree) ---------------------------------------------------
-  if (!part) planOutput(c);
+  const bool subset = part || colourPlan;  // no output tree, no export, no tileset.json
+  if (!subset) planOutput(c);
 
   // ---- phase 3: export --------------------------------------------------------------------
-  if (cfg.runs("export") && !part) {
+  if (cfg.runs("export") && !subset) {
     std::vector<Job> initial;
     for (const auto& o : c.output.nodes)
       if (!o.content.empty()) initial.push_back({kExport, o.info.key, estimateExport(c, o.info.key)});
@@ -610,8 +617,8 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   }
   const auto failures = txn.listFailures();
   txn = store->read();
-  summary.tilesetPath = part ? std::string() : (fs::path(cfg.output) / "tileset.json").string();
-  if (cfg.runs("export") && !part) {
+  summary.tilesetPath = subset ? std::string() : (fs::path(cfg.output) / "tileset.json").string();
+  if (cfg.runs("export") && !subset) {
     // Content files the tileset does not reference are stale output of an earlier run (the
     // content format or the merge changed, or the tile lost its content): remove them (and
     // emptied level folders) so the folder equals a fresh build's.

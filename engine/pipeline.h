@@ -12,6 +12,8 @@
 
 namespace citylod {
 
+struct ColourGlobal;
+
 struct BuildSummary {
   std::string tilesetPath;   ///< <output>/tileset.json
   std::string reportPath;
@@ -27,6 +29,12 @@ struct BuildSummary {
 /// (lod); no merge pass, no export, no tileset.json. Empty: the whole build.
 struct BuildScope {
   std::vector<TileKey> roots;
+  /// A part with `colour` in its pipeline: the plan's colour solution (tile set, border
+  /// samples, graph), so the part balances its leaves as a single build would.
+  const ColourGlobal* colour = nullptr;
+  /// The plan's colour pass (with `colour` in the pipeline, empty roots): ingest every tile,
+  /// sample every border, solve the graph into this, and stop (no lod, no export).
+  ColourGlobal* colourPlanOut = nullptr;
 };
 
 /// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless

@@ -2,7 +2,8 @@
 // another, merged, and compared with a single-machine build of the same config: the same
 // content files and tileset.json, byte for byte. Also: merge refuses while a part is missing or
 // was built with another config, and names which; a part refuses a config that is not the
-// planned one; plan refuses a config with colour balancing.
+// planned one; a colour plan changed since plan is refused. With colour balancing: the plan
+// solves the tile graph once, the parts balance their leaves with it, the merge changes nothing.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -44,9 +45,12 @@ std::map<std::string, std::string> outputFiles(const fs::path& dir) {
   return files;
 }
 
-void writeConfig(const fs::path& path, const fs::path& output, const std::string& extra = "") {
+// With colour balancing by default: the plan samples every border and solves the tile graph
+// once, the parts balance their own leaves with it.
+void writeConfig(const fs::path& path, const fs::path& output, const std::string& extra = "",
+                 const std::string& pipeline = "[ingest, colour, lod, export]") {
   std::ofstream(path) << "input: " << (kData / "cc-osgb-production5").string() << "\noutput: " << output.string()
-                      << "\npipeline: [ingest, lod, export]\nlod:\n  texture: downscale\n" << extra;
+                      << "\npipeline: " << pipeline << "\nlod:\n  texture: downscale\n" << extra;
 }
 
 CmdResult timed(const std::string& what, const std::string& cmd) {
@@ -65,16 +69,19 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   const fs::path single = kTmp / "single", merged = kTmp / "merged", plan = kTmp / "plan";
   writeConfig(kTmp / "single.yaml", single);
   writeConfig(kTmp / "jobs.yaml", merged);
-  writeConfig(kTmp / "other.yaml", kTmp / "other", "  target_ratio: 0.3\n");
+  writeConfig(kTmp / "other.yaml", kTmp / "other", "  target_ratio: 0.3\n", "[ingest, lod, export]");
 
   CmdResult r = timed("single-machine build", q(kBin) + " build -c " + q(kTmp / "single.yaml"));
   ASSERT_EQ(r.code, 0) << r.out;
 
-  r = run(q(kBin) + " plan " + q(kTmp / "jobs.yaml") + " --jobs 3 --out " + q(plan));
+  r = timed("plan (with the colour pass)", q(kBin) + " plan " + q(kTmp / "jobs.yaml") + " --jobs 3 --out " + q(plan));
   ASSERT_EQ(r.code, 0) << r.out;
   const json m = json::parse(readFile(plan / "manifest.json"));
   EXPECT_EQ(m["cut_level"], 2);
   ASSERT_EQ(m["jobs"].size(), 3u);
+  ASSERT_TRUE(m["colour_plan"].is_object()) << m.dump(2);
+  EXPECT_TRUE(fs::is_regular_file(plan / m["colour_plan"]["file"].get<std::string>()));
+  EXPECT_FALSE(fs::exists(plan / "colour-plan/.store")) << "the plan's own ingest is dropped";
   std::set<std::string> tiles;
   for (const auto& j : m["jobs"]) {
     EXPECT_EQ(j["tiles"], 2) << j.dump();  // one level-2 subtree of two 100 m tiles each
@@ -111,8 +118,26 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   EXPECT_NE(r.out.find("job 2: missing"), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find("job 0:"), std::string::npos) << r.out;
 
+  {  // A colour plan changed since plan is refused, naming it.
+    const fs::path cp = plan / "colour.plan";
+    const std::string good = readFile(cp);
+    std::string bad = good;
+    bad[bad.size() / 2] = char(bad[bad.size() / 2] ^ 0x40);
+    std::ofstream(cp, std::ios::binary | std::ios::trunc) << bad;
+    r = run(q(kBin) + " build-job --manifest " + manifest + " --job 2");
+    EXPECT_EQ(r.code, 2) << r.out;
+    EXPECT_NE(r.out.find("colour.plan: the colour plan's hash differs"), std::string::npos) << r.out;
+    std::ofstream(cp, std::ios::binary | std::ios::trunc) << good;
+  }
   r = timed("part 2", q(kBin) + " build-job --manifest " + manifest + " --job 2");
   ASSERT_EQ(r.code, 0) << r.out;
+  {
+    const json rep = json::parse(readFile(plan / "parts/job-2/report.json"));
+    EXPECT_EQ(rep["colour"]["tiles"], 2) << rep["colour"].dump();
+    EXPECT_EQ(rep["colour"]["tilesInPlan"], 6) << rep["colour"].dump();
+    EXPECT_EQ(rep["colour"]["bordersSampled"], 0) << "a part samples no border: " << rep["colour"].dump();
+    EXPECT_EQ(rep["colour"]["tilesChanged"], 2) << rep["colour"].dump();
+  }
 
   // Parts built with another config: a plan of other.yaml pointed at these parts refuses them all.
   r = run(q(kBin) + " plan " + q(kTmp / "other.yaml") + " --jobs 3 --out " + q(kTmp / "plan-other"));
@@ -130,6 +155,12 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
 
   r = timed("merge", q(kBin) + " merge-jobs " + manifest);
   ASSERT_EQ(r.code, 0) << r.out;
+  {  // the merge finds every leaf balanced by its part: nothing sampled, solved or applied again
+    const json rep = json::parse(readFile(merged / "report.json"));
+    EXPECT_EQ(rep["colour"]["tilesSkipped"], 6) << rep["colour"].dump();
+    EXPECT_EQ(rep["colour"]["bordersSampled"], 0) << rep["colour"].dump();
+    EXPECT_EQ(rep["colour"]["graphReused"], true) << rep["colour"].dump();
+  }
   const auto chk = citylod::checkTileset((merged / "tileset.json").string(), {});
   EXPECT_FALSE(chk.diagnostics.hasErrors()) << chk.diagnostics.summary();
   EXPECT_GE(chk.depth, 3);
@@ -164,15 +195,4 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("0 nodes copied"), std::string::npos) << r.out;
   EXPECT_TRUE(outputFiles(merged) == b);
-}
-
-TEST(JobsE2E, PlanRefusesColourBalancing) {
-  fs::create_directories(kTmp.string() + "-colour");
-  const fs::path cfg = kTmp.string() + "-colour/colour.yaml";
-  std::ofstream(cfg) << "input: " << (kData / "cc-osgb-production5").string() << "\noutput: /tmp/x\n"
-                     << "pipeline: [ingest, colour, lod, export]\n";
-  const CmdResult r = run(q(kBin) + " plan " + q(cfg) + " --jobs 3 --out " + q(kTmp.string() + "-colour/plan"));
-  EXPECT_EQ(r.code, 2) << r.out;
-  EXPECT_NE(r.out.find("colour balancing is global"), std::string::npos) << r.out;
-  EXPECT_FALSE(fs::exists(kTmp.string() + "-colour/plan/manifest.json"));
 }

@@ -4,20 +4,23 @@
 # Prints, per N: plan, each part, the largest part, the merge, the sum, and the cluster model
 # (N nodes: plan + largest part + merge) against a single-machine build of the same config.
 # Every merged tileset is compared with the single-machine build, file by file.
+# PIPELINE (default "[ingest, colour, lod, export]"): the configs' pipeline; with colour the plan
+# includes the colour pass (every tile ingested once, every border sampled, the graph solved).
 set -euo pipefail
 BIN=${1:?citylod}; IN=${2:?input}; T=${3:?scratch}; shift 3
 NS=("$@"); [ ${#NS[@]} -gt 0 ] || NS=(1 2 3 6)
+PIPELINE=${PIPELINE:-"[ingest, colour, lod, export]"}
 rm -rf "$T"; mkdir -p "$T"
 now() { date +%s.%N; }
 secs() { echo "$2 - $1" | bc; }
-printf 'input: %s\noutput: %s\npipeline: [ingest, lod, export]\n' "$IN" "$T/single" > "$T/single.yaml"
+printf 'input: %s\noutput: %s\npipeline: %s\n' "$IN" "$T/single" "$PIPELINE" > "$T/single.yaml"
 a=$(now); "$BIN" build -c "$T/single.yaml" > "$T/single.log" 2>&1; b=$(now)
 single=$(secs "$a" "$b")
 echo "single-machine build: $single s"
 (cd "$T/single" && find tileset.json tiles -type f | sort | xargs md5sum) > "$T/single.md5"
 printf '| jobs | cut level | plan s | parts s (each) | largest part s | merge s | sum s | model: plan + largest + merge s | identical |\n|---|---|---|---|---|---|---|---|---|\n' > "$T/table.md"
 for n in "${NS[@]}"; do
-  printf 'input: %s\noutput: %s\npipeline: [ingest, lod, export]\n' "$IN" "$T/merged-$n" > "$T/jobs-$n.yaml"
+  printf 'input: %s\noutput: %s\npipeline: %s\n' "$IN" "$T/merged-$n" "$PIPELINE" > "$T/jobs-$n.yaml"
   a=$(now); "$BIN" plan "$T/jobs-$n.yaml" --jobs "$n" --out "$T/plan-$n" > "$T/plan-$n.log" 2>&1; b=$(now)
   plan=$(secs "$a" "$b"); cut=$(grep -o '"cut_level": [0-9]*' "$T/plan-$n/manifest.json" | grep -o '[0-9]*$')
   each=""; largest=0; sum=$plan

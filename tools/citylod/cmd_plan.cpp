@@ -22,7 +22,7 @@ citylod::cli::Register reg(
     [](CLI::App& sub) -> citylod::cli::Action {
       auto a = std::make_shared<PlanArgs>();
       auto& o = a->options;
-      sub.add_option("config", a->config, "run config (YAML); 'colour' in its pipeline is not supported yet")
+      sub.add_option("config", a->config, "run config (YAML); with 'colour' in its pipeline the plan samples every border and solves the tile graph once (colour.plan)")
           ->required()
           ->check(CLI::ExistingFile);
       sub.add_option("--jobs", o.jobs, "number of jobs (Slurm array tasks)")->required()->check(CLI::PositiveNumber);
