@@ -100,7 +100,9 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
     EXPECT_NE(r.out.find(job), std::string::npos) << job << "\n" << r.out;
 
   for (int k : {0, 1}) {
-    r = timed("part " + std::to_string(k), q(kBin) + " build-job --manifest " + manifest + " --job " + std::to_string(k));
+    // Both spellings: `build-job --manifest M --job K` and `build --manifest M --job K`.
+    r = timed("part " + std::to_string(k),
+              q(kBin) + (k == 0 ? " build-job" : " build") + " --manifest " + manifest + " --job " + std::to_string(k));
     ASSERT_EQ(r.code, 0) << r.out;
   }
   EXPECT_FALSE(fs::exists(plan / "parts/job-0/tileset.json")) << "a part writes no tileset";
@@ -190,8 +192,8 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   }
   for (const auto& [path, bytes] : b) EXPECT_TRUE(a.count(path)) << path << " is only in the merged build";
 
-  // Merging again resumes: nothing copied, the same files.
-  r = run(q(kBin) + " merge-jobs " + manifest);
+  // Merging again (`merge`, the alias of merge-jobs) resumes: nothing copied, the same files.
+  r = run(q(kBin) + " merge " + manifest);
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("0 nodes copied"), std::string::npos) << r.out;
   EXPECT_TRUE(outputFiles(merged) == b);

@@ -14,11 +14,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct JobArgs {
-  std::string config, manifest, memory;
-  int job = -1;
+struct MergeArgs {
+  std::string config, manifest, memory, output;
   unsigned threads = 0;
-  std::string output;
   bool verbose = false;
 };
 
@@ -43,45 +41,29 @@ int guarded(spdlog::logger& log, F&& body) {
   }
 }
 
-void applyOverrides(citylod::RunConfig& cfg, const JobArgs& a) {
-  if (!a.memory.empty()) cfg.budget.memoryBytes = citylod::parseByteSize(a.memory);
-  if (a.threads) cfg.budget.threads = a.threads;
+void applyOverrides(citylod::RunConfig& cfg, const std::string& memory, unsigned threads) {
+  if (!memory.empty()) cfg.budget.memoryBytes = citylod::parseByteSize(memory);
+  if (threads) cfg.budget.threads = threads;
 }
 
 citylod::cli::Register regJob(
-    "build-job", "build one part of a planned build (`citylod plan`): ingest + lod of its subtrees, into its own store",
+    "build-job", "build one part of a planned build (`citylod plan`): ingest (+ colour) + lod of its subtrees, into its own store",
     [](CLI::App& sub) -> citylod::cli::Action {
-      auto a = std::make_shared<JobArgs>();
+      auto a = std::make_shared<citylod::cli::BuildJobArgs>();
       sub.add_option("-c,--config", a->config, "run config (default: the manifest's; must have the planned hash)");
       sub.add_option("--manifest", a->manifest, "manifest.json written by citylod plan")->required()->check(CLI::ExistingFile);
       sub.add_option("--job", a->job, "job id 0..N-1 (default: $SLURM_ARRAY_TASK_ID)");
       sub.add_option("--memory", a->memory, "byte budget, e.g. 2GiB (overrides budget.memory)");
       sub.add_option("--threads", a->threads, "worker threads (overrides budget.threads; 0 keeps it)");
       sub.add_flag("-v,--verbose", a->verbose, "debug logging");
-      return [a] {
-        auto log = citylod::cli::logger(a->verbose);
-        return guarded(*log, [&] {
-          int job = a->job;
-          if (job < 0) {
-            const char* env = std::getenv("SLURM_ARRAY_TASK_ID");
-            if (!env) throw citylod::jobs::JobsError("give --job K (or run it as a Slurm array task)");
-            job = std::atoi(env);
-          }
-          const auto m = citylod::jobs::readManifest(a->manifest);
-          auto cfg = citylod::jobs::loadJobConfig(m, a->config);
-          applyOverrides(cfg, *a);
-          const auto s = citylod::jobs::buildPart(cfg, m, job, log);
-          log->info("job {}: {} tiles, {} failed; part store {}", job, s.tiles, s.failedTiles,
-                    m.jobs[std::size_t(job)].store);
-          return s.ok ? 0 : 1;
-        });
-      };
+      return [a] { return citylod::cli::buildJob(*a); };
     });
 
 citylod::cli::Register regMerge(
     "merge-jobs", "merge the parts of a planned build into one tileset (refuses while a part is missing or differs)",
     [](CLI::App& sub) -> citylod::cli::Action {
-      auto a = std::make_shared<JobArgs>();
+      sub.alias("merge");  // the spelling of the design: citylod merge MANIFEST
+      auto a = std::make_shared<MergeArgs>();
       sub.add_option("manifest", a->manifest, "manifest.json written by citylod plan")->required()->check(CLI::ExistingFile);
       sub.add_option("-c,--config", a->config, "run config (default: the manifest's; must have the planned hash)");
       sub.add_option("--output", a->output, "output folder (default: the config's output)");
@@ -93,7 +75,7 @@ citylod::cli::Register regMerge(
         return guarded(*log, [&] {
           const auto m = citylod::jobs::readManifest(a->manifest);
           auto cfg = citylod::jobs::loadJobConfig(m, a->config);
-          applyOverrides(cfg, *a);
+          applyOverrides(cfg, a->memory, a->threads);
           if (!a->output.empty()) {
             cfg.output = fs::weakly_canonical(fs::absolute(a->output)).string();
             cfg.store = (fs::path(cfg.output) / ".store").string();
@@ -108,3 +90,21 @@ citylod::cli::Register regMerge(
     });
 
 }  // namespace
+
+int citylod::cli::buildJob(const BuildJobArgs& a) {
+  auto log = logger(a.verbose);
+  return guarded(*log, [&] {
+    int job = a.job;
+    if (job < 0) {
+      const char* env = std::getenv("SLURM_ARRAY_TASK_ID");
+      if (!env) throw citylod::jobs::JobsError("give --job K (or run it as a Slurm array task)");
+      job = std::atoi(env);
+    }
+    const auto m = citylod::jobs::readManifest(a.manifest);
+    auto cfg = citylod::jobs::loadJobConfig(m, a.config);
+    applyOverrides(cfg, a.memory, a.threads);
+    const auto s = citylod::jobs::buildPart(cfg, m, job, log);
+    log->info("job {}: {} tiles, {} failed; part store {}", job, s.tiles, s.failedTiles, m.jobs[std::size_t(job)].store);
+    return s.ok ? 0 : 1;
+  });
+}

@@ -37,6 +37,16 @@ struct Register {
   }
 };
 
+/// One part of a planned build (tools/citylod/cmd_jobs.cpp): what `citylod build-job` and
+/// `citylod build --manifest M --job K` run. `job` < 0: $SLURM_ARRAY_TASK_ID. Returns the exit code.
+struct BuildJobArgs {
+  std::string config, manifest, memory;
+  int job = -1;
+  unsigned threads = 0;
+  bool verbose = false;
+};
+int buildJob(const BuildJobArgs& args);
+
 /// The CLI's logger ("citylod", stderr, coloured), created on first use: info, or debug when verbose.
 inline std::shared_ptr<spdlog::logger> logger(bool verbose) {
   auto log = spdlog::get("citylod");

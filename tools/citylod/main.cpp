@@ -25,12 +25,7 @@ using namespace citylod;
 
 namespace {
 
-std::shared_ptr<spdlog::logger> makeLogger(bool verbose) {
-  auto log = spdlog::stderr_color_mt("citylod");
-  log->set_pattern("%^[%H:%M:%S %l]%$ %v");
-  log->set_level(verbose ? spdlog::level::debug : spdlog::level::info);
-  return log;
-}
+std::shared_ptr<spdlog::logger> makeLogger(bool verbose) { return citylod::cli::logger(verbose); }
 
 int cmdBuild(const std::string& configPath, const std::string& input, const std::string& output,
              const std::string& memory, unsigned threads, const std::string& trace, bool verbose) {
@@ -96,6 +91,11 @@ int main(int argc, char** argv) {
   build->add_option("--memory", memory, "byte budget, e.g. 2GiB (overrides budget.memory)");
   build->add_option("--threads", threads, "worker threads (overrides budget.threads)");
   build->add_option("--trace", trace, "write a Chrome-trace JSON of every work item");
+  std::string buildManifest;
+  int buildJobId = -1;
+  build->add_option("--manifest", buildManifest, "a planned build's manifest.json (citylod plan): build one part of it, as build-job does")
+      ->check(CLI::ExistingFile);
+  build->add_option("--job", buildJobId, "with --manifest: the part 0..N-1 (default: $SLURM_ARRAY_TASK_ID)");
 
   std::string convIn, convOut;
   bool convB3dm = false;
@@ -190,7 +190,20 @@ int main(int argc, char** argv) {
 
   if (*srv) return citylod::serve::serve(serveDir, serveOpts);
 
-  if (*build) return cmdBuild(config, input, output, memory, threads, trace, verbose);
+  if (*build) {
+    if (!buildManifest.empty()) {  // citylod build [-c CONFIG] --manifest M --job K: one part
+      if (!input.empty() || !output.empty() || !trace.empty()) {
+        std::cerr << "citylod build --manifest: input, output and --trace come from the manifest\n";
+        return 2;
+      }
+      return citylod::cli::buildJob({config, buildManifest, memory, buildJobId, threads, verbose});
+    }
+    if (buildJobId >= 0) {
+      std::cerr << "citylod build --job needs --manifest (the plan's manifest.json)\n";
+      return 2;
+    }
+    return cmdBuild(config, input, output, memory, threads, trace, verbose);
+  }
   if (*convert) {
     auto log = makeLogger(verbose);
     try {
