@@ -14,7 +14,7 @@ struct CompareArgs {
   bool noNadir = false;
 };
 
-citylod::cli::Register reg(
+citylod::cli::Register regCompare(
     "compare", "rendered fidelity (PSNR, SSIM, coverage) and bytes of a tileset's levels against the finest input",
     [](CLI::App& sub) -> citylod::cli::Action {
       auto a = std::make_shared<CompareArgs>();

@@ -7,7 +7,7 @@
 
 namespace {
 
-citylod::cli::Register reg(
+citylod::cli::Register regPerturb(
     "perturb", "copy a production with per-tile gain / gamma / white-balance perturbations from a fixed seed (OBJ tile folder)",
     [](CLI::App& sub) -> citylod::cli::Action {
       struct Args {

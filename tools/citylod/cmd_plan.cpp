@@ -17,7 +17,7 @@ struct PlanArgs {
   bool verbose = false;
 };
 
-citylod::cli::Register reg(
+citylod::cli::Register regPlan(
     "plan", "split a build into N subtree jobs: job manifest and a Slurm array script (then build-job, merge-jobs)",
     [](CLI::App& sub) -> citylod::cli::Action {
       auto a = std::make_shared<PlanArgs>();

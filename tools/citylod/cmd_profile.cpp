@@ -15,7 +15,7 @@ struct ProfileArgs {
   citylod::profile::ProfileOptions options;
 };
 
-citylod::cli::Register reg(
+citylod::cli::Register regProfile(
     "profile", "per-stage summary of a build's report.json (slowest stage, throughput, parallel efficiency, RSS); checks a --trace file",
     [](CLI::App& sub) -> citylod::cli::Action {
       auto a = std::make_shared<ProfileArgs>();

@@ -10,7 +10,7 @@
 
 namespace {
 
-citylod::cli::Register reg(
+citylod::cli::Register regSeamPicture(
     "seam-picture", "before/after JPEG of one tile border: input left, colour-balanced (in memory) right",
     [](CLI::App& sub) -> citylod::cli::Action {
       struct Args {

@@ -93,26 +93,6 @@ bool decodeBase64(const std::string& in, std::size_t from, std::vector<std::uint
   return true;
 }
 
-std::string percentDecode(const std::string& s) {
-  auto hex = [](char c) -> int {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    return -1;
-  };
-  std::string out;
-  out.reserve(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    if (s[i] == '%' && i + 2 < s.size() && hex(s[i + 1]) >= 0 && hex(s[i + 2]) >= 0) {
-      out.push_back(static_cast<char>(hex(s[i + 1]) * 16 + hex(s[i + 2])));
-      i += 2;
-    } else {
-      out.push_back(s[i]);
-    }
-  }
-  return out;
-}
-
 // Reads a whole file; false (with `why`) when it is missing, unreadable or too large.
 bool readFile(const std::filesystem::path& path, std::vector<std::uint8_t>& out, std::string& why) {
   std::error_code ec;
@@ -988,6 +968,26 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
 }
 
 }  // namespace
+
+std::string percentDecode(const std::string& s) {
+  auto hex = [](char c) -> int {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+  };
+  std::string out;
+  out.reserve(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size() && hex(s[i + 1]) >= 0 && hex(s[i + 2]) >= 0) {
+      out.push_back(static_cast<char>(hex(s[i + 1]) * 16 + hex(s[i + 2])));
+      i += 2;
+    } else {
+      out.push_back(s[i]);
+    }
+  }
+  return out;
+}
 
 bool readContent(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
                  const ContentPlacement& placement, const IngestOptions& options, Mesh& mesh, Diagnostics& diags) {

@@ -29,4 +29,7 @@ bool readContentFile(const std::string& path, const ContentPlacement& placement,
 bool readContent(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
                  const ContentPlacement& placement, const IngestOptions& options, Mesh& mesh, Diagnostics& diags);
 
+/// A URI with its %XX escapes decoded (invalid escapes are kept as they are).
+std::string percentDecode(const std::string& s);
+
 }  // namespace citylod::tiles3d

@@ -4,6 +4,7 @@
 // an external tileset whose root becomes the tile's child, glTF content is Y-up unless
 // asset.gltfUpAxis says otherwise (as CesiumJS, cesium-native and 3DTilesRendererJS read it).
 #include "stages/ingest/tiles3d/tileset.h"
+#include "stages/ingest/tiles3d/content.h"
 
 #include <algorithm>
 #include <cmath>
@@ -34,20 +35,6 @@ bool readNumbers(const json& j, std::size_t n, double* out) {
     if (!std::isfinite(out[i])) return false;
   }
   return true;
-}
-
-std::string percentDecode(const std::string& s) {
-  std::string r;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    if (s[i] == '%' && i + 2 < s.size() && std::isxdigit(static_cast<unsigned char>(s[i + 1])) &&
-        std::isxdigit(static_cast<unsigned char>(s[i + 2]))) {
-      r.push_back(static_cast<char>(std::stoi(s.substr(i + 1, 2), nullptr, 16)));
-      i += 2;
-    } else {
-      r.push_back(s[i]);
-    }
-  }
-  return r;
 }
 
 std::string lowerExtension(const std::string& uri) {

@@ -11,7 +11,7 @@ namespace fs = std::filesystem;
 using namespace citylod;
 
 namespace {
-const std::string kProd = std::string(CITYLOD_DATA_DIR) + "/cc-osgb-production5";
+const std::string kMetaProd = std::string(CITYLOD_DATA_DIR) + "/cc-osgb-production5";
 
 std::string writeTmp(const std::string& name, const std::string& text) {
   const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "ingest_osgb_meta";
@@ -28,7 +28,7 @@ std::array<double, 3> origin(const Georeference& g) { return {g.ecefFromLocal[12
 TEST(MetadataXml, ParsesProduction5) {
   ProductionMetadata md;
   Diagnostics d;
-  ASSERT_TRUE(parseMetadataXml(kProd + "/metadata.xml", md, d)) << d.summary();
+  ASSERT_TRUE(parseMetadataXml(kMetaProd + "/metadata.xml", md, d)) << d.summary();
   EXPECT_TRUE(md.hasOrigin);
   EXPECT_NEAR(md.srsOrigin[0], 501027.524, 1e-6);
   EXPECT_NEAR(md.srsOrigin[1], 2488718.808, 1e-6);
@@ -40,7 +40,7 @@ TEST(MetadataXml, ParsesProduction5) {
 TEST(MetadataXml, Production5WktParametersWinOverAuthorityCode) {
   ProductionMetadata md;
   Diagnostics d;
-  ASSERT_TRUE(parseMetadataXml(kProd + "/metadata.xml", md, d));
+  ASSERT_TRUE(parseMetadataXml(kMetaProd + "/metadata.xml", md, d));
   const Georeference g = georeferenceFrom(md, "metadata.xml", d);
   ASSERT_TRUE(g.valid) << d.summary();
   EXPECT_FALSE(d.hasErrors()) << d.summary();
