@@ -235,9 +235,17 @@ std::size_t estimateColourSampleBytes(const Mesh& mesh, std::size_t encodedBytes
 std::size_t estimateColourApplyBytes(const Mesh& mesh, std::size_t encodedBytes) {
   std::size_t largest = 0;
   for (const Texture& t : mesh.textures) largest = std::max(largest, std::size_t(t.width) * t.height);
-  // mesh, original + new encoded bytes, one decoded texture with its float offsets, labels,
-  // triangle ids, distance map and splat accumulators (~48 B/texel), the field's LDLT (~600 B/vertex).
-  return meshBytes(mesh) + 2 * encodedBytes + 48 * largest + 600 * mesh.vertexCount() + 64 * mesh.triangleCount();
+  // The mesh and its putNode serialisation; the encoded textures six times at the commit (the
+  // store's current ones, the originals, the copy in the backup, the backup record, the new ones
+  // and their serialisation); one decoded texture with its float offsets, labels, triangle ids,
+  // distance map and band index (~48 B/texel); the field's LDLT (~600 B/vertex) and weld map and
+  // edges (~64 B/triangle). The field is freed before the textures are decoded, so its term is
+  // also the room of the border band solve (~424 B per band texel + ~300 B per sample: triplets,
+  // matrix, LDLT fill ~6.5/unknown, right-hand sides); the samples' own 200 B each are added per
+  // job. Measured on production5 (3 tiles): largest band 24.7k texels (~10.5 MB) against a field
+  // term of ~42 MB; apply pass 51.5 MB resident against a largest job of 113.4 MB
+  // (stages/colour/README.md).
+  return 2 * meshBytes(mesh) + 6 * encodedBytes + 48 * largest + 600 * mesh.vertexCount() + 64 * mesh.triangleCount();
 }
 
 // ---- the plan's global share (subtree jobs) ----
@@ -279,7 +287,11 @@ std::optional<ColourGlobal> decodeColourGlobal(const std::string& s) {
     for (auto& b : k) b = r.get<std::uint8_t>();
     if (!r.ok) return std::nullopt;
     t.key = TileKey::decode(k);
-    t.present = r.get<std::uint8_t>() != 0;
+    const auto again = t.key.encode();  // a key is written one way only
+    if (!std::equal(again.begin(), again.end(), k)) return std::nullopt;
+    const auto present = r.get<std::uint8_t>();
+    if (present > 1) return std::nullopt;
+    t.present = present == 1;
     for (double& v : t.bounds.min) v = r.get<double>();
     for (double& v : t.bounds.max) v = r.get<double>();
     t.originalHash = r.get<std::uint64_t>();

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <set>
 
+#include "engine/colour_phase.h"
 #include "engine/jobs.h"
 
 namespace fs = std::filesystem;
@@ -197,4 +198,48 @@ TEST(Jobs, SlurmScriptRunsEachArrayTaskOnItsPart) {
   const std::string mg = slurmMergeScript(m, o, cfg);
   EXPECT_NE(mg.find("'/opt/citylod' merge-jobs '/plan/manifest.json'"), std::string::npos) << mg;
   EXPECT_EQ(mg.find("--array"), std::string::npos);
+}
+
+// The colour plan file (engine/colour_phase.h ColourGlobal): canonical round trip; every
+// truncation and every flipped bit either is refused or decodes to a plan that encodes back to
+// the same bytes (no crash, no read past the end: the sanitizer suite runs this).
+TEST(Jobs, ColourPlanFileRoundTripsAndCorruptionIsRefusedOrCanonical) {
+  citylod::ColourGlobal g;
+  for (std::uint32_t i = 0; i < 3; ++i) {
+    citylod::ColourGlobal::Tile t;
+    t.key = TileKey{4, 3 + i, 7};
+    t.present = i != 1;
+    t.bounds.min = {double(i), 2.0, -1.5};
+    t.bounds.max = {double(i) + 100.0, 102.0, 30.25};
+    t.originalHash = 0x1234567890abcdefull + i;
+    g.tiles.push_back(t);
+  }
+  g.borders.push_back({0, 1, std::string("CBS1\x01\x02\x03", 7)});
+  g.borders.push_back({0, 2, std::string()});
+  g.graph = std::string("CGS2graph-bytes\0x", 17);
+  const std::string bytes = citylod::encodeColourGlobal(g);
+  auto back = citylod::decodeColourGlobal(bytes);
+  ASSERT_TRUE(back);
+  ASSERT_EQ(back->tiles.size(), 3u);
+  EXPECT_EQ(back->tiles[2].key, g.tiles[2].key);
+  EXPECT_FALSE(back->tiles[1].present);
+  EXPECT_EQ(back->tiles[0].bounds.max[2], 30.25);
+  EXPECT_EQ(back->tiles[1].originalHash, g.tiles[1].originalHash);
+  ASSERT_EQ(back->borders.size(), 2u);
+  EXPECT_EQ(back->borders[0].record, g.borders[0].record);
+  EXPECT_EQ(back->borders[1].b, 2u);
+  EXPECT_EQ(back->graph, g.graph);
+  EXPECT_EQ(citylod::encodeColourGlobal(*back), bytes);
+
+  for (std::size_t n = 0; n < bytes.size(); ++n) EXPECT_FALSE(citylod::decodeColourGlobal(bytes.substr(0, n))) << n;
+  EXPECT_FALSE(citylod::decodeColourGlobal(bytes + "x"));
+  std::size_t refused = 0;
+  for (std::size_t i = 0; i < bytes.size(); ++i)
+    for (int bit = 0; bit < 8; ++bit) {
+      std::string bad = bytes;
+      bad[i] = char(bad[i] ^ (1 << bit));
+      if (auto d = citylod::decodeColourGlobal(bad)) EXPECT_EQ(citylod::encodeColourGlobal(*d), bad) << i << ":" << bit;
+      else ++refused;
+    }
+  EXPECT_GT(refused, bytes.size());  // lengths, counts, indices, key order and the magic are checked
 }
