@@ -111,6 +111,14 @@ class Section {
   std::set<std::string> known_;
 };
 
+const char* colourModelName(colour::GraphOptions::Model m) {
+  switch (m) {
+    case colour::GraphOptions::Model::LabGainOffset: return "lab";
+    case colour::GraphOptions::Model::LogRgb: return "log_rgb";
+    default: return "auto";
+  }
+}
+
 std::string resolvePath(const std::string& p, const std::string& baseDir) {
   if (p.empty() || baseDir.empty()) return p;
   fs::path path(p);
@@ -200,7 +208,17 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.check("jpeg_quality", c.lod.jpegQuality, c.lod.jpegQuality >= 1 && c.lod.jpegQuality <= 100, "must be 1 .. 100");
   lod.get("packer", c.lod.packer);
   lod.oneOf("packer", c.lod.packer, {"atlas", "shelf"});
+  lod.get("pack_queue", c.lod.packQueue);
+  lod.oneOf("pack_queue", c.lod.packQueue, {"auto", "on", "off"});
   lod.finish();
+
+  Section st(ctx, top.child("stitch"), "stitch");
+  st.get("enabled", c.stitch.enabled);
+  st.get("tolerance", c.stitch.tolerance);
+  st.check("tolerance", c.stitch.tolerance, c.stitch.tolerance > 0 && c.stitch.tolerance <= 10, "must be in (0, 10] (metres)");
+  st.get("snap", c.stitch.snap);
+  st.check("snap", c.stitch.snap, c.stitch.snap >= 0 && c.stitch.snap <= 10, "must be 0 .. 10 (metres)");
+  st.finish();
 
   Section col(ctx, top.child("colour"), "colour");
   col.get("enabled", c.colour.enabled);
@@ -221,6 +239,26 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   col.get("jpeg_quality", c.colour.apply.jpegQuality);
   col.check("jpeg_quality", c.colour.apply.jpegQuality, c.colour.apply.jpegQuality >= 1 && c.colour.apply.jpegQuality <= 100,
             "must be 1 .. 100");
+  {
+    std::string model = colourModelName(c.colour.graph.model);
+    col.get("model", model);
+    col.oneOf("model", model, {"auto", "lab", "log_rgb"});
+    c.colour.graph.model = model == "lab"       ? colour::GraphOptions::Model::LabGainOffset
+                           : model == "log_rgb" ? colour::GraphOptions::Model::LogRgb
+                                                : colour::GraphOptions::Model::Auto;
+  }
+  col.get("gamma_weight", c.colour.graph.logGainWeight);
+  col.check("gamma_weight", c.colour.graph.logGainWeight,
+            c.colour.graph.logGainWeight > 0 && std::isfinite(c.colour.graph.logGainWeight), "must be > 0");
+  col.get("band_texels", c.colour.apply.bandTexels);
+  col.check("band_texels", c.colour.apply.bandTexels, c.colour.apply.bandTexels >= -1 && c.colour.apply.bandTexels <= 32,
+            "must be -1 (off: splats) .. 32 texels");
+  col.get("band_data_weight", c.colour.apply.bandDataWeight);
+  col.check("band_data_weight", c.colour.apply.bandDataWeight,
+            c.colour.apply.bandDataWeight > 0 && std::isfinite(c.colour.apply.bandDataWeight), "must be > 0");
+  col.get("band_screening", c.colour.apply.bandScreening);
+  col.check("band_screening", c.colour.apply.bandScreening,
+            c.colour.apply.bandScreening > 0 && std::isfinite(c.colour.apply.bandScreening), "must be > 0");
   col.finish();
 
   Section ex(ctx, top.child("export"), "export");
@@ -311,6 +349,12 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::Key << "packer" << YAML::Value << c.lod.packer;
+  e << YAML::Key << "pack_queue" << YAML::Value << c.lod.packQueue;
+  e << YAML::EndMap;
+  e << YAML::Key << "stitch" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "enabled" << YAML::Value << c.stitch.enabled;
+  e << YAML::Key << "tolerance" << YAML::Value << c.stitch.tolerance;
+  e << YAML::Key << "snap" << YAML::Value << c.stitch.snap;
   e << YAML::EndMap;
   e << YAML::Key << "colour" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "enabled" << YAML::Value << c.colour.enabled;
@@ -321,6 +365,11 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "data_weight" << YAML::Value << c.colour.field.dataWeight;
   e << YAML::Key << "splat_sigma" << YAML::Value << c.colour.apply.splatSigma;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.colour.apply.jpegQuality;
+  e << YAML::Key << "model" << YAML::Value << colourModelName(c.colour.graph.model);
+  e << YAML::Key << "gamma_weight" << YAML::Value << c.colour.graph.logGainWeight;
+  e << YAML::Key << "band_texels" << YAML::Value << c.colour.apply.bandTexels;
+  e << YAML::Key << "band_data_weight" << YAML::Value << c.colour.apply.bandDataWeight;
+  e << YAML::Key << "band_screening" << YAML::Value << c.colour.apply.bandScreening;
   e << YAML::EndMap;
   e << YAML::Key << "export" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "image_format" << YAML::Value << c.exportOptions.imageFormat;
@@ -351,11 +400,15 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   if (stage != "ingest" && (stage == "colour" || c.runs("colour"))) {
     const auto& k = c.colour;
     o << ";colour=v" << colour::kColourAlgorithmVersion << "," << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","
-      << k.graph.gainWeight << "," << k.field.dataWeight << "," << k.apply.splatSigma << "," << k.apply.jpegQuality;
+      << k.graph.gainWeight << "," << k.field.dataWeight << "," << k.apply.splatSigma << "," << k.apply.jpegQuality << ","
+      << colourModelName(k.graph.model) << "," << k.graph.logGainWeight << "," << k.apply.bandTexels << ","
+      << k.apply.bandDataWeight << "," << k.apply.bandScreening;
   }
   if (stage != "ingest" && stage != "colour") {
     o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
       << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality << "," << c.lod.packer;
+    if (c.stitch.enabled)  // the leaves the parents are built from (engine/stitch_phase)
+      o << ";stitch=v" << stitch::kStitchAlgorithmVersion << "," << c.stitch.tolerance << "," << c.stitch.snap;
   }
   if (stage == "export") {
     const auto& x = c.exportOptions;

@@ -12,6 +12,7 @@
 #include "stages/ingest/ingest.h"
 #include "stages/lod/lod.h"
 #include "stages/merge/merge.h"
+#include "stages/stitch/stitch.h"
 
 namespace citylod {
 
@@ -42,6 +43,7 @@ struct RunConfig {
   ExportOptions exportOptions;
   colour::ColourOptions colour;  ///< `colour`: cross-tile colour balancing of the leaves (stages/colour/README.md)
   MergeOptions merge;  ///< `merge`: the depth-first merge pass between lod and export
+  stitch::StitchOptions stitch;  ///< `stitch`: border stitching of the leaves after ingest (stages/stitch/README.md)
 
   bool runs(const std::string& stage) const;
 };

@@ -33,6 +33,8 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/colour_phase.h"
+#include "engine/pack_queue.h"
+#include "engine/stitch_phase.h"
 #include "engine/profile.h"
 #include "engine/progress.h"
 #include "engine/scheduler.h"
@@ -53,6 +55,8 @@ namespace {
 enum StageId : std::uint32_t { kIngest = 0, kLod = 1, kExport = 2, kStageCount = 3 };
 /// Profiler index of the colour phase's jobs (a phase of its own, not a registry stage).
 constexpr std::size_t kColourProfile = 3;
+/// Profiler index of the stitch phase's jobs (engine/stitch_phase).
+constexpr std::size_t kStitchProfile = 4;
 
 struct BuildContext {
   const RunConfig& cfg;
@@ -77,10 +81,25 @@ struct BuildContext {
   std::map<TileKey, std::size_t> outputIndex;  ///< output tile key -> index in output.nodes
 
   nlohmann::json colourReport;  ///< the colour phase's report (null when it did not run)
+  nlohmann::json stitchReport;  ///< the stitch phase's report (null when it did not run)
   std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
+  /// The pack queue (lod.pack_queue; null when off) and the lod options that use it.
+  std::unique_ptr<PackQueue> packQueue;
+  LodOptions lod;
 
   BuildContext(const RunConfig& c, TileStore& s, bool trace)
-      : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour"}, trace) {}
+      : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour", "stitch"}, trace), lod(c.lod) {
+    // The pack queue batches the rebuilt atlases of the lod jobs running at once into one
+    // packChartSets call (one GPU launch); results equal packing each alone.
+    const bool queue = c.lod.packQueue == "on" || (c.lod.packQueue == "auto" && pack::cudaAvailable());
+    if (queue && c.lod.texture == "rebuild" && c.lod.packer == "atlas") {
+      const unsigned workers = c.budget.threads ? c.budget.threads : std::max(1u, std::thread::hardware_concurrency());
+      packQueue = std::make_unique<PackQueue>(workers, std::chrono::milliseconds(5));
+      lod.pack = [q = packQueue.get()](const std::vector<pack::Chart>& charts, const pack::PackOptions& o) {
+        return q->pack(charts, o);
+      };
+    }
+  }
 
   void fail(const char* stage, const TileKey& key, const Diagnostics& d) {
     ++failed;
@@ -176,7 +195,7 @@ void runLod(BuildContext& c, const TileKey& k) {
   if (c.cfg.runs("lod")) {
     std::vector<NodeInfo> childInfos;
     for (const auto& ch : children) childInfos.push_back(ch.first);
-    LodResult r = buildParent(k, std::move(children), c.plan.frame, c.cfg.lod);
+    LodResult r = buildParent(k, std::move(children), c.plan.frame, c.lod);
     for (const auto& d : r.diagnostics.items)
       if (d.severity == Severity::Warning) c.log->warn("lod {}: {}", k.name(), d.message);
     if (r.diagnostics.hasErrors()) {
@@ -456,7 +475,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   c.totalCount[kLod] = c.internal.size();
   c.totalCount[kExport] = 0;
 
-  Progress progress(&c.profiler, {"ingest", "lod", "export", "colour"}, cfg.budget.memoryBytes, log);
+  Progress progress(&c.profiler, {"ingest", "lod", "export", "colour", "stitch"}, cfg.budget.memoryBytes, log);
   progress.setTotal(kIngest, c.totalCount[kIngest]);
   progress.setTotal(kLod, c.totalCount[kLod]);
   std::mutex pendMu;
@@ -527,7 +546,12 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   const bool colourPlan = scope.colourPlanOut != nullptr;
   if (colourPlan && (part || !cfg.runs("colour")))
     throw std::logic_error("runBuild: the colour plan pass is for a whole build with colour in its pipeline");
-  const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan;
+  // The stitch phase likewise (stitch.enabled, or off to put the original geometry back).
+  const bool stitchBefore = stitchedBefore(store->read());
+  if (cfg.stitch.enabled && (part || colourPlan))
+    throw ConfigError("stitch: not supported in subtree jobs yet (set stitch.enabled: false for plan/build-job)");
+  const bool stitchRuns = cfg.stitch.enabled || stitchBefore;
+  const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan || stitchRuns;
   c.holdLod = leafBarrier;
   {
     std::vector<Job> initial;
@@ -541,6 +565,15 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       auto txn = store->read();
       for (const auto& [k, src] : c.sources)
         if (txn.getNode(k)) leaves.push_back(k);  // tiles that failed ingest have no node
+    }
+    if (stitchRuns) {  // before colour: balancing samples the stitched borders
+      progress.setTotal(kStitchProfile, 2 * leaves.size());  // a side job and an apply job per tile
+      StitchPhaseResult sr = runStitchPhase(*store, leaves, c.plan.frame, cfg.stitch, cfg.budget,
+                                            stageConfigHash(cfg, "ingest"), c.profiler, kStitchProfile, *log);
+      stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, sr.peakInFlightBytes);
+      c.stitchReport = std::move(sr.report);
+      const auto& sp = c.profiler.stages()[kStitchProfile];
+      progress.setTotal(kStitchProfile, sp.items + sp.skipped + sp.failed);
     }
     progress.setTotal(kColourProfile, 2 * leaves.size());  // a border job and an apply job per tile
     colour::ColourOptions co = cfg.colour;
@@ -686,10 +719,18 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   for (const auto& [stage, key, msg] : failures) fl.push_back({{"stage", stage}, {"node", key.name()}, {"message", msg}});
   report["failures"] = fl;
   if (!c.colourReport.is_null()) report["colour"] = c.colourReport;
+  if (!c.stitchReport.is_null()) report["stitch"] = c.stitchReport;
   {
     // Which chart placement rebuilt the atlases (parents built in this run): stages/pack on the
     // GPU when CUDA is built in and a device is present, else its CPU path (same placements).
     json pk = {{"packer", cfg.lod.packer}, {"gpu_available", pack::cudaAvailable()}};
+    if (c.packQueue) {
+      const PackQueueStats q = c.packQueue->stats();
+      pk["queue"] = {{"batches", q.batches}, {"sets", q.sets}, {"largest_batch", q.largestBatch},
+                     {"mean_batch", q.batches ? double(q.sets) / double(q.batches) : 0.0}, {"pack_seconds", q.packSeconds}};
+    } else {
+      pk["queue"] = nullptr;
+    }
     json paths = json::object();
     for (const auto& [path, n] : c.packPaths) paths[path] = n;
     pk["atlases_by_path"] = paths;

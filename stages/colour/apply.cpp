@@ -9,8 +9,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <csetjmp>
+#include <cstdio>  // before jpeglib.h (FILE)
+#include <cstdlib>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include <jpeglib.h>
 
 #include "stages/colour/colour.h"
 #include "stages/colour/internal.h"
@@ -214,6 +219,49 @@ void solveBand(const Mesh& mesh, std::uint32_t tex, const TileCorrection& corr, 
   }
 }
 
+// JPEG encoding through libjpeg(-turbo) with a chosen chroma sampling (OpenCV 4.6's imencode
+// always subsamples chroma 2x2). 8-bit grey, BGR or BGRA (alpha dropped, as imencode does).
+struct JpegError {
+  jpeg_error_mgr mgr;
+  std::jmp_buf jump;
+};
+bool encodeJpeg(const cv::Mat& in, int quality, bool chroma444, std::vector<std::uint8_t>& out) {
+  cv::Mat img = in;
+  if (img.channels() == 4) cv::cvtColor(in, img, cv::COLOR_BGRA2BGR);
+  if (img.depth() != CV_8U || (img.channels() != 1 && img.channels() != 3)) return false;
+  jpeg_compress_struct cinfo{};
+  JpegError err{};
+  cinfo.err = jpeg_std_error(&err.mgr);
+  err.mgr.error_exit = [](j_common_ptr c) { std::longjmp(reinterpret_cast<JpegError*>(c->err)->jump, 1); };
+  unsigned char* buffer = nullptr;
+  unsigned long size = 0;
+  if (setjmp(err.jump)) {
+    jpeg_destroy_compress(&cinfo);
+    std::free(buffer);
+    return false;
+  }
+  jpeg_create_compress(&cinfo);
+  jpeg_mem_dest(&cinfo, &buffer, &size);
+  cinfo.image_width = JDIMENSION(img.cols);
+  cinfo.image_height = JDIMENSION(img.rows);
+  cinfo.input_components = img.channels();
+  cinfo.in_color_space = img.channels() == 1 ? JCS_GRAYSCALE : JCS_EXT_BGR;
+  jpeg_set_defaults(&cinfo);
+  jpeg_set_quality(&cinfo, quality, TRUE);
+  if (chroma444 && img.channels() == 3)
+    for (int c = 0; c < 3; ++c) cinfo.comp_info[c].h_samp_factor = cinfo.comp_info[c].v_samp_factor = 1;
+  jpeg_start_compress(&cinfo, TRUE);
+  while (cinfo.next_scanline < cinfo.image_height) {
+    JSAMPROW row = const_cast<JSAMPROW>(img.ptr<std::uint8_t>(int(cinfo.next_scanline)));
+    jpeg_write_scanlines(&cinfo, &row, 1);
+  }
+  jpeg_finish_compress(&cinfo);
+  jpeg_destroy_compress(&cinfo);
+  out.assign(buffer, buffer + size);
+  std::free(buffer);
+  return true;
+}
+
 }  // namespace
 
 Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyOptions& options) {
@@ -288,7 +336,8 @@ Diagnostics applyCorrection(Mesh& mesh, const TileCorrection& corr, const ApplyO
     const bool png = t.format == ImageFormat::Png;
     try {
       const bool ok = png ? cv::imencode(".png", img, bytes)
-                          : cv::imencode(".jpg", img, bytes, {cv::IMWRITE_JPEG_QUALITY, options.jpegQuality});
+                   : options.jpegChroma444 ? encodeJpeg(img, options.jpegQuality, true, bytes)
+                                           : cv::imencode(".jpg", img, bytes, {cv::IMWRITE_JPEG_QUALITY, options.jpegQuality});
       if (!ok) throw cv::Exception();
     } catch (const cv::Exception&) {
       diag.error("", "texture " + std::to_string(tex) + ": re-encoding failed");

@@ -173,7 +173,10 @@ TileSampler::TileSampler(const Mesh& mesh) : impl_(std::make_unique<Impl>()) {
       if (edgeUse[key(t, e)] == 1) m.boundaryMask[t] |= std::uint8_t(1u << e);
 }
 
-TileSampler::~TileSampler() = default;
+TileSampler::~TileSampler() {
+  impl_.reset();  // the decoded textures and the grid
+  detail::releaseFreedMemory();
+}
 TileSampler::TileSampler(TileSampler&&) noexcept = default;
 TileSampler& TileSampler::operator=(TileSampler&&) noexcept = default;
 const Mesh& TileSampler::mesh() const { return *impl_->mesh; }

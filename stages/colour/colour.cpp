@@ -2,6 +2,7 @@
 // per-tile "solve field + apply" step. The method itself is in border.cpp, solve.cpp and apply.cpp;
 // see README.md.
 #include "stages/colour/colour.h"
+#include "stages/colour/internal.h"
 
 #include <algorithm>
 #include <list>
@@ -71,7 +72,9 @@ TileCorrection balanceTile(Mesh& mesh, std::uint32_t tile, const std::vector<Gai
   for (const BorderLink& l : links)
     if (l.tileA == tile || l.tileB == tile) mine.push_back(&l);
   TileCorrection c = solveTileField(mesh, tile, graph, mine, options.field);
+  detail::releaseFreedMemory();  // the field's factorisation
   Diagnostics d = applyCorrection(mesh, c, options.apply);
+  detail::releaseFreedMemory();  // the decoded textures, offsets and the band's factorisation
   if (diagnostics) diagnostics->merge(d);
   return c;
 }

@@ -218,6 +218,10 @@ TileCorrection solveTileField(const Mesh& mesh, std::uint32_t tile, const std::v
 
 struct ApplyOptions {
   int jpegQuality = 95;  ///< re-encoding quality of JPEG textures (PNG stays PNG, WebP -> JPEG)
+  /// Full-resolution chroma (4:4:4) in re-encoded JPEG textures. false: 2x2 subsampled (4:2:0).
+  /// Balancing is one more generation before the LOD build and export re-encode; subsampling the
+  /// chroma of an already subsampled and upsampled texture again blurs it again.
+  bool jpegChroma444 = false;
   /// Texels: Gaussian sigma of the residual splats (normalised convolution, faded to 0 about
   /// 3 sigma from the border). Splats only reach texels of the sample triangle's chart when
   /// Mesh::faceChart is set.

@@ -1,6 +1,7 @@
 // LOD pyramid, first version: a parent node is its children merged and simplified.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -10,6 +11,7 @@
 #include "engine/core/node.h"
 #include "stages/ingest/ingest.h"
 #include "stages/lod/hausdorff.h"
+#include "stages/pack/pack.h"
 #include "stages/simplify/simplify.h"
 
 namespace citylod {
@@ -36,6 +38,12 @@ struct LodOptions {
   int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
   /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".
   std::string packer = "atlas";
+  /// The pack queue (engine/pack_queue.h): "auto" = when the GPU path is available, "on",
+  /// "off". Batching never changes a placement (not in the stage hash).
+  std::string packQueue = "auto";
+  /// Set by the engine (not a config key): packs a rebuilt atlas's charts in place of
+  /// pack::packCharts (RetextureOptions::pack).
+  std::function<pack::PackResult(const std::vector<pack::Chart>&, const pack::PackOptions&)> pack;
 };
 
 struct LodResult {

@@ -537,28 +537,33 @@ class Pool {
       for (int i = 0; i < n; ++i) fn(i);
       return;
     }
+    std::uint64_t gen = 0;
     {
       std::lock_guard<std::mutex> l(m_);
       fn_ = &fn;
       n_ = n;
       next_ = 0;
       done_ = 0;
-      ++gen_;
+      gen = ++gen_;
     }
     cv_.notify_all();
-    work();
+    work(gen);
     std::unique_lock<std::mutex> l(m_);
     doneCv_.wait(l, [&] { return done_ == n_; });
     fn_ = nullptr;
   }
 
  private:
-  void work() {
-    for (;;) {
-      const int i = next_.fetch_add(1);
-      if (i >= n_) return;
-      (*fn_)(i);
-      std::lock_guard<std::mutex> l(m_);
+  // Takes tasks of generation `gen` only (a worker still in an earlier run's work() must not
+  // take an index of the next run: that ran a task twice and could leave done_ past n_).
+  void work(std::uint64_t gen) {
+    std::unique_lock<std::mutex> l(m_);
+    while (gen_ == gen && next_ < n_) {
+      const int i = next_++;
+      const std::function<void(int)>* fn = fn_;
+      l.unlock();
+      (*fn)(i);
+      l.lock();
       if (++done_ == n_) doneCv_.notify_all();
     }
   }
@@ -571,7 +576,7 @@ class Pool {
         if (stop_) return;
         seen = gen_;
       }
-      work();
+      work(seen);
     }
   }
   std::vector<std::thread> workers_;
@@ -579,7 +584,7 @@ class Pool {
   std::condition_variable cv_, doneCv_;
   const std::function<void(int)>* fn_ = nullptr;
   int n_ = 0, done_ = 0;
-  std::atomic<int> next_{0};
+  int next_ = 0;
   std::uint64_t gen_ = 0;
   bool stop_ = false;
 };
@@ -752,6 +757,15 @@ detail::GpuJob gpuJob(const Job& job, const PackOptions& o) {
       g.bits.insert(g.bits.end(), m.bits.begin(), m.bits.end());
       d.commitOff = std::int64_t(g.bits.size());
       g.bits.insert(g.bits.end(), p.commit[t].bits.begin(), p.commit[t].bits.end());
+      d.runOff = std::int64_t(g.runs.size());
+      d.nruns = std::int32_t(m.runs.size());
+      g.runs.insert(g.runs.end(), m.runs.begin(), m.runs.end());
+      d.sq = m.sq, d.sqX = m.sqX, d.sqY = m.sqY;
+      for (const Mask::Probe& pr : m.probes)
+        if (d.nprobes < detail::kGpuProbes) {
+          d.probe[d.nprobes][0] = pr.level, d.probe[d.nprobes][1] = pr.x, d.probe[d.nprobes][2] = pr.y;
+          ++d.nprobes;
+        }
       g.tmpl.push_back(d);
     }
     g.chartTmpl.push_back(std::int32_t(g.tmpl.size()));
@@ -825,7 +839,9 @@ std::vector<PackResult> packSets(const std::vector<const std::vector<Chart>*>& s
 #endif
   }
   unsigned threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
-  const unsigned prepThreads = std::min(threads, 4u);
+  // Chart preparation: at most 4 threads on the CPU path (its search uses the threads too); the
+  // GPU path prepares on every thread it may use (the preparation is most of its host time).
+  const unsigned prepThreads = o.useCuda ? threads : std::min(threads, 4u);
   const int trials = std::clamp(o.widthTrials, 1, 16);
   std::vector<Job> jobs;
   for (std::size_t i = 0; i < sets.size(); ++i) {

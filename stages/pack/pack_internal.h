@@ -77,12 +77,19 @@ struct PageGrid {
 struct GpuTemplate {
   std::int32_t w = 0, h = 0, words = 0, keyRow = 0, keyOff = 0, keyLen = 0;
   std::int64_t testOff = 0, commitOff = 0;  ///< first word of the test / commit mask in `bits`
+  std::int64_t runOff = 0;                  ///< the test mask's Mask::runs in GpuJob::runs
+  std::int32_t nruns = 0;
+  std::int32_t sq = 0, sqX = 0, sqY = 0;    ///< Mask::sq and where (0: no solid square)
+  std::int32_t nprobes = 0;                 ///< Mask::probes (at most kGpuProbes)
+  std::int32_t probe[6][3] = {};            ///< level, x, y
 };
+constexpr int kGpuProbes = 6;
 struct GpuJob {
   int hlimit = 0;                         ///< page height limit (maxPageSize)
   std::vector<std::int32_t> chartTmpl;    ///< n + 1 entries
   std::vector<GpuTemplate> tmpl;
   std::vector<std::uint64_t> bits;
+  std::vector<std::uint64_t> runs;        ///< test masks' row runs (Mask::runs), see GpuTemplate::runOff
   std::vector<std::int32_t> newPageW;     ///< width of a page opened for chart k
   // Results: per chart (packing order) its page and winning key; per page wlimit, usedW, usedH.
   std::vector<std::uint32_t> page;

@@ -680,7 +680,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       static std::atomic<int> dumped{0};
       pack::writeChartSet(std::string(dump) + "." + std::to_string(dumped++) + ".charts", pcharts);
     }
-    packed = shelf ? shelfPack(pcharts, po) : pack::packCharts(pcharts, po);
+    packed = shelf ? shelfPack(pcharts, po) : options.pack ? options.pack(pcharts, po) : pack::packCharts(pcharts, po);
     if (!packed.error.empty()) {
       r.diagnostics.error("", "retexture: packing failed: " + packed.error);
       return r;

@@ -20,10 +20,13 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
+#include <vector>
 
 #include "engine/core/diagnostics.h"
 #include "engine/core/mesh.h"
+#include "stages/pack/pack.h"
 
 namespace citylod {
 
@@ -58,6 +61,9 @@ struct RetextureOptions {
   /// placements either way); "shelf" = chart boxes on shelves (fast, about a quarter less dense).
   std::string packer = "atlas";
   bool useGpu = true;
+  /// With packer "atlas": packs the charts instead of pack::packCharts when set (the engine's
+  /// pack queue, engine/pack_queue.h); must return what packCharts would.
+  std::function<pack::PackResult(const std::vector<pack::Chart>&, const pack::PackOptions&)> pack;
 };
 
 struct RetextureStats {

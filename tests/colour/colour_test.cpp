@@ -94,6 +94,36 @@ TEST(Colour, ColourTilesWithWhiteBalanceShiftMeet) {
   EXPECT_LT(deAfter, 0.15 * deBefore) << "before " << deBefore << " after " << deAfter;
 }
 
+// ApplyOptions::jpegChroma444: the re-encoded JPEG keeps full-resolution chroma (every component's
+// sampling factors 1x1 in the frame header), the default subsamples it 2x2 (luma 2x2).
+TEST(Colour, JpegChroma444OptionKeepsFullChroma) {
+  auto samplingOfLuma = [](const std::vector<std::uint8_t>& b) -> int {
+    for (std::size_t i = 2; i + 11 < b.size(); ++i)
+      if (b[i] == 0xFF && (b[i + 1] == 0xC0 || b[i + 1] == 0xC1 || b[i + 1] == 0xC2))
+        return b[i + 11];  // SOFn: FF Cn, len(2), precision, height(2), width(2), count, id, HV of component 1
+    return -1;
+  };
+  for (bool full : {false, true}) {
+    std::vector<Mesh> tiles{test::flatTile(0, 1.0, 0, 3, 8, 64, {12, 0, -10}), test::flatTile(1, 1.0, 0, 3, 8, 64, {-8, 4, 10})};
+    for (Mesh& t : tiles) {  // the fixtures are PNG, which stays PNG
+      const cv::Mat img = cv::imdecode(cv::Mat(1, int(t.textures[0].bytes.size()), CV_8U, t.textures[0].bytes.data()), cv::IMREAD_COLOR);
+      ASSERT_TRUE(cv::imencode(".jpg", img, t.textures[0].bytes, {cv::IMWRITE_JPEG_QUALITY, 95}));
+      t.textures[0].format = ImageFormat::Jpeg;
+    }
+    ColourOptions o;
+    o.apply.jpegChroma444 = full;
+    const auto links = linksOf(tiles);
+    const auto graph = solveGraph(tiles.size(), links, o.graph);
+    Mesh m = tiles[0];
+    balanceTile(m, 0, graph, links, o);
+    ASSERT_NE(m.textures[0].bytes, tiles[0].textures[0].bytes);
+    ASSERT_EQ(m.textures[0].format, ImageFormat::Jpeg);
+    EXPECT_EQ(samplingOfLuma(m.textures[0].bytes), full ? 0x11 : 0x22) << "full chroma: " << full;
+    const cv::Mat img = cv::imdecode(cv::Mat(1, int(m.textures[0].bytes.size()), CV_8U, m.textures[0].bytes.data()), cv::IMREAD_COLOR);
+    EXPECT_EQ(img.cols, int(m.textures[0].width));
+  }
+}
+
 TEST(Colour, TileWithoutNeighboursKeepsItsBytes) {
   std::vector<Mesh> tiles{test::flatTile(0, 0.8), test::flatTile(1, 1.25), test::flatTile(5, 0.5)};
   const auto out = balanceAll(tiles);

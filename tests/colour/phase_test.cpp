@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <thread>
 #include <opencv2/imgcodecs.hpp>
@@ -271,7 +272,8 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
   std::vector<Mesh> unperturbed;
   for (const auto& k : in.keys) unperturbed.push_back(*in.store->read().getMesh(k, true));
   const seams::SeamReport clean = seams::measureSeams(fromStore(in), nullptr);
-  const perturb::PerturbOptions po;  // seed 5, gain 0.75-1.25, gamma 0.8-1.25, white balance +-8%
+  perturb::PerturbOptions po;  // seed 5, gain 0.75-1.25, gamma 0.8-1.25, white balance +-8%
+  if (const char* e = std::getenv("CITYLOD_P5_SEED")) po.seed = std::stoul(e);
   for (std::size_t i = 0; i < in.keys.size(); ++i) {
     Mesh m = unperturbed[i];
     const auto p = perturb::perturbationFor(in.names[i], po);
@@ -307,6 +309,27 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
     deJpeg = meanDeltaE(again, unperturbed);
   }
   std::printf("production5: one JPEG generation (q%d) alone: dE %.3f\n", colour::ApplyOptions{}.jpegQuality, deJpeg);
+  if (std::getenv("CITYLOD_P5_ORACLE")) {
+    // The exact inverse of each tile's perturbation relative to the common mode, as the graph
+    // solve's GainOffset (log-RGB gamma and log gain; the model's d = 0.02 aside), applied to the
+    // perturbed tiles: what a perfect graph estimate would reach (two JPEG generations included).
+    const double P = std::log(0.5 + colour::kLogDelta);
+    std::vector<Mesh> oracle;
+    for (std::size_t i = 0; i < in.keys.size(); ++i) {
+      Mesh m = *in.store->read().getMesh(in.keys[i], true);
+      const auto p = perturb::perturbationFor(in.names[i], po);
+      colour::TileCorrection corr;
+      corr.vertexOffset.assign(m.vertexCount(), colour::Lab{0, 0, 0});
+      for (std::size_t c = 0; c < 3; ++c) {
+        const double g = common.gamma / p.gamma, a = std::log(common.gain * common.wb[c]), b = std::log(p.gain * p.wb[c]);
+        corr.lowFrequency.rgbGamma[c] = g;
+        corr.lowFrequency.rgbLogGain[c] = a - P + g * (P - b);
+      }
+      colour::applyCorrection(m, corr, {});
+      oracle.push_back(std::move(m));
+    }
+    std::printf("production5: oracle graph (exact relative inverse): dE to clean %.3f\n", meanDeltaE(oracle, unperturbed));
+  }
 
   // A border job holds two of the three tiles decoded: the budget lies between that and all three.
   const std::size_t budget = in.decodedBytes * 17 / 20;
@@ -316,6 +339,10 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
     if (x.find("nofield") != std::string::npos) copt.field.dataWeight = 1e-9, copt.field.splatResidual = false;
     if (x.find("noband") != std::string::npos) copt.field.splatResidual = false;
     if (x.find("lab") != std::string::npos) copt.graph.model = colour::GraphOptions::Model::LabGainOffset;
+    if (auto k = x.find("s="); k != std::string::npos) copt.field.strength = std::stod(x.substr(k + 2));
+    if (x.find("c444") != std::string::npos) copt.apply.jpegChroma444 = true;
+    if (x.find("c420") != std::string::npos) copt.apply.jpegChroma444 = false;
+    if (x.find("nocentroid") != std::string::npos) copt.border.sampleTriangleCentroids = false;
     if (auto k = x.find("w="); k != std::string::npos) copt.graph.logGainWeight = std::stod(x.substr(k + 2));
     if (auto k = x.find("tol="); k != std::string::npos) copt.border.tolerance = std::stod(x.substr(k + 4));
     if (auto k = x.find("q="); k != std::string::npos) copt.apply.jpegQuality = std::stoi(x.substr(k + 2));
@@ -325,12 +352,36 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
   }
   const ColourPhaseResult r = run(in, copt, budget, "p5");
   const std::size_t p5Growth = lastPeakAnonGrowth;
+  if (std::getenv("CITYLOD_P5_ORACLE")) {
+    // Per tile: the graph solution (record CGS2) beside the exact relative inverse.
+    const auto raw = in.store->read().getMeta("colour/graph");
+    const double P = std::log(0.5 + colour::kLogDelta);
+    for (std::size_t i = 0; raw && i < in.keys.size(); ++i) {
+      double v[12];
+      std::memcpy(v, raw->data() + 16 + i * 96, sizeof v);
+      const auto p = perturb::perturbationFor(in.names[i], po);
+      std::printf("tile %zu gamma %.3f %.3f %.3f (exact %.3f) loggain %.3f %.3f %.3f (exact", i, v[6], v[7], v[8],
+                  common.gamma / p.gamma, v[9], v[10], v[11]);
+      for (std::size_t c = 0; c < 3; ++c) {
+        const double g = common.gamma / p.gamma;
+        std::printf(" %.3f", std::log(common.gain * common.wb[c]) - P + g * (P - std::log(p.gain * p.wb[c])));
+      }
+      std::printf(")\n");
+    }
+  }
+  std::printf("production5: graph gammas %s, log gains %s, largest job %zu\n", r.report["gammaRgb"].dump().c_str(),
+              r.report["logGainRgb"].dump().c_str(), r.report["largestJobBytes"].get<std::size_t>());
   EXPECT_EQ(r.failedTiles, 0u);
   // One tile's apply job (its largest texture as float Lab offsets, its field's factorisation) is
   // larger than this budget: it runs alone, nothing else beside it.
   EXPECT_LE(r.peakInFlightBytes, std::max(budget, r.report["largestJobBytes"].get<std::size_t>())) << r.report.dump();
   const seams::SeamReport after = seams::measureSeams(fromStore(in), nullptr);
   const double deAfter = meanDeltaEToReference(in, unperturbed);
+  std::size_t balancedBytes = 0, cleanBytes = 0;
+  for (const auto& b : allTextureBytes(in)) balancedBytes += b.size();
+  for (const auto& m : unperturbed)
+    for (const auto& t : m.textures) cleanBytes += t.bytes.size();
+  std::printf("production5: encoded texture bytes: unperturbed %zu, balanced %zu\n", cleanBytes, balancedBytes);
   std::printf("production5 (%zu tiles): seam dE clean %.3f, perturbed %.3f, balanced %.3f; dE to clean: perturbed %.3f, "
               "balanced %.3f, common-mode floor %.3f (gain %.3f gamma %.3f); peak in flight %zu of %zu (decoded %zu); "
               "peak anonymous RSS growth %zu\n",
@@ -342,6 +393,23 @@ TEST(ColourPhase, Production5PerturbationIsUndone) {
   EXPECT_LT(deAfter, 0.65 * dePerturbed) << "mean dE to the unperturbed textures shrinks";
   EXPECT_LT(deAfter, deFloor + 0.6) << "close to what a seam-based method can reach";
   EXPECT_LE(after.mean, 1.2 * clean.mean) << "seam dE back within 20% of the production's own";
+
+  // The apply pass alone (borders reused, other options): its peak RSS against its jobs' estimates.
+  colour::ColourOptions other = copt;
+  other.field.strength = 0.999;
+  const ColourPhaseResult ra = run(in, other, budget, "p5-apply");
+  const std::size_t applyGrowth = lastPeakAnonGrowth, applyLargest = ra.report["largestJobBytes"].get<std::size_t>();
+  std::printf("production5 apply pass only: peak anonymous RSS growth %zu, largest job %zu, budget %zu, peak in flight %zu\n",
+              applyGrowth, applyLargest, budget, ra.peakInFlightBytes);
+  EXPECT_EQ(ra.report["bordersSampled"], 0) << ra.report.dump();
+  // The memory acceptance on production5's crop: the resident growth of the whole phase (first,
+  // cold run: TBB threads and their arenas are created) and of the apply pass stays within the
+  // budget + 4 MiB, the budget below the decoded textures. Measured 79.6 MB and 42.2 MB against
+  // 92.3 MB (before the colour library gave freed pages back: 140.8 MB).
+  if (!kSanitized) {
+    EXPECT_LE(p5Growth, budget + (4u << 20)) << "peak anonymous RSS growth of the phase (cold)";
+    EXPECT_LE(applyGrowth, budget + (4u << 20)) << "peak anonymous RSS growth of the apply pass";
+  }
 }
 
 TEST(ColourConfig, SectionParsesIntoTheOptionsAndUnknownKeysNameTheirPlace) {
@@ -366,4 +434,60 @@ TEST(ColourConfig, SectionParsesIntoTheOptionsAndUnknownKeysNameTheirPlace) {
     EXPECT_NE(std::string(e.what()).find("t.yaml:4:3: colour.strenght: unknown key"), std::string::npos) << e.what();
   }
   EXPECT_THROW(parseConfig("input: in\noutput: out\ncolour:\n  strength: 2\n", "t.yaml", "/base"), ConfigError);
+}
+
+// The model, the gamma weight and the border band options: config keys with the library defaults,
+// written back in the resolved config, part of the colour hash, bad values name their key.
+TEST(ColourConfig, ModelGammaWeightAndBandKeys) {
+  const std::string head = "input: in\noutput: out\npipeline: [ingest, colour, lod, export]\n";
+  const RunConfig d = parseConfig(head, "t.yaml", "/base");
+  const colour::ColourOptions lib;
+  EXPECT_EQ(d.colour.graph.model, lib.graph.model);
+  EXPECT_DOUBLE_EQ(d.colour.graph.logGainWeight, lib.graph.logGainWeight);
+  EXPECT_EQ(d.colour.apply.bandTexels, lib.apply.bandTexels);
+  EXPECT_DOUBLE_EQ(d.colour.apply.bandDataWeight, lib.apply.bandDataWeight);
+  EXPECT_DOUBLE_EQ(d.colour.apply.bandScreening, lib.apply.bandScreening);
+  const std::string resolved = resolvedConfigYaml(d);
+  for (const char* k : {"model: auto", "gamma_weight: 0.", "band_texels: 3", "band_data_weight: 100", "band_screening: 0.0"})
+    EXPECT_NE(resolved.find(k), std::string::npos) << k << " not in\n" << resolved;
+  // The resolved config parses back to the same options.
+  const RunConfig back = parseConfig(resolved, "resolved.yaml", "/base");
+  EXPECT_EQ(stageConfigHash(back, "colour"), stageConfigHash(d, "colour"));
+  EXPECT_DOUBLE_EQ(back.colour.graph.logGainWeight, lib.graph.logGainWeight);
+  EXPECT_DOUBLE_EQ(back.colour.apply.bandScreening, lib.apply.bandScreening);
+
+  const RunConfig c = parseConfig(head + "colour:\n  model: lab\n  gamma_weight: 1\n  band_texels: -1\n"
+                                         "  band_data_weight: 50\n  band_screening: 0.1\n",
+                                  "t.yaml", "/base");
+  EXPECT_EQ(c.colour.graph.model, colour::GraphOptions::Model::LabGainOffset);
+  EXPECT_DOUBLE_EQ(c.colour.graph.logGainWeight, 1);
+  EXPECT_EQ(c.colour.apply.bandTexels, -1);
+  EXPECT_DOUBLE_EQ(c.colour.apply.bandDataWeight, 50);
+  EXPECT_DOUBLE_EQ(c.colour.apply.bandScreening, 0.1);
+  EXPECT_EQ(parseConfig(head + "colour:\n  model: log_rgb\n", "t.yaml", "/base").colour.graph.model,
+            colour::GraphOptions::Model::LogRgb);
+  // Each key alone changes the colour hash (a change redoes the colour work, and the LOD build).
+  for (const char* kv : {"model: log_rgb", "gamma_weight: 0.5", "band_texels: 2", "band_data_weight: 99",
+                         "band_screening: 0.06"}) {
+    const RunConfig x = parseConfig(head + "colour:\n  " + kv + "\n", "t.yaml", "/base");
+    EXPECT_NE(stageConfigHash(x, "colour"), stageConfigHash(d, "colour")) << kv;
+    EXPECT_NE(stageConfigHash(x, "lod"), stageConfigHash(d, "lod")) << kv;
+  }
+  // Bad values: a ConfigError naming the key and its place.
+  const std::pair<const char*, const char*> bad[] = {
+      {"model: rgb", "t.yaml:5:10: colour.model: must be one of auto, lab, log_rgb"},
+      {"gamma_weight: 0", "t.yaml:5:17: colour.gamma_weight: must be > 0"},
+      {"gamma_weight: x", "t.yaml:5:17: colour.gamma_weight: expected a number"},
+      {"band_texels: 40", "t.yaml:5:16: colour.band_texels: must be -1"},
+      {"band_texels: -2", "t.yaml:5:16: colour.band_texels: must be -1"},
+      {"band_data_weight: -1", "t.yaml:5:21: colour.band_data_weight: must be > 0"},
+      {"band_screening: 0", "t.yaml:5:19: colour.band_screening: must be > 0"}};
+  for (const auto& [kv, expect] : bad) {
+    try {
+      parseConfig(head + "colour:\n  " + kv + "\n", "t.yaml", "/base");
+      ADD_FAILURE() << kv << " accepted";
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(expect), std::string::npos) << kv << ": " << e.what();
+    }
+  }
 }

@@ -1,2 +1,3 @@
 citylod_add_test(test_executor SOURCES scheduler_test.cpp LIBS citylod_executor)
 citylod_add_test(test_config SOURCES config_test.cpp LIBS citylod_engine)
+citylod_add_test(test_pack_queue SOURCES pack_queue_test.cpp LIBS citylod_engine citylod_synth nlohmann_json::nlohmann_json)

@@ -274,6 +274,8 @@ void addPair(CrackTotals& t, const PairStat& p) {
   ++t.pairs;
   t.checked += p.checked;
   t.withoutTwin += p.withoutTwin;
+  t.facingHole += p.facingHole;
+  t.maxHoleGap = std::max(t.maxHoleGap, p.maxHoleGap);
   t.beyondMatchTolerance += p.beyondMatchTolerance;
   t.maxTwinDistance = std::max(t.maxTwinDistance, p.maxTwinDistance);
   t.maxGap = std::max(t.maxGap, p.maxGap);
@@ -281,7 +283,8 @@ void addPair(CrackTotals& t, const PairStat& p) {
 
 nlohmann::json totalsJson(const CrackTotals& t) {
   return {{"pairs", t.pairs}, {"borderVerticesChecked", t.checked}, {"withoutTwin", t.withoutTwin},
-          {"beyondMatchTolerance", t.beyondMatchTolerance}, {"maxTwinDistance", t.maxTwinDistance}, {"maxGap", t.maxGap}};
+          {"beyondMatchTolerance", t.beyondMatchTolerance}, {"maxTwinDistance", t.maxTwinDistance}, {"maxGap", t.maxGap},
+          {"facingHole", t.facingHole}, {"maxHoleGap", t.maxHoleGap}};
 }
 
 std::string fmt(double v) {
@@ -371,8 +374,14 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
             p.maxTwinDistance = std::max(p.maxTwinDistance, d);
             if (d > options.matchTolerance) ++p.beyondMatchTolerance;
             if (d > allowed) {
-              ++p.withoutTwin;
-              p.maxGap = std::max(p.maxGap, to.grid->closest(v));
+              const double gap = to.grid->closest(v);
+              if (options.holeDistance > 0 && gap > options.holeDistance) {
+                ++p.facingHole;
+                p.maxHoleGap = std::max(p.maxHoleGap, gap);
+              } else {
+                ++p.withoutTwin;
+                p.maxGap = std::max(p.maxGap, gap);
+              }
             }
           }
         };
@@ -460,7 +469,7 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   j["tiles"] = report.tiles;
   j["contents"] = report.contents;
   j["options"] = {{"matchTolerance", options.matchTolerance}, {"quantizationAllowance", options.quantizationAllowance},
-                  {"boxTolerance", options.boxTolerance}, {"errorSamples", options.errorSamples}};
+                  {"boxTolerance", options.boxTolerance}, {"holeDistance", options.holeDistance}, {"errorSamples", options.errorSamples}};
   j["depths"] = nlohmann::json::array();
   std::ostringstream text;
   text << tilesetPath << ": " << report.tiles << " tiles, " << report.contents << " contents\n";
@@ -475,12 +484,15 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
     for (const auto& p : d.worst)
       dj["worstPairs"].push_back({{"a", p.a}, {"b", p.b}, {"leafPair", p.leafPair}, {"checked", p.checked},
                                   {"withoutTwin", p.withoutTwin}, {"beyondMatchTolerance", p.beyondMatchTolerance},
-                                  {"maxTwinDistance", p.maxTwinDistance}, {"maxGap", p.maxGap}});
+                                  {"maxTwinDistance", p.maxTwinDistance}, {"maxGap", p.maxGap},
+                                  {"facingHole", p.facingHole}, {"maxHoleGap", p.maxHoleGap}});
     j["depths"].push_back(dj);
     auto line = [&](const char* what, const CrackTotals& t) {
       text << "    " << what << ": " << t.pairs << " pairs, " << t.checked << " border vertices checked, "
            << t.withoutTwin << " without twin (" << t.beyondMatchTolerance << " beyond " << fmt(options.matchTolerance)
-           << " m), twin distance max " << fmt(t.maxTwinDistance) << " m, largest gap " << fmt(t.maxGap) << " m\n";
+           << " m), twin distance max " << fmt(t.maxTwinDistance) << " m, largest gap " << fmt(t.maxGap) << " m";
+      if (t.facingHole) text << "; " << t.facingHole << " facing a hole of the neighbour (gap up to " << fmt(t.maxHoleGap) << " m)";
+      text << "\n";
     };
     text << "  depth " << d.depth << ": " << d.tiles << " tiles (" << d.leaves << " leaves), Draco position step "
          << fmt(d.positionStep) << " m\n";

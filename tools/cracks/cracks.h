@@ -9,7 +9,9 @@
 // position quantization (sqrt(3)/2 step each). The gap of a vertex without twin is its distance
 // to the neighbour's surface. Pairs where either tile is a leaf (finest level, the input's own
 // tiles) are reported apart and do not fail the check: ContextCapture leaves overlap their
-// neighbours by 10-20 cm and share no vertices.
+// neighbours by 10-20 cm and share no vertices (unless the build stitched them, stages/stitch).
+// A vertex without twin whose gap exceeds holeDistance faces a hole of the neighbour (the
+// neighbour has no geometry there to join): counted apart as facingHole, not as a crack.
 //
 // Geometric error: for each tile with content that is not a leaf, the sampled Hausdorff
 // distance between its mesh and the finest input over its footprint, i.e. the leaves below it
@@ -34,6 +36,10 @@ struct CracksOptions {
   double matchTolerance = 1e-3;     ///< metres a twin may lie from the vertex, beyond quantization
   bool quantizationAllowance = true;///< add sqrt(3)/2 * (stepA + stepB) to matchTolerance
   double boxTolerance = 0.05;       ///< metres boxes are expanded by for "touching" and "on the boundary"
+  /// metres: a vertex without twin whose distance to the neighbour's surface is larger faces a
+  /// hole of the neighbour (no geometry there to join, an input property): counted apart
+  /// (facingHole), not as a crack. 0 = every vertex without twin is a crack.
+  double holeDistance = 5.0;
   std::size_t worstPairs = 10;      ///< worst pairs listed per depth
   bool checkCracks = true;          ///< run the crack check
   bool checkError = true;           ///< run the geometric-error honesty check
@@ -46,14 +52,16 @@ struct PairStat {
   bool leafPair = false;            ///< either tile is a leaf
   std::size_t checked = 0;          ///< border vertices of either tile tested against the other
   std::size_t withoutTwin = 0;      ///< ... farther than the allowed twin distance from every vertex of the other
+  std::size_t facingHole = 0;       ///< ... of those, farther than holeDistance from the other's surface (not in withoutTwin)
   std::size_t beyondMatchTolerance = 0;  ///< ... farther than matchTolerance alone (quantization not allowed)
   double maxTwinDistance = 0;       ///< largest distance from a checked vertex to the other tile's nearest vertex
   double maxGap = 0;                ///< largest distance from a vertex without twin to the other tile's surface
+  double maxHoleGap = 0;            ///< largest such distance of a vertex facing a hole
 };
 
 struct CrackTotals {
-  std::size_t pairs = 0, checked = 0, withoutTwin = 0, beyondMatchTolerance = 0;
-  double maxTwinDistance = 0, maxGap = 0;
+  std::size_t pairs = 0, checked = 0, withoutTwin = 0, beyondMatchTolerance = 0, facingHole = 0;
+  double maxTwinDistance = 0, maxGap = 0, maxHoleGap = 0;
 };
 
 struct DepthStat {

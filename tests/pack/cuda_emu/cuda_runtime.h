@@ -62,6 +62,7 @@ inline int __ffs(int v) { return v ? __builtin_ctz(unsigned(v)) + 1 : 0; }
 template <class T> T __ldg(const T* p) { return *p; }
 template <class T> T __ldcg(const T* p) { return __atomic_load_n(p, __ATOMIC_RELAXED); }
 template <class T> void __stcg(T* p, T v) { __atomic_store_n(p, v, __ATOMIC_RELAXED); }
+inline int __popcll(unsigned long long v) { return __builtin_popcountll(v); }
 inline int __ffsll(long long v) { return v ? __builtin_ctzll((unsigned long long)v) + 1 : 0; }
 inline int __clzll(long long v) { return v ? __builtin_clzll((unsigned long long)v) : 64; }
 template <class T> T atomicAdd(T* p, T v) { return __atomic_fetch_add(p, v, __ATOMIC_SEQ_CST); }

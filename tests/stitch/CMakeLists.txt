@@ -1,0 +1,1 @@
+citylod_add_test(test_stitch SOURCES stitch_test.cpp LIBS citylod_stitch citylod_cracks citylod_engine)
