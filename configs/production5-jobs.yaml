@@ -13,6 +13,8 @@ on_error: continue
 pipeline: [ingest, colour, lod, export]
 ingest:
   format: osgb
+stitch:               # one common border per neighbour pair: ContextCapture tiles overlap instead of
+  enabled: true       # sharing vertices (stages/stitch); production5 is then crack-free at every level
 lod:
   texture: rebuild
   target_ratio: 0.25

@@ -8,6 +8,8 @@ on_error: continue    # failed tiles are reported, the others still built
 pipeline: [ingest, colour, lod, export]   # colour: cross-tile balancing before the LOD build (stages/colour)
 ingest:
   format: osgb
+stitch:               # one common border per neighbour pair: ContextCapture tiles overlap instead of
+  enabled: true       # sharing vertices (stages/stitch); production5 is then crack-free at every level
 lod:
   texture: rebuild    # rebuild parents' textures; "downscale" keeps chart UVs (baseline, stalls)
   target_ratio: 0.25

@@ -50,6 +50,15 @@ std::uint64_t texturesHash(const std::vector<Texture>& ts) {
   return h;
 }
 
+/// Hash of what border samples point into: positions, UVs, triangles and their texture ids (a
+/// stitched tile has other triangles: its samples are taken again).
+std::uint64_t geometryHash(const Mesh& m) {
+  std::uint64_t h = fnv(m.positions.data(), m.positions.size() * sizeof(m.positions[0]));
+  h = fnv(m.uvs.data(), m.uvs.size() * sizeof(m.uvs[0]), h);
+  h = fnv(m.indices.data(), m.indices.size() * sizeof(m.indices[0]), h);
+  return fnv(m.faceTexture.data(), m.faceTexture.size() * sizeof(m.faceTexture[0]), h);
+}
+
 // ---- little-endian record helpers (layouts in storage/README.md) ----
 struct Writer {
   std::string s;
@@ -212,6 +221,7 @@ struct TileState {
   Box3 bounds;
   std::uint64_t currentHash = 0;   ///< textures in the store now
   std::uint64_t originalHash = 0;  ///< the original textures (= currentHash unless fromBackup)
+  std::uint64_t geometryHash = 0;  ///< positions, UVs, triangles and their textures (samples point into them)
   bool fromBackup = false;         ///< the store holds our output; the originals are in colour/orig
   std::size_t sampleBytes = 0, applyBytes = 0;
   std::size_t textures = 0;
@@ -249,7 +259,8 @@ std::size_t estimateColourApplyBytes(const Mesh& mesh, std::size_t encodedBytes)
 }
 
 // ---- the plan's global share (subtree jobs) ----
-// "CGP1", u32 tiles, per tile 9-byte key, u8 present, 6 f64 bounds (min, max), u64 originalHash;
+// "CGP1", u32 tiles, per tile 9-byte key, u8 present, 6 f64 bounds (min, max), u64 originalHash,
+// u64 geometryHash;
 // u32 borders, per border u32 a, u32 b, u64 n, n bytes (the CBS1 record); u64 n, n bytes (CGS2).
 std::string encodeColourGlobal(const ColourGlobal& g) {
   Writer w;
@@ -262,6 +273,7 @@ std::string encodeColourGlobal(const ColourGlobal& g) {
     for (double v : t.bounds.min) w.put(v);
     for (double v : t.bounds.max) w.put(v);
     w.put(t.originalHash);
+    w.put(t.geometryHash);
   }
   w.put(std::uint32_t(g.borders.size()));
   for (const auto& b : g.borders) {
@@ -280,7 +292,7 @@ std::optional<ColourGlobal> decodeColourGlobal(const std::string& s) {
   if (!r.magic("CGP1")) return std::nullopt;
   ColourGlobal g;
   const auto n = r.get<std::uint32_t>();
-  if (!r.ok || std::size_t(n) * 66 > s.size() - r.at) return std::nullopt;
+  if (!r.ok || std::size_t(n) * 74 > s.size() - r.at) return std::nullopt;
   g.tiles.resize(n);
   for (auto& t : g.tiles) {
     std::uint8_t k[9];
@@ -295,6 +307,7 @@ std::optional<ColourGlobal> decodeColourGlobal(const std::string& s) {
     for (double& v : t.bounds.min) v = r.get<double>();
     for (double& v : t.bounds.max) v = r.get<double>();
     t.originalHash = r.get<std::uint64_t>();
+    t.geometryHash = r.get<std::uint64_t>();
   }
   for (std::size_t i = 1; i < g.tiles.size(); ++i)
     if (!depthFirstLess(g.tiles[i - 1].key, g.tiles[i].key)) return std::nullopt;
@@ -379,6 +392,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
         s.present = g.present;
         s.bounds = g.bounds;
         s.currentHash = s.originalHash = g.originalHash;
+        s.geometryHash = g.geometryHash;
         continue;
       }
       auto mesh = txn.getMesh(s.key, false);
@@ -386,6 +400,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       s.present = true;
       s.bounds = mesh->bounds();
       s.textures = mesh->textures.size();
+      s.geometryHash = geometryHash(*mesh);
       std::vector<Texture> cur;
       std::size_t encoded = 0;
       for (std::uint16_t t = 0; t < mesh->textures.size(); ++t) {
@@ -412,7 +427,8 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   if (part.global)
     for (std::uint32_t i = 0; i < n; ++i) {
       const auto& g = part.global->tiles[i];
-      if (local[i] && (tiles[i].present != g.present || tiles[i].originalHash != g.originalHash))
+      if (local[i] && (tiles[i].present != g.present || tiles[i].originalHash != g.originalHash ||
+                       tiles[i].geometryHash != g.geometryHash))
         throw ConfigError("colour: tile " + leaves[i].name() +
                           " differs from the colour plan's (its mesh or original textures changed since plan): plan again");
     }
@@ -472,7 +488,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   std::uint64_t graphHash = fnv(configHash);
   for (const auto& s : tiles) {
     graphHash = fnv(keyHex(s.key), graphHash);
-    const std::uint64_t v[2] = {s.originalHash, std::uint64_t(s.present)};
+    const std::uint64_t v[3] = {s.originalHash, std::uint64_t(s.present), s.geometryHash};
     graphHash = fnv(v, sizeof v, graphHash);
   }
   const std::string doneHash = configHash + "/" + hex(graphHash);
@@ -488,7 +504,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   std::vector<std::vector<std::size_t>> touching(n);  // pair indices touching the tile
   for (std::size_t p = 0; p < pairs.size(); ++p) {
     const auto [a, b] = pairs[p];
-    const std::uint64_t v[2] = {tiles[a].originalHash, tiles[b].originalHash};
+    const std::uint64_t v[4] = {tiles[a].originalHash, tiles[b].originalHash, tiles[a].geometryHash, tiles[b].geometryHash};
     pairHash[p] = fnv(v, sizeof v, fnv(borderText));
     pairsOf[a].push_back(p);
     touching[a].push_back(p);
@@ -602,7 +618,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
   if (part.planOut) {  // the plan: the global share, no tile is balanced here
     ColourGlobal& g = *part.planOut;
     g = {};
-    for (const auto& s : tiles) g.tiles.push_back({s.key, s.present, s.bounds, s.originalHash});
+    for (const auto& s : tiles) g.tiles.push_back({s.key, s.present, s.bounds, s.originalHash, s.geometryHash});
     ReadTxn txn = store.read();
     for (std::size_t p = 0; p < pairs.size(); ++p)
       if (auto raw = txn.getMeta(borderKey(leaves[pairs[p].first], leaves[pairs[p].second])))
@@ -634,7 +650,9 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       }
       std::size_t samples = 0;
       for (std::size_t p : touching[i]) samples += sampleCount[p];
-      jobs.push_back(Job{0, leaves[i], tiles[i].applyBytes + samples * 200, 0});
+      // Per border sample: its record (~200 B) and its share of the border band solve (about
+      // 9.5 band texels per sample on production5 at ~424 B each: ~4 KiB; stages/colour/README.md).
+      jobs.push_back(Job{0, leaves[i], tiles[i].applyBytes + samples * 4096, 0});
     }
     StageSpec spec{"colour-apply", 0, [&](const Job& job) {
                      const std::uint32_t i = indexOf.at(job.key);

@@ -47,6 +47,7 @@ struct ColourGlobal {
     bool present = false;
     Box3 bounds;
     std::uint64_t originalHash = 0;  ///< fingerprint of the tile's original textures
+    std::uint64_t geometryHash = 0;  ///< fingerprint of its geometry (stitching changes it)
   };
   struct Border {
     std::uint32_t a = 0, b = 0;  ///< indices into `tiles`

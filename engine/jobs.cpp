@@ -17,6 +17,7 @@
 #include <spdlog/spdlog.h>
 
 #include "engine/colour_phase.h"
+#include "engine/stitch_phase.h"
 #include "stages/ingest/ingest.h"
 
 namespace fs = std::filesystem;
@@ -97,15 +98,23 @@ double imbalance(const std::vector<std::vector<Subtree>>& jobs) {
 
 constexpr const char* kCompleteMeta = "job.complete";
 
-/// The manifest's colour plan, checked against the manifest's hash.
+/// A plan file of the manifest, checked against the manifest's hash.
+std::string loadPlanFile(const Manifest& m, const std::string& file, const std::string& hash, const char* what) {
+  const std::string path = (fs::path(m.dir) / file).string();
+  if (!fs::is_regular_file(path)) throw JobsError(path + ": the " + what + " is missing (plan again)");
+  std::string bytes = readText(path);
+  if (fnvHex(bytes) != hash)
+    throw JobsError(path + ": the " + what + "'s hash differs from the manifest's (changed since plan: plan again)");
+  return bytes;
+}
 ColourGlobal loadColourPlan(const Manifest& m) {
-  const std::string path = (fs::path(m.dir) / m.colourPlan).string();
-  if (!fs::is_regular_file(path)) throw JobsError(path + ": the colour plan is missing (plan again)");
-  const std::string bytes = readText(path);
-  if (fnvHex(bytes) != m.colourPlanHash)
-    throw JobsError(path + ": the colour plan's hash differs from the manifest's (changed since plan: plan again)");
-  auto g = decodeColourGlobal(bytes);
-  if (!g) throw JobsError(path + ": the colour plan is unreadable (truncated or not a colour plan: plan again)");
+  auto g = decodeColourGlobal(loadPlanFile(m, m.colourPlan, m.colourPlanHash, "colour plan"));
+  if (!g) throw JobsError(m.colourPlan + ": the colour plan is unreadable (truncated or not a colour plan: plan again)");
+  return std::move(*g);
+}
+StitchGlobal loadStitchPlan(const Manifest& m) {
+  auto g = decodeStitchGlobal(loadPlanFile(m, m.stitchPlan, m.stitchPlanHash, "stitch plan"));
+  if (!g) throw JobsError(m.stitchPlan + ": the stitch plan is unreadable (truncated or not a stitch plan: plan again)");
   return std::move(*g);
 }
 
@@ -236,6 +245,7 @@ std::string manifestJson(const Manifest& m) {
   j["balance"] = "input_bytes";
   j["all_tiles"] = m.allTiles;
   j["colour_plan"] = m.colourPlan.empty() ? json() : json{{"file", m.colourPlan}, {"hash", m.colourPlanHash}};
+  j["stitch_plan"] = m.stitchPlan.empty() ? json() : json{{"file", m.stitchPlan}, {"hash", m.stitchPlanHash}};
   json jobs = json::array();
   for (const auto& p : m.jobs) {
     json jp;
@@ -276,11 +286,14 @@ Manifest readManifest(const std::string& path) {
     m.tiles = j.at("tiles").get<std::size_t>();
     m.inputBytes = j.at("input_bytes").get<std::uint64_t>();
     m.allTiles = j.at("all_tiles").get<std::vector<std::string>>();
-    if (j.contains("colour_plan") && !j["colour_plan"].is_null()) {
-      m.colourPlan = j["colour_plan"].at("file").get<std::string>();
-      m.colourPlanHash = j["colour_plan"].at("hash").get<std::string>();
-      if (m.colourPlan.empty() || fs::path(m.colourPlan).is_absolute() || m.colourPlan.find("..") != std::string::npos)
-        throw JobsError(path + ": colour_plan.file must be a file name in the plan's folder");
+    for (const char* name : {"colour_plan", "stitch_plan"}) {
+      if (!j.contains(name) || j[name].is_null()) continue;
+      std::string& file = std::string(name) == "colour_plan" ? m.colourPlan : m.stitchPlan;
+      std::string& hash = std::string(name) == "colour_plan" ? m.colourPlanHash : m.stitchPlanHash;
+      file = j[name].at("file").get<std::string>();
+      hash = j[name].at("hash").get<std::string>();
+      if (file.empty() || fs::path(file).is_absolute() || file.find("..") != std::string::npos)
+        throw JobsError(path + ": " + name + ".file must be a file name in the plan's folder");
     }
     for (const auto& jp : j.at("jobs")) {
       JobPart p;
@@ -409,31 +422,47 @@ Manifest planJobs(const std::string& configPath, const PlanOptions& o, spdlog::l
     p.store = (fs::path(p.output) / ".store").string();
     m.jobs.push_back(std::move(p));
   }
-  if (cfg.runs("colour") && cfg.colour.enabled) {
-    // Colour balancing is global (one graph solve over every tile border): the plan ingests
-    // every tile once, samples every border and solves the graph, so that each part applies
-    // the corrections a single-machine build would (no seam between jobs). The plan's store is
-    // dropped afterwards (the parts ingest their own tiles); a killed plan resumes from it.
+  const bool colourGlobal = cfg.runs("colour") && cfg.colour.enabled;
+  if (colourGlobal || cfg.stitch.enabled) {
+    // Colour balancing is global (one graph solve over every tile border), and so are the
+    // stitched borders (one common border per neighbour pair): the plan ingests every tile once,
+    // stitches them, samples every border and solves the graph, so that each part applies the
+    // edits and corrections a single-machine build would (no seam, no crack between jobs). The
+    // plan's store is dropped afterwards (the parts ingest their own tiles); a killed plan
+    // resumes from it.
     const fs::path cdir = dir / "colour-plan";
     RunConfig pc = cfg;
     pc.output = cdir.string();
     pc.store = (cdir / ".store").string();
     pc.report = (cdir / "report.json").string();
     pc.trace.clear();
-    log.info("plan: colour balancing: ingesting all {} tiles to sample every border and solve the tile graph once ({})",
+    log.info("plan: {}: ingesting all {} tiles to do the global share once ({})",
+             colourGlobal && cfg.stitch.enabled ? "stitching and colour balancing" : colourGlobal ? "colour balancing" : "stitching",
              plan.sources.size(), cdir.string());
     ColourGlobal g;
+    StitchGlobal sg;
     BuildScope sc;
-    sc.colourPlanOut = &g;
+    if (colourGlobal) sc.colourPlanOut = &g;
+    if (cfg.stitch.enabled) sc.stitchPlanOut = &sg;
     runBuild(pc, std::shared_ptr<spdlog::logger>(&log, [](spdlog::logger*) {}), sc);
-    const std::string bytes = encodeColourGlobal(g);
-    writeText(dir / "colour.plan", bytes);
-    m.colourPlan = "colour.plan";
-    m.colourPlanHash = fnvHex(bytes);
+    if (colourGlobal) {
+      const std::string bytes = encodeColourGlobal(g);
+      writeText(dir / "colour.plan", bytes);
+      m.colourPlan = "colour.plan";
+      m.colourPlanHash = fnvHex(bytes);
+      log.info("plan: colour plan {} ({:.1f} MiB: {} tiles, {} borders)", (dir / "colour.plan").string(),
+               double(bytes.size()) / 1048576.0, g.tiles.size(), g.borders.size());
+    }
+    if (cfg.stitch.enabled) {
+      const std::string bytes = encodeStitchGlobal(sg);
+      writeText(dir / "stitch.plan", bytes);
+      m.stitchPlan = "stitch.plan";
+      m.stitchPlanHash = fnvHex(bytes);
+      log.info("plan: stitch plan {} ({:.1f} MiB: {} leaves, {} records)", (dir / "stitch.plan").string(),
+               double(bytes.size()) / 1048576.0, sg.leaves.size(), sg.records.size());
+    }
     std::error_code ec;
     fs::remove_all(cdir / ".store", ec);
-    log.info("plan: colour plan {} ({:.1f} MiB: {} tiles, {} borders)", (dir / "colour.plan").string(),
-             double(bytes.size()) / 1048576.0, g.tiles.size(), g.borders.size());
   }
   writeText(dir / "manifest.json", manifestJson(m));
   writeText(dir / "citylod.sbatch", slurmArrayScript(m, o.slurm, cfg), true);
@@ -492,6 +521,11 @@ BuildSummary buildPart(const RunConfig& config, const Manifest& m, int job, std:
   if (!m.colourPlan.empty() && cfg.runs("colour")) {
     colour = loadColourPlan(m);
     scope.colour = &*colour;
+  }
+  std::optional<StitchGlobal> stitch;
+  if (!m.stitchPlan.empty() && cfg.stitch.enabled) {
+    stitch = loadStitchPlan(m);
+    scope.stitch = &*stitch;
   }
   BuildSummary s = runBuild(cfg, log, scope);
   if (s.tiles != p.tiles)
@@ -625,14 +659,18 @@ BuildSummary mergeParts(const RunConfig& config, const Manifest& m, std::shared_
         auto mesh = txn.getMesh(info.key, true);
         if (!mesh) continue;
         bytes += mesh->storedBytes();
-        // A balanced leaf brings its colour records (original textures, completion record).
-        const auto colourRecords = colourLeafRecords(txn, info.key);
+        // A balanced (stitched) leaf brings its colour (stitch) records: original textures
+        // (geometry) and completion records.
+        auto colourRecords = colourLeafRecords(txn, info.key);
+        for (auto& r : stitchLeafRecords(txn, info.key)) colourRecords.push_back(std::move(r));
         const auto colourDone = txn.getDone("colour", info.key);
+        const auto stitchDone = txn.getDone("stitch", info.key);
         dst->write([&](WriteTxn& t) {
           t.putNode(info, *mesh);
           t.putDone(stage, info.key, *done);
           for (const auto& [k, v] : colourRecords) t.putMeta(k, v);
           if (colourDone) t.putDone("colour", info.key, *colourDone);
+          if (stitchDone) t.putDone("stitch", info.key, *stitchDone);
         });
         ++copied;
       }
@@ -646,6 +684,10 @@ BuildSummary mergeParts(const RunConfig& config, const Manifest& m, std::shared_
     // leaf balanced (the parts' completion records) and changes nothing.
     auto dst = TileStore::open(so);
     importColourGlobal(*dst, loadColourPlan(m));
+  }
+  if (!m.stitchPlan.empty() && config.stitch.enabled) {  // likewise every side, pair and corner record
+    auto dst = TileStore::open(so);
+    importStitchGlobal(*dst, loadStitchPlan(m));
   }
   return runBuild(config, log);
 }

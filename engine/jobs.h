@@ -70,6 +70,9 @@ struct Manifest {
   /// With colour balancing: the plan's colour solution (ColourGlobal, engine/colour_phase.h),
   /// a file in `dir`, and the FNV-1a hash of its bytes. Empty without colour.
   std::string colourPlan, colourPlanHash;
+  /// With stitching (stitch.enabled): the plan's stitch records (StitchGlobal,
+  /// engine/stitch_phase.h), a file in `dir`, and its hash. Empty without stitching.
+  std::string stitchPlan, stitchPlanHash;
   std::vector<JobPart> jobs;
 };
 

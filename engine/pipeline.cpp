@@ -543,13 +543,16 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   // The colour phase runs when `colour` is in the pipeline, and also (switched off, to put the
   // original textures back) when an earlier run of this store balanced the leaves.
   const bool balancedBefore = store->read().getMeta("colour/graph").has_value();
-  const bool colourPlan = scope.colourPlanOut != nullptr;
-  if (colourPlan && (part || !cfg.runs("colour")))
-    throw std::logic_error("runBuild: the colour plan pass is for a whole build with colour in its pipeline");
+  // The plan's global pass (subtree jobs): ingest every tile, stitch, colour passes 1-2, stop.
+  const bool colourPlan = scope.colourPlanOut != nullptr || scope.stitchPlanOut != nullptr;
+  if (colourPlan && part) throw std::logic_error("runBuild: the plan's global pass is for a whole build");
+  if (scope.colourPlanOut && !cfg.runs("colour"))
+    throw std::logic_error("runBuild: the colour plan pass needs colour in the pipeline");
+  if (scope.stitchPlanOut && !cfg.stitch.enabled) throw std::logic_error("runBuild: the stitch plan pass needs stitch.enabled");
   // The stitch phase likewise (stitch.enabled, or off to put the original geometry back).
   const bool stitchBefore = stitchedBefore(store->read());
-  if (cfg.stitch.enabled && (part || colourPlan))
-    throw ConfigError("stitch: not supported in subtree jobs yet (set stitch.enabled: false for plan/build-job)");
+  if (cfg.stitch.enabled && part && !scope.stitch)
+    throw ConfigError("stitch: a part of a planned build needs the plan's stitch records (stitch.plan): plan again");
   const bool stitchRuns = cfg.stitch.enabled || stitchBefore;
   const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan || stitchRuns;
   c.holdLod = leafBarrier;
@@ -568,7 +571,20 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
     }
     if (stitchRuns) {  // before colour: balancing samples the stitched borders
       progress.setTotal(kStitchProfile, 2 * leaves.size());  // a side job and an apply job per tile
-      StitchPhaseResult sr = runStitchPhase(*store, leaves, c.plan.frame, cfg.stitch, cfg.budget,
+      // A part joins its leaves with every leaf of the plan (the others' side records came with
+      // the plan) and applies only its own; the plan's pass keeps the records and applies all.
+      std::vector<TileKey> stitchLeaves = leaves;
+      if (part && scope.stitch && cfg.stitch.enabled) {
+        importStitchGlobal(*store, *scope.stitch);
+        stitchLeaves = scope.stitch->leaves;
+      }
+      if (scope.stitchPlanOut) {
+        runStitchPhase(*store, leaves, c.plan.frame, cfg.stitch, cfg.budget, stageConfigHash(cfg, "ingest"), c.profiler,
+                       kStitchProfile, *log, scope.stitchPlanOut);
+        scope.stitchPlanOut->leaves = leaves;
+        std::sort(scope.stitchPlanOut->leaves.begin(), scope.stitchPlanOut->leaves.end(), depthFirstLess);
+      }
+      StitchPhaseResult sr = runStitchPhase(*store, stitchLeaves, c.plan.frame, cfg.stitch, cfg.budget,
                                             stageConfigHash(cfg, "ingest"), c.profiler, kStitchProfile, *log);
       stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, sr.peakInFlightBytes);
       c.stitchReport = std::move(sr.report);

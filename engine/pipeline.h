@@ -13,6 +13,7 @@
 namespace citylod {
 
 struct ColourGlobal;
+struct StitchGlobal;
 
 struct BuildSummary {
   std::string tilesetPath;   ///< <output>/tileset.json
@@ -35,6 +36,11 @@ struct BuildScope {
   /// The plan's colour pass (with `colour` in the pipeline, empty roots): ingest every tile,
   /// sample every border, solve the graph into this, and stop (no lod, no export).
   ColourGlobal* colourPlanOut = nullptr;
+  /// A part with stitching on: the plan's stitch records (every leaf's sides, pairs, corners).
+  const StitchGlobal* stitch = nullptr;
+  /// The plan's global pass with stitching on: the leaves are stitched in the plan's store (so
+  /// its colour samples are taken on stitched borders) and the records filled in here.
+  StitchGlobal* stitchPlanOut = nullptr;
 };
 
 /// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless

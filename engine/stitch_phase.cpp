@@ -204,6 +204,62 @@ void addJoin(stitch::JoinStats& into, const stitch::JoinStats& j) {
 
 bool stitchedBefore(const ReadTxn& txn) { return txn.getMeta(kStateKey).has_value(); }
 
+std::string encodeStitchGlobal(const StitchGlobal& g) {
+  Writer w;
+  w.s = "SGP1";
+  w.put(std::uint32_t(g.leaves.size()));
+  for (const auto& k : g.leaves) {
+    const auto e = k.encode();
+    w.s.append(reinterpret_cast<const char*>(e.data()), e.size());
+  }
+  w.put(std::uint32_t(g.records.size()));
+  for (const auto& [k, v] : g.records) {
+    w.str(k);
+    w.str(v);
+  }
+  return std::move(w.s);
+}
+
+std::optional<StitchGlobal> decodeStitchGlobal(const std::string& s) {
+  if (s.size() < 4 || s.compare(0, 4, "SGP1") != 0) return std::nullopt;
+  Reader r{s};
+  r.at = 4;
+  StitchGlobal g;
+  const auto n = r.get<std::uint32_t>();
+  if (!r.ok || std::size_t(n) * 9 > s.size() - r.at) return std::nullopt;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    std::uint8_t k[9];
+    std::memcpy(k, s.data() + r.at, 9);
+    r.at += 9;
+    const TileKey key = TileKey::decode(k);
+    const auto again = key.encode();  // written one way only
+    if (!std::equal(again.begin(), again.end(), k)) return std::nullopt;
+    if (!g.leaves.empty() && !depthFirstLess(g.leaves.back(), key)) return std::nullopt;
+    g.leaves.push_back(key);
+  }
+  const auto nr = r.get<std::uint32_t>();
+  if (!r.ok || std::size_t(nr) * 16 > s.size() - r.at) return std::nullopt;
+  auto bytes = [&](std::string& out) {
+    const auto len = r.get<std::uint64_t>();
+    if (!r.ok || len > s.size() - r.at) return r.ok = false;
+    out.assign(s, r.at, std::size_t(len));
+    r.at += std::size_t(len);
+    return true;
+  };
+  g.records.resize(nr);
+  for (auto& [k, v] : g.records)
+    if (!bytes(k) || k.compare(0, 7, "stitch/") != 0 || !bytes(v)) return std::nullopt;
+  if (r.at != s.size()) return std::nullopt;
+  return g;
+}
+
+std::vector<std::pair<std::string, std::string>> stitchLeafRecords(const ReadTxn& txn, const TileKey& key) {
+  std::vector<std::pair<std::string, std::string>> out;
+  if (auto raw = txn.getMeta(origKey(key))) out.emplace_back(origKey(key), std::move(*raw));
+  if (auto raw = txn.getMeta(kStateKey)) out.emplace_back(kStateKey, std::move(*raw));
+  return out;
+}
+
 void importStitchGlobal(TileStore& store, const StitchGlobal& global) {
   store.write([&](WriteTxn& w) {
     for (const auto& [k, v] : global.records)

@@ -27,6 +27,7 @@
 
 #include <cstddef>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -49,9 +50,18 @@ struct StitchPhaseResult {
 /// and corner record. A plan computes it once (runStitchPhase with `recordsOut`); a part imports
 /// it with importStitchGlobal before its own runStitchPhase.
 struct StitchGlobal {
+  std::vector<TileKey> leaves;  ///< every leaf of the plan (depth-first): a part's phase runs over all
   std::vector<std::pair<std::string, std::string>> records;
 };
 void importStitchGlobal(TileStore& store, const StitchGlobal& global);
+/// The plan file `stitch.plan` (beside a job manifest): "SGP1", u32 leaves, 9-byte keys
+/// (depth-first order), u32 records, per record u64 n + key bytes, u64 n + value bytes.
+std::string encodeStitchGlobal(const StitchGlobal& g);
+/// std::nullopt on a truncated or malformed buffer.
+std::optional<StitchGlobal> decodeStitchGlobal(const std::string& bytes);
+/// The stitch records that belong to leaf `key` (meta key, value): the backup of its original
+/// geometry and the store's stitched flag, copied with the leaf by the merge of subtree jobs.
+std::vector<std::pair<std::string, std::string>> stitchLeafRecords(const ReadTxn& txn, const TileKey& key);
 
 /// Stitches the leaf tiles `leaves` stored in `store` in place (their meshes' geometry), out of
 /// core within budget.memoryBytes, resumable (side and join records and finished tiles under the

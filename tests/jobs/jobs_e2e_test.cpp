@@ -45,12 +45,13 @@ std::map<std::string, std::string> outputFiles(const fs::path& dir) {
   return files;
 }
 
-// With colour balancing by default: the plan samples every border and solves the tile graph
-// once, the parts balance their own leaves with it.
+// With stitching and colour balancing by default: the plan stitches every border, samples it
+// and solves the tile graph once, the parts stitch and balance their own leaves with that.
 void writeConfig(const fs::path& path, const fs::path& output, const std::string& extra = "",
-                 const std::string& pipeline = "[ingest, colour, lod, export]") {
+                 const std::string& pipeline = "[ingest, colour, lod, export]", bool stitch = true) {
   std::ofstream(path) << "input: " << (kData / "cc-osgb-production5").string() << "\noutput: " << output.string()
-                      << "\npipeline: " << pipeline << "\nlod:\n  texture: downscale\n" << extra;
+                      << "\npipeline: " << pipeline << "\nstitch:\n  enabled: " << (stitch ? "true" : "false")
+                      << "\nlod:\n  texture: downscale\n" << extra;
 }
 
 CmdResult timed(const std::string& what, const std::string& cmd) {
@@ -69,7 +70,7 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   const fs::path single = kTmp / "single", merged = kTmp / "merged", plan = kTmp / "plan";
   writeConfig(kTmp / "single.yaml", single);
   writeConfig(kTmp / "jobs.yaml", merged);
-  writeConfig(kTmp / "other.yaml", kTmp / "other", "  target_ratio: 0.3\n", "[ingest, lod, export]");
+  writeConfig(kTmp / "other.yaml", kTmp / "other", "  target_ratio: 0.3\n", "[ingest, lod, export]", false);
 
   CmdResult r = timed("single-machine build", q(kBin) + " build -c " + q(kTmp / "single.yaml"));
   ASSERT_EQ(r.code, 0) << r.out;
@@ -80,6 +81,8 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
   EXPECT_EQ(m["cut_level"], 2);
   ASSERT_EQ(m["jobs"].size(), 3u);
   ASSERT_TRUE(m["colour_plan"].is_object()) << m.dump(2);
+  ASSERT_TRUE(m["stitch_plan"].is_object()) << m.dump(2);
+  EXPECT_TRUE(fs::is_regular_file(plan / m["stitch_plan"]["file"].get<std::string>()));
   EXPECT_TRUE(fs::is_regular_file(plan / m["colour_plan"]["file"].get<std::string>()));
   EXPECT_FALSE(fs::exists(plan / "colour-plan/.store")) << "the plan's own ingest is dropped";
   std::set<std::string> tiles;
@@ -139,6 +142,7 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
     EXPECT_EQ(rep["colour"]["tilesInPlan"], 6) << rep["colour"].dump();
     EXPECT_EQ(rep["colour"]["bordersSampled"], 0) << "a part samples no border: " << rep["colour"].dump();
     EXPECT_EQ(rep["colour"]["tilesChanged"], 2) << rep["colour"].dump();
+    EXPECT_EQ(rep["stitch"]["tilesChanged"], 2) << rep["stitch"].dump();
   }
 
   // Parts built with another config: a plan of other.yaml pointed at these parts refuses them all.
@@ -180,6 +184,11 @@ TEST(JobsE2E, Production5AsThreeJobsEqualsTheSingleMachineBuild) {
     }
   }
 
+  {  // stitched on both sides of every job border: no crack at any level
+    const CmdResult c = run(q(kBin) + " cracks " + q(merged / "tileset.json"));
+    EXPECT_EQ(c.code, 0) << c.out;
+    EXPECT_NE(c.out.find("cracks: ok"), std::string::npos) << c.out;
+  }
   const auto a = outputFiles(single), b = outputFiles(merged);
   ASSERT_GT(a.size(), 6u);
   for (const auto& [path, bytes] : a) {

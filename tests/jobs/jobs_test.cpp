@@ -1,12 +1,14 @@
 // Subtree jobs (engine/jobs.h): the cut, the balance, the manifest and the Slurm scripts.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <set>
 
 #include "engine/colour_phase.h"
 #include "engine/jobs.h"
+#include "engine/stitch_phase.h"
 
 namespace fs = std::filesystem;
 using namespace citylod;
@@ -212,6 +214,7 @@ TEST(Jobs, ColourPlanFileRoundTripsAndCorruptionIsRefusedOrCanonical) {
     t.bounds.min = {double(i), 2.0, -1.5};
     t.bounds.max = {double(i) + 100.0, 102.0, 30.25};
     t.originalHash = 0x1234567890abcdefull + i;
+    t.geometryHash = 0xfeedface00000000ull + 7 * i;
     g.tiles.push_back(t);
   }
   g.borders.push_back({0, 1, std::string("CBS1\x01\x02\x03", 7)});
@@ -225,6 +228,7 @@ TEST(Jobs, ColourPlanFileRoundTripsAndCorruptionIsRefusedOrCanonical) {
   EXPECT_FALSE(back->tiles[1].present);
   EXPECT_EQ(back->tiles[0].bounds.max[2], 30.25);
   EXPECT_EQ(back->tiles[1].originalHash, g.tiles[1].originalHash);
+  EXPECT_EQ(back->tiles[2].geometryHash, g.tiles[2].geometryHash);
   ASSERT_EQ(back->borders.size(), 2u);
   EXPECT_EQ(back->borders[0].record, g.borders[0].record);
   EXPECT_EQ(back->borders[1].b, 2u);
@@ -242,4 +246,27 @@ TEST(Jobs, ColourPlanFileRoundTripsAndCorruptionIsRefusedOrCanonical) {
       else ++refused;
     }
   EXPECT_GT(refused, bytes.size());  // lengths, counts, indices, key order and the magic are checked
+}
+
+// The stitch plan file (engine/stitch_phase.h StitchGlobal): round trip; truncations and flipped
+// bits refused or decoded canonically.
+TEST(Jobs, StitchPlanFileRoundTripsAndCorruptionIsRefusedOrCanonical) {
+  citylod::StitchGlobal g;
+  g.leaves = {TileKey{3, 1, 2}, TileKey{3, 2, 2}};
+  std::sort(g.leaves.begin(), g.leaves.end(), citylod::depthFirstLess);
+  g.records = {{"stitch/side/ab", std::string("\x01\x02\0\x03", 4)}, {"stitch/pair/abcd", "pair"}};
+  const std::string bytes = citylod::encodeStitchGlobal(g);
+  const auto back = citylod::decodeStitchGlobal(bytes);
+  ASSERT_TRUE(back);
+  EXPECT_EQ(back->leaves, g.leaves);
+  EXPECT_EQ(back->records, g.records);
+  for (std::size_t n = 0; n < bytes.size(); ++n) EXPECT_FALSE(citylod::decodeStitchGlobal(bytes.substr(0, n))) << n;
+  for (std::size_t i = 0; i < bytes.size(); ++i)
+    for (int bit = 0; bit < 8; ++bit) {
+      std::string bad = bytes;
+      bad[i] = char(bad[i] ^ (1 << bit));
+      if (auto d = citylod::decodeStitchGlobal(bad)) {
+        EXPECT_EQ(citylod::encodeStitchGlobal(*d), bad) << i << ":" << bit;
+      }
+    }
 }
