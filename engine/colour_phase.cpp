@@ -650,9 +650,10 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       }
       std::size_t samples = 0;
       for (std::size_t p : touching[i]) samples += sampleCount[p];
-      // Per border sample: its record (~200 B) and its share of the border band solve (about
-      // 9.5 band texels per sample on production5 at ~424 B each: ~4 KiB; stages/colour/README.md).
-      jobs.push_back(Job{0, leaves[i], tiles[i].applyBytes + samples * 4096, 0});
+      // Per border sample its record (~200 B). The border band solve runs after the field is
+      // freed and fits in the field's term of applyBytes on the data measured (production5's
+      // largest band ~10.5 MB against ~42 MB; stages/colour/README.md "Memory").
+      jobs.push_back(Job{0, leaves[i], tiles[i].applyBytes + samples * 200, 0});
     }
     StageSpec spec{"colour-apply", 0, [&](const Job& job) {
                      const std::uint32_t i = indexOf.at(job.key);

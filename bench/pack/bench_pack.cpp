@@ -113,16 +113,25 @@ int main(int argc, char** argv) {
     }
     if (cudaAvailable()) {
       o.useCuda = true;
+      // The GPU sat idle through the CPU runs: one chart first, so the timed runs start warm (as
+      // in a pipeline that packs node after node). "gpu": the host prepares the charts on 2
+      // threads (as the CPU x2 run); "gpu hostall": on all the host's threads (the default).
+      double sw = 0, sg2 = 0;
+      timed({all.empty() ? Chart{} : all[0]}, o, sw);
+      o.threads = 2;
       const PackResult rg = timed(all, o, sg);
+      o.threads = 0;
+      const PackResult rg2 = timed(all, o, sg2);
       o.useCuda = false;
-      if (!rg.error.empty()) {
-        std::printf("gpu: %s\n", rg.error.c_str());
+      if (!rg.error.empty() || !rg2.error.empty()) {
+        std::printf("gpu: %s%s\n", rg.error.c_str(), rg2.error.c_str());
         rc = 1;
       } else {
         print("gpu", rg, sg);
-        const bool eq = same(r1, rg);
-        std::printf("gpu placements %s cpu placements; speed-up vs cpu x2: %.2fx\n", eq ? "EQUAL" : "DIFFER FROM",
-                    s2 / sg);
+        print("gpu hostall", rg2, sg2);
+        const bool eq = same(r1, rg) && same(r1, rg2);
+        std::printf("gpu placements %s cpu placements; speed-up vs cpu x2: %.2fx (host on all threads: %.2fx)\n",
+                    eq ? "EQUAL" : "DIFFER FROM", s2 / sg, s2 / sg2);
         if (!eq) rc = 1;
       }
     } else {

@@ -16,6 +16,13 @@ for f in tile012_parent_r025 tile013_parent_r025; do
 done
 # Grid size sweep on the largest set (tuning only: placements do not depend on it).
 for nb in 16 33 66 132 264; do
-  echo "blocks $nb: $(CITYLOD_PACK_CUDA_BLOCKS=$nb timeout 60 $B/bench_pack --gpu-only | grep '^gpu ')" | tee -a "$OUT/blocks.txt"
+  echo "blocks $nb: $(CITYLOD_PACK_CUDA_BLOCKS=$nb timeout 60 $B/bench_pack --gpu-only | grep '^gpu  ')" | tee -a "$OUT/blocks.txt"
 done
+# Tuning flags (CITYLOD_PACK_CUDA_FLAGS, see pack_cuda.cu; none changes the placements): 0 default,
+# 4 commit behind its own barrier, 8 lane-exact tests, 16 no row word masks, 2 no square filter,
+# 32 commit on the first warps.
+for fl in 0 4 8 16 2 32 0; do
+  echo "flags $fl: $(CITYLOD_PACK_CUDA_FLAGS=$fl timeout 60 $B/bench_pack --gpu-only | grep '^gpu  ')" | tee -a "$OUT/flags.txt"
+done
+CITYLOD_PACK_CUDA_STATS=1 timeout 60 $B/bench_pack --gpu-only 2>&1 | grep 'stats' | tail -1 | tee "$OUT/stats.txt"
 date -u
