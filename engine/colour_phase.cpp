@@ -297,7 +297,7 @@ std::optional<ColourGlobal> decodeColourGlobal(const std::string& s) {
   for (auto& t : g.tiles) {
     std::uint8_t k[9];
     for (auto& b : k) b = r.get<std::uint8_t>();
-    if (!r.ok) return std::nullopt;
+    if (!r.ok || k[8] > TileKey::kMaxLevel) return std::nullopt;  // decode's precondition
     t.key = TileKey::decode(k);
     const auto again = t.key.encode();  // a key is written one way only
     if (!std::equal(again.begin(), again.end(), k)) return std::nullopt;

@@ -588,7 +588,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
                                             stageConfigHash(cfg, "ingest"), c.profiler, kStitchProfile, *log);
       stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, sr.peakInFlightBytes);
       c.stitchReport = std::move(sr.report);
-      const auto& sp = c.profiler.stages()[kStitchProfile];
+      const auto sp = c.profiler.stages()[kStitchProfile];  // a copy: stages() returns by value
       progress.setTotal(kStitchProfile, sp.items + sp.skipped + sp.failed);
     }
     progress.setTotal(kColourProfile, 2 * leaves.size());  // a border job and an apply job per tile
@@ -602,7 +602,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
     stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, cr.peakInFlightBytes);
     c.colourReport = std::move(cr.report);
     {  // the phase's job count is known now (tiles without a neighbour have no border job)
-      const auto& cp = c.profiler.stages()[kColourProfile];
+      const auto cp = c.profiler.stages()[kColourProfile];  // a copy: stages() returns by value
       progress.setTotal(kColourProfile, cp.items + cp.skipped + cp.failed);
     }
     c.holdLod = false;

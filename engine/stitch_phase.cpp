@@ -231,6 +231,7 @@ std::optional<StitchGlobal> decodeStitchGlobal(const std::string& s) {
     std::uint8_t k[9];
     std::memcpy(k, s.data() + r.at, 9);
     r.at += 9;
+    if (k[8] > TileKey::kMaxLevel) return std::nullopt;  // decode's precondition
     const TileKey key = TileKey::decode(k);
     const auto again = key.encode();  // written one way only
     if (!std::equal(again.begin(), again.end(), k)) return std::nullopt;
