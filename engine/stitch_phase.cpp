@@ -240,16 +240,13 @@ std::optional<StitchGlobal> decodeStitchGlobal(const std::string& s) {
   }
   const auto nr = r.get<std::uint32_t>();
   if (!r.ok || std::size_t(nr) * 16 > s.size() - r.at) return std::nullopt;
-  auto bytes = [&](std::string& out) {
-    const auto len = r.get<std::uint64_t>();
-    if (!r.ok || len > s.size() - r.at) return r.ok = false;
-    out.assign(s, r.at, std::size_t(len));
-    r.at += std::size_t(len);
-    return true;
-  };
   g.records.resize(nr);
-  for (auto& [k, v] : g.records)
-    if (!bytes(k) || k.compare(0, 7, "stitch/") != 0 || !bytes(v)) return std::nullopt;
+  for (auto& [k, v] : g.records) {
+    k = r.str();
+    if (!r.ok || k.compare(0, 7, "stitch/") != 0) return std::nullopt;
+    v = r.str();
+    if (!r.ok) return std::nullopt;
+  }
   if (r.at != s.size()) return std::nullopt;
   return g;
 }
