@@ -10,6 +10,7 @@
 #include <optional>
 #include <sstream>
 
+#include "engine/core/record_io.h"
 #include "engine/scheduler.h"
 
 namespace citylod {
@@ -19,25 +20,12 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-constexpr std::uint64_t kFnvBasis = 1469598103934665603ull;
-std::uint64_t fnv(const void* data, std::size_t n, std::uint64_t h = kFnvBasis) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
-  return h;
-}
-std::uint64_t fnv(const std::string& s, std::uint64_t h = kFnvBasis) { return fnv(s.data(), s.size(), h); }
-std::string hex(std::uint64_t v) {
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(v));
-  return buf;
-}
-std::string keyHex(const TileKey& k) {
-  const auto e = k.encode();
-  std::string s;
-  static const char* d = "0123456789abcdef";
-  for (std::uint8_t b : e) s += d[b >> 4], s += d[b & 15];
-  return s;
-}
+using record::fnv;
+using record::hex;
+using record::keyHex;
+using record::kFnvBasis;
+using Writer = record::Writer;
+using Reader = record::Reader;
 
 /// Hash of a tile's textures: format, size and bytes of each, in order.
 std::uint64_t texturesHash(const std::vector<Texture>& ts) {
@@ -59,37 +47,7 @@ std::uint64_t geometryHash(const Mesh& m) {
   return fnv(m.faceTexture.data(), m.faceTexture.size() * sizeof(m.faceTexture[0]), h);
 }
 
-// ---- little-endian record helpers (layouts in storage/README.md) ----
-struct Writer {
-  std::string s;
-  void raw(const void* p, std::size_t n) { s.append(static_cast<const char*>(p), n); }
-  template <class T>
-  void put(T v) {
-    raw(&v, sizeof v);  // x86-64 / aarch64: little-endian
-  }
-};
-struct Reader {
-  const std::string& s;
-  std::size_t at = 0;
-  bool ok = true;
-  template <class T>
-  T get() {
-    T v{};
-    if (at + sizeof v > s.size()) {
-      ok = false;
-      return v;
-    }
-    std::memcpy(&v, s.data() + at, sizeof v);
-    at += sizeof v;
-    return v;
-  }
-  bool magic(const char* m) {
-    if (s.size() < at + 4 || std::memcmp(s.data() + at, m, 4) != 0) return ok = false;
-    at += 4;
-    return true;
-  }
-};
-
+// Records: little-endian, layouts in storage/README.md (engine/core/record_io.h).
 std::string origKey(const TileKey& k) { return "colour/orig/" + keyHex(k); }
 std::string borderKey(const TileKey& a, const TileKey& b) { return "colour/border/" + keyHex(a) + keyHex(b); }
 

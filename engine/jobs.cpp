@@ -17,6 +17,7 @@
 #include <spdlog/spdlog.h>
 
 #include "engine/colour_phase.h"
+#include "engine/core/record_io.h"
 #include "engine/stitch_phase.h"
 #include "stages/ingest/ingest.h"
 
@@ -27,13 +28,7 @@ namespace citylod::jobs {
 
 namespace {
 
-std::string fnvHex(const std::string& text) {
-  std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char ch : text) h = (h ^ ch) * 1099511628211ull;
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
-}
+using record::fnvHex;
 
 std::string readText(const std::string& path) {
   std::ifstream in(path, std::ios::binary);

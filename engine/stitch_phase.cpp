@@ -9,6 +9,7 @@
 #include <mutex>
 #include <optional>
 
+#include "engine/core/record_io.h"
 #include "engine/scheduler.h"
 
 namespace citylod {
@@ -18,39 +19,22 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-constexpr std::uint64_t kFnvBasis = 1469598103934665603ull;
-std::uint64_t fnv(const void* data, std::size_t n, std::uint64_t h = kFnvBasis) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
-  return h;
-}
-std::uint64_t fnv(const std::string& s, std::uint64_t h = kFnvBasis) { return fnv(s.data(), s.size(), h); }
-std::uint64_t fnvU(std::uint64_t v, std::uint64_t h) { return fnv(&v, sizeof v, h); }
-std::string hex(std::uint64_t v) {
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(v));
-  return buf;
-}
-std::string keyHex(const TileKey& k) {
-  const auto e = k.encode();
-  std::string s;
-  static const char* d = "0123456789abcdef";
-  for (std::uint8_t b : e) s += d[b >> 4], s += d[b & 15];
-  return s;
-}
-template <class T>
-std::uint64_t vecHash(const std::vector<T>& v, std::uint64_t h) {
-  h = fnvU(v.size(), h);
-  return v.empty() ? h : fnv(v.data(), v.size() * sizeof(T), h);
-}
+using record::fnv;
+using record::hex;
+using record::keyHex;
+using record::kFnvBasis;
+using Writer = record::Writer;
+using Reader = record::Reader;
+using record::fnvU64;
+using record::fnvVec;
 /// Hash of a mesh's geometry (what the phase changes): positions, UVs, indices, face arrays.
 std::uint64_t geometryHash(const Mesh& m) {
   std::uint64_t h = kFnvBasis;
-  h = vecHash(m.positions, h);
-  h = vecHash(m.uvs, h);
-  h = vecHash(m.indices, h);
-  h = vecHash(m.faceTexture, h);
-  return vecHash(m.faceChart, h);
+  h = fnvVec(m.positions, h);
+  h = fnvVec(m.uvs, h);
+  h = fnvVec(m.indices, h);
+  h = fnvVec(m.faceTexture, h);
+  return fnvVec(m.faceChart, h);
 }
 
 std::string origKey(const TileKey& k) { return "stitch/orig/" + keyHex(k); }
@@ -64,62 +48,7 @@ std::string cornerKey(double x, double y) {
 }
 constexpr const char* kStateKey = "stitch/state";
 
-// ---- records (little-endian; layouts in stages/stitch/README.md) ----
-struct Writer {
-  std::string s;
-  template <class T>
-  void put(T v) {
-    s.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  template <class T>
-  void vec(const std::vector<T>& v) {
-    put(std::uint64_t(v.size()));
-    if (!v.empty()) s.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
-  }
-  void str(const std::string& v) {
-    put(std::uint64_t(v.size()));
-    s += v;
-  }
-};
-struct Reader {
-  const std::string& s;
-  std::size_t at = 0;
-  bool ok = true;
-  template <class T>
-  T get() {
-    T v{};
-    if (at + sizeof v > s.size()) {
-      ok = false;
-      return v;
-    }
-    std::memcpy(&v, s.data() + at, sizeof v);
-    at += sizeof v;
-    return v;
-  }
-  template <class T>
-  std::vector<T> vec() {
-    const auto n = get<std::uint64_t>();
-    std::vector<T> v;
-    if (!ok || n > (s.size() - at) / sizeof(T)) {
-      ok = false;
-      return v;
-    }
-    v.resize(std::size_t(n));
-    if (n) std::memcpy(v.data(), s.data() + at, std::size_t(n) * sizeof(T));
-    at += std::size_t(n) * sizeof(T);
-    return v;
-  }
-  std::string str() {
-    const auto n = get<std::uint64_t>();
-    if (!ok || n > s.size() - at) {
-      ok = false;
-      return {};
-    }
-    std::string v = s.substr(at, std::size_t(n));
-    at += std::size_t(n);
-    return v;
-  }
-};
+// Records: little-endian, layouts in stages/stitch/README.md (engine/core/record_io.h).
 
 /// The original geometry of a stitched tile and the hash of the geometry written over it.
 struct Backup {
@@ -368,7 +297,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
                 stitch::kStitchAlgorithmVersion, options.tolerance, options.snap, frame.originX, frame.originY,
                 frame.rootSize, frame.leafLevel);
   const std::uint64_t optHash = fnv(std::string(optText));
-  for (auto& s : tiles) s.sideHash = fnvU(s.originalHash, fnv(keyHex(s.key), optHash));
+  for (auto& s : tiles) s.sideHash = fnvU64(s.originalHash, fnv(keyHex(s.key), optHash));
   // Leaves without a mesh here but with a side record (imported from a plan, importStitchGlobal):
   // another part's tiles, joined with ours, never applied here. Their hash is the record's.
   {
@@ -480,7 +409,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
       for (std::size_t j = i + 1; j < n; ++j) {
         if (!sides[j] || !stitch::sharedSide(*sides[i], *sides[j])) continue;
         ++pairs;
-        const std::uint64_t h = fnvU(tiles[j].sideHash, fnvU(tiles[i].sideHash, optHash));
+        const std::uint64_t h = fnvU64(tiles[j].sideHash, fnvU64(tiles[i].sideHash, optHash));
         const std::string key = pairKey(leaves[i], leaves[j]);
         std::optional<std::vector<std::string>> parts;
         if (auto raw = txn.getMeta(key)) {
@@ -512,7 +441,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
       if (members.size() < 2) continue;
       ++corners;
       std::uint64_t h = fnv(&c, sizeof c, optHash);
-      for (auto i : members) h = fnvU(tiles[i].sideHash, h);
+      for (auto i : members) h = fnvU64(tiles[i].sideHash, h);
       const std::string key = cornerKey(c[0], c[1]);
       std::optional<std::vector<std::string>> parts;
       if (auto raw = txn.getMeta(key)) {
@@ -564,7 +493,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
     ReadTxn txn = store.read();
     for (std::size_t i = 0; i < n; ++i) {
       if (!tiles[i].present || tiles[i].remote) continue;
-      tiles[i].doneHash = configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU(tiles[i].originalHash, optHash)));
+      tiles[i].doneHash = configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU64(tiles[i].originalHash, optHash)));
       auto d = txn.getDone("stitch", leaves[i]);
       if (d && d->configHash == tiles[i].doneHash && !failure[i].size()) {
         ++skipped;

@@ -9,6 +9,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/core/record_io.h"
+
 namespace citylod {
 
 std::string validateMergeOptions(const MergeOptions& o) {
@@ -181,11 +183,7 @@ std::string planJson(const MergePlan& plan) {
 std::string outputNodeHash(const OutputNode& node) {
   std::string s = node.info.key.name();
   for (const auto& k : node.content) s += "|" + k.name();
-  std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char ch : s) h = (h ^ ch) * 1099511628211ull;
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
+  return record::fnvHex(s);
 }
 
 Mesh concatenateMeshes(std::vector<Mesh> meshes) {

@@ -8,6 +8,8 @@
 #include <map>
 #include <unordered_map>
 
+#include "engine/core/record_io.h"
+
 namespace citylod::stitch {
 
 namespace {
@@ -198,40 +200,13 @@ void compact(Mesh& m) {
 
 int opposite(int side) { return side ^ 1; }
 
-// ---- little-endian records ----
-struct Writer {
-  std::string s;
-  template <class T>
-  void put(T v) {
-    s.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  void vec(const Vec3& p) {
-    for (double c : p) put(c);
-  }
-};
-struct Reader {
-  const std::string& s;
-  std::size_t at = 0;
-  bool ok = true;
-  template <class T>
-  T get() {
-    T v{};
-    if (at + sizeof v > s.size()) {
-      ok = false;
-      return v;
-    }
-    std::memcpy(&v, s.data() + at, sizeof v);
-    at += sizeof v;
-    return v;
-  }
-  Vec3 vec() { return {get<double>(), get<double>(), get<double>()}; }
-  /// A count that the rest of the buffer can hold at `each` bytes per item.
-  bool count(std::uint32_t& n, std::size_t each) {
-    n = get<std::uint32_t>();
-    if (!ok || std::size_t(n) * each > s.size() - at) ok = false;
-    return ok;
-  }
-};
+// ---- little-endian records (engine/core/record_io.h; layouts in README.md) ----
+using Writer = record::Writer;
+using Reader = record::Reader;
+void putVec3(Writer& w, const Vec3& p) {
+  for (double c : p) w.put(c);
+}
+Vec3 getVec3(Reader& r) { return {r.get<double>(), r.get<double>(), r.get<double>()}; }
 
 }  // namespace
 
@@ -591,7 +566,7 @@ std::string encodeSides(const TileSides& s) {
   for (double c : s.cell) w.put(c);
   for (const auto& ch : s.side) {
     w.put(std::uint32_t(ch.points.size()));
-    for (const auto& p : ch.points) w.vec(p);
+    for (const auto& p : ch.points) putVec3(w, p);
     w.put(std::uint32_t(ch.segments.size()));
     for (const auto& g : ch.segments) w.put(g[0]), w.put(g[1]);
   }
@@ -609,7 +584,7 @@ std::optional<TileSides> decodeSides(const std::string& bytes) {
   for (auto& ch : s.side) {
     std::uint32_t n = 0;
     if (!r.count(n, 24)) return std::nullopt;
-    for (std::uint32_t i = 0; i < n; ++i) ch.points.push_back(r.vec());
+    for (std::uint32_t i = 0; i < n; ++i) ch.points.push_back(getVec3(r));
     if (!r.count(n, 8)) return std::nullopt;
     for (std::uint32_t i = 0; i < n; ++i) {
       const std::uint32_t a = r.get<std::uint32_t>(), b = r.get<std::uint32_t>();
@@ -625,9 +600,9 @@ std::string encodeEdits(const TileEdits& e) {
   Writer w;
   w.s = "STE1";
   w.put(std::uint32_t(e.moves.size()));
-  for (const auto& m : e.moves) w.vec(m.from), w.vec(m.to);
+  for (const auto& m : e.moves) putVec3(w, m.from), putVec3(w, m.to);
   w.put(std::uint32_t(e.splits.size()));
-  for (const auto& s : e.splits) w.vec(s.a), w.vec(s.b), w.put(s.u), w.vec(s.to);
+  for (const auto& s : e.splits) putVec3(w, s.a), putVec3(w, s.b), w.put(s.u), putVec3(w, s.to);
   return w.s;
 }
 
@@ -639,17 +614,17 @@ std::optional<TileEdits> decodeEdits(const std::string& bytes) {
   if (!r.count(n, 48)) return std::nullopt;
   for (std::uint32_t i = 0; i < n; ++i) {
     Move m;
-    m.from = r.vec();
-    m.to = r.vec();
+    m.from = getVec3(r);
+    m.to = getVec3(r);
     e.moves.push_back(m);
   }
   if (!r.count(n, 80)) return std::nullopt;
   for (std::uint32_t i = 0; i < n; ++i) {
     Split s;
-    s.a = r.vec();
-    s.b = r.vec();
+    s.a = getVec3(r);
+    s.b = getVec3(r);
     s.u = r.get<double>();
-    s.to = r.vec();
+    s.to = getVec3(r);
     e.splits.push_back(s);
   }
   if (!r.ok || r.at != bytes.size()) return std::nullopt;
