@@ -11,6 +11,8 @@
 #include <set>
 #include <sstream>
 
+#include "engine/core/record_io.h"
+
 namespace fs = std::filesystem;
 
 namespace citylod {
@@ -208,6 +210,7 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.check("jpeg_quality", c.lod.jpegQuality, c.lod.jpegQuality >= 1 && c.lod.jpegQuality <= 100, "must be 1 .. 100");
   lod.get("packer", c.lod.packer);
   lod.oneOf("packer", c.lod.packer, {"atlas", "shelf"});
+  lod.get("reuse_source_uv", c.lod.reuseSourceUv);
   lod.get("pack_queue", c.lod.packQueue);
   lod.oneOf("pack_queue", c.lod.packQueue, {"auto", "on", "off"});
   lod.finish();
@@ -349,6 +352,7 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::Key << "packer" << YAML::Value << c.lod.packer;
+  e << YAML::Key << "reuse_source_uv" << YAML::Value << c.lod.reuseSourceUv;
   e << YAML::Key << "pack_queue" << YAML::Value << c.lod.packQueue;
   e << YAML::EndMap;
   e << YAML::Key << "stitch" << YAML::Value << YAML::BeginMap;
@@ -407,6 +411,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   if (stage != "ingest" && stage != "colour") {
     o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
       << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality << "," << c.lod.packer;
+    if (c.lod.reuseSourceUv) o << ",reuse_source_uv";  // off (the default): the hash of before the key
     if (c.stitch.enabled)  // the leaves the parents are built from (engine/stitch_phase)
       o << ";stitch=v" << stitch::kStitchAlgorithmVersion << "," << c.stitch.tolerance << "," << c.stitch.snap;
   }
@@ -418,11 +423,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     o << ";merge=" << c.merge.enabled << "," << c.merge.minBytes << "," << c.merge.maxRatio << ","
       << c.merge.maxTileBytes;
   }
-  std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char ch : o.str()) h = (h ^ ch) * 1099511628211ull;
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
+  return record::fnvHex(o.str());
 }
 
 }  // namespace citylod

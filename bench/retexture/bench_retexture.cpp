@@ -1,13 +1,21 @@
 // bench_retexture: speed of `texture: rebuild` on real ContextCapture tiles.
 //
 // Usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads LIST]
+//                        [--reuse LIST] [--samples N] [--budget F]
 // For each tile (default Tile_+000_+012 and Tile_+000_+013 of ../shared/data/cc-osgb-production5):
 // read with citylod's OSGB reader, weld, simplify to R (default 0.25, seams ignored as buildParent
 // does), then retexture() at the default density (half the finer median) for each thread count,
-// best of N. Reported per run: bake texels/s per core (baked texels / bake wall / threads), the
-// whole retexture() per input (finer) triangle, speedup against 1 thread, and the texel-density
+// best of N, once per source-UV reuse setting (--reuse on,ray,off: RetextureOptions::reuseSourceUv;
+// "on" bakes reused charts from the source texture where it can (bakeReusedFromSource), "ray"
+// keeps the ray bake for them).
+// Reported per run: bake texels/s per core (baked texels / bake wall / threads), the
+// whole retexture() per input (finer) triangle, speedup against 1 thread, charts that reused
+// their source UVs / all charts, the surface fidelity PSNR against the finer mesh
+// (measureTextureFidelity, N samples, seed 3; first thread count only), and the texel-density
 // distribution of the rebuilt charts (texels per metre of surface per chart, area-weighted
-// percentiles, and the max/min ratio over charts of at least 1 m^2).
+// percentiles, and the max/min ratio over charts of at least 1 m^2). --budget F caps the page
+// texels at F times the finer textures' texels (RetextureOptions::maxTexels; buildParent uses
+// 0.5); default 0 = no cap.
 #include <tbb/global_control.h>
 
 #include <algorithm>
@@ -20,6 +28,10 @@
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
+
+#include <limits>
+
+#include <time.h>
 
 #include "stages/ingest/ingest.h"
 #include "stages/retexture/retexture.h"
@@ -84,6 +96,14 @@ Density chartDensity(const Mesh& m) {
   return r;
 }
 
+const char* const kReuse[3] = {"off", "on", "ray"};  // --reuse values by index
+
+double cpuSeconds() {  // process CPU time (robust to other load on the machine)
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
+
 double secondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -96,6 +116,9 @@ int main(int argc, char** argv) {
   std::vector<int> threads{1, 2};
   double ratio = 0.25;
   int repeat = 2;
+  std::vector<int> reuse{1, 0};
+  std::uint32_t samples = 100000;
+  double budget = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -109,6 +132,22 @@ int main(int argc, char** argv) {
     else if (a == "--tile") tiles.push_back(next());
     else if (a == "--ratio") ratio = std::atof(next().c_str());
     else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
+    else if (a == "--budget") budget = std::atof(next().c_str());
+    else if (a == "--samples") samples = std::uint32_t(std::max(0, std::atoi(next().c_str())));
+    else if (a == "--reuse") {
+      reuse.clear();
+      const std::string list = next();
+      for (std::size_t p = 0; p < list.size();) {
+        const std::size_t e = list.find(',', p);
+        const std::string v = list.substr(p, e - p);
+        if (v != "on" && v != "off" && v != "ray") {
+          std::fprintf(stderr, "--reuse: on, ray and/or off, comma-separated\n");
+          return 2;
+        }
+        reuse.push_back(v == "on" ? 1 : v == "ray" ? 2 : 0);
+        p = e == std::string::npos ? list.size() : e + 1;
+      }
+    }
     else if (a == "--threads") {
       threads.clear();
       const std::string list = next();
@@ -119,7 +158,8 @@ int main(int argc, char** argv) {
       }
     } else {
       std::fprintf(stderr,
-                   "usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads 1,2]\n");
+                   "usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads 1,2] "
+                   "[--reuse on,off] [--samples N] [--budget F]\n");
       return 2;
     }
   }
@@ -129,9 +169,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%s: no tiles\n%s", prod.c_str(), plan.diagnostics.summary().c_str());
     return 1;
   }
-  std::printf("| tile | threads | finer tris | simplified tris | charts | pages | page texels | baked texels | "
-              "bake s | bake Mtexels/s/core | retexture s | us / input tri | speedup |\n");
-  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf("| tile | reuse | threads | finer tris | simplified tris | charts | reused (faces) | pages | page texels | "
+              "baked texels (direct) | param s | bake s | bake Mtexels/s/core | retexture s | us / input tri | cpu s | speedup | PSNR dB |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   std::vector<std::string> densityLines;
   for (const auto& name : tiles) {
     const SourceRecord* src = nullptr;
@@ -153,52 +193,70 @@ int main(int argc, char** argv) {
         t.width = std::uint32_t(img.cols);
         t.height = std::uint32_t(img.rows);
       }
+    std::uint64_t finerTexels = 0;
+    for (const auto& t : finer.textures) finerTexels += std::uint64_t(t.width) * t.height;
     Mesh simplified = finer;
     weldExact(simplified);
     SimplifyOptions so;
     so.targetRatio = ratio;
     so.ignoreSeams = true;
     simplifyMesh(simplified, so);
-    double base = 0;
-    for (int th : threads) {
-      tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(th));
-      RetextureResult best;
-      double bestWall = 1e300;
-      for (int r = 0; r < repeat; ++r) {
-        const auto t0 = std::chrono::steady_clock::now();
-        RetextureResult rr = retexture(simplified, finer, RetextureOptions{});
-        const double wall = secondsSince(t0);
-        if (rr.diagnostics.hasErrors()) {
-          std::fprintf(stderr, "%s", rr.diagnostics.summary().c_str());
-          return 1;
+    for (int ru : reuse) {
+      double base = 0;
+      for (int th : threads) {
+        tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(th));
+        RetextureResult best;
+        double bestWall = 1e300, bestCpu = 1e300;
+        for (int r = 0; r < repeat; ++r) {
+          const auto t0 = std::chrono::steady_clock::now();
+          const double c0 = cpuSeconds();
+          RetextureOptions ro;
+          ro.reuseSourceUv = ru != 0;
+          ro.bakeReusedFromSource = ru == 1;
+          if (budget > 0) ro.maxTexels = std::max<std::uint64_t>(std::uint64_t(budget * double(finerTexels)), 64 * 64);
+          RetextureResult rr = retexture(simplified, finer, ro);
+          const double wall = secondsSince(t0);
+          bestCpu = std::min(bestCpu, cpuSeconds() - c0);
+          if (rr.diagnostics.hasErrors()) {
+            std::fprintf(stderr, "%s", rr.diagnostics.summary().c_str());
+            return 1;
+          }
+          if (wall < bestWall) {
+            bestWall = wall;
+            best = std::move(rr);
+          }
         }
-        if (wall < bestWall) {
-          bestWall = wall;
-          best = std::move(rr);
+        if (th == threads.front()) base = bestWall * th;
+        const auto& s = best.stats;
+        double psnr = std::numeric_limits<double>::quiet_NaN();
+        if (th == threads.front() && samples > 0) {
+          const FidelityResult f = measureTextureFidelity(best.mesh, finer, FidelityOptions{samples, 3});
+          if (!f.diagnostics.hasErrors()) psnr = f.psnr;
         }
-      }
-      if (th == threads.front()) base = bestWall * th;
-      const auto& s = best.stats;
-      std::printf("| %s | %d | %zu | %zu | %llu | %llu | %llu | %llu | %.2f | %.2f | %.2f | %.1f | %.2fx |\n", name.c_str(), th,
-                  finer.triangleCount(), simplified.triangleCount(), (unsigned long long)s.charts,
-                  (unsigned long long)s.pages, (unsigned long long)s.texels, (unsigned long long)s.bakedTexels,
-                  s.bakeSeconds, double(s.bakedTexels) / s.bakeSeconds / th / 1e6, bestWall,
-                  bestWall * 1e6 / double(finer.triangleCount()), base / (bestWall * threads.front()) );
-      if (th == threads.front()) {
-        const Density d = chartDensity(best.mesh);
-        char line[512];
-        std::snprintf(line, sizeof line,
-                      "| %s | %.1f | %.1f | %zu | %.1f | %.1f | %.1f | %.1f | %.1f | %.2f |", name.c_str(),
-                      s.finerTexelsPerMetre, s.texelsPerMetre, d.charts, d.p5, d.p50, d.p95, d.minChart, d.maxChart,
-                      d.maxChart / d.minChart);
-        densityLines.push_back(line);
+        std::printf("| %s | %s | %d | %zu | %zu | %llu | %llu (%.0f%%) | %llu | %llu | %llu (%.0f%%) | %.2f | %.2f | %.2f | %.2f | %.1f | %.2f | %.2fx | %.2f |\n",
+                    name.c_str(), kReuse[ru], th, finer.triangleCount(), simplified.triangleCount(),
+                    (unsigned long long)s.charts, (unsigned long long)s.reusedCharts,
+                    100.0 * double(s.reusedFaces) / double(simplified.triangleCount()), (unsigned long long)s.pages,
+                    (unsigned long long)s.texels, (unsigned long long)s.bakedTexels,
+                    100.0 * double(s.directTexels) / double(std::max<std::uint64_t>(1, s.bakedTexels)), s.paramSeconds, s.bakeSeconds,
+                    double(s.bakedTexels) / s.bakeSeconds / th / 1e6, bestWall, bestWall * 1e6 / double(finer.triangleCount()),
+                    bestCpu, base / (bestWall * threads.front()), psnr);
+        if (th == threads.front()) {
+          const Density d = chartDensity(best.mesh);
+          char line[512];
+          std::snprintf(line, sizeof line,
+                        "| %s | %s | %.1f | %.1f | %zu | %.1f | %.1f | %.1f | %.1f | %.1f | %.2f |", name.c_str(), kReuse[ru],
+                        s.finerTexelsPerMetre, s.texelsPerMetre, d.charts, d.p5, d.p50, d.p95, d.minChart, d.maxChart,
+                        d.maxChart / d.minChart);
+          densityLines.push_back(line);
+        }
       }
     }
   }
   std::printf("\nTexel density of the rebuilt charts (texels per metre; percentiles weighted by surface area; "
               "min/max over charts of at least 1 m^2):\n\n");
-  std::printf("| tile | finer median | target | charts | p5 | p50 | p95 | min chart | max chart | max/min |\n");
-  std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf("| tile | reuse | finer median | target | charts | p5 | p50 | p95 | min chart | max chart | max/min |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& l : densityLines) std::printf("%s\n", l.c_str());
   return 0;
 }

@@ -143,6 +143,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     ro.jpegQuality = options.jpegQuality;
     ro.maxTexels = std::max<std::uint64_t>(childTexels / 2, 64 * 64);
     ro.packer = options.packer;
+    ro.reuseSourceUv = options.reuseSourceUv;
     ro.pack = options.pack;
     RetextureResult rr = retexture(m, finer, ro);
     r.packPath = rr.stats.packPath;

@@ -38,6 +38,9 @@ struct LodOptions {
   int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
   /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".
   std::string packer = "atlas";
+  /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map
+  /// is clean (RetextureOptions::reuseSourceUv), else LSCM. Off by default (measured no better).
+  bool reuseSourceUv = false;
   /// The pack queue (engine/pack_queue.h): "auto" = when the GPU path is available, "on",
   /// "off". Batching never changes a placement (not in the stage hash).
   std::string packQueue = "auto";

@@ -8,7 +8,10 @@
 //   vote[s]          = most frequent sourceChart of the closest finer faces to a few points of s
 //   charts           = edge-connected simplified faces with one vote; small ones merged into a
 //                      neighbour while the union stays a disc within a normal cone
-//   for each chart   LSCM; flipped / self-overlapping / over-stretched -> split (source charts,
+//   for each chart   with reuseSourceUv and of one source chart: its source UVs (vertices
+//                    projected onto that chart, UVs interpolated, uniform scale to the
+//                    density) when clean; else LSCM;
+//                    flipped / self-overlapping / over-stretched -> split (source charts,
 //                    then halves along the longest axis, down to single triangles)
 //   scale to density; pack (shelf, or citylod::pack::packCharts); bake; push-pull; JPEG
 #include "stages/retexture/retexture.h"
@@ -118,6 +121,10 @@ std::vector<std::uint32_t> faceAdjacency(const Mesh& m, const std::vector<std::u
 struct Chart {
   std::vector<std::uint32_t> faces;
   bool merged = false;                  ///< made of several source charts
+  bool reused = false;                  ///< uv = the source chart's UVs, scaled (else LSCM)
+  std::uint32_t sourceChart = kNoTexture;    ///< reused: the source chart
+  std::uint32_t sourceTexture = kNoTexture;  ///< reused: its texture
+  std::vector<V2> sourceUv;             ///< reused: per chart-local vertex, source-texture texels
   std::vector<std::uint32_t> verts;     ///< welded vertex ids, chart-local order
   std::vector<std::array<std::uint32_t, 3>> tris;  ///< chart-local corners per face
   std::vector<V2> uv;                   ///< per chart-local vertex, metres then texels
@@ -180,6 +187,17 @@ std::size_t selfOverlap(const Chart& c) {
       }
   }
   return overlaps;
+}
+
+/// Moves the chart's UV box minimum to the origin (reused source UVs keep their orientation:
+/// the packers turn by right angles only, so the source texel grid's axes survive).
+void chartToOrigin(std::vector<V2>& uv) {
+  double lo[2] = {1e300, 1e300};
+  for (const auto& p : uv) {
+    lo[0] = std::min(lo[0], p[0]);
+    lo[1] = std::min(lo[1], p[1]);
+  }
+  for (auto& p : uv) p = {p[0] - lo[0], p[1] - lo[1]};
 }
 
 /// Rotates the chart UVs to their principal axes (tighter boxes for a rectangle packer),
@@ -272,6 +290,7 @@ pack::PackResult shelfPack(const std::vector<pack::Chart>& charts, const pack::P
 struct TexelJob {
   std::uint32_t page, x, y, face;
   float b1, b2;
+  std::uint32_t tri;  ///< chart-local triangle (b1, b2 refer to its corners 1 and 2)
 };
 
 }  // namespace
@@ -398,6 +417,66 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   auto closestFiner = [&](const V3& p) {
     const SurfaceHit h = finerIndex.closest(p, nearRadius);
     return h.found() ? h : finerIndex.closest(p, std::numeric_limits<double>::infinity());
+  };
+
+  // Source-UV reuse for a chart of one source chart `src` (P: its chart-local positions).
+  // Each vertex: the closest point of the finer mesh among the faces of `src` within its bound
+  // (its distance to the whole finer surface plus its longest chart edge: a border vertex may
+  // lie up to one face beyond the source chart), then the source UV of that face's affine map
+  // at the vertex projected onto the face's plane (the interpolated UV on the face; a planar
+  // extension past the source chart's border). UVs in source-page texels, then one uniform
+  // scale per chart so that UV area = surface area (metres, as lscm() leaves them), mirrored
+  // when the source winds the other way. False when a vertex has no source point in bound or
+  // the chart spans no UV area; the caller checks flips, stretch and self-overlap.
+  auto reuseUv = [&](Chart& c, const std::vector<V3>& P, std::uint32_t src) -> bool {
+    const std::size_t n = P.size();
+    std::vector<double> reach(n, 0.0);
+    for (const auto& t : c.tris)
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t a = t[std::size_t(k)], b = t[std::size_t((k + 1) % 3)];
+        const double l = norm(sub(P[b], P[a]));
+        reach[a] = std::max(reach[a], l);
+        reach[b] = std::max(reach[b], l);
+      }
+    c.uv.assign(n, V2{0, 0});
+    std::uint32_t page = kNoTexture;
+    for (std::size_t v = 0; v < n; ++v) {
+      const SurfaceHit all = closestFiner(P[v]);
+      if (!all.found()) return false;
+      const SurfaceHit h = finerIndex.closestTagged(P[v], all.distance + reach[v], sourceChart.data(), src);
+      if (!h.found()) return false;
+      const std::uint32_t t = finer.faceTexture.empty() ? kNoTexture : finer.faceTexture[h.face];
+      if (t == kNoTexture || t >= sampler.images().size() || sampler.images()[t].empty()) return false;
+      if (page == kNoTexture) page = t;
+      if (page != t) return false;  // a source chart lies in one texture; guard anyway
+      const auto* I = &finer.indices[3 * std::size_t(h.face)];
+      const V3 a = pos(finer, I[0]), e1 = sub(pos(finer, I[1]), a), e2 = sub(pos(finer, I[2]), a), d = sub(P[v], a);
+      const double m11 = dot(e1, e1), m12 = dot(e1, e2), m22 = dot(e2, e2), det = m11 * m22 - m12 * m12;
+      double l1 = h.b1, l2 = h.b2;  // degenerate face: the closest point itself
+      if (det > 1e-12 * m11 * m22) {
+        const double r1 = dot(d, e1), r2 = dot(d, e2);
+        l1 = (m22 * r1 - m12 * r2) / det;
+        l2 = (m11 * r2 - m12 * r1) / det;
+      }
+      const float* ua = &finer.uvs[2 * std::size_t(I[0])];
+      const float* ub = &finer.uvs[2 * std::size_t(I[1])];
+      const float* uc = &finer.uvs[2 * std::size_t(I[2])];
+      const double W = sampler.images()[t].cols, H = sampler.images()[t].rows, l0 = 1 - l1 - l2;
+      c.uv[v] = {W * (l0 * ua[0] + l1 * ub[0] + l2 * uc[0]), H * (l0 * ua[1] + l1 * ub[1] + l2 * uc[1])};
+    }
+    double a3 = 0, au = 0;  // surface area, signed UV area (source texels)
+    for (const auto& t : c.tris) {
+      a3 += 0.5 * norm(cross(sub(P[t[1]], P[t[0]]), sub(P[t[2]], P[t[0]])));
+      const V2 &p = c.uv[t[0]], &q = c.uv[t[1]], &w = c.uv[t[2]];
+      au += 0.5 * ((q[0] - p[0]) * (w[1] - p[1]) - (w[0] - p[0]) * (q[1] - p[1]));
+    }
+    if (!(a3 > 0) || !(std::abs(au) > 0) || !std::isfinite(au)) return false;
+    c.sourceUv = c.uv;
+    c.sourceChart = src;
+    c.sourceTexture = page;
+    const double s = std::sqrt(a3 / std::abs(au)), sy = au < 0 ? -s : s;  // metres per source texel
+    for (auto& p : c.uv) p = {p[0] * s, p[1] * sy};
+    return true;
   };
 
   // --- 1. charts -------------------------------------------------------------------------
@@ -560,27 +639,43 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       queue.push_back(std::move(c));
     }
   groups.clear();
+  const auto tp = std::chrono::steady_clock::now();
   std::vector<Chart> charts;
   const double maxStretch = options.maxChartDistortion > 1 ? options.maxChartDistortion : 1e300;
   while (!queue.empty()) {
     // Parameterize a batch in parallel, then split the failures serially (deterministic).
     std::vector<Chart> batch(std::make_move_iterator(queue.begin()), std::make_move_iterator(queue.end()));
     queue.clear();
-    std::vector<std::uint8_t> good(batch.size(), 0);
+    std::vector<std::uint8_t> good(batch.size(), 0), rejected(batch.size(), 0);
     tbb::parallel_for(std::size_t(0), batch.size(), [&](std::size_t i) {
       Chart& c = batch[i];
       std::vector<V3> P;
       buildLocal(S, weld, c, P);
-      bool ok = retex::lscm(P, c.tris, c.uv);
-      if (ok) {
+      // The checks every parameterization must pass (c.uv in metres, area-normalized).
+      auto clean = [&] {
         const auto q = retex::paramQuality(P, c.tris, c.uv);
-        ok = q.flipped == 0 && q.maxStretch <= maxStretch;
-      }
-      if (ok && c.faces.size() > 1) {
-        std::vector<V2> texels = c.uv;
+        if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) return false;
+        if (c.faces.size() == 1) return true;
+        std::vector<V2> metres = c.uv;
         for (auto& p : c.uv) p = {p[0] * density, p[1] * density};
-        ok = selfOverlap(c) == 0;
-        c.uv = std::move(texels);
+        const bool none = selfOverlap(c) == 0;
+        c.uv = std::move(metres);
+        return none;
+      };
+      bool ok = false;
+      c.reused = false;
+      if (options.reuseSourceUv) {
+        const std::uint32_t src = vote[c.faces[0]];
+        bool single = src != kNoTexture;
+        for (std::uint32_t f : c.faces) single = single && vote[f] == src;
+        if (single) {
+          ok = c.reused = reuseUv(c, P, src) && clean();
+          rejected[i] = ok ? 0 : 1;
+        }
+      }
+      if (!ok) {
+        c.sourceUv.clear();
+        ok = retex::lscm(P, c.tris, c.uv) && clean();
       }
       if (!ok && c.faces.size() == 1) {  // a degenerate single triangle: keep it, zero area
         c.uv.assign(3, V2{0, 0});
@@ -594,6 +689,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
     });
     for (std::size_t i = 0; i < batch.size(); ++i) {
       Chart& c = batch[i];
+      r.stats.reuseRejected += rejected[i];
       if (good[i]) {
         charts.push_back(std::move(c));
         continue;
@@ -651,9 +747,16 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   // Deterministic chart order: by first face.
   std::sort(charts.begin(), charts.end(), [](const Chart& a, const Chart& b) { return a.faces[0] < b.faces[0]; });
   r.stats.charts = charts.size();
+  r.stats.paramSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tp).count();
+  for (const auto& c : charts)
+    if (c.reused) {
+      ++r.stats.reusedCharts;
+      r.stats.reusedFaces += c.faces.size();
+    }
+  r.stats.lscmCharts = r.stats.charts - r.stats.reusedCharts;
 
   // --- 3. scale to the density and pack -------------------------------------------------------
-  for (auto& c : charts) orientChart(c.uv);
+  for (auto& c : charts) c.reused ? chartToOrigin(c.uv) : orientChart(c.uv);
   pack::PackOptions po;
   po.gutter = gutter;
   po.maxPageSize = int(options.maxAtlasSize);
@@ -771,7 +874,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
         const Best& bb = best[std::size_t(y) * std::size_t(W) + std::size_t(x)];
         if (bb.tri == kNoTexture) continue;
         if (bb.dist == 0) ++inside[ci];
-        jobs[ci].push_back({page, std::uint32_t(x + x0), std::uint32_t(y + y0), c.faces[bb.tri], bb.b1, bb.b2});
+        jobs[ci].push_back({page, std::uint32_t(x + x0), std::uint32_t(y + y0), c.faces[bb.tri], bb.b1, bb.b2, bb.tri});
       }
   });
   // Page buffers.
@@ -781,14 +884,99 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
     rgb[p].assign(3 * n, 0.f);
     wgt[p].assign(n, 0.f);
   }
+  // Direct bake of reused charts: the finer faces of each reused source chart (CSR). A texel of
+  // a reused chart whose source UV lands on a texel of its own source chart (texel centre
+  // within ~0.7 texel of one of that chart's faces, as the sampler's padding mask) takes the
+  // bilinear source colour there, without a surface query; the other texels take the rays.
+  std::vector<std::uint32_t> srcStart, srcFaces;
+  if (options.bakeReusedFromSource) {
+    std::vector<std::uint8_t> used(r.stats.sourceCharts, 0);
+    for (const auto& c : charts)
+      if (c.reused) used[c.sourceChart] = 1;
+    srcStart.assign(r.stats.sourceCharts + 1, 0);
+    for (std::size_t f = 0; f < finer.triangleCount(); ++f)
+      if (used[sourceChart[f]]) ++srcStart[sourceChart[f] + 1];
+    for (std::size_t k = 0; k < r.stats.sourceCharts; ++k) srcStart[k + 1] += srcStart[k];
+    srcFaces.resize(srcStart.back());
+    std::vector<std::uint32_t> fill(srcStart.begin(), srcStart.end() - 1);
+    for (std::size_t f = 0; f < finer.triangleCount(); ++f)
+      if (used[sourceChart[f]]) srcFaces[fill[sourceChart[f]]++] = std::uint32_t(f);
+  }
+  std::vector<std::uint8_t> direct;  // per job: baked from the source texture
   // Which corner of a chart-local triangle is which simplified vertex: bary (b1, b2) refer to
   // corners 1 and 2 of the face as stored in the simplified mesh (buildLocal keeps the order).
   std::vector<std::size_t> jobStart(charts.size() + 1, 0);
   for (std::size_t i = 0; i < charts.size(); ++i) jobStart[i + 1] = jobStart[i] + jobs[i].size();
   std::vector<std::uint8_t> fellBack(jobStart.back(), 0);
+  direct.assign(jobStart.back(), 0);
   tbb::parallel_for(std::size_t(0), charts.size(), [&](std::size_t ci) {
+    const Chart& ch = charts[ci];
+    const bool fromSource = ch.reused && !srcStart.empty();
+    // The source chart's texels: a mask over its UV box (source-texture texels).
+    int mx0 = 0, my0 = 0, mw = 0, mh = 0;
+    std::vector<std::uint8_t> mask;
+    if (fromSource) {
+      const int sw = sampler.images()[ch.sourceTexture].cols, sh = sampler.images()[ch.sourceTexture].rows;
+      double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+      for (std::uint32_t k = srcStart[ch.sourceChart]; k < srcStart[ch.sourceChart + 1]; ++k)
+        for (int c = 0; c < 3; ++c) {
+          const std::uint32_t v = finer.indices[3 * std::size_t(srcFaces[k]) + std::size_t(c)];
+          lo[0] = std::min(lo[0], double(finer.uvs[2 * std::size_t(v)]) * sw);
+          hi[0] = std::max(hi[0], double(finer.uvs[2 * std::size_t(v)]) * sw);
+          lo[1] = std::min(lo[1], double(finer.uvs[2 * std::size_t(v) + 1]) * sh);
+          hi[1] = std::max(hi[1], double(finer.uvs[2 * std::size_t(v) + 1]) * sh);
+        }
+      mx0 = std::max(0, int(std::floor(lo[0])) - 1);
+      my0 = std::max(0, int(std::floor(lo[1])) - 1);
+      mw = std::min(sw - 1, int(std::ceil(hi[0])) + 1) - mx0 + 1;
+      mh = std::min(sh - 1, int(std::ceil(hi[1])) + 1) - my0 + 1;
+      if (mw > 0 && mh > 0 && double(mw) * mh <= 16e6) {
+        mask.assign(std::size_t(mw) * std::size_t(mh), 0);
+        for (std::uint32_t k = srcStart[ch.sourceChart]; k < srcStart[ch.sourceChart + 1]; ++k) {
+          double P[3][3];
+          for (int c = 0; c < 3; ++c) {
+            const std::uint32_t v = finer.indices[3 * std::size_t(srcFaces[k]) + std::size_t(c)];
+            P[c][0] = double(finer.uvs[2 * std::size_t(v)]) * sw - mx0;
+            P[c][1] = double(finer.uvs[2 * std::size_t(v) + 1]) * sh - my0;
+            P[c][2] = 0;
+          }
+          const int bx0 = std::max(0, int(std::floor(std::min({P[0][0], P[1][0], P[2][0]}) - 1)));
+          const int bx1 = std::min(mw - 1, int(std::ceil(std::max({P[0][0], P[1][0], P[2][0]}) + 1)));
+          const int by0 = std::max(0, int(std::floor(std::min({P[0][1], P[1][1], P[2][1]}) - 1)));
+          const int by1 = std::min(mh - 1, int(std::ceil(std::max({P[0][1], P[1][1], P[2][1]}) + 1)));
+          for (int y = by0; y <= by1; ++y)
+            for (int x = bx0; x <= bx1; ++x) {
+              auto& m = mask[std::size_t(y) * std::size_t(mw) + std::size_t(x)];
+              if (m) continue;
+              const double q[3] = {x + 0.5, y + 0.5, 0};
+              const auto b = retex::closestOnTriangle(q, P[0], P[1], P[2]);
+              const double qx = (1 - b[0] - b[1]) * P[0][0] + b[0] * P[1][0] + b[1] * P[2][0] - q[0];
+              const double qy = (1 - b[0] - b[1]) * P[0][1] + b[0] * P[1][1] + b[1] * P[2][1] - q[1];
+              if (qx * qx + qy * qy < 0.5) m = 1;
+            }
+        }
+      }
+    }
+    const double sw = fromSource ? sampler.images()[ch.sourceTexture].cols : 1;
+    const double sh = fromSource ? sampler.images()[ch.sourceTexture].rows : 1;
     for (std::size_t j = 0; j < jobs[ci].size(); ++j) {
       const TexelJob& job = jobs[ci][j];
+      if (!mask.empty()) {
+        const auto& tr = ch.tris[job.tri];
+        const double b1 = job.b1, b2 = job.b2, b0 = 1 - b1 - b2;
+        const V2 &A = ch.sourceUv[tr[0]], &B = ch.sourceUv[tr[1]], &C = ch.sourceUv[tr[2]];
+        const double su = b0 * A[0] + b1 * B[0] + b2 * C[0], sv = b0 * A[1] + b1 * B[1] + b2 * C[1];
+        const double fx = std::floor(su) - mx0, fy = std::floor(sv) - my0;
+        if (fx >= 0 && fy >= 0 && fx < mw && fy < mh && mask[std::size_t(fy) * std::size_t(mw) + std::size_t(fx)]) {
+          std::array<float, 3> col{0, 0, 0};
+          sampler.sampleUv(ch.sourceTexture, su / sw, sv / sh, col);
+          const std::size_t idx = std::size_t(job.y) * std::size_t(packed.pageSizes[job.page][0]) + job.x;
+          for (int k = 0; k < 3; ++k) rgb[job.page][3 * idx + std::size_t(k)] = col[std::size_t(k)];
+          wgt[job.page][idx] = 1;
+          direct[jobStart[ci] + j] = 1;
+          continue;
+        }
+      }
       const auto* I = &S.indices[3 * std::size_t(job.face)];
       const V3 a = pos(S, I[0]), b = pos(S, I[1]), c = pos(S, I[2]);
       const double b1 = job.b1, b2 = job.b2, b0 = 1 - b1 - b2;
@@ -825,6 +1013,9 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
     }
   });
   for (auto f : fellBack) r.stats.closestPointFallbacks += f;
+  for (auto d : direct) r.stats.directTexels += d;
+  srcStart = {};
+  srcFaces = {};
   for (const auto& j : jobs) r.stats.bakedTexels += j.size();
   jobs.clear();
   std::uint64_t insideTotal = 0;

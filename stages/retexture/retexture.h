@@ -7,9 +7,13 @@
 //                  finer mesh in UV space, per texture); edge-connected faces of one source
 //                  chart form a new chart; small charts are merged into neighbours while the
 //                  union stays a flat-enough disc.
-//     2. param.    LSCM per chart (two pinned vertices, Eigen sparse solve), scaled to the
-//                  texel density; a chart with a flipped triangle, a self-overlap or too much
-//                  stretch is split back to its source charts, then to single triangles.
+//     2. param.    with reuseSourceUv (off by default), a chart of one source chart first
+//                  tries that chart's own UVs (vertices projected onto it, source UVs
+//                  interpolated, one uniform scale to the density); otherwise, or when that
+//                  map is not clean, LSCM per chart (two pinned vertices, Eigen sparse solve),
+//                  scaled to the texel density; a chart with a flipped triangle, a self-overlap
+//                  or too much stretch is split back to its source charts, then to single
+//                  triangles.
 //     3. pack      charts (triangles in texels) are placed on atlas pages.
 //     4. bake      every texel within half the gutter of a chart triangle gets the colour of
 //                  the finer mesh at the point it stands for (ray along the face normal, both
@@ -44,6 +48,20 @@ struct RetextureOptions {
   /// 3D-to-UV map after the chart is scaled to preserve its total area (1 = isometric).
   /// Charts above it are split. Default 2: texel density within a factor 2 inside a chart.
   double maxChartDistortion = 2.0;
+  /// Source-UV reuse: a chart whose faces all voted for one source chart takes that chart's
+  /// UVs (each vertex projected onto the source chart's faces, the source UVs interpolated
+  /// there, extended over the face's plane past the chart's border), uniformly scaled to the
+  /// level's density; kept only when clean (no flipped or degenerate triangle, no
+  /// self-overlap, stretch <= maxChartDistortion, every vertex within its bound of the source
+  /// chart: its distance to the finer surface plus its longest chart edge), else LSCM.
+  /// Default off: on production5 it changes nothing measurable with the ray bake (surface
+  /// PSNR -0.01..0 dB, 0.3-0.9% more page texels; README.md, "Source-UV reuse").
+  bool reuseSourceUv = false;
+  /// Reused charts: a texel whose source UV (the reused map, inverted) lands on a texel of its
+  /// own source chart takes the bilinear source colour there directly (no surface query, the
+  /// source texel layout resampled); the others, and every texel when false, are baked by
+  /// the ray / closest-point path. Default off: -0.04..0 dB on production5 (README.md).
+  bool bakeReusedFromSource = false;
   /// Charts of fewer faces than this are merged into an edge neighbour when the union stays
   /// within `mergeNormalDegrees` of its mean normal (0 = no merging: pure source charts).
   std::uint32_t mergeBelowFaces = 64;
@@ -70,15 +88,21 @@ struct RetextureStats {
   std::uint64_t charts = 0;           ///< charts after splitting
   std::uint64_t sourceCharts = 0;     ///< UV charts found in the finer mesh
   std::uint64_t splitCharts = 0;      ///< charts that failed the LSCM checks and were split
+  std::uint64_t reusedCharts = 0;     ///< final charts that kept their source chart's UVs (reuseSourceUv)
+  std::uint64_t lscmCharts = 0;       ///< final charts parameterized by LSCM (charts - reusedCharts)
+  std::uint64_t reuseRejected = 0;    ///< reuse attempts that failed the checks (fell back to LSCM)
+  std::uint64_t reusedFaces = 0;      ///< faces in reused charts
   std::uint64_t pages = 0;            ///< atlas pages
   std::uint64_t texels = 0;           ///< page texels, all pages
   std::uint64_t bakedTexels = 0;      ///< texels that took a colour from the finer mesh
   std::uint64_t closestPointFallbacks = 0;  ///< baked texels where no ray hit was accepted
+  std::uint64_t directTexels = 0;     ///< baked texels of reused charts taken from the source texture directly
   double utilization = 0;             ///< chart texels (centre inside a triangle) / page texels
   double texelsPerMetre = 0;          ///< density used
   double finerTexelsPerMetre = 0;     ///< area-weighted median density of the finer mesh
   double seconds = 0;                 ///< wall time of retexture()
   double bakeSeconds = 0;             ///< wall time of the bake step
+  double paramSeconds = 0;            ///< wall time of the parameterization step (reuse, LSCM, splits)
   std::string packPath = "shelf";     ///< chart placement that ran: "shelf", "stages/pack (CPU)" or "stages/pack (GPU)"
 };
 

@@ -21,11 +21,14 @@ struct QueryData {
   const double* centre;
   const double* p;  // query point, dataset frame (double)
   SurfaceHit hit;
+  const std::uint32_t* tags = nullptr;  // when set: only faces with tags[f] == tag
+  std::uint32_t tag = 0;
 };
 
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<QueryData*>(args->userPtr);
   const std::uint32_t f = args->primID;
+  if (q->tags && q->tags[f] != q->tag) return false;
   const auto* I = &q->mesh->indices[3 * std::size_t(f)];
   const double* a = &q->mesh->positions[3 * std::size_t(I[0])];
   const double* b = &q->mesh->positions[3 * std::size_t(I[1])];
@@ -164,7 +167,12 @@ SurfaceIndex::~SurfaceIndex() {
 }
 
 SurfaceHit SurfaceIndex::closest(const std::array<double, 3>& p, double maxDistance) const {
-  QueryData qd{&mesh_, centre_.data(), p.data(), {}};
+  return closestTagged(p, maxDistance, nullptr, 0);
+}
+
+SurfaceHit SurfaceIndex::closestTagged(const std::array<double, 3>& p, double maxDistance, const std::uint32_t* tags,
+                                       std::uint32_t tag) const {
+  QueryData qd{&mesh_, centre_.data(), p.data(), {}, tags, tag};
   qd.hit.distance = std::numeric_limits<double>::infinity();
   if (!scene_ || mesh_.triangleCount() == 0) return SurfaceHit{};
   RTC_ALIGN(16) RTCPointQuery q;

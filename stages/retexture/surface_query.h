@@ -34,6 +34,10 @@ class SurfaceIndex {
 
   /// Closest point of the mesh to `p` within `maxDistance` metres.
   SurfaceHit closest(const std::array<double, 3>& p, double maxDistance) const;
+  /// closest() among the faces f with tags[f] == tag only (`tags`: one entry per triangle).
+  /// Keep maxDistance finite: faces of other tags do not shrink the search.
+  SurfaceHit closestTagged(const std::array<double, 3>& p, double maxDistance, const std::uint32_t* tags,
+                           std::uint32_t tag) const;
   /// Nearest hit of the ray org + t*dir, t in [0, tfar] (dir need not be unit; t in its units).
   SurfaceHit ray(const std::array<double, 3>& org, const std::array<double, 3>& dir, double tfar) const;
   bool ok() const { return scene_ != nullptr; }

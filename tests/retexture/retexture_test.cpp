@@ -83,6 +83,78 @@ Mesh texturedGrid(int n) {
   return m;
 }
 
+/// One UV chart folded along x = kSide/2: u depends on |x - kSide/2| only, so the left half maps
+/// mirrored onto the right half's texels (a UV map that is not injective; the surface colour is
+/// mirror-symmetric, consistent with its texture).
+Mesh foldedGrid(int n) {
+  Mesh m;
+  cv::Mat img(kTex, kTex, CV_8UC3, cv::Scalar(0, 0, 0));
+  const double span = 1 - 2 * kPad;
+  for (int py = 0; py < kTex; ++py)
+    for (int px = 0; px < kTex; ++px) {
+      const double lx = ((px + 0.5) / kTex - kPad) / span, ly = 1 - ((py + 0.5) / kTex - kPad) / span;
+      if (lx < -0.01 || lx > 1.01 || ly < -0.01 || ly > 1.01) continue;
+      img.at<cv::Vec3b>(py, px) = colourAt(kSide / 2 + lx * kSide / 2, ly * kSide);
+    }
+  for (int j = 0; j <= n; ++j)
+    for (int i = 0; i <= n; ++i) {
+      const double x = i * kSide / n, y = j * kSide / n;
+      m.positions.insert(m.positions.end(), {x, y, height(x, y)});
+      m.uvs.insert(m.uvs.end(), {float(kPad + std::abs(x - kSide / 2) / (kSide / 2) * span), float(kPad + (1 - y / kSide) * span)});
+    }
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const std::uint32_t a = std::uint32_t(j * (n + 1) + i), b = a + 1, c = a + std::uint32_t(n + 1), d = c + 1;
+      m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
+      m.faceTexture.insert(m.faceTexture.end(), {0, 0});
+    }
+  std::vector<unsigned char> buf;
+  cv::imencode(".png", img, buf);
+  Texture t;
+  t.format = ImageFormat::Png;
+  t.width = t.height = kTex;
+  t.channels = 3;
+  t.bytes.assign(buf.begin(), buf.end());
+  m.textures.push_back(std::move(t));
+  return m;
+}
+
+/// How far chart `chart`'s atlas layout is from keeping the x/y axes of the surface: the
+/// least-squares affine map (x, y) -> page texels of its vertices, then the smaller of its
+/// off-diagonal and diagonal weights over the larger (0 = the chart's texel grid runs along x
+/// and y, turned by right angles at most; ~1 = turned by 45 degrees).
+double axisMisalignment(const Mesh& m, std::uint32_t chart) {
+  double A[3][3] = {}, bu[3] = {}, bv[3] = {};
+  for (std::size_t f = 0; f < m.triangleCount(); ++f) {
+    if (m.faceChart[f] != chart) continue;
+    const double W = m.textures[m.faceTexture[f]].width, H = m.textures[m.faceTexture[f]].height;
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t v = m.indices[3 * f + std::size_t(k)];
+      const double r[3] = {m.positions[3 * v], m.positions[3 * v + 1], 1};
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) A[i][j] += r[i] * r[j];
+        bu[i] += r[i] * m.uvs[2 * v] * W;
+        bv[i] += r[i] * m.uvs[2 * v + 1] * H;
+      }
+    }
+  }
+  auto det3 = [](const double M[3][3]) {
+    return M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
+           M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
+  };
+  const double d = det3(A);
+  if (!(std::abs(d) > 0)) return 1;
+  auto solve = [&](const double* b, int col) {  // Cramer
+    double M[3][3];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) M[i][j] = j == col ? b[i] : A[i][j];
+    return det3(M) / d;
+  };
+  const double ux = solve(bu, 0), uy = solve(bu, 1), vx = solve(bv, 0), vy = solve(bv, 1);
+  const double diag = std::abs(ux) + std::abs(vy), off = std::abs(uy) + std::abs(vx);
+  return std::min(diag, off) / std::max(diag, off);
+}
+
 /// Texel centres covered by triangles of two different charts (page texels, output UVs).
 std::size_t chartOverlaps(const Mesh& m) {
   std::size_t overlaps = 0;
@@ -361,4 +433,185 @@ TEST(Retexture, RealTileRebuildVersusDownscale) {
               "%llu charts, util %.2f, %.1f tx/m\n",
               same.mesh.triangleCount(), (unsigned long long)same.stats.texels, bytesS, fs.psnr, tSame,
               (unsigned long long)same.stats.charts, same.stats.utilization, same.stats.texelsPerMetre);
+}
+
+// Source-UV reuse: the quadrant charts of the synthetic grid map cleanly onto their source
+// charts, so they keep the source UVs (scaled): their texel grid keeps the source's x/y axes,
+// every check of the atlas still holds, and the rebake scores at least as well as LSCM given
+// the same page texels.
+TEST(Retexture, SourceUvReuseOnCleanCharts) {
+  const Mesh source = texturedGrid(64);
+  Mesh simplified = source;
+  SimplifyOptions so;
+  so.targetRatio = 0.25;
+  so.ignoreSeams = true;
+  simplifyMesh(simplified, so);
+  for (const double scale : {1.0, 0.5}) {  // full and half the source density
+    RetextureOptions on;
+    on.texelsPerMetre = scale * medianTexelDensity(source);
+    on.reuseSourceUv = true;
+    on.bakeReusedFromSource = false;
+    const RetextureResult ron = retexture(simplified, source, on);
+    RetextureOptions off = on;  // LSCM at the same texel budget (at most the pages reuse needed)
+    off.reuseSourceUv = false;
+    off.maxTexels = ron.stats.texels;
+    const RetextureResult roff = retexture(simplified, source, off);
+    ASSERT_FALSE(ron.diagnostics.hasErrors()) << ron.diagnostics.summary();
+    ASSERT_FALSE(roff.diagnostics.hasErrors()) << roff.diagnostics.summary();
+    EXPECT_GT(ron.stats.reusedCharts, 0u);
+    EXPECT_EQ(ron.stats.reusedCharts + ron.stats.lscmCharts, ron.stats.charts);
+    EXPECT_EQ(roff.stats.reusedCharts, 0u);
+    EXPECT_EQ(roff.stats.lscmCharts, roff.stats.charts);
+    for (const RetextureResult* r : {&ron, &roff}) {
+      EXPECT_EQ(r->mesh.validate(), "");
+      EXPECT_EQ(r->mesh.triangleCount(), simplified.triangleCount());
+      expectUvsInside(r->mesh);
+      EXPECT_EQ(chartOverlaps(r->mesh), 0u) << "charts never overlap in the atlas";
+    }
+    // The largest chart (a quadrant): reused, its texel grid runs along x and y.
+    std::vector<std::size_t> faces(ron.stats.charts, 0);
+    for (std::uint32_t c : ron.mesh.faceChart) ++faces[c];
+    const auto big = std::uint32_t(std::max_element(faces.begin(), faces.end()) - faces.begin());
+    const double mis = axisMisalignment(ron.mesh, big);
+    // Texels per metre per face within a factor 2 of the target with reuse too.
+    const double W = ron.mesh.textures[0].width, H = ron.mesh.textures[0].height;
+    double lo = 1e30, hi = 0;
+    for (std::size_t f = 0; f < ron.mesh.triangleCount(); ++f) {
+      if (ron.mesh.faceTexture[f] != 0) continue;
+      const auto* I = &ron.mesh.indices[3 * f];
+      const double* a = &ron.mesh.positions[3 * I[0]];
+      const double* b = &ron.mesh.positions[3 * I[1]];
+      const double* c = &ron.mesh.positions[3 * I[2]];
+      const double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, v[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+      const double n[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+      const double a3 = 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+      const float* p = &ron.mesh.uvs[2 * I[0]];
+      const float* q = &ron.mesh.uvs[2 * I[1]];
+      const float* s = &ron.mesh.uvs[2 * I[2]];
+      const double at = 0.5 * std::abs(double(q[0] - p[0]) * (s[1] - p[1]) - double(s[0] - p[0]) * (q[1] - p[1])) * W * H;
+      if (a3 < 1e-6) continue;
+      lo = std::min(lo, std::sqrt(at / a3));
+      hi = std::max(hi, std::sqrt(at / a3));
+    }
+    const FidelityResult fon = measureTextureFidelity(ron.mesh, source, {100000, 7});
+    const FidelityResult foff = measureTextureFidelity(roff.mesh, source, {100000, 7});
+    ASSERT_FALSE(fon.diagnostics.hasErrors()) << fon.diagnostics.summary();
+    ASSERT_FALSE(foff.diagnostics.hasErrors()) << foff.diagnostics.summary();
+    std::printf("[reuse] density x%.1f: reuse %llu/%llu charts (%llu rejected), %llu texels, PSNR %.2f dB, %.3f s; "
+                "LSCM %llu charts, %llu texels, PSNR %.2f dB, %.3f s; largest chart (%zu faces) misalignment reuse %.4f "
+                "LSCM %.4f; per-face tx/m %.1f .. %.1f (target %.1f)\n",
+                scale, (unsigned long long)ron.stats.reusedCharts, (unsigned long long)ron.stats.charts,
+                (unsigned long long)ron.stats.reuseRejected, (unsigned long long)ron.stats.texels, fon.psnr, ron.stats.seconds,
+                (unsigned long long)roff.stats.charts, (unsigned long long)roff.stats.texels, foff.psnr, roff.stats.seconds,
+                faces[big], mis, axisMisalignment(roff.mesh, 0), lo, hi, ron.stats.texelsPerMetre);
+    EXPECT_LT(mis, 0.02) << "a reused chart keeps the source texel grid's axes";
+    EXPECT_GT(lo, ron.stats.texelsPerMetre / 2);
+    EXPECT_LT(hi, ron.stats.texelsPerMetre * 2);
+    EXPECT_LE(roff.stats.texels, ron.stats.texels);
+    EXPECT_GE(fon.psnr, foff.psnr) << "reuse rebakes at least as faithfully as LSCM at the same texel budget";
+
+    // Baking the reused charts from the source texture directly (no surface queries): the same
+    // layout, most of their texels taken directly, and the rebake still faithful.
+    RetextureOptions dir = on;
+    dir.bakeReusedFromSource = true;
+    const RetextureResult rd = retexture(simplified, source, dir);
+    ASSERT_FALSE(rd.diagnostics.hasErrors()) << rd.diagnostics.summary();
+    EXPECT_EQ(rd.mesh.uvs, ron.mesh.uvs);
+    EXPECT_EQ(chartOverlaps(rd.mesh), 0u);
+    EXPECT_GT(rd.stats.directTexels, rd.stats.bakedTexels / 2);
+    EXPECT_EQ(ron.stats.directTexels, 0u);
+    const FidelityResult fd = measureTextureFidelity(rd.mesh, source, {100000, 7});
+    std::printf("[reuse] density x%.1f, reused charts baked from the source: %llu/%llu texels direct, PSNR %.2f dB\n", scale,
+                (unsigned long long)rd.stats.directTexels, (unsigned long long)rd.stats.bakedTexels, fd.psnr);
+    EXPECT_GT(fd.psnr, scale == 1.0 ? 35 : 28);
+
+    // Deterministic, and independent of the thread count, with reuse on too.
+    RetextureResult one;
+    {
+      tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 1);
+      one = retexture(simplified, source, on);
+    }
+    EXPECT_EQ(one.mesh.uvs, ron.mesh.uvs);
+    EXPECT_EQ(one.mesh.indices, ron.mesh.indices);
+    ASSERT_EQ(one.mesh.textures.size(), ron.mesh.textures.size());
+    for (std::size_t p = 0; p < one.mesh.textures.size(); ++p) EXPECT_EQ(one.mesh.textures[p].bytes, ron.mesh.textures[p].bytes);
+  }
+}
+
+// A source chart whose UV map folds (both halves of the surface read the same texels): the
+// projected UVs flip on one half, so reuse is rejected and the chart falls back to LSCM.
+TEST(Retexture, SourceUvReuseRejectedWhereTheSourceChartFolds) {
+  const Mesh source = foldedGrid(48);
+  std::vector<std::uint32_t> ids;
+  ASSERT_EQ(computeUvCharts(source, ids), 1u) << "one (folded) source chart";
+  Mesh simplified = source;
+  SimplifyOptions so;
+  so.targetRatio = 0.3;
+  so.ignoreSeams = true;
+  simplifyMesh(simplified, so);
+  RetextureOptions o;
+  o.texelsPerMetre = medianTexelDensity(source);
+  o.reuseSourceUv = true;
+  const RetextureResult r = retexture(simplified, source, o);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.validate(), "");
+  expectUvsInside(r.mesh);
+  EXPECT_EQ(chartOverlaps(r.mesh), 0u);
+  const FidelityResult fid = measureTextureFidelity(r.mesh, source, {100000, 7});
+  ASSERT_FALSE(fid.diagnostics.hasErrors()) << fid.diagnostics.summary();
+  std::printf("[reuse] folded source: %llu charts, %llu reused, %llu rejected, PSNR %.2f dB\n",
+              (unsigned long long)r.stats.charts, (unsigned long long)r.stats.reusedCharts,
+              (unsigned long long)r.stats.reuseRejected, fid.psnr);
+  EXPECT_GE(r.stats.reuseRejected, 1u);
+  EXPECT_EQ(r.stats.reusedCharts, 0u) << "the folded chart is not reused";
+  EXPECT_EQ(r.stats.lscmCharts, r.stats.charts);
+  EXPECT_GT(fid.psnr, 35) << "the LSCM fallback rebakes the surface";
+}
+
+// Source-UV reuse on one real ContextCapture tile (production5) at the default density: many
+// charts reuse their source UVs, the atlas checks still hold, and the rebake scores within a
+// tenth of a dB of LSCM's.
+TEST(Retexture, RealTileSourceUvReuse) {
+  const std::string prod = std::string(CITYLOD_DATA_DIR) + "/cc-osgb-production5";
+  if (!std::filesystem::exists(prod + "/metadata.xml")) GTEST_SKIP() << "no " << prod;
+  const IngestPlan plan = planOsgb(prod, IngestOptions{});
+  const SourceRecord* src = nullptr;
+  for (const auto& s : plan.sources)
+    if (s.name == "Tile_+000_+013") src = &s;
+  ASSERT_NE(src, nullptr);
+  const IngestResult in = readOsgbTile(*src, plan, IngestOptions{});
+  ASSERT_FALSE(in.diagnostics.hasErrors()) << in.diagnostics.summary();
+  const Mesh& finer = in.mesh;
+  Mesh simplified = finer;
+  weldExact(simplified);
+  SimplifyOptions so;
+  so.targetRatio = 0.25;
+  so.ignoreSeams = true;
+  simplifyMesh(simplified, so);
+  RetextureOptions off, on;
+  off.reuseSourceUv = false;
+  on.reuseSourceUv = true;
+  auto t0 = std::chrono::steady_clock::now();
+  const RetextureResult rOff = retexture(simplified, finer, off);
+  const double tOff = seconds(t0);
+  t0 = std::chrono::steady_clock::now();
+  const RetextureResult rOn = retexture(simplified, finer, on);
+  const double tOn = seconds(t0);
+  ASSERT_FALSE(rOff.diagnostics.hasErrors()) << rOff.diagnostics.summary();
+  ASSERT_FALSE(rOn.diagnostics.hasErrors()) << rOn.diagnostics.summary();
+  EXPECT_EQ(rOn.mesh.validate(), "");
+  expectUvsInside(rOn.mesh);
+  EXPECT_EQ(chartOverlaps(rOn.mesh), 0u) << "charts never overlap with reuse on";
+  EXPECT_GT(rOn.stats.reusedCharts, 0u);
+  EXPECT_EQ(rOff.stats.reusedCharts, 0u);
+  const FidelityOptions fo{100000, 3};
+  const FidelityResult fOn = measureTextureFidelity(rOn.mesh, finer, fo), fOff = measureTextureFidelity(rOff.mesh, finer, fo);
+  ASSERT_FALSE(fOn.diagnostics.hasErrors()) << fOn.diagnostics.summary();
+  std::printf("[real] source-UV reuse: %llu/%llu charts reused (%llu of %zu faces, %llu rejected), %llu texels, PSNR %.2f dB, "
+              "%.2f s; LSCM only: %llu charts, %llu texels, PSNR %.2f dB, %.2f s\n",
+              (unsigned long long)rOn.stats.reusedCharts, (unsigned long long)rOn.stats.charts,
+              (unsigned long long)rOn.stats.reusedFaces, simplified.triangleCount(), (unsigned long long)rOn.stats.reuseRejected,
+              (unsigned long long)rOn.stats.texels, fOn.psnr, tOn, (unsigned long long)rOff.stats.charts,
+              (unsigned long long)rOff.stats.texels, fOff.psnr, tOff);
+  EXPECT_GT(fOn.psnr, fOff.psnr - 0.1);
 }
