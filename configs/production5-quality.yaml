@@ -1,0 +1,46 @@
+# production5 (../shared/data, 6 tiles of 100 m, L19 finest) built for rendered fidelity per byte:
+# configs/production5.yaml with lod.target_ratio, export.position_bits / texcoord_bits / draco_speed and
+# merge.max_ratio changed and the colour stage left out. Measured with bench/quality/run.sh
+# (CONFIG_C=CONFIG_B=configs/production5-quality.yaml, merge off there; bench/quality/README.md and
+# RESULTS.md): levels 0-2 beat ContextCapture's own levels at fewer bytes, not `downscale`; the
+# leaves lose to ContextCapture's L19 while stitching is on. The same keys for every tile.
+input: ../../shared/data/cc-osgb-production5
+output: ../out/production5-quality
+budget:
+  memory: 2GiB
+  threads: 0          # all cores
+on_error: continue    # failed tiles are reported, the others still built
+pipeline: [ingest, lod, export]   # no colour stage: production5 has no colour differences of its own,
+                                  # and balancing re-encodes every leaf JPEG (colour.jpeg_quality 95:
+                                  # leaves 24.6 -> 30.8 MB, above ContextCapture's 24.7 MB)
+ingest:
+  format: osgb
+stitch:               # one common border per neighbour pair (stages/stitch): crack-free at every level.
+  enabled: true       # It clips the overlaps ContextCapture leaves between tiles, which costs the leaves
+                      # 2.5 dB against the unstitched input (45.2 against 47.7 dB at 16 bits; 48.7 dB even
+                      # without Draco): with `false` and the export keys below the leaves score 49.9 dB at
+                      # 24.66 MB, above ContextCapture's L19 (49.5 dB, 24.73 MB), but the cracks come back.
+lod:
+  texture: rebuild    # rebuild parents' textures; "downscale" keeps chart UVs (baseline, stalls)
+  target_ratio: 0.8   # (production5.yaml: 0.25) at these view distances rendered PSNR follows the
+                      # triangle count: 0.8 keeps 148k / 186k / 232k triangles at levels 0 / 1 / 2
+                      # (0.25: 22k / 55k / 131k) for +1.4 / +1.5 / +1.2 MB, +2.4 to +3 dB at each
+                      # level's own viewing distance; the levels stay under downscale's bytes
+  max_atlas_size: 4096
+export:
+  image_format: jpeg
+  draco: true
+  position_bits: 18   # (default 16) over a 100 m leaf tile 16 bits are 1.5 mm steps, presumably enough
+                      # to flip which of ContextCapture's overlapping tile surfaces wins a pixel: leaves
+                      # (unstitched) 16 / 17 / 18 / 20 bits = 47.7 / 49.7 / 51.3 / 53.4 dB, each bit
+                      # about +0.14 MB of geometry
+  texcoord_bits: 13   # (default 14) pays for the position bits: 13 bits cost the leaves 1.4 dB where
+                      # one position bit gains 1.6 to 2 dB; 12 bits cost 2.4 dB (too much)
+  draco_speed: 0      # (default 5) best Draco compression: -0.14 MB at the leaves, same PSNR
+                      # (slower encoding; the export stage stays a few seconds on production5)
+merge:                # depth-first merge pass (stages/merge/README.md); defaults from bench/merge
+  enabled: true
+  min_bytes: 64KiB    # sibling sets smaller than this in total are merged into their parent's place
+  max_ratio: 0.9      # ... or when the parent keeps >= 90% of its children's triangles (production5.yaml:
+                      # 0.66, which every parent would pass at target_ratio 0.8 and the pyramid collapse)
+  max_tile_bytes: 4MiB  # never merge into a bigger tile
