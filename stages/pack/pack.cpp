@@ -221,22 +221,28 @@ void maskRuns(Mask& m) {
     if (r != m.keyRow) rowRuns(r);
 }
 
+// The chart's frame, scaled down (scaled = true) when its raster and gutter exceed a page.
+Frame prepFrame(const Chart& chart, const PackOptions& o, bool& scaled) {
+  float scale = 1;
+  Frame f = chartFrame(chart, scale);
+  const int limit = o.maxPageSize - 2 * o.gutter;
+  if (f.w > limit || f.h > limit) {
+    scaled = true;
+    scale = float(double(limit) / double(std::max(f.w, f.h)));
+    do {
+      f = chartFrame(chart, scale);
+      scale *= 0.999f;
+    } while (f.w > limit || f.h > limit);
+  }
+  return f;
+}
+
 Prepared prepare(const Chart& chart, const PackOptions& o, bool& scaled) {
   Prepared p;
   scaled = false;
   if (chart.triangles.empty()) return p;
   p.empty = false;
-  float scale = 1;
-  p.frame = chartFrame(chart, scale);
-  const int limit = o.maxPageSize - 2 * o.gutter;
-  if (p.frame.w > limit || p.frame.h > limit) {
-    scaled = true;
-    scale = float(double(limit) / double(std::max(p.frame.w, p.frame.h)));
-    do {
-      p.frame = chartFrame(chart, scale);
-      scale *= 0.999f;
-    } while (p.frame.w > limit || p.frame.h > limit);
-  }
+  p.frame = prepFrame(chart, o, scaled);
   const auto raw = rasterize(chart, p.frame);
   p.texels = std::size_t(std::count(raw.begin(), raw.end(), std::uint8_t(1)));
   const auto dil = dilate(raw, p.frame.w, p.frame.h, o.gutter);
@@ -630,6 +636,10 @@ struct Base {  // what all width trials of one set share
   std::vector<Prepared> prep;
   std::vector<std::uint8_t> scaled;
   std::vector<std::size_t> order;
+  /// Prepared on the GPU (cudaPrepare): the templates are on the device (this set's charts from
+  /// chart devFirst on); prep holds the counts, rotations and template sizes only.
+  std::shared_ptr<void> dev;
+  std::size_t devFirst = 0;
 };
 struct Job {
   std::shared_ptr<const Base> base;
@@ -642,6 +652,8 @@ struct Placed {
   std::uint64_t key = detail::kNoKey;
 };
 using PageInfo = std::array<std::int32_t, 3>;  // wlimit, usedW, usedH
+
+void orderCharts(Base& base);
 
 std::shared_ptr<Base> prepareBase(const std::vector<Chart>& charts, const PackOptions& o, unsigned threads) {
   auto base = std::make_shared<Base>();
@@ -663,9 +675,15 @@ std::shared_ptr<Base> prepareBase(const std::vector<Chart>& charts, const PackOp
     work();
     for (auto& t : ts) t.join();
   }
-  const auto& prep = base->prep;
-  auto& order = base->order;
-  for (std::size_t i = 0; i < charts.size(); ++i)
+  orderCharts(*base);
+  return base;
+}
+
+// The packing order: largest box first (then the longer side, then the input order).
+void orderCharts(Base& base) {
+  const auto& prep = base.prep;
+  auto& order = base.order;
+  for (std::size_t i = 0; i < prep.size(); ++i)
     if (!prep[i].empty) order.push_back(i);
   auto boxArea = [&](std::size_t i) { return std::int64_t(prep[i].commit[0].w) * prep[i].commit[0].h; };
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
@@ -675,8 +693,88 @@ std::shared_ptr<Base> prepareBase(const std::vector<Chart>& charts, const PackOp
     if (ma != mb) return ma > mb;
     return a < b;
   });
-  return base;
 }
+
+#ifdef CITYLOD_PACK_CUDA
+// The GPU path's preparation of every set at once: frames and the triangles in them on the host,
+// the rest (raster, dilation, templates) on the device (cudaPrepare), the same as prepare().
+std::string prepareBasesGpu(const std::vector<const std::vector<Chart>*>& sets, const PackOptions& o,
+                            std::vector<std::shared_ptr<const Base>>& bases) {
+  detail::GpuPrepIn in;
+  in.gutter = o.gutter;
+  in.shared = o.sharedGutter;
+  in.nrot = o.rotations >= 4 ? 4 : (o.rotations >= 2 ? 2 : 1);
+  in.tri.push_back(0);
+  std::vector<std::shared_ptr<Base>> bs;
+  std::size_t first = 0;
+  for (const auto* set : sets) {
+    auto b = std::make_shared<Base>();
+    b->prep.assign(set->size(), Prepared{});
+    b->scaled.assign(set->size(), 0);
+    b->devFirst = first;
+    first += set->size();
+    for (std::size_t i = 0; i < set->size(); ++i) {
+      const Chart& chart = (*set)[i];
+      Prepared& p = b->prep[i];
+      if (chart.triangles.empty()) {
+        in.w.push_back(0), in.h.push_back(0), in.degX.push_back(0), in.degY.push_back(0);
+        in.tri.push_back(in.tri.back());
+        continue;
+      }
+      bool s = false;
+      p.frame = prepFrame(chart, o, s);
+      b->scaled[i] = s;
+      const Frame& f = p.frame;
+      in.w.push_back(f.w), in.h.push_back(f.h);
+      for (const auto& t : chart.triangles) {  // as in rasterize()
+        double q[6];
+        for (int k = 0; k < 3; ++k) {
+          q[2 * k] = (double(t[2 * k]) - f.ox) * double(f.scale);
+          q[2 * k + 1] = (double(t[2 * k + 1]) - f.oy) * double(f.scale);
+        }
+        in.p.insert(in.p.end(), q, q + 6);
+        in.box.push_back(std::clamp(int(std::floor(std::min({q[0], q[2], q[4]}))), 0, f.w - 1));
+        in.box.push_back(std::clamp(int(std::floor(std::max({q[0], q[2], q[4]}))), 0, f.w - 1));
+        in.box.push_back(std::clamp(int(std::floor(std::min({q[1], q[3], q[5]}))), 0, f.h - 1));
+        in.box.push_back(std::clamp(int(std::floor(std::max({q[1], q[3], q[5]}))), 0, f.h - 1));
+      }
+      in.tri.push_back(in.tri.back() + std::int64_t(chart.triangles.size()));
+      const auto& t = chart.triangles[0];
+      in.degX.push_back(std::clamp(int((double(t[0]) - f.ox) * double(f.scale)), 0, f.w - 1));
+      in.degY.push_back(std::clamp(int((double(t[1]) - f.oy) * double(f.scale)), 0, f.h - 1));
+    }
+    bs.push_back(b);
+  }
+  detail::GpuPrepOut out;
+  const std::string e = detail::cudaPrepare(in, out);
+  if (!e.empty()) return e;
+  const int g = o.gutter;
+  for (auto& b : bs) {
+    b->dev = out.dev;
+    for (std::size_t i = 0; i < b->prep.size(); ++i) {
+      Prepared& p = b->prep[i];
+      const std::size_t c = b->devFirst + i;
+      if (in.w[c] == 0) continue;
+      p.empty = false;
+      p.texels = out.texels[c];
+      p.grossTexels = out.gross[c];
+      p.ownTexels = out.own[c];
+      const int W = p.frame.w + 2 * g, H = p.frame.h + 2 * g;
+      for (int t = 0; t < out.kept[5 * c]; ++t) {
+        const int r = out.kept[5 * c + 1 + std::size_t(t)];
+        Mask m;  // its size only (the masks are on the device)
+        m.w = (r & 1) ? H : W;
+        m.h = (r & 1) ? W : H;
+        p.commit.push_back(m);
+        p.rotation.push_back(r);
+      }
+    }
+    orderCharts(*b);
+    bases.push_back(b);
+  }
+  return {};
+}
+#endif
 
 // Width trial `trial` scales the width of new pages: 1, 1 - d, 1 + d, 1 - 2d, ... (d = 6%).
 double trialFactor(int trial) { return 1 + 0.06 * ((trial + 1) / 2) * (trial % 2 ? -1 : 1); }
@@ -746,6 +844,16 @@ detail::GpuJob gpuJob(const Job& job, const PackOptions& o) {
   detail::GpuJob g;
   g.hlimit = o.maxPageSize;
   g.newPageW = job.newPageW;
+  if (job.base->dev) {
+    g.dev = job.base->dev;
+    for (std::size_t ci : job.base->order) {
+      const Prepared& p = job.base->prep[ci];
+      g.chartTmpl.push_back(std::int32_t(4 * (job.base->devFirst + ci)));
+      g.chartTmpl.push_back(std::int32_t(p.commit.size()));
+      g.boxArea += double(p.commit[0].w) * p.commit[0].h;
+    }
+    return g;
+  }
   g.chartTmpl.push_back(0);
   for (std::size_t ci : job.base->order) {
     const Prepared& p = job.base->prep[ci];
@@ -843,11 +951,18 @@ std::vector<PackResult> packSets(const std::vector<const std::vector<Chart>*>& s
   // GPU path prepares on every thread it may use (the preparation is most of its host time).
   const unsigned prepThreads = o.useCuda ? threads : std::min(threads, 4u);
   const int trials = std::clamp(o.widthTrials, 1, 16);
-  std::vector<Job> jobs;
-  for (std::size_t i = 0; i < sets.size(); ++i) {
-    const std::shared_ptr<const Base> base = prepareBase(*sets[i], o, prepThreads);
-    for (int t = 0; t < trials; ++t) jobs.push_back(Job{base, pageWidths(*base, o, t), i});
+  std::vector<std::shared_ptr<const Base>> bases;
+#ifdef CITYLOD_PACK_CUDA
+  if (o.useCuda) {
+    const std::string e = prepareBasesGpu(sets, o, bases);
+    if (!e.empty()) return failAll("pack: CUDA: " + e);
   }
+#endif
+  if (bases.empty())
+    for (std::size_t i = 0; i < sets.size(); ++i) bases.push_back(prepareBase(*sets[i], o, prepThreads));
+  std::vector<Job> jobs;
+  for (std::size_t i = 0; i < sets.size(); ++i)
+    for (int t = 0; t < trials; ++t) jobs.push_back(Job{bases[i], pageWidths(*bases[i], o, t), i});
   const std::size_t nj = jobs.size();
   std::vector<std::vector<Placed>> placed(nj);
   std::vector<std::vector<PageInfo>> pages(nj);

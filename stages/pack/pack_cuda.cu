@@ -20,9 +20,18 @@
 // runs, free-square maps and their word masks) runs during the next chart's search, whose exact
 // tests OR the pending mask into what they read; its filters may see the maps before or after
 // the commit, and both are necessary conditions (commits only clear free bits).
+//
+// The charts' templates are made on the device too (cudaPrepare, prepKernel: one block per chart,
+// the same raster, dilation, rotations, key runs, row runs and solid squares as pack.cpp's
+// prepare(), bit for bit) and stay there for the placement kernel.
 #include <cuda_runtime.h>
 
 #include <algorithm>
+#include <cmath>
+#ifndef __CUDACC__
+#include <map>
+#include <mutex>
+#endif
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -40,6 +49,8 @@ constexpr unsigned kFull = 0xffffffffu;
 constexpr int kLaneRuns = 24;  // templates with at most this many row runs: one lane tests 64 x exactly
 
 constexpr int kSampledRuns = 8;  // larger templates: runs each lane tests on its own before the warp's exact test
+constexpr int kFirstRound = 4;
+constexpr int kSurvWords = 512;  // pre-filtered items per chart at most 32 * kSurvWords (16 per lane)   // candidate words the lanes take in an item's first round (then 32 a round)
 
 // A template as the search uses it: the test mask as runs of set bits per row (row | a << 16 |
 // len << 32: row r of the mask is set over columns [a, a + len)), each row's longest run (for
@@ -54,6 +65,25 @@ struct DevTmpl {
   int probe[kGpuProbes];
 };
 
+#ifndef __CUDACC__
+// Host emulation (tests/pack/cuda_emu): a block's shared scratch, one buffer per emulated block.
+template <class T>
+T* emuBlockShared(std::size_t n) {
+  static std::mutex mu;
+  static std::map<const void*, std::vector<unsigned char>> bufs;
+  std::lock_guard<std::mutex> l(mu);
+  std::vector<unsigned char>& b = bufs[emuBlock];
+  if (b.size() < n * sizeof(T)) b.resize(n * sizeof(T));
+  return reinterpret_cast<T*>(b.data());
+}
+template <class T>
+T __shfl_up_sync(unsigned, T v, int off) {
+  const int l = int(threadIdx.x % 32);
+  return emuShfl(v, l >= off ? l - off : l);
+}
+inline int __popc(unsigned v) { return __builtin_popcount(v); }
+#endif
+
 // Optional counters (CITYLOD_PACK_CUDA_STATS=1): where the placement loop spends its time.
 enum Stat { kItems, kItemsPassed, kWordTests, kCyclesSearch, kCyclesCommit, kCharts, kLaneTests, kCandWords, kWarpBusy, kStatCount };
 
@@ -62,10 +92,12 @@ struct DevJob {
   const unsigned long long* runs;
   const int* rowLen;
   unsigned long long* stats;  // kStatCount counters or null
-  int flags;                  // tuning (CITYLOD_PACK_CUDA_FLAGS): 1 = search reads through L1, 2 = no square
+  int flags;                  // tuning (CITYLOD_PACK_CUDA_FLAGS): 1 = exact tests read through L1, 2 = no square
                               // filter, 4 = commit behind its own barrier, 8 = lane-exact tests, 16 = no
-                              // row word masks, 32 = commit on the first warps (none changes the placements)
-  const int* chartTmpl;
+                              // row word masks, 32 = commit on the first warps, 64 = first round of 32
+                              // candidate words, 128 = filters read L2, 256 = no usedH bound, 512 = the
+                              // next chart's pre-filter (none changes the placements)
+  const int* chartTmpl;  // per chart: first template, templates
   const unsigned long long* bits;
   const int* newPageW;
   unsigned long long* occ;  // poolPages slots of maxStride * hlimit words
@@ -78,6 +110,7 @@ struct DevJob {
   unsigned* outPage;
   unsigned long long* outKey;
   int n, hlimit, maxStride, poolPages;
+  unsigned* surv;  // 2 x kSurvWords: per chart parity, the items past the pre-filter (bit per item)
 };
 
 struct Group {
@@ -399,7 +432,55 @@ __device__ void commitChart(const DevJob& J, int k, int ti, int pi, unsigned lon
   }
 }
 
-__global__ void __launch_bounds__(kThreads, 2)
+// The pre-filter of chart kc's items on page 0, one item per thread (run during the previous chart's
+// search, on that state: its filters can only let more through than on any later state): the
+// key row's longest free run and the free-square row word masks (as the search's first round).
+// Bit i of the result words: item i = (b - bmin) * nt + t may hold a placement. False when the
+// chart has more items than the words hold.
+__device__ bool prefilter(const DevJob& J, int kc, int warpInG, int nwarps, int lane, bool lf, bool useSqw) {
+  const int tb = J.chartTmpl[2 * kc], nt = J.chartTmpl[2 * kc + 1], hl = J.hlimit;
+  int bmin = hl;
+  for (int t = 0; t < nt; ++t) bmin = min(bmin, J.tmpl[tb + t].h);
+  const long long total = (long long)(hl - bmin + 1) * nt;
+  if (total > 32LL * kSurvWords) return false;
+  const int wl = ld(J.meta + 0);
+  const int* mr = J.maxRun;
+  const unsigned long long* sqw = J.sqw;
+  unsigned* out = J.surv + (kc & 1) * kSurvWords;
+  // Chunks of 32 items, spread over the group's blocks (warps stride apart).
+  const int nChunks = int((total + 31) / 32), stride = max(1, nwarps / max(1, nChunks));
+  if (warpInG % stride) return true;
+  for (long long i0 = 32LL * (warpInG / stride); i0 < total; i0 += 32LL * (nwarps / stride)) {
+    const long long i = i0 + lane;
+    bool alive = false;
+    if (i < total) {
+      const int b = bmin + int(i / nt), t = int(i % nt);
+      const DevTmpl& m = J.tmpl[tb + t];
+      const int y = b - m.h, xMax = wl - m.w;
+      alive = y >= 0 && xMax >= 0 && ldo(mr + y + m.keyRow, lf) >= m.keyLen;
+      if (alive && useSqw && m.sqLvl >= 0) {
+        const int nW = xMax / 64 + 1;
+        unsigned long long cand = nW >= 64 ? ~0ull : (1ull << nW) - 1;
+        for (int q = 0; q <= m.nprobes; ++q) {
+          int lv = m.sqLvl, px = m.sqX, py = m.sqY;
+          if (q > 0) {
+            const int P = m.probe[q - 1];
+            lv = P & 3, px = (P >> 2) & 0x7FFF, py = P >> 17;
+          }
+          const unsigned long long M = ldo(sqw + (long long)lv * hl + y + py, lf);
+          const int d = px >> 6;
+          cand &= (M >> d) | (d + 1 < 64 ? M >> (d + 1) : 0ull);
+        }
+        alive = cand != 0;
+      }
+    }
+    const unsigned bal = __ballot_sync(kFull, alive);
+    if (lane == 0 && i0 < total) __stcg(out + i0 / 32, bal);
+  }
+  return true;
+}
+
+__global__ void __launch_bounds__(kThreads, 1)
     placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
   const int nb = blocksPerGroup;
   Group* G = groups + blockIdx.x / nb;
@@ -409,6 +490,20 @@ __global__ void __launch_bounds__(kThreads, 2)
   const int warpInG = bInG * warpsPerBlock + int(threadIdx.x) / 32, nwarps = nb * warpsPerBlock;
   const int tid = bInG * int(blockDim.x) + int(threadIdx.x), nthreads = nb * int(blockDim.x);
   const bool leader = tid == 0;
+  // The templates of the chart being searched and of the next one (by chart parity), per block:
+  // the items read them from shared memory (no dependent global load per item).
+  // With the pre-filter (flag 512): the chart's survivor words and their prefix counts, per block.
+  struct Shared {
+    DevTmpl sT[2][4];
+    unsigned survW[kSurvWords];
+    int survP[kSurvWords + 1];
+  };
+#ifdef __CUDACC__
+  __shared__ Shared sh;
+#else
+  Shared& sh = *emuBlockShared<Shared>(1);
+#endif
+  DevTmpl(*sT)[4] = sh.sT;
   for (;;) {
     if (leader) {
       atomicExch(&G->job, atomicAdd(jobCounter, 1));
@@ -419,6 +514,13 @@ __global__ void __launch_bounds__(kThreads, 2)
     if (j >= njobs) return;
     const DevJob J = jobs[j];
     const bool l1 = (J.flags & 1) != 0, useSq = (J.flags & 2) == 0;
+    // Filters (rows' longest free runs, row word masks, free-square maps, key-row and sampled runs)
+    // read through L1: a stale value is an older page state, which only lets more through (commits
+    // only clear free bits). The exact tests read L2 (or L1 with flag 1). Flag 128: filters via L2.
+    const bool lf = l1 || (J.flags & 128) == 0;
+    // First round of an item's candidate words: kFirstRound lanes (flag 64: 32), then 32 a round;
+    // items in open rows (past the winner's row) fit at their first words.
+    const int firstRound = (J.flags & 64) ? 32 : kFirstRound;
     // Exact tests by the warp (lanes over the runs, one candidate word at a time); flag 8: templates
     // of at most kLaneRuns runs tested by each lane on its own word (slower on the H100: 0.84 vs 0.78 s).
     const int laneRuns = (J.flags & 8) ? kLaneRuns : 0;
@@ -431,12 +533,20 @@ __global__ void __launch_bounds__(kThreads, 2)
     unsigned long long nLaneTests = 0, nCandWords = 0, warpBusy = 0;
     const bool serialCommit = (J.flags & 4) != 0;
     int pend = -1, pendT = 0, pendPage = 0;  // the chart whose commit is pending (-1: none)
+    // The chart whose pre-filtered items (page 0) are ready (-1: none). Flag 512: pre-filter the next
+    // chart's items during the current chart's search (slower on the H100: 0.76 s vs 0.41 s).
+    int specFor = -1;
+    const bool specOn = (J.flags & 512) != 0 && J.sqwOn && (long long)J.hlimit * 4 <= 32LL * kSurvWords;
     unsigned long long pendKey = 0;
     int status = 0, k = J.state[1];
+    if (k < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 1])
+      sT[k & 1][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k] + int(threadIdx.x)];
+    __syncthreads();
     for (; k < J.n && status == 0; ++k) {
-      const int tb = J.chartTmpl[k], nt = J.chartTmpl[k + 1] - tb;
+      const int tb = J.chartTmpl[2 * k], nt = J.chartTmpl[2 * k + 1];
+      const DevTmpl* T = sT[k & 1];
       int bmin = hl;
-      for (int t = 0; t < nt; ++t) bmin = min(bmin, J.tmpl[tb + t].h);
+      for (int t = 0; t < nt; ++t) bmin = min(bmin, T[t].h);
       unsigned long long best = kNone;
       const long long tSearch = J.stats ? clock64() : 0;
       int pi = 0;
@@ -503,15 +613,65 @@ __global__ void __launch_bounds__(kThreads, 2)
             ov = Overlay{J.bits + pm.commitOff, pm.words, px >> 6, px & 63, int(pendKey >> 32) - pm.h, pm.h, true};
           }
         }
+        // A valid candidate known before the search: every page row from usedH on is free (commits
+        // are the only occupied texels left of wlimit; the pending commit counts), so a template
+        // fits at (0, usedH). Its key bounds the winner's (the minimum does not change), so the
+        // warps stop at its row instead of scanning the free rows below the winner (flag 256: off).
+        unsigned long long initKey = kNone;
+        if ((J.flags & 256) == 0) {
+          int uh = ld(meta + 3);
+          if (pend >= 0 && pendPage == pi) uh = max(uh, int(pendKey >> 32));
+          for (int t = 0; t < nt; ++t)
+            if (T[t].w <= wl && uh + T[t].h <= hl) initKey = min(initKey, makeKeyDev(uh + T[t].h, 0, t));
+          if (leader && initKey != kNone) atomicMin(slot, initKey);
+        }
         // Search: items (b, t) in increasing b, spread over the group's warps.
         const long long tPhase = J.stats ? clock64() : 0;
         const long long total = (long long)(hl - bmin + 1) * nt;
-        for (long long i = warpInG; i < total; i += nwarps) {
+        // With this chart's pre-filter (page 0): only the items past it, by rank in item order, so
+        // every warp gets its share of the live items (lane L holds words 16L .. 16L + 15).
+        const bool spec = specFor == k && pi == 0;
+        long long nIt = total;
+        const int nWords = int((total + 31) / 32);
+        if (spec) {
+          // The block's first warp loads the survivor words and their prefix counts into shared memory.
+          if (threadIdx.x < 32) {
+            const unsigned* sv = J.surv + (k & 1) * kSurvWords;
+            int carry = 0;
+            for (int w0 = 0; w0 < nWords; w0 += 32) {
+              const unsigned v = w0 + lane < nWords ? __ldcg(sv + w0 + lane) : 0u;
+              int inc = __popc(v);
+              for (int off = 1; off < 32; off <<= 1) {
+                const int o = __shfl_up_sync(kFull, inc, off);
+                if (lane >= off) inc += o;
+              }
+              if (w0 + lane < nWords) sh.survW[w0 + lane] = v, sh.survP[w0 + lane] = carry + inc - __popc(v);
+              carry += __shfl_sync(kFull, inc, 31);
+            }
+            if (lane == 0) sh.survP[nWords] = carry;
+          }
+          __syncthreads();
+          nIt = sh.survP[nWords];
+        }
+        for (long long it = warpInG; it < nIt; it += nwarps) {
+          long long i = it;
+          if (spec) {
+            // The item of rank `it`: the word holding it (binary search of the prefix counts), then the bit.
+            int lo = 0, hi = nWords - 1;
+            while (lo < hi) {
+              const int mid = (lo + hi + 1) >> 1;
+              if (sh.survP[mid] <= it) lo = mid;
+              else hi = mid - 1;
+            }
+            unsigned v = sh.survW[lo];
+            for (long long z = sh.survP[lo]; z < it; ++z) v &= v - 1;
+            i = 32LL * lo + __ffs(int(v)) - 1;
+          }
           const int b = bmin + int(i / nt), t = int(i % nt);
           // The best key so far, the template, the row test's and the word masks' loads are
           // issued together (one round trip), then checked.
           const unsigned long long curLane = vload(slot);
-          const DevTmpl m = J.tmpl[tb + t];
+          const DevTmpl& m = T[t];
           const int y = b - m.h, xMax = wl - m.w;
           // Necessary: the page rows have free runs as long as the template rows' longest; the
           // lanes check 32 rows at once (every row of a short template; spread rows and the key
@@ -521,7 +681,7 @@ __global__ void __launch_bounds__(kThreads, 2)
           if (y >= 0 && xMax >= 0) {
             if (lane < m.h) {
               const int r = m.h <= 32 ? lane : lane == 31 ? m.keyRow : int((long long)lane * (m.h - 1) / 30);
-              ok = ldo(mr + y + r, l1) >= __ldg(J.rowLen + m.rowLenOff + r);
+              ok = ldo(mr + y + r, lf) >= __ldg(J.rowLen + m.rowLenOff + r);
             }
             if (useSqw && m.sqLvl >= 0 && lane <= m.nprobes) {
               int lv = m.sqLvl, px = m.sqX, py = m.sqY;
@@ -529,12 +689,12 @@ __global__ void __launch_bounds__(kThreads, 2)
                 const int P = m.probe[lane - 1];
                 lv = P & 3, px = (P >> 2) & 0x7FFF, py = P >> 17;
               }
-              const unsigned long long M = ldo(sqwPage + (long long)lv * hl + y + py, l1);
+              const unsigned long long M = ldo(sqwPage + (long long)lv * hl + y + py, lf);
               const int d = px >> 6;
               wm = (M >> d) | (d + 1 < 64 ? M >> (d + 1) : 0ull);
             }
           }
-          unsigned long long cur = __shfl_sync(kFull, curLane, 0);
+          unsigned long long cur = min(initKey, __shfl_sync(kFull, curLane, 0));
           if (cur != kNone && int(cur >> 32) < b) break;
           if (y < 0 || xMax < 0) continue;
           ++nItems;
@@ -554,19 +714,19 @@ __global__ void __launch_bounds__(kThreads, 2)
             }
             nCandWords += (unsigned long long)__popcll(cand);
             // Rounds of up to 32 candidate words, in increasing order: lane i takes the i-th.
-            for (unsigned long long rest = cand; rest && !done;) {
+            for (unsigned long long rest = cand, width = firstRound; rest && !done; width = 32) {
               if (makeKeyDev(b, 64 * (base + __ffsll((long long)rest) - 1), t) >= cur) {
                 done = true;
                 break;
               }
-              unsigned long long mine = rest;
+              unsigned long long mine = lane < int(width) ? rest : 0ull;
               for (int q = 0; q < lane && mine; ++q) mine &= mine - 1;
               const int W = mine ? base + __ffsll((long long)mine) - 1 : -1;
-              const int Wlast = __shfl_sync(kFull, W, 31);
+              const int Wlast = __shfl_sync(kFull, W, int(width) - 1);
               rest = Wlast < 0 ? 0ull : rest & ~((2ull << (Wlast - base)) - 1);
               const int x0 = 64 * W;
               unsigned long long c =
-                  W >= 0 ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, l1, sq, slotWords, useSq) : 0ull;
+                  W >= 0 ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, lf, sq, slotWords, useSq) : 0ull;
               nLaneTests += c != 0;
               // A small template: every run, exactly, by each lane on its own word.
               if (laneExact && c) c = exactRuns(occ, stride, y, runs, 0, m.nruns, 1, x0, c, l1, ov);
@@ -585,7 +745,7 @@ __global__ void __launch_bounds__(kThreads, 2)
               // A large template: the warp tests one word at a time, lanes over the runs.
               for (unsigned rb = ballot; rb; rb &= rb - 1) {
                 const int src = __ffs(int(rb)) - 1, xw = 64 * __shfl_sync(kFull, W, src);
-                cur = __shfl_sync(kFull, vload(slot), 0);
+                cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
                 if (makeKeyDev(b, xw, t) >= cur) {
                   done = true;
                   break;
@@ -604,6 +764,13 @@ __global__ void __launch_bounds__(kThreads, 2)
           }
         }
         if (J.stats) warpBusy += (unsigned long long)(clock64() - tPhase);
+        // The next chart's pre-filter on page 0, in this phase's idle time (after this warp's items).
+        if (specOn && npages > 0 && k + 1 < J.n && specFor != k + 1)
+          specFor = prefilter(J, k + 1, warpInG, nwarps, lane, lf, useSqw) ? k + 1 : specFor;
+        // The next chart's templates into the other buffer (visible after the barrier's __syncthreads;
+        // nobody reads that buffer in this phase).
+        if (k + 1 < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 3])
+          sT[(k + 1) & 1][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k + 2] + int(threadIdx.x)];
         groupSync(G, nb);
         pend = -1;  // committed in this phase
         best = vload(slot);
@@ -658,6 +825,397 @@ __global__ void __launch_bounds__(kThreads, 2)
   }
 }
 
+// ---- Chart preparation on the device (cudaPrepare): pack.cpp's prepare() for many charts at once.
+// One block per chart; every step mirrors the CPU function named in its comment, bit for bit (the
+// triangle test in double precision with explicit roundings, so no contraction changes a result).
+
+struct PrepChart {
+  int w, h, degX, degY;
+  long long tri0, tri1;            // triangles [tri0, tri1)
+  long long raw, dil;              // scratch: raw raster (h rows), dilated (h + 2g rows)
+  long long stat;                  // scratch ints: 4 per row of the largest template
+  long long test[4], commit[4];    // per rotation: test mask (scratch), commit mask (output bits)
+  long long rowLen[4];             // per rotation: each row's longest run (output)
+};
+
+struct PrepArgs {
+  const PrepChart* charts;
+  const double* p;
+  const int* box;
+  const long long* tbox;           // per triangle + 1: prefix of bounding-box texels
+  unsigned long long* scratch;
+  int* stat;
+  unsigned long long* bits;
+  int* rowLen;
+  unsigned long long* runs;
+  unsigned long long runCap;
+  unsigned long long* runCount;
+  DevTmpl* tmpl;                   // 4 slots per chart
+  unsigned long long* counts;      // 3 per chart: texels, gross, own
+  unsigned char* kept;             // 5 per chart
+  int gutter, shared, nrot, nCharts, first;
+};
+
+#ifdef __CUDACC__
+__device__ __forceinline__ double dmul(double a, double b) { return __dmul_rn(a, b); }
+__device__ __forceinline__ double dadd(double a, double b) { return __dadd_rn(a, b); }
+__device__ __forceinline__ void aor64(unsigned long long* p, unsigned long long v) { atomicOr(p, v); }
+__device__ __forceinline__ void amin64(unsigned long long* p, unsigned long long v) { atomicMin(p, v); }
+__device__ __forceinline__ void amax64(unsigned long long* p, unsigned long long v) { atomicMax(p, v); }
+#else
+inline double dmul(double a, double b) { return a * b; }
+inline double dadd(double a, double b) { return a + b; }
+inline void aor64(unsigned long long* p, unsigned long long v) { __atomic_fetch_or(p, v, __ATOMIC_SEQ_CST); }
+inline void amin64(unsigned long long* p, unsigned long long v) { atomicMin(p, v); }
+inline void amax64(unsigned long long* p, unsigned long long v) {
+  unsigned long long o = __atomic_load_n(p, __ATOMIC_SEQ_CST);
+  while (v > o && !__atomic_compare_exchange_n(p, &o, v, false, __ATOMIC_SEQ_CST, __ATOMIC_SEQ_CST)) {
+  }
+}
+#endif
+__device__ __forceinline__ double dmin(double a, double b) { return b < a ? b : a; }
+__device__ __forceinline__ double dmax(double a, double b) { return a < b ? b : a; }
+
+// pack.cpp triOverlapsTexel.
+__device__ bool triOverlapsDev(const double* p, int i, int j) {
+  const double e = 1e-6;
+  const double cx = i + 0.5, cy = j + 0.5, hb = 0.5 - e;
+  const double mnx = dmin(dmin(p[0], p[2]), p[4]), mxx = dmax(dmax(p[0], p[2]), p[4]);
+  const double mny = dmin(dmin(p[1], p[3]), p[5]), mxy = dmax(dmax(p[1], p[3]), p[5]);
+  if (mxx < cx - hb || mnx > cx + hb || mxy < cy - hb || mny > cy + hb) return false;
+  for (int k = 0; k < 3; ++k) {
+    const double ax = p[2 * k], ay = p[2 * k + 1];
+    const double bx = p[2 * ((k + 1) % 3)], by = p[2 * ((k + 1) % 3) + 1];
+    const double nx = by - ay, ny = ax - bx;
+    if (nx == 0 && ny == 0) continue;
+    double lo = 1e300, hi = -1e300;
+    for (int m = 0; m < 3; ++m) {
+      const double d = dadd(dmul(nx, p[2 * m]), dmul(ny, p[2 * m + 1]));
+      lo = dmin(lo, d);
+      hi = dmax(hi, d);
+    }
+    const double c = dadd(dmul(nx, cx), dmul(ny, cy)), r = dmul(dadd(fabs(nx), fabs(ny)), hb);
+    if (hi < c - r || lo > c + r) return false;
+  }
+  return true;
+}
+
+// 64 bits of a row of n words starting at column col (any integer; outside the row: 0).
+__device__ __forceinline__ unsigned long long rowBits(const unsigned long long* row, int n, int col) {
+  const int i = col >= 0 ? col >> 6 : -((63 - col) >> 6), sh = col - 64 * i;
+  const unsigned long long lo = i >= 0 && i < n ? row[i] : 0ull;
+  if (!sh) return lo;
+  const unsigned long long hi = i + 1 >= 0 && i + 1 < n ? row[i + 1] : 0ull;
+  return (lo >> sh) | (hi << (64 - sh));
+}
+__device__ __forceinline__ int bitAt(const unsigned long long* img, int words, int x, int y) {
+  return int((img[(long long)y * words + (x >> 6)] >> (x & 63)) & 1ull);
+}
+// Word wd of row Y of the raw raster (w x h, rw words a row) dilated by span = 2 * gutter (pack.cpp
+// dilate: bit (X, Y) = any raw bit in [X - span, X] x [Y - span, Y]).
+__device__ unsigned long long dilWord(const unsigned long long* raw, int rw, int h, int span, int Y, int wd) {
+  unsigned long long v = 0;
+  for (int y = max(0, Y - span); y <= min(h - 1, Y); ++y)
+    for (int k = 0; k <= span; ++k) v |= rowBits(raw + (long long)y * rw, rw, 64 * wd - k);
+  return v;
+}
+__device__ __forceinline__ unsigned long long erodeWordDev(unsigned long long lo, unsigned long long hi, int side) {
+  for (int k = 1; k < side; k *= 2) {
+    lo &= (lo >> k) | (hi << (64 - k));
+    hi &= hi >> k;
+  }
+  return lo;
+}
+
+__global__ void __launch_bounds__(128, 4) prepKernel(PrepArgs A) {
+  const int c = A.first + int(blockIdx.x);
+  const int tid = int(threadIdx.x), nt = int(blockDim.x);
+#ifdef __CUDACC__
+  __shared__ unsigned long long sred[8];
+  __shared__ int spart[128];
+#else
+  unsigned long long* sred = emuBlockShared<unsigned long long>(8 + 64);
+  int* spart = reinterpret_cast<int*>(sred + 8);
+#endif
+  if (c >= A.nCharts) return;
+  const PrepChart C = A.charts[c];
+  if (C.w == 0) {
+    if (tid == 0) A.kept[5LL * c] = 0;
+    return;
+  }
+  const int g = A.gutter, w = C.w, h = C.h, rw = (w + 63) >> 6;
+  const int W = w + 2 * g, H = h + 2 * g, dw = (W + 63) >> 6;
+  unsigned long long* raw = A.scratch + C.raw;
+  unsigned long long* dil = A.scratch + C.dil;
+  int* stat = A.stat + C.stat;
+  // rasterize: every (triangle, texel of its box), the conservative test.
+  for (int i = tid; i < h * rw; i += nt) raw[i] = 0;
+  if (tid < 8) sred[tid] = 0;
+  __syncthreads();
+  {
+    const long long b0 = A.tbox[C.tri0], total = A.tbox[C.tri1] - b0;
+    for (long long q = tid; q < total; q += nt) {
+      long long lo = C.tri0, hi = C.tri1 - 1;
+      while (lo < hi) {
+        const long long mid = (lo + hi + 1) >> 1;
+        if (A.tbox[mid] - b0 <= q) lo = mid;
+        else hi = mid - 1;
+      }
+      const int* bx = A.box + 4 * lo;
+      const long long r = q - (A.tbox[lo] - b0);
+      const int bw = bx[1] - bx[0] + 1;
+      const int i = bx[0] + int(r % bw), j = bx[2] + int(r / bw);
+      if (triOverlapsDev(A.p + 6 * lo, i, j)) aor64(raw + (long long)j * rw + (i >> 6), 1ull << (i & 63));
+    }
+  }
+  __syncthreads();
+  {
+    unsigned long long n = 0;
+    for (int i = tid; i < h * rw; i += nt) n += (unsigned long long)__popcll(raw[i]);
+    if (n) atomicAdd(&sred[0], n);
+  }
+  __syncthreads();
+  if (sred[0] == 0) {
+    if (tid == 0) raw[(long long)C.degY * rw + (C.degX >> 6)] |= 1ull << (C.degX & 63);
+    __syncthreads();
+    if (tid == 0) sred[0] = 1;
+  }
+  // dilate (and the counts: gross, own).
+  for (int i = tid; i < H * dw; i += nt) {
+    const unsigned long long v = dilWord(raw, rw, h, 2 * g, i / dw, i % dw);
+    dil[i] = v;
+    if (v) atomicAdd(&sred[1], (unsigned long long)__popcll(v));
+  }
+  if (A.shared && g >= 2) {
+    const int gh = g / 2, W2 = w + 2 * gh, H2 = h + 2 * gh, dw2 = (W2 + 63) >> 6;
+    for (int i = tid; i < H2 * dw2; i += nt) {
+      const unsigned long long v = dilWord(raw, rw, h, 2 * gh, i / dw2, i % dw2);
+      if (v) atomicAdd(&sred[2], (unsigned long long)__popcll(v));
+    }
+  }
+  __syncthreads();
+  const unsigned long long texels = sred[0], gross = sred[1];
+  const unsigned long long own = !A.shared || g < 2 ? (A.shared ? texels : gross) : sred[2];
+  const bool rect = double(texels) >= 0.90 * double(w) * double(h);
+  __syncthreads();
+  int nKept = 0;
+  int keptRot[4] = {0, 0, 0, 0};
+  for (int r = 0; r < A.nrot; ++r) {
+    const int ow = (r & 1) ? H : W, oh = (r & 1) ? W : H, owd = (ow + 63) >> 6;
+    unsigned long long* test = A.scratch + C.test[r];
+    unsigned long long* cm = A.bits + C.commit[r];
+    // rotate (pack.cpp rotate: output (x, y) of the W x H image turned r quarter turns).
+    for (int i = tid; i < oh * owd; i += nt) {
+      const int y = i / owd, wd = i % owd;
+      unsigned long long tv = 0, cv = 0;
+      if (r == 0 && !A.shared) {  // no turn: the dilated words themselves (same width, same rows)
+        const unsigned long long last = ow - 64 * wd >= 64 ? ~0ull : (1ull << (ow - 64 * wd)) - 1;
+        test[i] = rect ? last : dil[i];
+        cm[i] = dil[i];
+        continue;
+      }
+      for (int b = 0; b < 64; ++b) {
+        const int x = 64 * wd + b;
+        if (x >= ow) break;
+        int si = x, sj = y;
+        if (r == 1) si = W - 1 - y, sj = x;
+        else if (r == 2) si = W - 1 - x, sj = H - 1 - y;
+        else if (r == 3) si = y, sj = H - 1 - x;
+        const unsigned long long d = (unsigned long long)bitAt(dil, dw, si, sj);
+        unsigned long long cb = d;
+        if (A.shared) {
+          const int ri = si - g, rj = sj - g;
+          cb = ri >= 0 && ri < w && rj >= 0 && rj < h ? (unsigned long long)bitAt(raw, rw, ri, rj) : 0ull;
+        }
+        tv |= (rect ? 1ull : d) << b;
+        cv |= cb << b;
+      }
+      test[i] = tv;
+      cm[i] = cv;
+    }
+    __syncthreads();
+    // sameMask against the templates kept so far.
+    bool dup = false;
+    for (int t = 0; t < nKept && !dup; ++t) {
+      const int rt = keptRot[t];
+      if (((rt & 1) ? H : W) != ow || ((rt & 1) ? W : H) != oh) continue;
+      const unsigned long long* other = A.scratch + C.test[rt];
+      if (tid == 0) sred[3] = 0;
+      __syncthreads();
+      for (int i = tid; i < oh * owd; i += nt)
+        if (test[i] != other[i]) sred[3] = 1;
+      __syncthreads();
+      dup = sred[3] == 0;
+      __syncthreads();
+    }
+    if (dup) continue;
+    // toMask's key run and maskRuns' row runs: per row its runs, longest run (first of that length).
+    if (tid < 8) sred[tid] = tid == 4 ? ~0ull : 0ull;
+    __syncthreads();
+    const int chunk = (oh + nt - 1) / nt;
+    {
+      int part = 0;
+      for (int y = tid * chunk; y < min(oh, (tid + 1) * chunk); ++y) {
+        const unsigned long long* row = test + (long long)y * owd;
+        int cnt = 0, best = 0, bestOff = 0;
+        for (int x = 0; x < ow;) {
+          // next set bit at or after x
+          unsigned long long v = row[x >> 6] >> (x & 63);
+          if (!v) {
+            x = (x | 63) + 1;
+            continue;
+          }
+          x += __ffsll((long long)v) - 1;
+          if (x >= ow) break;
+          const int a = x;
+          for (;;) {  // next clear bit
+            const unsigned long long u = ~row[x >> 6] >> (x & 63);
+            if (u) {
+              x += __ffsll((long long)u) - 1;
+              break;
+            }
+            x = (x | 63) + 1;
+            if (x >= 64 * owd) break;
+          }
+          x = min(x, ow);
+          ++cnt;
+          if (x - a > best) best = x - a, bestOff = a;
+        }
+        stat[4 * y] = cnt;
+        stat[4 * y + 1] = best;
+        stat[4 * y + 2] = bestOff;
+        A.rowLen[C.rowLen[r] + y] = best;
+        part += cnt;
+        if (best) amax64(&sred[0], ((unsigned long long)best << 32) | (0xFFFFFFFFull - (unsigned long long)y));
+      }
+      spart[tid] = part;
+    }
+    __syncthreads();
+    if (tid == 0) {
+      int acc = 0;
+      for (int i = 0; i < nt; ++i) {
+        const int v = spart[i];
+        spart[i] = acc;
+        acc += v;
+      }
+      sred[1] = (unsigned long long)acc;
+      const unsigned long long base = atomicAdd(A.runCount, (unsigned long long)acc);
+      sred[2] = base;
+    }
+    __syncthreads();
+    const int keyLen = int(sred[0] >> 32);
+    const int keyRow = keyLen ? int(0xFFFFFFFFull - (sred[0] & 0xFFFFFFFFull)) : 0;
+    const int keyOff = keyLen ? stat[4 * keyRow + 2] : 0;
+    const int nruns = int(sred[1]);
+    const unsigned long long runBase = sred[2];
+    const bool fits = runBase + (unsigned long long)nruns <= A.runCap;
+    if (fits) {
+      const int keyCnt = stat[4 * keyRow];
+      int excl = spart[tid];
+      for (int y = tid * chunk; y < min(oh, (tid + 1) * chunk); ++y) {
+        const int cnt = stat[4 * y];
+        const int pos = y == keyRow ? 0 : keyCnt + excl - (y > keyRow ? keyCnt : 0);
+        excl += cnt;
+        if (!cnt) continue;
+        const unsigned long long* row = test + (long long)y * owd;
+        unsigned long long* out = A.runs + runBase + pos;
+        int n = 0;
+        for (int x = 0; x < ow && n < cnt;) {
+          unsigned long long v = row[x >> 6] >> (x & 63);
+          if (!v) {
+            x = (x | 63) + 1;
+            continue;
+          }
+          x += __ffsll((long long)v) - 1;
+          if (x >= ow) break;
+          const int a = x;
+          for (;;) {
+            const unsigned long long u = ~row[x >> 6] >> (x & 63);
+            if (u) {
+              x += __ffsll((long long)u) - 1;
+              break;
+            }
+            x = (x | 63) + 1;
+            if (x >= 64 * owd) break;
+          }
+          x = min(x, ow);
+          out[n++] = (unsigned long long)y | ((unsigned long long)a << 16) | ((unsigned long long)(x - a) << 32);
+        }
+      }
+    }
+    // findSquare: per side 32..4, the first, last, leftmost and rightmost solid squares.
+    int sq = 0, sqX = 0, sqY = 0, np = 0, probe[kGpuProbes] = {};
+    bool first = true;
+    for (int l = 3; l >= 0; --l) {
+      const int side = 4 << l;
+      if (ow < side || oh < side) continue;
+      if (!first && l != 0) continue;  // besides the largest side, probe only with the smallest
+      __syncthreads();
+      if (tid == 0) sred[3] = ~0ull, sred[4] = 0, sred[5] = ~0ull, sred[6] = 0;
+      __syncthreads();
+      for (int y = tid; y + side <= oh; y += nt) {
+        int mn = -1, mx = -1;
+        for (int wd = 0; wd < owd; ++wd) {
+          unsigned long long lo = ~0ull, hi = wd + 1 < owd ? ~0ull : 0ull;
+          for (int d = 0; d < side; ++d) {
+            lo &= test[(long long)(y + d) * owd + wd];
+            if (wd + 1 < owd) hi &= test[(long long)(y + d) * owd + wd + 1];
+          }
+          const unsigned long long v = erodeWordDev(lo, hi, side);
+          if (!v) continue;
+          if (mn < 0) mn = 64 * wd + __ffsll((long long)v) - 1;
+          mx = 64 * wd + 63 - __clzll((long long)v);
+        }
+        if (mn < 0) continue;
+        const unsigned long long Y = (unsigned long long)y;
+        amin64(&sred[3], (Y << 32) | (unsigned long long)mn);                          // first
+        amax64(&sred[4], (Y << 32) | (unsigned long long)mx);                          // last
+        amin64(&sred[5], ((unsigned long long)mn << 32) | Y);                          // leftmost
+        amax64(&sred[6], ((unsigned long long)mx << 32) | (0xFFFFFFFFull - Y));        // rightmost
+      }
+      __syncthreads();
+      if (sred[3] == ~0ull) continue;
+      const int fy = int(sred[3] >> 32), fx = int(sred[3] & 0xFFFFFFFFull);
+      const int ly = int(sred[4] >> 32), lx = int(sred[4] & 0xFFFFFFFFull);
+      const int minx = int(sred[5] >> 32), minxy = int(sred[5] & 0xFFFFFFFFull);
+      const int maxx = int(sred[6] >> 32), maxxy = int(0xFFFFFFFFull - (sred[6] & 0xFFFFFFFFull));
+      if (first) {
+        sq = side, sqX = fx, sqY = fy;
+        first = false;
+      }
+      const int pr[3][2] = {{lx, ly}, {minx, minxy}, {maxx, maxxy}};
+      for (int q = 0; q < 3; ++q)
+        if (np < kGpuProbes) probe[np++] = l | pr[q][0] << 2 | pr[q][1] << 17;
+    }
+    if (tid == 0) {
+      DevTmpl d{};
+      d.w = ow, d.h = oh, d.words = owd, d.keyRow = keyRow, d.keyOff = keyOff, d.keyLen = keyLen;
+      d.nruns = nruns;
+      d.runOff = (long long)runBase;
+      d.rowLenOff = C.rowLen[r];
+      d.commitOff = C.commit[r];
+      d.sqLvl = -1;
+      if (sq) {
+        d.sqLvl = 0;
+        while ((4 << d.sqLvl) < sq) ++d.sqLvl;
+        d.sqX = sqX, d.sqY = sqY;
+        d.nprobes = np;
+        for (int q = 0; q < np; ++q) d.probe[q] = probe[q];
+      }
+      A.tmpl[4LL * c + nKept] = d;
+      A.kept[5LL * c + 1 + nKept] = (unsigned char)r;
+    }
+    keptRot[nKept++] = r;
+    __syncthreads();
+  }
+  if (tid == 0) {
+    A.kept[5LL * c] = (unsigned char)nKept;
+    A.counts[3LL * c] = texels;
+    A.counts[3LL * c + 1] = gross;
+    A.counts[3LL * c + 2] = own;
+  }
+}
+
 struct DevBuffers {
   DevTmpl* tmpl = nullptr;
   unsigned long long* runs = nullptr;
@@ -673,7 +1231,9 @@ struct DevBuffers {
   int* state = nullptr;
   unsigned* outPage = nullptr;
   unsigned long long* outKey = nullptr;
+  unsigned* surv = nullptr;
   void release() {
+    cudaFree(surv);
     cudaFree(tmpl);
     cudaFree(runs);
     cudaFree(rowLen);
@@ -748,6 +1308,154 @@ bool statsWanted() {
 
 }  // namespace
 
+namespace {
+// What cudaPrepare leaves on the device for cudaPlace (GpuPrepOut::dev).
+struct DevPrep {
+  DevTmpl* tmpl = nullptr;
+  unsigned long long* runs = nullptr;
+  unsigned long long* bits = nullptr;
+  int* rowLen = nullptr;
+  ~DevPrep() {
+    cudaFree(tmpl);
+    cudaFree(runs);
+    cudaFree(bits);
+    cudaFree(rowLen);
+  }
+};
+}  // namespace
+
+std::string cudaPrepare(const GpuPrepIn& in, GpuPrepOut& out) {
+  if (!cudaDevicePresent()) return "no CUDA device";
+  const auto tStart = std::chrono::steady_clock::now();
+  double kernelSeconds = 0;
+  const int n = int(in.w.size());
+  out.texels.assign(std::size_t(n), 0);
+  out.gross.assign(std::size_t(n), 0);
+  out.own.assign(std::size_t(n), 0);
+  out.kept.assign(std::size_t(n) * 5, 0);
+  auto dp = std::make_shared<DevPrep>();
+  out.dev = dp;
+  if (n == 0) return {};
+  // Layout (host): per chart its scratch, output masks and row arrays.
+  const int g = in.gutter;
+  std::vector<PrepChart> pc(static_cast<std::size_t>(n));
+  long long scratch = 0, stat = 0, bits = 0, rows = 0;
+  for (int c = 0; c < n; ++c) {
+    PrepChart& C = pc[std::size_t(c)];
+    C = PrepChart{};
+    C.w = in.w[std::size_t(c)], C.h = in.h[std::size_t(c)];
+    C.degX = in.degX[std::size_t(c)], C.degY = in.degY[std::size_t(c)];
+    C.tri0 = in.tri[std::size_t(c)], C.tri1 = in.tri[std::size_t(c) + 1];
+    if (C.w == 0) continue;
+    const long long W = C.w + 2 * g, H = C.h + 2 * g;
+    C.raw = scratch;
+    scratch += (long long)C.h * ((C.w + 63) / 64);
+    C.dil = scratch;
+    scratch += H * ((W + 63) / 64);
+    C.stat = stat;
+    stat += 4 * std::max(W, H);
+    for (int r = 0; r < in.nrot; ++r) {
+      const long long ow = (r & 1) ? H : W, oh = (r & 1) ? W : H, words = oh * ((ow + 63) / 64);
+      C.test[r] = scratch;
+      scratch += words;
+      C.commit[r] = bits;
+      bits += words;
+      C.rowLen[r] = rows;
+      rows += oh;
+    }
+  }
+  const std::size_t ntri = in.box.size() / 4;
+  std::vector<long long> tbox(ntri + 1, 0);
+  for (std::size_t t = 0; t < ntri; ++t) {
+    const int* b = &in.box[4 * t];
+    tbox[t + 1] = tbox[t] + (long long)(b[1] - b[0] + 1) * (b[3] - b[2] + 1);
+  }
+  Checker ck;
+  PrepChart* dCharts = nullptr;
+  double* dP = nullptr;
+  int *dBox = nullptr, *dStat = nullptr;
+  long long* dTbox = nullptr;
+  unsigned long long *dScratch = nullptr, *dCounts = nullptr, *dRunCount = nullptr;
+  unsigned char* dKept = nullptr;
+  auto freeTemp = [&] {
+    cudaFree(dCharts);
+    cudaFree(dP);
+    cudaFree(dBox);
+    cudaFree(dStat);
+    cudaFree(dTbox);
+    cudaFree(dScratch);
+    cudaFree(dCounts);
+    cudaFree(dRunCount);
+    cudaFree(dKept);
+  };
+  unsigned long long runCap = (unsigned long long)rows * 3 + 4096;
+  if (!upload(ck, dCharts, pc.data(), pc.size()) || !upload(ck, dP, in.p.data(), in.p.size()) ||
+      !upload(ck, dBox, in.box.data(), in.box.size()) || !upload(ck, dTbox, tbox.data(), tbox.size()) ||
+      !ck(cudaMalloc(&dScratch, std::size_t(std::max(1LL, scratch)) * 8), "cudaMalloc") ||
+      !ck(cudaMalloc(&dStat, std::size_t(std::max(1LL, stat)) * 4), "cudaMalloc") ||
+      !ck(cudaMalloc(&dp->bits, std::size_t(std::max(1LL, bits)) * 8), "cudaMalloc") ||
+      !ck(cudaMalloc(&dp->rowLen, std::size_t(std::max(1LL, rows)) * 4), "cudaMalloc") ||
+      !ck(cudaMalloc(&dp->tmpl, std::size_t(n) * 4 * sizeof(DevTmpl)), "cudaMalloc") ||
+      !ck(cudaMalloc(&dCounts, std::size_t(n) * 3 * 8), "cudaMalloc") ||
+      !ck(cudaMalloc(&dKept, std::size_t(n) * 5), "cudaMalloc") ||
+      !ck(cudaMalloc(&dRunCount, 8), "cudaMalloc")) {
+    freeTemp();
+    return ck.err;
+  }
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    cudaFree(dp->runs);
+    dp->runs = nullptr;
+    if (!ck(cudaMalloc(&dp->runs, std::size_t(runCap) * 8), "cudaMalloc") ||
+        !ck(cudaMemset(dRunCount, 0, 8), "memset")) {
+      freeTemp();
+      return ck.err;
+    }
+    PrepArgs A{dCharts, dP, dBox, dTbox, dScratch, dStat, dp->bits, dp->rowLen, dp->runs, runCap, dRunCount,
+               dp->tmpl, dCounts, dKept, g, in.shared ? 1 : 0, in.nrot, n, 0};
+#ifdef __CUDACC__
+    const auto tk = std::chrono::steady_clock::now();
+    prepKernel<<<unsigned(n), 128>>>(A);
+    if (!ck(cudaGetLastError(), "prepKernel launch") || !ck(cudaDeviceSynchronize(), "prepKernel")) {
+      freeTemp();
+      return ck.err;
+    }
+    kernelSeconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - tk).count();
+#else
+    for (int c0 = 0; c0 < n; c0 += 8) {  // emulation: a few blocks (threads) at a time
+      A.first = c0;
+      emuLaunch(dim3(unsigned(std::min(8, n - c0))), dim3(128), [&] { prepKernel(A); });
+    }
+#endif
+    unsigned long long used = 0;
+    if (!ck(cudaMemcpy(&used, dRunCount, 8, cudaMemcpyDeviceToHost), "download")) {
+      freeTemp();
+      return ck.err;
+    }
+    if (used <= runCap) break;
+    runCap = used;  // the runs did not fit: again with room for all of them
+    if (attempt == 1) {
+      freeTemp();
+      return "prepare: row runs overflow";
+    }
+  }
+  std::vector<unsigned long long> counts(std::size_t(n) * 3);
+  if (!ck(cudaMemcpy(counts.data(), dCounts, counts.size() * 8, cudaMemcpyDeviceToHost), "download") ||
+      !ck(cudaMemcpy(out.kept.data(), dKept, out.kept.size(), cudaMemcpyDeviceToHost), "download")) {
+    freeTemp();
+    return ck.err;
+  }
+  for (int c = 0; c < n; ++c) {
+    out.texels[std::size_t(c)] = counts[3 * std::size_t(c)];
+    out.gross[std::size_t(c)] = counts[3 * std::size_t(c) + 1];
+    out.own[std::size_t(c)] = counts[3 * std::size_t(c) + 2];
+  }
+  freeTemp();
+  if (statsWanted())
+    std::fprintf(stderr, "pack cuda prepare: %d charts, %zu triangles; cudaPrepare %.4f s, of it kernel %.4f s\n", n, ntri,
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - tStart).count(), kernelSeconds);
+  return {};
+}
+
 std::string cudaPlace(std::vector<GpuJob*>& jobs) {
   if (!cudaDevicePresent()) return "no CUDA device";
   const auto tStart = std::chrono::steady_clock::now();
@@ -764,8 +1472,9 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
     const char* e = std::getenv("CITYLOD_PACK_CUDA_BLOCKS");  // tuning only: results do not depend on it
     return e ? std::atoi(e) : 0;
   }();
-  // One block per SM by default (measured on the H100, largest set: 132 blocks 0.84 s, 264 blocks
-  // 1.15 s): fewer warps overshoot the winner's row, and the group barrier is cheaper.
+  // One block per SM (measured on the H100, largest set: 132 blocks 0.84 s, 264 blocks 1.15 s, fourth
+  // session): fewer warps overshoot the winner's row, the group barrier is cheaper, and the kernel
+  // may use 128 registers a thread (__launch_bounds__(kThreads, 1): fewer spills).
   int gridMax = sms;
   if (blocksEnv > 0) gridMax = std::min(sms * bps, blocksEnv);
 
@@ -789,21 +1498,37 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
     int maxW = 64;
     for (int w : J.newPageW) maxW = std::max(maxW, w);
     const int maxStride = (maxW + 63) / 64;
-    double box = 0;
-    for (int k = 0; k < n; ++k) box += double(J.tmpl[std::size_t(J.chartTmpl[k])].w) * J.tmpl[std::size_t(J.chartTmpl[k])].h;
+    double box = J.boxArea;
+    if (!J.dev)
+      for (int k = 0; k < n; ++k) box += double(J.tmpl[std::size_t(J.chartTmpl[k])].w) * J.tmpl[std::size_t(J.chartTmpl[k])].h;
     const double first = n ? double(J.newPageW[0]) * J.hlimit : 1;
     static const int poolEnv = [] {
       const char* e = std::getenv("CITYLOD_PACK_CUDA_PAGES");  // first page slots per set (tuning/tests only)
       return e ? std::atoi(e) : 0;
     }();
     const int pool = poolEnv > 0 ? poolEnv : std::max(1, std::min(n, 1 + int(box / (0.5 * first))));
-    std::vector<DevTmpl> dt;
-    std::vector<int> rowLen;
-    searchTemplates(J, dt, rowLen);
-    if (!upload(ck, B.tmpl, dt.data(), dt.size()) || !upload(ck, B.runs, reinterpret_cast<const unsigned long long*>(J.runs.data()), J.runs.size()) ||
-        !upload(ck, B.rowLen, rowLen.data(), rowLen.size()) ||
-        !upload(ck, B.chartTmpl, J.chartTmpl.data(), J.chartTmpl.size()) ||
-        !upload(ck, B.bits, reinterpret_cast<const unsigned long long*>(J.bits.data()), J.bits.size()) ||
+    // Templates: from the device preparation (cudaPrepare), or from the host's (uploaded here).
+    const DevTmpl* tmplD = nullptr;
+    const unsigned long long *runsD = nullptr, *bitsD = nullptr;
+    const int* rowLenD = nullptr;
+    std::vector<int> pairs;
+    bool ok = true;
+    if (J.dev) {
+      const DevPrep* P = static_cast<const DevPrep*>(J.dev.get());
+      tmplD = P->tmpl, runsD = P->runs, bitsD = P->bits, rowLenD = P->rowLen;
+      pairs = J.chartTmpl;
+    } else {
+      std::vector<DevTmpl> dt;
+      std::vector<int> rowLen;
+      searchTemplates(J, dt, rowLen);
+      for (int k = 0; k < n; ++k) pairs.push_back(J.chartTmpl[k]), pairs.push_back(J.chartTmpl[k + 1] - J.chartTmpl[k]);
+      ok = upload(ck, B.tmpl, dt.data(), dt.size()) &&
+           upload(ck, B.runs, reinterpret_cast<const unsigned long long*>(J.runs.data()), J.runs.size()) &&
+           upload(ck, B.rowLen, rowLen.data(), rowLen.size()) &&
+           upload(ck, B.bits, reinterpret_cast<const unsigned long long*>(J.bits.data()), J.bits.size());
+      tmplD = B.tmpl, runsD = B.runs, bitsD = B.bits, rowLenD = B.rowLen;
+    }
+    if (!ok || !upload(ck, B.chartTmpl, pairs.data(), pairs.size()) ||
         !upload(ck, B.newPageW, J.newPageW.data(), J.newPageW.size()) ||
         !ck(cudaMalloc(&B.occ, std::size_t(pool) * maxStride * J.hlimit * 8), "cudaMalloc pages") ||
         !ck(cudaMalloc(&B.sq, std::size_t(pool) * 4 * maxStride * J.hlimit * 8), "cudaMalloc pages") ||
@@ -812,7 +1537,8 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
         !ck(cudaMalloc(&B.meta, std::size_t(pool) * 16), "cudaMalloc pages") ||
         !ck(cudaMalloc(&B.state, 16), "cudaMalloc") || !ck(cudaMemset(B.state, 0, 16), "memset") ||
         !ck(cudaMalloc(&B.outPage, std::max(1, n) * sizeof(unsigned)), "cudaMalloc") ||
-        !ck(cudaMalloc(&B.outKey, std::max(1, n) * sizeof(unsigned long long)), "cudaMalloc")) {
+        !ck(cudaMalloc(&B.outKey, std::max(1, n) * sizeof(unsigned long long)), "cudaMalloc") ||
+        !ck(cudaMalloc(&B.surv, 2 * kSurvWords * sizeof(unsigned)), "cudaMalloc")) {
       cleanup();
       return ck.err;
     }
@@ -820,8 +1546,8 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       const char* e = std::getenv("CITYLOD_PACK_CUDA_FLAGS");  // tuning only: results do not depend on it
       return e ? std::atoi(e) : 0;
     }();
-    dj[i] = DevJob{B.tmpl, B.runs, B.rowLen, stats, flagsEnv, B.chartTmpl, B.bits, B.newPageW, B.occ, B.sq, B.sqw, maxStride <= 64 ? 1 : 0, B.maxRun, B.meta, B.state,
-                   B.outPage, B.outKey, n, J.hlimit, maxStride, pool};
+    dj[i] = DevJob{tmplD, runsD, rowLenD, stats, flagsEnv, B.chartTmpl, bitsD, B.newPageW, B.occ, B.sq, B.sqw, maxStride <= 64 ? 1 : 0, B.maxRun, B.meta, B.state,
+                   B.outPage, B.outKey, n, J.hlimit, maxStride, pool, B.surv};
   }
   DevJob* djDev = nullptr;
   Group* groups = nullptr;

@@ -84,9 +84,34 @@ struct GpuTemplate {
   std::int32_t probe[6][3] = {};            ///< level, x, y
 };
 constexpr int kGpuProbes = 6;
+/// Chart preparation on the GPU (pack_cuda.cu, cudaPrepare): the same templates as pack.cpp's
+/// prepare() (raster, dilation, rotations, duplicates dropped, key run, solid squares and probes,
+/// row runs), computed on the device for many charts at once; the templates stay there for
+/// cudaPlace. The host gives each chart's frame and its triangles in that frame.
+struct GpuPrepIn {
+  int gutter = 2, nrot = 4;
+  bool shared = false;
+  std::vector<std::int32_t> w, h;        ///< per chart: raster size (w = 0: empty chart)
+  std::vector<std::int32_t> degX, degY;  ///< per chart: the first vertex's texel (a chart with no texel owns it)
+  std::vector<std::int64_t> tri;         ///< per chart + 1: its triangles are [tri[c], tri[c + 1])
+  std::vector<double> p;                 ///< per triangle: 6 coordinates in the chart's frame (scaled)
+  std::vector<std::int32_t> box;         ///< per triangle: x0, x1, y0, y1 (clamped texel bounding box)
+};
+struct GpuPrepOut {
+  std::vector<std::uint64_t> texels, gross, own;  ///< per chart (Prepared's counts)
+  std::vector<std::uint8_t> kept;                 ///< per chart 5: templates kept, then their rotations
+  std::shared_ptr<void> dev;                      ///< device templates (chart c's at slots 4c..), runs, masks
+};
+/// Empty when done, else why not.
+std::string cudaPrepare(const GpuPrepIn& in, GpuPrepOut& out);
+
 struct GpuJob {
   int hlimit = 0;                         ///< page height limit (maxPageSize)
-  std::vector<std::int32_t> chartTmpl;    ///< n + 1 entries
+  /// Device-prepared (cudaPrepare): its output, chart k's templates at slots chartTmpl[2k] ..
+  /// + chartTmpl[2k + 1] and boxArea = the sum of the charts' box areas; tmpl/bits/runs unused.
+  std::shared_ptr<void> dev;
+  double boxArea = 0;
+  std::vector<std::int32_t> chartTmpl;    ///< n + 1 entries (host-prepared), 2n (device-prepared)
   std::vector<GpuTemplate> tmpl;
   std::vector<std::uint64_t> bits;
   std::vector<std::uint64_t> runs;        ///< test masks' row runs (Mask::runs), see GpuTemplate::runOff
