@@ -74,4 +74,13 @@ inline bool readChartFile(const std::string& path, std::vector<ChartAtlas>& atla
   return ok;
 }
 
+/// Every chart of every atlas of `path`, in file order; false (and `error`) as readChartFile.
+inline bool readAllCharts(const std::string& path, std::vector<Chart>& all, std::string& error) {
+  std::vector<ChartAtlas> atlases;
+  if (!readChartFile(path, atlases, error)) return false;
+  all.clear();
+  for (const auto& a : atlases) all.insert(all.end(), a.charts.begin(), a.charts.end());
+  return true;
+}
+
 }  // namespace citylod::pack::bench

@@ -11,14 +11,12 @@ using namespace citylod::pack;
 
 int main(int argc, char** argv) {
   const std::string path = argc > 1 ? argv[1] : CITYLOD_PACK_DEFAULT_CHARTS;
-  std::vector<bench::ChartAtlas> atlases;
+  std::vector<Chart> all;
   std::string err;
-  if (!bench::readChartFile(path, atlases, err)) {
+  if (!bench::readAllCharts(path, all, err)) {
     std::fprintf(stderr, "%s\n", err.c_str());
     return 1;
   }
-  std::vector<Chart> all;
-  for (const auto& a : atlases) all.insert(all.end(), a.charts.begin(), a.charts.end());
   if (argc > 2 && std::size_t(std::atoi(argv[2])) < all.size()) all.resize(std::size_t(std::atoi(argv[2])));
   all.push_back(Chart{});                                         // empty
   all.push_back(Chart{{{{5.5f, 5.5f, 5.5f, 5.5f, 5.5f, 5.5f}}}});  // degenerate: no texel overlapped

@@ -873,6 +873,32 @@ inline void amax64(unsigned long long* p, unsigned long long v) {
   }
 }
 #endif
+/// The next run of set bits of a bitmap row of `ow` bits (`owd` words) at or after x: its
+/// start in a, x just past its end (clamped to ow); false when there is none.
+__device__ __forceinline__ bool nextRun(const unsigned long long* row, int ow, int owd, int& x, int& a) {
+  while (x < ow) {
+    const unsigned long long v = row[x >> 6] >> (x & 63);  // next set bit at or after x
+    if (!v) {
+      x = (x | 63) + 1;
+      continue;
+    }
+    x += __ffsll((long long)v) - 1;
+    if (x >= ow) return false;
+    a = x;
+    for (;;) {  // next clear bit
+      const unsigned long long u = ~row[x >> 6] >> (x & 63);
+      if (u) {
+        x += __ffsll((long long)u) - 1;
+        break;
+      }
+      x = (x | 63) + 1;
+      if (x >= 64 * owd) break;
+    }
+    x = min(x, ow);
+    return true;
+  }
+  return false;
+}
 __device__ __forceinline__ double dmin(double a, double b) { return b < a ? b : a; }
 __device__ __forceinline__ double dmax(double a, double b) { return a < b ? b : a; }
 
@@ -1058,26 +1084,7 @@ __global__ void __launch_bounds__(128, 4) prepKernel(PrepArgs A) {
       for (int y = tid * chunk; y < min(oh, (tid + 1) * chunk); ++y) {
         const unsigned long long* row = test + (long long)y * owd;
         int cnt = 0, best = 0, bestOff = 0;
-        for (int x = 0; x < ow;) {
-          // next set bit at or after x
-          unsigned long long v = row[x >> 6] >> (x & 63);
-          if (!v) {
-            x = (x | 63) + 1;
-            continue;
-          }
-          x += __ffsll((long long)v) - 1;
-          if (x >= ow) break;
-          const int a = x;
-          for (;;) {  // next clear bit
-            const unsigned long long u = ~row[x >> 6] >> (x & 63);
-            if (u) {
-              x += __ffsll((long long)u) - 1;
-              break;
-            }
-            x = (x | 63) + 1;
-            if (x >= 64 * owd) break;
-          }
-          x = min(x, ow);
+        for (int x = 0, a = 0; nextRun(row, ow, owd, x, a);) {
           ++cnt;
           if (x - a > best) best = x - a, bestOff = a;
         }
@@ -1120,25 +1127,7 @@ __global__ void __launch_bounds__(128, 4) prepKernel(PrepArgs A) {
         const unsigned long long* row = test + (long long)y * owd;
         unsigned long long* out = A.runs + runBase + pos;
         int n = 0;
-        for (int x = 0; x < ow && n < cnt;) {
-          unsigned long long v = row[x >> 6] >> (x & 63);
-          if (!v) {
-            x = (x | 63) + 1;
-            continue;
-          }
-          x += __ffsll((long long)v) - 1;
-          if (x >= ow) break;
-          const int a = x;
-          for (;;) {
-            const unsigned long long u = ~row[x >> 6] >> (x & 63);
-            if (u) {
-              x += __ffsll((long long)u) - 1;
-              break;
-            }
-            x = (x | 63) + 1;
-            if (x >= 64 * owd) break;
-          }
-          x = min(x, ow);
+        for (int x = 0, a = 0; n < cnt && nextRun(row, ow, owd, x, a);) {
           out[n++] = (unsigned long long)y | ((unsigned long long)a << 16) | ((unsigned long long)(x - a) << 32);
         }
       }

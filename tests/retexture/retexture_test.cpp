@@ -42,6 +42,28 @@ void uvOf(double x, double y, int q, float& u, float& v) {
   v = float((q / 2) * 0.5 + kPad + (1 - ly) * (0.5 - 2 * kPad));
 }
 
+/// Two triangles per quad of an (h+1) x (h+1) vertex grid starting at vertex `base`, texture 0.
+void addQuadFaces(Mesh& m, std::uint32_t base, int h) {
+  for (int j = 0; j < h; ++j)
+    for (int i = 0; i < h; ++i) {
+      const std::uint32_t a = base + std::uint32_t(j * (h + 1) + i), b = a + 1, c = a + std::uint32_t(h + 1), d = c + 1;
+      m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
+      m.faceTexture.insert(m.faceTexture.end(), {0, 0});
+    }
+}
+
+/// Appends `img` (kTex x kTex BGR) to the mesh's textures as a PNG.
+void attachPng(Mesh& m, const cv::Mat& img) {
+  std::vector<unsigned char> buf;
+  cv::imencode(".png", img, buf);
+  Texture t;
+  t.format = ImageFormat::Png;
+  t.width = t.height = kTex;
+  t.channels = 3;
+  t.bytes.assign(buf.begin(), buf.end());
+  m.textures.push_back(std::move(t));
+}
+
 /// An n x n quad grid over a bumpy height field, four UV charts (quadrants) in one texture.
 Mesh texturedGrid(int n) {
   Mesh m;
@@ -65,21 +87,9 @@ Mesh texturedGrid(int n) {
         uvOf(x, y, q, u, v);
         m.uvs.insert(m.uvs.end(), {u, v});
       }
-    for (int j = 0; j < h; ++j)
-      for (int i = 0; i < h; ++i) {
-        const std::uint32_t a = base + std::uint32_t(j * (h + 1) + i), b = a + 1, c = a + std::uint32_t(h + 1), d = c + 1;
-        m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
-        m.faceTexture.insert(m.faceTexture.end(), {0, 0});
-      }
+    addQuadFaces(m, base, h);
   }
-  std::vector<unsigned char> buf;
-  cv::imencode(".png", img, buf);
-  Texture t;
-  t.format = ImageFormat::Png;
-  t.width = t.height = kTex;
-  t.channels = 3;
-  t.bytes.assign(buf.begin(), buf.end());
-  m.textures.push_back(std::move(t));
+  attachPng(m, img);
   return m;
 }
 
@@ -102,20 +112,8 @@ Mesh foldedGrid(int n) {
       m.positions.insert(m.positions.end(), {x, y, height(x, y)});
       m.uvs.insert(m.uvs.end(), {float(kPad + std::abs(x - kSide / 2) / (kSide / 2) * span), float(kPad + (1 - y / kSide) * span)});
     }
-  for (int j = 0; j < n; ++j)
-    for (int i = 0; i < n; ++i) {
-      const std::uint32_t a = std::uint32_t(j * (n + 1) + i), b = a + 1, c = a + std::uint32_t(n + 1), d = c + 1;
-      m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
-      m.faceTexture.insert(m.faceTexture.end(), {0, 0});
-    }
-  std::vector<unsigned char> buf;
-  cv::imencode(".png", img, buf);
-  Texture t;
-  t.format = ImageFormat::Png;
-  t.width = t.height = kTex;
-  t.channels = 3;
-  t.bytes.assign(buf.begin(), buf.end());
-  m.textures.push_back(std::move(t));
+  addQuadFaces(m, 0, n);
+  attachPng(m, img);
   return m;
 }
 
