@@ -2,8 +2,7 @@
 # configs/production5.yaml with lod.target_ratio, export.position_bits / texcoord_bits / draco_speed and
 # merge.max_ratio changed and the colour stage left out. Measured with bench/quality/run.sh
 # (CONFIG_C=CONFIG_B=configs/production5-quality.yaml, merge off there; bench/quality/README.md and
-# RESULTS.md): levels 0-2 beat ContextCapture's own levels at fewer bytes, not `downscale`; the
-# leaves lose to ContextCapture's L19 while stitching is on. The same keys for every tile.
+# RESULTS.md). The same keys for every tile.
 input: ../../shared/data/cc-osgb-production5
 output: ../out/production5-quality
 budget:
@@ -27,6 +26,11 @@ lod:
                       # (0.25: 22k / 55k / 131k) for +1.4 / +1.5 / +1.2 MB, +2.4 to +3 dB at each
                       # level's own viewing distance; the levels stay under downscale's bytes
   max_atlas_size: 4096
+  texel_density_ratio: 0.6  # (default 0.5) a parent's texels per metre over its children's: levels
+                      # 0 / 1 / 2 get 0.216 / 0.36 / 0.6 of the leaves' density (0.5: 0.125 / 0.25 / 0.5);
+                      # rendered 4x4-supersampled, the rebuilt levels follow their texel density,
+                      # and JPEG 85 below pays for most of the extra texels
+  jpeg_quality: 85    # (default 90) the rebuilt pages' JPEG quality
 export:
   image_format: jpeg
   draco: true

@@ -211,6 +211,11 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.get("packer", c.lod.packer);
   lod.oneOf("packer", c.lod.packer, {"atlas", "shelf"});
   lod.get("reuse_source_uv", c.lod.reuseSourceUv);
+  lod.get("bake_taps", c.lod.bakeTaps);
+  lod.get("texel_density_ratio", c.lod.texelDensityRatio);
+  lod.check("texel_density_ratio", c.lod.texelDensityRatio, c.lod.texelDensityRatio >= 0.25 && c.lod.texelDensityRatio <= 1,
+            "must be in [0.25, 1]");
+  lod.check("bake_taps", c.lod.bakeTaps, c.lod.bakeTaps >= 1 && c.lod.bakeTaps <= 8, "must be 1 .. 8");
   lod.get("pack_queue", c.lod.packQueue);
   lod.oneOf("pack_queue", c.lod.packQueue, {"auto", "on", "off"});
   lod.finish();
@@ -353,6 +358,8 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::Key << "packer" << YAML::Value << c.lod.packer;
   e << YAML::Key << "reuse_source_uv" << YAML::Value << c.lod.reuseSourceUv;
+  e << YAML::Key << "bake_taps" << YAML::Value << c.lod.bakeTaps;
+  e << YAML::Key << "texel_density_ratio" << YAML::Value << c.lod.texelDensityRatio;
   e << YAML::Key << "pack_queue" << YAML::Value << c.lod.packQueue;
   e << YAML::EndMap;
   e << YAML::Key << "stitch" << YAML::Value << YAML::BeginMap;
@@ -412,6 +419,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
       << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality << "," << c.lod.packer;
     if (c.lod.reuseSourceUv) o << ",reuse_source_uv";  // off (the default): the hash of before the key
+    o << ",taps=" << c.lod.bakeTaps << ",density=" << c.lod.texelDensityRatio;
     if (c.stitch.enabled)  // the leaves the parents are built from (engine/stitch_phase)
       o << ";stitch=v" << stitch::kStitchAlgorithmVersion << "," << c.stitch.tolerance << "," << c.stitch.snap;
   }

@@ -141,9 +141,14 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     RetextureOptions ro;
     ro.maxAtlasSize = options.maxAtlasSize;
     ro.jpegQuality = options.jpegQuality;
-    ro.maxTexels = std::max<std::uint64_t>(childTexels / 2, 64 * 64);
+    // The children's texels times 2 ratio^2 (half of them at the default ratio 0.5): room for
+    // the gutters of the smaller charts, a bound where they would grow the atlas past it.
+    const double ratio = options.texelDensityRatio;
+    ro.maxTexels = std::max<std::uint64_t>(std::uint64_t(double(childTexels) * 2 * ratio * ratio), 64 * 64);
+    ro.densityRatio = ratio;
     ro.packer = options.packer;
     ro.reuseSourceUv = options.reuseSourceUv;
+    ro.bakeFootprintTaps = options.bakeTaps;
     ro.pack = options.pack;
     RetextureResult rr = retexture(m, finer, ro);
     r.packPath = rr.stats.packPath;

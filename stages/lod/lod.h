@@ -17,9 +17,10 @@
 namespace citylod {
 
 /// Bumped when buildParent's output changes for the same options (2: geometricError from the
-/// sampled Hausdorff distance). Meant for the lod stage's config hash, so that stores built by
-/// an older version redo their parents on resume.
-inline constexpr int kLodAlgorithmVersion = 3;
+/// sampled Hausdorff distance; 4: the rebuild bake's area filter, lod.bake_taps). Meant for
+/// the lod stage's config hash, so that stores built by an older version redo their parents
+/// on resume.
+inline constexpr int kLodAlgorithmVersion = 4;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -41,6 +42,12 @@ struct LodOptions {
   /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map
   /// is clean (RetextureOptions::reuseSourceUv), else LSCM. Off by default (measured no better).
   bool reuseSourceUv = false;
+  /// Rebuilt atlases: the bake's area filter, up to bakeTaps x bakeTaps bilinear lookups over a
+  /// texel's footprint in the finer texture (RetextureOptions::bakeFootprintTaps); 1 = one.
+  int bakeTaps = 4;
+  /// Rebuilt atlases: a parent's texel density over its children's (RetextureOptions::
+  /// densityRatio); 0.5 = one level coarser is seen from twice as far.
+  double texelDensityRatio = 0.5;
   /// The pack queue (engine/pack_queue.h): "auto" = when the GPU path is available, "on",
   /// "off". Batching never changes a placement (not in the stage hash).
   std::string packQueue = "auto";

@@ -400,7 +400,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   }
   r.stats.finerTexelsPerMetre = medianTexelDensity(sized);
   sized = Mesh{};
-  double density = options.texelsPerMetre > 0 ? options.texelsPerMetre : 0.5 * r.stats.finerTexelsPerMetre;
+  double density = options.texelsPerMetre > 0 ? options.texelsPerMetre : options.densityRatio * r.stats.finerTexelsPerMetre;
   if (!(density > 0)) {
     r.diagnostics.error("", "retexture: no texel density given and none derivable from the finer mesh");
     return r;
@@ -1005,8 +1005,25 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       if (!rayHit) hit = closestFiner(p);
       if (!hit.found()) continue;
       if (!rayHit) fellBack[jobStart[ci] + j] = 1;
+      // The texel's sides in 3D (page x and y through the face's affine map), for the
+      // area-filtered lookup over its footprint in the finer texture.
+      V3 ex{0, 0, 0}, ey{0, 0, 0};
+      if (options.bakeFootprintTaps > 1) {
+        const auto& tr = ch.tris[job.tri];
+        const auto& q = pageUv[ci];
+        const double bx1 = double(q[tr[1]][0]) - q[tr[0]][0], by1 = double(q[tr[1]][1]) - q[tr[0]][1];
+        const double bx2 = double(q[tr[2]][0]) - q[tr[0]][0], by2 = double(q[tr[2]][1]) - q[tr[0]][1];
+        const double d = bx1 * by2 - bx2 * by1;
+        if (std::abs(d) > 1e-12) {
+          const V3 ab = sub(b, a), ac = sub(c, a);
+          for (std::size_t k = 0; k < 3; ++k) {
+            ex[k] = (ab[k] * by2 - ac[k] * by1) / d;
+            ey[k] = (ac[k] * bx1 - ab[k] * bx2) / d;
+          }
+        }
+      }
       std::array<float, 3> col{0, 0, 0};
-      if (!sampler.sample(hit.face, hit.b1, hit.b2, col)) continue;
+      if (!sampler.sampleFootprint(hit.face, hit.b1, hit.b2, ex, ey, options.bakeFootprintTaps, col)) continue;
       const std::size_t idx = std::size_t(job.y) * std::size_t(packed.pageSizes[job.page][0]) + job.x;
       for (int k = 0; k < 3; ++k) rgb[job.page][3 * idx + std::size_t(k)] = col[std::size_t(k)];
       wgt[job.page][idx] = 1;

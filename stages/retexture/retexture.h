@@ -17,8 +17,9 @@
 //     3. pack      charts (triangles in texels) are placed on atlas pages.
 //     4. bake      every texel within half the gutter of a chart triangle gets the colour of
 //                  the finer mesh at the point it stands for (ray along the face normal, both
-//                  ways, nearest hit; closest point as fallback), bilinear in the finer
-//                  texture; the rest of the page is filled by push-pull; JPEG.
+//                  ways, nearest hit; closest point as fallback), area-filtered in the
+//                  finer texture (the mean of up to 4 x 4 bilinear lookups over the texel's
+//                  footprint there); the rest of the page is filled by push-pull; JPEG.
 //
 // The input is never modified; stages own no threads (nested tbb::parallel_for only).
 #pragma once
@@ -35,9 +36,12 @@
 namespace citylod {
 
 struct RetextureOptions {
-  /// Texels per metre of surface on the new atlas. 0 = derive from the finer mesh: half its
-  /// area-weighted median density (one level coarser is seen from twice as far).
+  /// Texels per metre of surface on the new atlas. 0 = derive from the finer mesh: densityRatio
+  /// times its area-weighted median density.
   double texelsPerMetre = 0;
+  /// With texelsPerMetre 0: the new atlas' density over the finer mesh's (0.5: one level
+  /// coarser is seen from twice as far).
+  double densityRatio = 0.5;
   /// Upper bound on the total page texels (all pages, w*h summed); the density is lowered
   /// until the atlas fits. 0 = no bound.
   std::uint64_t maxTexels = 0;
@@ -71,6 +75,10 @@ struct RetextureOptions {
   /// the face's distance to the finer surface (largest at its vote points and corners) plus
   /// this many texels; a texel no ray reaches takes the closest point.
   double rayReachTexels = 2.0;
+  /// Bake filter: a texel takes the mean of up to this many x this many bilinear lookups spread
+  /// over its footprint in the finer texture (TextureSampler::sampleFootprint; at the usual
+  /// half density 2 x 2), 1 = one bilinear lookup at its centre (aliases when minifying).
+  int bakeFootprintTaps = 4;
   /// Refill the finer textures' padding (texels no finer face reads) by push-pull before
   /// sampling, so bilinear lookups at the finer charts' borders do not pull in black.
   bool fillSourcePadding = true;

@@ -320,4 +320,74 @@ bool TextureSampler::sample(std::uint32_t face, double b1, double b2, std::array
   return true;
 }
 
+bool TextureSampler::sampleFootprint(std::uint32_t face, double b1, double b2, const std::array<double, 3>& ex,
+                                     const std::array<double, 3>& ey, int maxTaps, std::array<float, 3>& rgb) const {
+  const std::uint32_t t = mesh_.faceTexture.empty() ? kNoTexture : mesh_.faceTexture[face];
+  if (t == kNoTexture || t >= images_.size() || mesh_.uvs.empty()) return false;
+  const cv::Mat& img = images_[t];
+  const auto* I = &mesh_.indices[3 * std::size_t(face)];
+  const double b0 = 1 - b1 - b2;
+  const float* ua = &mesh_.uvs[2 * std::size_t(I[0])];
+  const float* ub = &mesh_.uvs[2 * std::size_t(I[1])];
+  const float* uc = &mesh_.uvs[2 * std::size_t(I[2])];
+  const double u = b0 * ua[0] + b1 * ub[0] + b2 * uc[0], v = b0 * ua[1] + b1 * ub[1] + b2 * uc[1];
+  if (maxTaps <= 1 || img.empty()) {
+    sampleUv(t, u, v, rgb);
+    return true;
+  }
+  // The face's edges e1, e2 (3D) and their UVs in source texels: a 3D offset o in the face's
+  // plane is o = e1 d1 + e2 d2 with (d1, d2) = G^-1 (e1.o, e2.o), G the Gram matrix; it moves
+  // the texture point by T (d1, d2), T = [uv_b - uv_a, uv_c - uv_a] in texels.
+  const double* pa = &mesh_.positions[3 * std::size_t(I[0])];
+  const double* pb = &mesh_.positions[3 * std::size_t(I[1])];
+  const double* pc = &mesh_.positions[3 * std::size_t(I[2])];
+  double e1[3], e2[3];
+  for (int k = 0; k < 3; ++k) {
+    e1[k] = pb[k] - pa[k];
+    e2[k] = pc[k] - pa[k];
+  }
+  const double g11 = e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2];
+  const double g12 = e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2];
+  const double g22 = e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2];
+  const double det = g11 * g22 - g12 * g12;
+  if (!(det > 1e-18 * g11 * g22) || !(det > 0)) {
+    sampleUv(t, u, v, rgb);
+    return true;
+  }
+  const double W = img.cols, H = img.rows;
+  const double T[2][2] = {{(double(ub[0]) - ua[0]) * W, (double(uc[0]) - ua[0]) * W},
+                          {(double(ub[1]) - ua[1]) * H, (double(uc[1]) - ua[1]) * H}};
+  auto toTexels = [&](const std::array<double, 3>& o, double out[2]) {
+    const double r1 = e1[0] * o[0] + e1[1] * o[1] + e1[2] * o[2];
+    const double r2 = e2[0] * o[0] + e2[1] * o[1] + e2[2] * o[2];
+    const double d1 = (g22 * r1 - g12 * r2) / det, d2 = (g11 * r2 - g12 * r1) / det;
+    out[0] = T[0][0] * d1 + T[0][1] * d2;
+    out[1] = T[1][0] * d1 + T[1][1] * d2;
+  };
+  double jx[2], jy[2];  // the texel's sides in source texels
+  toTexels(ex, jx);
+  toTexels(ey, jy);
+  const double side = std::max(std::hypot(jx[0], jx[1]), std::hypot(jy[0], jy[1]));
+  if (!std::isfinite(side)) {
+    sampleUv(t, u, v, rgb);
+    return true;
+  }
+  const int n = std::clamp(int(std::lround(side)), 1, maxTaps);
+  if (n == 1) {
+    sampleUv(t, u, v, rgb);
+    return true;
+  }
+  const double shrink = side > 2.0 * maxTaps ? 2.0 * maxTaps / side : 1.0;
+  double acc[3] = {0, 0, 0};
+  for (int iy = 0; iy < n; ++iy)
+    for (int ix = 0; ix < n; ++ix) {
+      const double ox = ((ix + 0.5) / n - 0.5) * shrink, oy = ((iy + 0.5) / n - 0.5) * shrink;
+      std::array<float, 3> c{0, 0, 0};
+      sampleUv(t, u + (jx[0] * ox + jy[0] * oy) / W, v + (jx[1] * ox + jy[1] * oy) / H, c);
+      for (int k = 0; k < 3; ++k) acc[k] += c[std::size_t(k)];
+    }
+  for (int k = 0; k < 3; ++k) rgb[std::size_t(k)] = float(acc[k] / (n * n));
+  return true;
+}
+
 }  // namespace citylod::retex

@@ -61,6 +61,16 @@ class TextureSampler {
   TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding = false);
   /// RGB 0..255 of the mesh at a surface point; false when the face has no texture.
   bool sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const;
+  /// Area-filtered colour at a surface point, for a texel of a coarser atlas whose sides are
+  /// the 3D vectors ex and ey: the two are projected onto the face's plane and mapped through
+  /// its UVs to the texel's footprint in the source texture (a parallelogram), and the colour is
+  /// the mean of n x n bilinear lookups spread evenly over it, n = its longer side in source
+  /// texels rounded (1 = one bilinear lookup at the point, as sample()), at most maxTaps; a
+  /// footprint longer than 2 maxTaps texels (grazing faces) is shrunk to that. Without this a
+  /// texel at half the source density takes one bilinear tap (a 2-texel tent) and aliases.
+  /// Returns false when the face has no texture.
+  bool sampleFootprint(std::uint32_t face, double b1, double b2, const std::array<double, 3>& ex,
+                       const std::array<double, 3>& ey, int maxTaps, std::array<float, 3>& rgb) const;
   /// Bilinear lookup at glTF UV (u right, v down, 0..1) in texture t, clamped at the edges.
   void sampleUv(std::uint32_t t, double u, double v, std::array<float, 3>& rgb) const;
   const std::vector<cv::Mat>& images() const { return images_; }

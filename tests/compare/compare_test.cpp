@@ -150,6 +150,55 @@ TEST(Compare, MinifiedTextureIsAveragedNotAliased) {
   EXPECT_LT(worst, 20.0) << "every covered pixel is close to the checkerboard's mean";
 }
 
+// A chart-soup atlas: a flat white 20 m square cut into 8 x 8 charts, each 16 x 16 texels in
+// the middle of its own 32 x 32 cell, the rest of the texture black padding. Seen from where a
+// pixel covers most of a chart, one sample per pixel takes a mip level whose texels average the
+// charts with their padding (grey); 4 x 4 supersampling drops the level by two, and the surface
+// comes out white as it is.
+TEST(Compare, SupersamplingKeepsMipLevelsOfAChartSoupFromDecidingTheColour) {
+  cv::Mat img(256, 256, CV_8UC3, cv::Scalar(0, 0, 0));
+  Mesh m;
+  const double q = 20.0 / 8;
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      img(cv::Rect(32 * i + 8, 32 * j + 8, 16, 16)).setTo(cv::Scalar(255, 255, 255));
+      const std::uint32_t base = std::uint32_t(m.vertexCount());
+      for (int c = 0; c < 4; ++c) {
+        const int dx = c & 1, dy = c >> 1;
+        m.positions.insert(m.positions.end(), {(i + dx) * q, (j + dy) * q, 0.0});
+        m.uvs.insert(m.uvs.end(), {float((32 * i + 8 + 16 * dx) / 256.0), float((32 * j + 8 + 16 * dy) / 256.0)});
+      }
+      m.indices.insert(m.indices.end(), {base, base + 1, base + 3, base, base + 3, base + 2});
+      m.faceTexture.insert(m.faceTexture.end(), {0, 0});
+    }
+  Texture t;
+  cv::imencode(".png", img, t.bytes);
+  t.format = ImageFormat::Png;
+  m.textures.push_back(t);
+  Scene s;
+  addMesh(s, m, kIdentity);
+  Camera c;
+  c.width = c.height = 128;
+  c.target = {10, 10, 0};
+  c.eye = {10, 10, 180};  // about 1.6 m per pixel: 10 chart texels
+  c.up = {0, 1, 0};
+  auto mean = [](const Render& r) {
+    double sum = 0;
+    for (std::size_t p = 0; p < r.covered.size(); ++p)
+      if (r.covered[p]) sum += r.rgb[3 * p];
+    return sum / double(std::max<std::size_t>(1, r.coveredCount()));
+  };
+  const Render one = render(s, c), same = renderSupersampled(s, c, 1), four = renderSupersampled(s, c, 4);
+  EXPECT_EQ(same.rgb, one.rgb) << "1 sample per pixel is render()";
+  EXPECT_EQ(same.covered, one.covered);
+  ASSERT_GT(one.coveredCount(), 100u);
+  EXPECT_EQ(four.width, c.width);
+  EXPECT_NEAR(double(four.coveredCount()), double(one.coveredCount()), 0.1 * double(one.coveredCount()));
+  std::printf("[supersample] mean of the white surface: 1 sample %.1f, 4x4 samples %.1f\n", mean(one), mean(four));
+  EXPECT_LT(mean(one), 180) << "one sample per pixel: the mip level mixes in the padding";
+  EXPECT_GT(mean(four), 220) << "supersampled: the surface as it is";
+}
+
 TEST(Compare, RenderIsTheSameForAnyThreadCount) {
   const Scene s = sceneOf(terrain(), 0);
   const auto cams = viewpoints(s, 15, smallViews());

@@ -334,6 +334,71 @@ TEST(Retexture, ChartsFollowTheSourceAndDensityIsConsistent) {
   EXPECT_LT(hi, r.stats.texelsPerMetre * 2);
 }
 
+// A texel-sized black/white checker (the finest detail a texture holds) rebaked at half its
+// density: the area filter (RetextureOptions::bakeFootprintTaps, default 4) averages the two
+// to two texels of the finer texture a new texel covers and gives a flat grey; one bilinear tap
+// per texel (taps 1) lands at a different phase of the checker at every texel and aliases it
+// into a pattern of its own.
+TEST(Retexture, AreaFilteredBakeDoesNotAliasAFineChecker) {
+  Mesh m;
+  const int n = 16;
+  for (int j = 0; j <= n; ++j)
+    for (int i = 0; i <= n; ++i) {
+      const double x = i * kSide / n, y = j * kSide / n;
+      m.positions.insert(m.positions.end(), {x, y, 0.0});
+      m.uvs.insert(m.uvs.end(), {float(0.02 + 0.96 * x / kSide), float(0.02 + 0.96 * (1 - y / kSide))});
+    }
+  addQuadFaces(m, 0, n);
+  cv::Mat img(kTex, kTex, CV_8UC3);
+  for (int py = 0; py < kTex; ++py)
+    for (int px = 0; px < kTex; ++px) img.at<cv::Vec3b>(py, px) = ((px + py) % 2) ? cv::Vec3b(255, 255, 255) : cv::Vec3b(0, 0, 0);
+  attachPng(m, img);
+  auto bakeStats = [&](int taps, double& mean, double& sd) {
+    RetextureOptions o;
+    o.bakeFootprintTaps = taps;
+    o.jpegQuality = 100;
+    const RetextureResult r = retexture(m, m, o);
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    EXPECT_NEAR(r.stats.texelsPerMetre, 0.5 * medianTexelDensity(m), 1e-9);
+    // Texels of the page under the surface (their centres inside a triangle's UVs).
+    const cv::Mat page = cv::imdecode(r.mesh.textures[0].bytes, cv::IMREAD_GRAYSCALE);
+    const double W = page.cols, H = page.rows;
+    double sum = 0, sum2 = 0, count = 0;
+    for (std::size_t f = 0; f < r.mesh.triangleCount(); ++f) {
+      const auto* I = &r.mesh.indices[3 * f];
+      const float* a = &r.mesh.uvs[2 * I[0]];
+      const float* b = &r.mesh.uvs[2 * I[1]];
+      const float* c = &r.mesh.uvs[2 * I[2]];
+      const double den = double(b[0] - a[0]) * (c[1] - a[1]) - double(c[0] - a[0]) * (b[1] - a[1]);
+      if (std::abs(den) < 1e-12) continue;
+      const int x0 = int(std::min({a[0], b[0], c[0]}) * W), x1 = int(std::max({a[0], b[0], c[0]}) * W);
+      const int y0 = int(std::min({a[1], b[1], c[1]}) * H), y1 = int(std::max({a[1], b[1], c[1]}) * H);
+      for (int y = std::max(0, y0); y <= std::min(page.rows - 1, y1); ++y)
+        for (int x = std::max(0, x0); x <= std::min(page.cols - 1, x1); ++x) {
+          const double u = (x + 0.5) / W, v = (y + 0.5) / H;
+          const double l1 = ((u - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (v - a[1])) / den;
+          const double l2 = ((b[0] - a[0]) * (v - a[1]) - (u - a[0]) * (b[1] - a[1])) / den;
+          if (l1 < 0.05 || l2 < 0.05 || l1 + l2 > 0.95) continue;  // well inside: no gutter texels
+          const double g = page.at<std::uint8_t>(y, x);
+          sum += g;
+          sum2 += g * g;
+          ++count;
+        }
+    }
+    ASSERT_GT(count, 1000);
+    mean = sum / count;
+    sd = std::sqrt(std::max(0.0, sum2 / count - mean * mean));
+  };
+  double meanArea = 0, sdArea = 0, meanPoint = 0, sdPoint = 0;
+  bakeStats(4, meanArea, sdArea);
+  bakeStats(1, meanPoint, sdPoint);
+  std::printf("[area filter] half density of a 1-texel checker: taps 4 mean %.1f sd %.1f, taps 1 mean %.1f sd %.1f\n",
+              meanArea, sdArea, meanPoint, sdPoint);
+  EXPECT_NEAR(meanArea, 127.5, 6);
+  EXPECT_LT(sdArea, 12) << "the area filter leaves a flat grey";
+  EXPECT_GT(sdPoint, 2 * sdArea + 10) << "one bilinear tap per texel aliases the checker";
+}
+
 // One production5 tile: 25% with ignoreSeams + rebuild, against the downscale baseline
 // (children's atlases halved, seams kept) at the same texel budget.
 TEST(Retexture, RealTileRebuildVersusDownscale) {

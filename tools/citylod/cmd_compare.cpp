@@ -39,6 +39,10 @@ citylod::cli::Register regCompare(
       sub.add_flag("--no-nadir", a->noNadir, "no straight-down view");
       sub.add_flag("--bytes-only", o.bytesOnly, "list levels and bytes, render nothing");
       sub.add_option("--dump-images", o.dumpImages, "write every view's reference and candidate render (PNG) here");
+      sub.add_option("--supersample", o.supersample,
+                     "samples per pixel side, box-filtered (1 = one sample per pixel, the texture's mip level decides)")
+          ->capture_default_str()
+          ->check(CLI::Range(1, 8));
       return [a]() {
         a->options.nadir = !a->noNadir;
         if (a->options.width < 16 || a->options.height < 16 || a->options.fovYDeg <= 1 || a->options.fovYDeg >= 170 ||

@@ -466,9 +466,9 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
     row.views = cams.size();
     row.minViewPsnr = std::numeric_limits<double>::infinity();
     for (std::size_t v = 0; v < cams.size(); ++v) {
-      const Render a = render(refScene, cams[v]);
+      const Render a = renderSupersampled(refScene, cams[v], o.supersample);
       const std::vector<std::uint8_t> m = mask(cams[v]);
-      const Render b = render(candScene, cams[v], &m);
+      const Render b = renderSupersampled(candScene, cams[v], o.supersample, &m);
       const PairStats s = scorePair(a, b);
       row.stats.add(s);
       if (s.bothCovered) row.minViewPsnr = std::min(row.minViewPsnr, s.psnr());
@@ -609,7 +609,7 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
               {"options",
                {{"width", o.width}, {"height", o.height}, {"fovYDeg", o.fovYDeg}, {"sse", o.sse},
                 {"maxTargets", o.maxTargets}, {"azimuths", o.azimuths}, {"elevationDeg", o.elevationDeg},
-                {"nadir", o.nadir}, {"zeroErrorClamp", zeroError}}},
+                {"nadir", o.nadir}, {"zeroErrorClamp", zeroError}, {"supersample", o.supersample}}},
               {"levels", rowsJson},
               {"contentsFailed", loadFailed}};
   std::ostringstream t;
@@ -617,7 +617,9 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
   t << "candidate: " << candidate << "\n";
   t << "views: " << o.width << "x" << o.height << " px, fovY " << fmt(o.fovYDeg, 0) << " deg, distance = error * "
     << o.height << " / (2 tan(fovY/2) * " << fmt(o.sse, 0) << " px); " << o.maxTargets << " targets x ("
-    << (o.nadir ? "nadir + " : "") << o.azimuths << " at " << fmt(o.elevationDeg, 0) << " deg)\n";
+    << (o.nadir ? "nadir + " : "") << o.azimuths << " at " << fmt(o.elevationDeg, 0) << " deg)";
+  if (o.supersample > 1) t << "; " << o.supersample << "x" << o.supersample << " samples per pixel, box-filtered";
+  t << "\n";
   t << std::left << std::setw(14) << "level" << std::right << std::setw(6) << "nodes" << std::setw(11) << "triangles"
     << std::setw(12) << "geom bytes" << std::setw(12) << "tex bytes" << std::setw(9) << "error" << std::setw(9)
     << "dist m" << std::setw(7) << "views" << std::setw(8) << "PSNR" << std::setw(8) << "SSIM" << std::setw(9)

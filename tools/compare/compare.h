@@ -31,6 +31,9 @@ struct CompareOptions {
   double tilesetSse = 0;            ///< > 0: also score the whole tileset refined at this SSE (3D Tiles rule)
   bool bytesOnly = false;           ///< list levels and bytes, render nothing
   std::string dumpImages;           ///< folder: write every view's reference and candidate render (PNG)
+  /// Samples per pixel side (renderSupersampled): 1 = one sample at each pixel centre, the
+  /// texture's trilinear mip level deciding the colour.
+  int supersample = 1;
 };
 
 /// One scored row: a level, or the whole tileset at an SSE seen from one level's viewpoints.

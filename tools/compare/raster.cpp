@@ -409,4 +409,36 @@ Render render(const Scene& scene, const Camera& camera, const std::vector<std::u
   return out;
 }
 
+Render renderSupersampled(const Scene& scene, const Camera& camera, int n, const std::vector<std::uint8_t>* chunkMask) {
+  if (n <= 1) return render(scene, camera, chunkMask);
+  Camera big = camera;
+  big.width = camera.width * n;
+  big.height = camera.height * n;
+  const Render hi = render(scene, big, chunkMask);
+  Render out;
+  out.width = camera.width;
+  out.height = camera.height;
+  const std::size_t np = std::size_t(out.width) * std::size_t(out.height);
+  out.rgb.assign(3 * np, 0);
+  out.covered.assign(np, 0);
+  tbb::parallel_for(0, out.height, [&](int y) {
+    for (int x = 0; x < out.width; ++x) {
+      int count = 0;
+      unsigned sum[3] = {0, 0, 0};
+      for (int sy = 0; sy < n; ++sy)
+        for (int sx = 0; sx < n; ++sx) {
+          const std::size_t q = std::size_t(y * n + sy) * std::size_t(big.width) + std::size_t(x * n + sx);
+          if (!hi.covered[q]) continue;
+          ++count;
+          for (int c = 0; c < 3; ++c) sum[c] += hi.rgb[3 * q + std::size_t(c)];
+        }
+      if (2 * count <= n * n) continue;
+      const std::size_t p = std::size_t(y) * std::size_t(out.width) + std::size_t(x);
+      out.covered[p] = 1;
+      for (int c = 0; c < 3; ++c) out.rgb[3 * p + std::size_t(c)] = std::uint8_t((sum[c] + unsigned(count) / 2) / unsigned(count));
+    }
+  });
+  return out;
+}
+
 }  // namespace citylod::compare

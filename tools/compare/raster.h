@@ -77,4 +77,12 @@ constexpr std::uint8_t kUntexturedGrey = 128;
 /// whose entry is non-zero.
 Render render(const Scene& scene, const Camera& camera, const std::vector<std::uint8_t>* chunkMask = nullptr);
 
+/// render() at n x n samples per pixel (a camera of n times the size, so the mip level drops by
+/// log2 n), box-filtered down: a pixel is covered when more than half its samples are, and takes
+/// the mean of its covered samples. n = 1 is render(). Supersampling keeps the texture's
+/// mip pyramid from deciding the colour: mip levels of a chart-soup atlas average charts with
+/// their neighbours and the padding, which the surface does not show.
+Render renderSupersampled(const Scene& scene, const Camera& camera, int n,
+                          const std::vector<std::uint8_t>* chunkMask = nullptr);
+
 }  // namespace citylod::compare
