@@ -1,13 +1,14 @@
 // bench_retexture: speed of `texture: rebuild` on real ContextCapture tiles.
 //
 // Usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads LIST]
-//                        [--reuse LIST] [--samples N] [--budget F]
+//                        [--reuse LIST] [--samples N] [--budget F] [--taps N]
 // For each tile (default Tile_+000_+012 and Tile_+000_+013 of ../shared/data/cc-osgb-production5):
 // read with citylod's OSGB reader, weld, simplify to R (default 0.25, seams ignored as buildParent
 // does), then retexture() at the default density (half the finer median) for each thread count,
 // best of N, once per source-UV reuse setting (--reuse on,ray,off: RetextureOptions::reuseSourceUv;
 // "on" bakes reused charts from the source texture where it can (bakeReusedFromSource), "ray"
-// keeps the ray bake for them).
+// keeps the ray bake for them); --taps N: RetextureOptions::bakeFootprintTaps (default 4, 1 = one
+// bilinear lookup per texel).
 // Reported per run: bake texels/s per core (baked texels / bake wall / threads), the
 // whole retexture() per input (finer) triangle, speedup against 1 thread, charts that reused
 // their source UVs / all charts, the surface fidelity PSNR against the finer mesh
@@ -119,6 +120,7 @@ int main(int argc, char** argv) {
   std::vector<int> reuse{1, 0};
   std::uint32_t samples = 100000;
   double budget = 0;
+  int taps = RetextureOptions{}.bakeFootprintTaps;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -133,6 +135,7 @@ int main(int argc, char** argv) {
     else if (a == "--ratio") ratio = std::atof(next().c_str());
     else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
     else if (a == "--budget") budget = std::atof(next().c_str());
+    else if (a == "--taps") taps = std::clamp(std::atoi(next().c_str()), 1, 8);
     else if (a == "--samples") samples = std::uint32_t(std::max(0, std::atoi(next().c_str())));
     else if (a == "--reuse") {
       reuse.clear();
@@ -159,7 +162,7 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads 1,2] "
-                   "[--reuse on,off] [--samples N] [--budget F]\n");
+                   "[--reuse on,off] [--samples N] [--budget F] [--taps N]\n");
       return 2;
     }
   }
@@ -213,6 +216,7 @@ int main(int argc, char** argv) {
           RetextureOptions ro;
           ro.reuseSourceUv = ru != 0;
           ro.bakeReusedFromSource = ru == 1;
+          ro.bakeFootprintTaps = taps;
           if (budget > 0) ro.maxTexels = std::max<std::uint64_t>(std::uint64_t(budget * double(finerTexels)), 64 * 64);
           RetextureResult rr = retexture(simplified, finer, ro);
           const double wall = secondsSince(t0);
