@@ -65,6 +65,27 @@ Scene sceneOf(Mesh m, double sigma) {
   return s;
 }
 
+// `mesh` with image `img` (PNG) as its texture 0, in a scene of its own.
+Scene sceneWithImage(Mesh mesh, const cv::Mat& img) {
+  Texture t;
+  cv::imencode(".png", img, t.bytes);
+  t.format = ImageFormat::Png;
+  mesh.textures.push_back(t);
+  Scene s;
+  addMesh(s, mesh, kIdentity);
+  return s;
+}
+
+// A px x px camera looking straight down at the middle of the 20 m square from `height` metres.
+Camera overhead(int px, double height) {
+  Camera c;
+  c.width = c.height = px;
+  c.target = {10, 10, 0};
+  c.eye = {10, 10, height};
+  c.up = {0, 1, 0};
+  return c;
+}
+
 CompareOptions smallViews() {
   CompareOptions o;
   o.width = o.height = 96;
@@ -129,20 +150,10 @@ TEST(Compare, MinifiedTextureIsAveragedNotAliased) {
   cv::Mat img(1024, 1024, CV_8UC3);
   for (int y = 0; y < 1024; ++y)
     for (int x = 0; x < 1024; ++x) img.at<cv::Vec3b>(y, x) = (x + y) % 2 ? cv::Vec3b(255, 255, 255) : cv::Vec3b(0, 0, 0);
-  Texture t;
-  cv::imencode(".png", img, t.bytes);
-  t.format = ImageFormat::Png;
   Mesh m = terrain(4);
   for (std::size_t i = 2; i < m.positions.size(); i += 3) m.positions[i] = 0;  // flat
-  m.textures.push_back(t);
-  Scene s;
-  addMesh(s, m, kIdentity);
-  Camera c;
-  c.width = c.height = 64;
-  c.target = {10, 10, 0};
-  c.eye = {10, 10, 60};
-  c.up = {0, 1, 0};
-  const Render r = render(s, c);
+  const Scene s = sceneWithImage(m, img);
+  const Render r = render(s, overhead(64, 60));
   ASSERT_GT(r.coveredCount(), 200u);
   double worst = 0;
   for (std::size_t p = 0; p < r.covered.size(); ++p)
@@ -171,17 +182,8 @@ TEST(Compare, SupersamplingKeepsMipLevelsOfAChartSoupFromDecidingTheColour) {
       m.indices.insert(m.indices.end(), {base, base + 1, base + 3, base, base + 3, base + 2});
       m.faceTexture.insert(m.faceTexture.end(), {0, 0});
     }
-  Texture t;
-  cv::imencode(".png", img, t.bytes);
-  t.format = ImageFormat::Png;
-  m.textures.push_back(t);
-  Scene s;
-  addMesh(s, m, kIdentity);
-  Camera c;
-  c.width = c.height = 128;
-  c.target = {10, 10, 0};
-  c.eye = {10, 10, 180};  // about 1.6 m per pixel: 10 chart texels
-  c.up = {0, 1, 0};
+  const Scene s = sceneWithImage(m, img);
+  const Camera c = overhead(128, 180);  // about 1.6 m per pixel: 10 chart texels
   auto mean = [](const Render& r) {
     double sum = 0;
     for (std::size_t p = 0; p < r.covered.size(); ++p)
