@@ -310,14 +310,7 @@ void TextureSampler::sampleUv(std::uint32_t t, double u, double v, std::array<fl
 }
 
 bool TextureSampler::sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const {
-  const std::uint32_t t = mesh_.faceTexture.empty() ? kNoTexture : mesh_.faceTexture[face];
-  if (t == kNoTexture || t >= images_.size() || mesh_.uvs.empty()) return false;
-  const auto* I = &mesh_.indices[3 * std::size_t(face)];
-  const double b0 = 1 - b1 - b2;
-  const double u = b0 * mesh_.uvs[2 * I[0]] + b1 * mesh_.uvs[2 * I[1]] + b2 * mesh_.uvs[2 * I[2]];
-  const double v = b0 * mesh_.uvs[2 * I[0] + 1] + b1 * mesh_.uvs[2 * I[1] + 1] + b2 * mesh_.uvs[2 * I[2] + 1];
-  sampleUv(t, u, v, rgb);
-  return true;
+  return sampleFootprint(face, b1, b2, {0, 0, 0}, {0, 0, 0}, 1, rgb);
 }
 
 bool TextureSampler::sampleFootprint(std::uint32_t face, double b1, double b2, const std::array<double, 3>& ex,
@@ -350,7 +343,7 @@ bool TextureSampler::sampleFootprint(std::uint32_t face, double b1, double b2, c
   const double g12 = e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2];
   const double g22 = e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2];
   const double det = g11 * g22 - g12 * g12;
-  if (!(det > 1e-18 * g11 * g22) || !(det > 0)) {
+  if (!(det > 1e-18 * g11 * g22)) {  // degenerate face (or NaN): one lookup
     sampleUv(t, u, v, rgb);
     return true;
   }
