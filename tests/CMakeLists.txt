@@ -4,6 +4,11 @@ set(CITYLOD_TEST_TMP "${CMAKE_BINARY_DIR}/test-tmp")
 file(MAKE_DIRECTORY ${CITYLOD_TEST_TMP})
 
 # citylod_add_test(<name> SOURCES <files...> LIBS <targets...> [LABELS <labels...>])
+# Extra compile options of the test executables' own sources: the sanitizer build of `run` passes
+# -O0 (the libraries they test stay at its -O1; the tests' own code is not what they measure, and
+# -O0 halves its compile time under ASan).
+set(CITYLOD_TEST_COMPILE_OPTIONS "" CACHE STRING "extra compile options of the test sources")
+
 function(citylod_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
@@ -12,6 +17,9 @@ function(citylod_add_test name)
     CITYLOD_DATA_DIR="${CITYLOD_DATA_DIR}" CITYLOD_TEST_TMP="${CITYLOD_TEST_TMP}"
     CITYLOD_SOURCE_DIR="${PROJECT_SOURCE_DIR}" CITYLOD_BIN_DIR="${CMAKE_BINARY_DIR}/bin")
   citylod_warnings(${name})
+  if(CITYLOD_TEST_COMPILE_OPTIONS)
+    target_compile_options(${name} PRIVATE ${CITYLOD_TEST_COMPILE_OPTIONS})
+  endif()
   if(NOT T_LABELS)
     set(T_LABELS unit)
   endif()
