@@ -1,13 +1,19 @@
 // bench_pack [CHARTS] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
-// [--no-all] [--trials N] [--gpu-only]: packs a chart set (chart_file.h) with the CPU path on 1
+// [--no-all] [--trials N] [--gpu-only] [--variants F:B,F:B,... [--repeat R]]: packs a chart set (chart_file.h) with the CPU path on 1
 // and 2 threads and the GPU path when present (--gpu-only: the GPU alone, for tuning runs), in one run, and reports net utilization (chart texels without gutter / page
 // texels), gross (with gutter), pages and time; checks that all runs gave the same placements.
 // --per-atlas: also each source atlas alone (a markdown table) and all atlases as one queue
 // (packChartSets) on CPU x1, CPU x2 and GPU.
+// --variants: GPU tuning variants in one process (CITYLOD_PACK_CUDA_FLAGS=F, CITYLOD_PACK_CUDA_BLOCKS=B,
+// B 0 = default grid; F d = the build's default flags), each run R times (default 3) on all charts together and compared bit for bit
+// with one CPU x2 run of the same set; prints the CPU x2 time, per variant the times and the ratio.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "bench/pack/chart_file.h"
 
@@ -45,6 +51,8 @@ int main(int argc, char** argv) {
   std::string path = CITYLOD_PACK_DEFAULT_CHARTS;
   PackOptions o;
   bool perAtlas = false, skip2 = false, skipAll = false, gpuOnly = false;
+  std::string variants;
+  int repeat = 3;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--gutter") && i + 1 < argc) o.gutter = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--max-page") && i + 1 < argc) o.maxPageSize = std::atoi(argv[++i]);
@@ -54,6 +62,8 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--no-all")) skipAll = true;
     else if (!std::strcmp(argv[i], "--gpu-only")) gpuOnly = true;
     else if (!std::strcmp(argv[i], "--trials") && i + 1 < argc) o.widthTrials = std::atoi(argv[++i]);
+    else if (!std::strcmp(argv[i], "--variants") && i + 1 < argc) variants = argv[++i];
+    else if (!std::strcmp(argv[i], "--repeat") && i + 1 < argc) repeat = std::max(1, std::atoi(argv[++i]));
     else path = argv[i];
   }
   std::vector<bench::ChartAtlas> atlases;
@@ -80,6 +90,46 @@ int main(int argc, char** argv) {
     double s = 0;
     timed({all.empty() ? Chart{} : all[0]}, w, s);
     std::printf("gpu warm-up (context creation) %.3f s\n", s);
+  }
+  if (!variants.empty() && cudaAvailable()) {
+    // Tuning variants, each checked against one CPU x2 run (flags and grid never change placements).
+    double s2 = 0;
+    o.threads = 2;
+    const PackResult r2 = timed(all, o, s2);
+    print("cpu x2", r2, s2);
+    o.useCuda = true;
+    o.threads = 0;
+    int bad = 0;
+    for (std::size_t p = 0; p < variants.size();) {
+      std::size_t e = variants.find(',', p);
+      if (e == std::string::npos) e = variants.size();
+      const std::string v = variants.substr(p, e - p);
+      p = e + 1;
+      const std::size_t c = v.find(':');
+      const std::string fl = v.substr(0, c), bl = c == std::string::npos ? "0" : v.substr(c + 1);
+      if (fl == "d") unsetenv("CITYLOD_PACK_CUDA_FLAGS");  // the build's default flags
+      else setenv("CITYLOD_PACK_CUDA_FLAGS", fl.c_str(), 1);
+      setenv("CITYLOD_PACK_CUDA_BLOCKS", bl.c_str(), 1);
+      std::vector<double> ts;
+      bool eq = true;
+      std::string verr;
+      for (int r = 0; r < repeat; ++r) {
+        double sg = 0;
+        const PackResult rg = timed(all, o, sg);
+        if (!rg.error.empty()) verr = rg.error;
+        eq = eq && rg.error.empty() && same(r2, rg);
+        ts.push_back(sg);
+      }
+      std::sort(ts.begin(), ts.end());
+      std::printf("variant flags %-6s blocks %-4s min %.3f s  median %.3f s  max %.3f s  x2/min %.2fx  placements %s%s\n",
+                  fl.c_str(), bl.c_str(), ts.front(), ts[ts.size() / 2], ts.back(), s2 / ts.front(),
+                  eq ? "EQUAL cpu" : "DIFFER", verr.empty() ? "" : (" error: " + verr).c_str());
+      std::fflush(stdout);
+      if (!eq) bad = 1;
+    }
+    unsetenv("CITYLOD_PACK_CUDA_FLAGS");
+    unsetenv("CITYLOD_PACK_CUDA_BLOCKS");
+    return bad;
   }
   if (gpuOnly && cudaAvailable()) {
     // GPU time alone (tuning runs, e.g. with CITYLOD_PACK_CUDA_BLOCKS); equality is checked above

@@ -1,7 +1,15 @@
 #!/bin/bash
 # One device call for the pack benchmark (GPU machine with CUDA, CMake and ninja only):
 #   run from the repository root; writes logs to $OUT (or /tmp/pack-out).
-#   bash bench/pack/run_device.sh [quick]   (quick: no per-atlas tables)
+#   bash bench/pack/run_device.sh [quick|tune]   (quick: no per-atlas tables; tune: only the
+#   VARIANTS and STATSFLAGS runs below)
+# Environment (all optional):
+#   SELFFLAGS="F ..."    pack_selfcheck (all its sets, CPU vs GPU bit for bit) again with each
+#                        CITYLOD_PACK_CUDA_FLAGS value (the default always runs first)
+#   VARIANTS="F:B,..."   bench_pack --variants: GPU tuning variants (flags F, grid B, 0 = default) on
+#                        the largest set, REPEAT runs each (default 3), each compared bit for bit
+#                        with one CPU x2 run in the same process
+#   STATSFLAGS="F ..."   counters runs (CITYLOD_PACK_CUDA_STATS=1) with these flags (default: 0)
 set -o pipefail
 OUT=${OUT:-/tmp/pack-out}
 mkdir -p "$OUT"
@@ -10,21 +18,28 @@ cmake -S stages/pack -B /tmp/b -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CUDA_
   ninja -C /tmp/b >"$OUT/build.log" 2>&1 || { tail -30 "$OUT/build.log"; exit 1; }
 B=/tmp/b/bench-pack
 date -u
-timeout 150 $B/pack_selfcheck 2>&1 | tee "$OUT/selfcheck.txt"
-if [ "$1" = quick ]; then
+[ "$1" = tune ] || timeout 150 $B/pack_selfcheck 2>&1 | tee "$OUT/selfcheck.txt"
+for fl in $SELFFLAGS; do
+  echo "pack_selfcheck with CITYLOD_PACK_CUDA_FLAGS=$fl" | tee -a "$OUT/selfcheck.txt"
+  CITYLOD_PACK_CUDA_FLAGS=$fl timeout 150 $B/pack_selfcheck 2>&1 | tee -a "$OUT/selfcheck.txt"
+done
+if [ "$1" = tune ]; then
+  :
+elif [ "$1" = quick ]; then
   timeout 100 $B/bench_pack 2>&1 | tee "$OUT/bench.txt"
 else
   timeout 200 $B/bench_pack --per-atlas 2>&1 | tee "$OUT/bench.txt"
 fi
-for f in tile012_parent_r025 tile013_parent_r025; do
-  timeout 60 $B/bench_pack bench/pack/data/$f.charts 2>&1 | tee "$OUT/$f.txt"
+[ "$1" = tune ] || for f in tile012_parent_r025 tile013_parent_r025; do
+  timeout 60 $B/bench_pack bench/pack/data/$f.charts 2>&1 | grep -v "^gpu warm" | tee "$OUT/$f.txt"
 done
-# Tuning flags (CITYLOD_PACK_CUDA_FLAGS, see pack_cuda.cu; none changes the placements), GPU path
-# alone on the largest set (seconds, charts in to placements out), and the counters.
-for fl in ${FLAGS:-0 512 0}; do
-  echo "flags $fl: $(CITYLOD_PACK_CUDA_FLAGS=$fl timeout 60 $B/bench_pack --gpu-only | grep '^gpu  ' | awk '{print $(NF-5)}')" | tee -a "$OUT/flags.txt"
+# Tuning variants (CITYLOD_PACK_CUDA_FLAGS bits, see pack_cuda.cu, and the grid; none changes the
+# placements, each is checked against the CPU): GPU path alone on the largest set, charts in to
+# placements out.
+if [ -n "$VARIANTS" ]; then
+  timeout 200 $B/bench_pack --variants "$VARIANTS" --repeat "${REPEAT:-3}" 2>&1 | tee "$OUT/variants.txt"
+fi
+for fl in ${STATSFLAGS:-0}; do
+  echo "stats flags $fl: $(CITYLOD_PACK_CUDA_FLAGS=$fl CITYLOD_PACK_CUDA_STATS=1 timeout 60 $B/bench_pack --gpu-only 2>&1 | grep 'pack cuda' | tail -2)" | tee -a "$OUT/stats.txt"
 done
-CITYLOD_PACK_CUDA_STATS=1 timeout 60 $B/bench_pack --gpu-only 2>&1 | grep 'pack cuda' | tail -2 | tee -a "$OUT/stats.txt"
-# The pre-filter variant (flag 512) changes the search's item order only: its placements too.
-CITYLOD_PACK_CUDA_FLAGS=512 timeout 150 $B/pack_selfcheck 2>&1 | tee -a "$OUT/selfcheck.txt"
 date -u

@@ -50,6 +50,8 @@ constexpr int kLaneRuns = 24;  // templates with at most this many row runs: one
 
 constexpr int kSampledRuns = 8;  // larger templates: runs each lane tests on its own before the warp's exact test
 constexpr int kFirstRound = 4;
+// The search variants on by default (DevJob::flags; CITYLOD_PACK_CUDA_FLAGS replaces the whole value).
+constexpr int kDefaultFlags = 1024 | 8192;  // measured on the H100 (RESULTS.md, sixth session)
 constexpr int kSurvWords = 512;  // pre-filtered items per chart at most 32 * kSurvWords (16 per lane)   // candidate words the lanes take in an item's first round (then 32 a round)
 
 // A template as the search uses it: the test mask as runs of set bits per row (row | a << 16 |
@@ -85,7 +87,9 @@ inline int __popc(unsigned v) { return __builtin_popcount(v); }
 #endif
 
 // Optional counters (CITYLOD_PACK_CUDA_STATS=1): where the placement loop spends its time.
-enum Stat { kItems, kItemsPassed, kWordTests, kCyclesSearch, kCyclesCommit, kCharts, kLaneTests, kCandWords, kWarpBusy, kStatCount };
+enum Stat { kItems, kItemsPassed, kWordTests, kCyclesSearch, kCyclesCommit, kCharts, kLaneTests, kCandWords, kWarpBusy,
+            kPhaseMax, kCommitBusy, kPhases, kCycHead, kCycCand, kCycExact, kCommitMax, kItemMax, kItemsMax,
+            kDecile0, kStatCount = kDecile0 + 20 };  // kDecile0 + 2d: leader cycles / charts of chart decile d
 
 struct DevJob {
   const DevTmpl* tmpl;
@@ -96,7 +100,10 @@ struct DevJob {
                               // filter, 4 = commit behind its own barrier, 8 = lane-exact tests, 16 = no
                               // row word masks, 32 = commit on the first warps, 64 = first round of 32
                               // candidate words, 128 = filters read L2, 256 = no usedH bound, 512 = the
-                              // next chart's pre-filter (none changes the placements)
+                              // next chart's pre-filter, 1024 = the best key re-read every round of
+                              // candidate words, 2048 = items taken from a counter (dynamic), 4096 = the best
+                              // key's re-read before a warp word test overlapped with the test, 8192 = first
+                              // round of 32 words in rows below the used height (with 65536: 16) (none changes the placements)
   const int* chartTmpl;  // per chart: first template, templates
   const unsigned long long* bits;
   const int* newPageW;
@@ -117,6 +124,8 @@ struct Group {
   unsigned count, gen;
   int job, pad;
   unsigned long long best[3];
+  unsigned next[3];          // flag 2048: the phase's next item (past the first wave), by phase parity as best
+  unsigned long long phaseMax[3], commitMax[3], itemMax[3], itemsMax[3];  // counters: the phase's longest warp, longest commit (cycles)
 };
 
 __device__ __forceinline__ unsigned long long ld(const unsigned long long* p) { return __ldcg(p); }
@@ -196,26 +205,35 @@ __device__ __forceinline__ unsigned long long maskPageWord(const unsigned long l
   return v;
 }
 
-// The commit that runs while the next chart searches (see placeKernel): its mask (commit bits
-// cb, `words` per row) at page column x (xw = x >> 6, s = x & 63), rows [y0, y0 + h). The exact
-// tests treat its bits as occupied whether or not its commit has reached the page yet.
+// The commits that run while the next chart searches (see placeKernel; two when the speculative
+// search of flag 16384 resolved a second chart): each one's mask (commit bits cb, `words` per row)
+// at page column x (xw = x >> 6, s = x & 63), rows [y0, y0 + h). The exact tests treat their bits as
+// occupied whether or not the commit has reached the page yet.
 struct Overlay {
-  const unsigned long long* cb;
-  int words, xw, s, y0, h;
-  bool on;
+  const unsigned long long* cb[2];
+  int words[2], xw[2], s[2], y0[2], h[2];
+  int n;  // entries in use
 };
+__device__ __forceinline__ void overlayAdd(Overlay& ov, const unsigned long long* cb, int words, int x, int y0, int h) {
+  const int e = ov.n++;
+  ov.cb[e] = cb, ov.words[e] = words, ov.xw[e] = x >> 6, ov.s[e] = x & 63, ov.y0[e] = y0, ov.h[e] = h;
+}
 
-// Occupied bits of page word w of a row: the page's, plus the overlay's row ovRow (or -1).
+// Occupied bits of page word w of page row Y: the page's, plus the overlays' (Y = -1: none).
 __device__ __forceinline__ unsigned long long occWord(const unsigned long long* row, int stride, int w, bool l1,
-                                                      const Overlay& ov, int ovRow) {
+                                                      const Overlay& ov, int Y) {
   if (w >= stride) return ~0ull;
   unsigned long long v = ldo(row + w, l1);
-  if (ovRow >= 0) v |= maskPageWord(ov.cb + (long long)ovRow * ov.words, ov.words, w, ov.xw, ov.s);
+  if (Y >= 0)
+    for (int e = 0; e < ov.n; ++e) {
+      const int r = Y - ov.y0[e];
+      if (r >= 0 && r < ov.h[e]) v |= maskPageWord(ov.cb[e] + (long long)r * ov.words[e], ov.words[e], w, ov.xw[e], ov.s[e]);
+    }
   return v;
 }
 
 // v & (bit i: page columns [p + i, p + i + len) of `row` all free), 1 <= len <= 64; columns past
-// the row's stride count as occupied; ovRow >= 0: the overlay's row ovRow counts as occupied too.
+// the row's stride count as occupied; ovRow >= 0 (the page row): the overlays' bits count as occupied too.
 __device__ __forceinline__ unsigned long long runFree(const unsigned long long* row, int stride, int p, int len,
                                                       unsigned long long v, bool l1, const Overlay& ov, int ovRow) {
   const int w0 = p >> 6, s = p & 63;
@@ -254,7 +272,7 @@ __device__ unsigned long long exactRuns(const unsigned long long* occ, int strid
         const unsigned long long R = __ldg(runs + rj);
         const int r = int(R & 0xFFFFu), p = x0 + int((R >> 16) & 0xFFFFu), w0 = p >> 6;
         const unsigned long long* row = occ + (long long)(y + r) * stride;
-        const int ovRow = ov.on && y + r >= ov.y0 && y + r < ov.y0 + ov.h ? y + r - ov.y0 : -1;
+        const int ovRow = ov.n ? y + r : -1;
         ln[u] = int(R >> 32);
         sh[u] = p & 63;
         f[u][0] = ~occWord(row, stride, w0, l1, ov, ovRow);
@@ -277,7 +295,7 @@ __device__ unsigned long long exactRuns(const unsigned long long* occ, int strid
         const unsigned long long R = __ldg(runs + ri + u * step);
         const int r = int(R & 0xFFFFu), a = int((R >> 16) & 0xFFFFu);
         const unsigned long long* row = occ + (long long)(y + r) * stride;
-        const int ovRow = ov.on && y + r >= ov.y0 && y + r < ov.y0 + ov.h ? y + r - ov.y0 : -1;
+        const int ovRow = ov.n ? y + r : -1;
         for (int c0 = 64; c0 < ln[u] && v; c0 += 64)
           v = runFree(row, stride, x0 + a + c0, min(64, ln[u] - c0), v, l1, ov, ovRow);
       }
@@ -337,15 +355,23 @@ __device__ __forceinline__ unsigned long long wordCandidates(const unsigned long
 // one warp per mask row (then the row's longest free run), the free-square maps, the page's
 // used extent and the chart's result. Reads only the commit mask and the rows it writes, so
 // it may run while the next chart searches (the search's filters only see fewer bits set).
-__device__ void commitChart(const DevJob& J, int k, int ti, int pi, unsigned long long best, long long slotWords,
-                            int warpInG, int nwarps, int lane, bool leader) {
+// Warps a commit of template m with its top row on page row y keeps busy (commitChart's tasks).
+__device__ __forceinline__ int commitTasks(const DevTmpl& m, int y, int hl) {
+  int rowsSq = 0;
+  for (int l = 0; l < 4; ++l) rowsSq += min(hl, y + m.h) - max(0, y - (4 << l) + 1);
+  return max(m.h, rowsSq);
+}
+
+// m: the chart's template (shared memory), stride: page pi's row words. oldSq (flag 32768): the
+// free-square maps' update with lanes over words only (the rows of each word one by one).
+__device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, unsigned long long best,
+                            long long slotWords, int stride, int warpInG, int nwarps, int lane, bool leader,
+                            bool oldSq) {
   const int hl = J.hlimit;
   // Commit: one warp per mask row; then the row's longest free run.
   const int x = int((best >> 8) & 0xFFFFFF);
-  const DevTmpl m = J.tmpl[ti];
   const int y = int(best >> 32) - m.h;
   int* meta = J.meta + 4 * pi;
-  const int stride = ld(meta + 1);
   unsigned long long* occ = J.occ + (long long)pi * slotWords;
   const unsigned long long* cb = J.bits + m.commitOff;
   const int xw = x >> 6, s = x & 63, last = (x + m.w - 1) >> 6, q = (stride + 31) >> 5;
@@ -398,6 +424,53 @@ __device__ void commitChart(const DevJob& J, int k, int ti, int pi, unsigned lon
       while (rem >= nR[l]) rem -= nR[l], ++l;
       const int side = 4 << l, Y = y0[l] + int(rem), wLast = w0[l] + nWd[l] - 1;
       unsigned long long nonzero = 0;
+      if (!oldSq) {
+        // Lanes in groups of lpw (a power of 2) per word: group lanes take the mask rows in turn
+        // (independent loads), an OR over the group; the word's old value loaded first.
+        const int nw = wLast - w0[l] + 1;
+        int lpw = 1;
+        while (lpw < 32 && lpw * 2 * nw <= 32) lpw *= 2;
+        const int g = lane & (lpw - 1), wi = lane / lpw, r0 = max(0, Y - y), r1 = min(m.h - 1, Y - y + side - 1);
+        unsigned long long* mw = J.sqw + (long long)pi * 4 * hl + (long long)l * hl + Y;
+        const unsigned long long oldMask = J.sqwOn && lane == 0 ? ld(mw) : 0ull;
+        for (int wb = w0[l]; wb <= wLast; wb += 32 / lpw) {
+          const int w = wb + wi;
+          const bool mine = w <= wLast;
+          unsigned long long* p = sqp + l * slotWords + (long long)Y * stride + w;
+          const unsigned long long old = mine && g == 0 ? ld(p) : 0ull;
+          unsigned long long lo = 0, hi = 0;
+          if (mine) {
+#ifdef __CUDACC__
+#pragma unroll 4
+#endif
+            for (int r = r0 + g; r <= r1; r += lpw) {
+              const unsigned long long* cbRow = cb + (long long)r * m.words;
+              lo |= maskPageWord(cbRow, m.words, w, xw, s);
+              hi |= maskPageWord(cbRow, m.words, w + 1, xw, s);
+            }
+          }
+          for (int off = 1; off < lpw; off <<= 1) {
+            lo |= __shfl_xor_sync(kFull, lo, off);
+            hi |= __shfl_xor_sync(kFull, hi, off);
+          }
+          if (mine && g == 0) {
+            unsigned long long nv = old;
+            if (lo | hi) {
+              nv &= erodeWindow(~lo, ~hi, side);
+              __stcg(p, nv);
+            }
+            if (nv && w < 64) nonzero |= 1ull << w;
+          }
+        }
+        if (J.sqwOn) {
+          for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
+          if (lane == 0) {
+            const unsigned long long range = (wLast >= 63 ? ~0ull : (2ull << wLast) - 1) & ~((1ull << w0[l]) - 1);
+            __stcg(mw, (oldMask & ~range) | nonzero);
+          }
+        }
+        continue;
+      }
       for (int w = w0[l] + lane; w <= wLast; w += 32) {
         unsigned long long lo = 0, hi = 0;
         const int r1 = min(m.h - 1, Y - y + side - 1);
@@ -480,6 +553,17 @@ __device__ bool prefilter(const DevJob& J, int kc, int warpInG, int nwarps, int 
   return true;
 }
 
+// Counters only: the longest warp of a phase.
+__device__ __forceinline__ void statMax(unsigned long long* p, unsigned long long v) {
+#ifdef __CUDACC__
+  atomicMax(p, v);
+#else
+  unsigned long long o = __atomic_load_n(p, __ATOMIC_SEQ_CST);
+  while (v > o && !__atomic_compare_exchange_n(p, &o, v, false, __ATOMIC_SEQ_CST, __ATOMIC_SEQ_CST)) {
+  }
+#endif
+}
+
 __global__ void __launch_bounds__(kThreads, 1)
     placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
   const int nb = blocksPerGroup;
@@ -494,7 +578,7 @@ __global__ void __launch_bounds__(kThreads, 1)
   // the items read them from shared memory (no dependent global load per item).
   // With the pre-filter (flag 512): the chart's survivor words and their prefix counts, per block.
   struct Shared {
-    DevTmpl sT[2][4];
+    DevTmpl sT[4][4];  // by chart & 3: the pending commit's, the searched chart's, the next one's
     unsigned survW[kSurvWords];
     int survP[kSurvWords + 1];
   };
@@ -507,7 +591,8 @@ __global__ void __launch_bounds__(kThreads, 1)
   for (;;) {
     if (leader) {
       atomicExch(&G->job, atomicAdd(jobCounter, 1));
-      for (int s = 0; s < 3; ++s) G->best[s] = kNone;
+      for (int s = 0; s < 3; ++s) G->best[s] = kNone, G->next[s] = 0u, G->phaseMax[s] = 0ull, G->commitMax[s] = 0ull,
+                                 G->itemMax[s] = 0ull, G->itemsMax[s] = 0ull;
     }
     groupSync(G, nb);
     const int j = ld(&G->job);
@@ -530,9 +615,22 @@ __global__ void __launch_bounds__(kThreads, 1)
     const long long slotWords = (long long)J.maxStride * hl;
     unsigned attempt = 0;
     unsigned long long nItems = 0, nPassed = 0, nWordTests = 0, cyclesSearch = 0, cyclesCommit = 0, nCharts = 0;
-    unsigned long long nLaneTests = 0, nCandWords = 0, warpBusy = 0;
+    unsigned long long nLaneTests = 0, nCandWords = 0, warpBusy = 0, phaseMaxSum = 0, commitBusy = 0, nPhases = 0;
+    unsigned long long cycHead = 0, cycCand = 0, cycExact = 0, commitMaxSum = 0, itemMaxSum = 0, itemsMaxSum = 0;
+    // Flag 1024: the best key re-read every round of candidate words (issued with the round's loads,
+    // so an item above the winner's row stops after the round in flight). Flag 4096: the re-read
+    // before a warp word test issued with the test's loads instead of before them. Flag 2048: after
+    // the first wave, items from the phase's counter (prefetched one item ahead), so warps that
+    // commit or meet costly items do not hold back items of the rows that follow. Flag 8192: items
+    // below the used height take 32 candidate words in their first round.
+    const bool reRound = (J.flags & 1024) != 0, rePipe = (J.flags & 4096) != 0, dyn = (J.flags & 2048) != 0;
+    const bool wideBelow = (J.flags & 8192) != 0;
+    // Flag 16384: the warps that commit take no search items (the others share them). Flag 32768:
+    // the free-square maps' commit with lanes over words only (the previous version).
+    const bool commitOnly = (J.flags & 16384) != 0, oldSq = (J.flags & 32768) != 0;
+    const bool groupedExact = (J.flags & 131072) != 0;
     const bool serialCommit = (J.flags & 4) != 0;
-    int pend = -1, pendT = 0, pendPage = 0;  // the chart whose commit is pending (-1: none)
+    int pend = -1, pendPage = 0;  // the chart whose commit is pending (-1: none)
     // The chart whose pre-filtered items (page 0) are ready (-1: none). Flag 512: pre-filter the next
     // chart's items during the current chart's search (slower on the H100: 0.76 s vs 0.41 s).
     int specFor = -1;
@@ -540,11 +638,11 @@ __global__ void __launch_bounds__(kThreads, 1)
     unsigned long long pendKey = 0;
     int status = 0, k = J.state[1];
     if (k < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 1])
-      sT[k & 1][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k] + int(threadIdx.x)];
+      sT[k & 3][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k] + int(threadIdx.x)];
     __syncthreads();
     for (; k < J.n && status == 0; ++k) {
-      const int tb = J.chartTmpl[2 * k], nt = J.chartTmpl[2 * k + 1];
-      const DevTmpl* T = sT[k & 1];
+      const int nt = J.chartTmpl[2 * k + 1];
+      const DevTmpl* T = sT[k & 3];
       int bmin = hl;
       for (int t = 0; t < nt; ++t) bmin = min(bmin, T[t].h);
       unsigned long long best = kNone;
@@ -602,15 +700,30 @@ __global__ void __launch_bounds__(kThreads, 1)
         // bits through the overlay; the filters (row runs, free squares) may still miss them,
         // which only lets more candidates through to the exact tests.
         Overlay ov{};
+        const long long tWarp = J.stats ? clock64() : 0;
+        // The warps that search: all, or (flag 16384) those the pending commit leaves free.
+        int sw = warpInG, nsw = nwarps;
+        if (commitOnly && pend >= 0) {
+          const DevTmpl& pm = sT[pend & 3][pendKey & 0xFF];
+          const int Cs = min(commitTasks(pm, int(pendKey >> 32) - pm.h, hl), nwarps / 2);
+          nsw = nwarps - Cs;
+          sw = (J.flags & 32) ? warpInG - Cs : warpInG;
+        }
         if (pend >= 0) {
           // The last warps commit: their items (the highest rows of each wave) matter least (flag 32:
           // the first warps).
-          commitChart(J, pend, pendT, pendPage, pendKey, slotWords, (J.flags & 32) ? warpInG : nwarps - 1 - warpInG,
-                      nwarps, lane, leader);
+          const int pstride = pendPage == pi ? stride : ld(J.meta + 4 * pendPage + 1);
+          commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords, pstride,
+                      (J.flags & 32) ? warpInG : nwarps - 1 - warpInG, nwarps, lane, leader, oldSq);
           if (pendPage == pi) {
-            const DevTmpl pm = J.tmpl[pendT];
+            const DevTmpl& pm = sT[pend & 3][pendKey & 0xFF];
             const int px = int((pendKey >> 8) & 0xFFFFFF);
-            ov = Overlay{J.bits + pm.commitOff, pm.words, px >> 6, px & 63, int(pendKey >> 32) - pm.h, pm.h, true};
+            overlayAdd(ov, J.bits + pm.commitOff, pm.words, px, int(pendKey >> 32) - pm.h, pm.h);
+          }
+          if (J.stats) {
+            const unsigned long long cc = (unsigned long long)(clock64() - tWarp);
+            commitBusy += cc;
+            if (lane == 0) statMax(&G->commitMax[attempt % 3], cc);
           }
         }
         // A valid candidate known before the search: every page row from usedH on is free (commits
@@ -618,9 +731,9 @@ __global__ void __launch_bounds__(kThreads, 1)
         // fits at (0, usedH). Its key bounds the winner's (the minimum does not change), so the
         // warps stop at its row instead of scanning the free rows below the winner (flag 256: off).
         unsigned long long initKey = kNone;
+        int uh = ld(meta + 3);
+        if (pend >= 0 && pendPage == pi) uh = max(uh, int(pendKey >> 32));
         if ((J.flags & 256) == 0) {
-          int uh = ld(meta + 3);
-          if (pend >= 0 && pendPage == pi) uh = max(uh, int(pendKey >> 32));
           for (int t = 0; t < nt; ++t)
             if (T[t].w <= wl && uh + T[t].h <= hl) initKey = min(initKey, makeKeyDev(uh + T[t].h, 0, t));
           if (leader && initKey != kNone) atomicMin(slot, initKey);
@@ -653,7 +766,13 @@ __global__ void __launch_bounds__(kThreads, 1)
           __syncthreads();
           nIt = sh.survP[nWords];
         }
-        for (long long it = warpInG; it < nIt; it += nwarps) {
+        unsigned* nextSlot = &G->next[attempt % 3];
+        unsigned nxt = 0;
+        long long tPrev = 0;
+        unsigned long long itemLong = 0, itemsHere = 0;
+        for (long long it = sw; sw >= 0 && sw < nsw && it < nIt;
+             it = dyn ? nsw + (long long)__shfl_sync(kFull, nxt, 0) : it + nsw) {
+          if (dyn && lane == 0) nxt = atomicAdd(nextSlot, 1u);  // the warp's next item (used at this one's end)
           long long i = it;
           if (spec) {
             // The item of rank `it`: the word holding it (binary search of the prefix counts), then the bit.
@@ -668,6 +787,12 @@ __global__ void __launch_bounds__(kThreads, 1)
             i = 32LL * lo + __ffs(int(v)) - 1;
           }
           const int b = bmin + int(i / nt), t = int(i % nt);
+          const long long tItem = J.stats ? clock64() : 0;
+          if (J.stats) {
+            if (tPrev) itemLong = max(itemLong, (unsigned long long)(tItem - tPrev));
+            tPrev = tItem;
+            ++itemsHere;
+          }
           // The best key so far, the template, the row test's and the word masks' loads are
           // issued together (one round trip), then checked.
           const unsigned long long curLane = vload(slot);
@@ -698,7 +823,9 @@ __global__ void __launch_bounds__(kThreads, 1)
           if (cur != kNone && int(cur >> 32) < b) break;
           if (y < 0 || xMax < 0) continue;
           ++nItems;
-          if (__ballot_sync(kFull, !ok)) continue;
+          const bool rowFail = __ballot_sync(kFull, !ok) != 0;
+          if (J.stats) cycHead += (unsigned long long)(clock64() - tItem);
+          if (rowFail) continue;
           ++nPassed;
           const unsigned long long* runs = J.runs + m.runOff;
           const bool laneExact = m.nruns <= laneRuns;
@@ -714,7 +841,8 @@ __global__ void __launch_bounds__(kThreads, 1)
             }
             nCandWords += (unsigned long long)__popcll(cand);
             // Rounds of up to 32 candidate words, in increasing order: lane i takes the i-th.
-            for (unsigned long long rest = cand, width = firstRound; rest && !done; width = 32) {
+            const int width0 = wideBelow && y + m.h <= uh ? ((J.flags & 65536) ? 16 : 32) : firstRound;
+            for (unsigned long long rest = cand, width = width0; rest && !done; width = 32) {
               if (makeKeyDev(b, 64 * (base + __ffsll((long long)rest) - 1), t) >= cur) {
                 done = true;
                 break;
@@ -725,12 +853,16 @@ __global__ void __launch_bounds__(kThreads, 1)
               const int Wlast = __shfl_sync(kFull, W, int(width) - 1);
               rest = Wlast < 0 ? 0ull : rest & ~((2ull << (Wlast - base)) - 1);
               const int x0 = 64 * W;
+              const unsigned long long reLane = reRound ? vload(slot) : kNone;
+              const long long tCand = J.stats ? clock64() : 0;
               unsigned long long c =
                   W >= 0 ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, lf, sq, slotWords, useSq) : 0ull;
+              if (reRound) cur = min(cur, __shfl_sync(kFull, reLane, 0));
               nLaneTests += c != 0;
               // A small template: every run, exactly, by each lane on its own word.
               if (laneExact && c) c = exactRuns(occ, stride, y, runs, 0, m.nruns, 1, x0, c, l1, ov);
               const unsigned ballot = __ballot_sync(kFull, c != 0);
+              if (J.stats) cycCand += (unsigned long long)(clock64() - tCand);
               if (laneExact) {
                 if (ballot) {
                   const int src = __ffs(int(ballot)) - 1;
@@ -742,18 +874,59 @@ __global__ void __launch_bounds__(kThreads, 1)
                 }
                 continue;
               }
+              // Flag 131072: templates of at most 64 runs test several candidate words at once, a group of
+              // gsz lanes per word (each lane at most 4 runs: one batch of loads); the lowest group that
+              // fits gives the item's key (words in increasing order, lowest group first).
+              if (groupedExact && m.nruns <= 64 && ballot) {
+                int gsz = 1;
+                while (gsz * 4 < m.nruns) gsz *= 2;
+                const int gpb = 32 / gsz, g = lane / gsz, gl = lane & (gsz - 1);
+                for (unsigned rb = ballot; rb && !done;) {
+                  unsigned tmp = rb;
+                  for (int q = 0; q < g && tmp; ++q) tmp &= tmp - 1;
+                  const int src = tmp ? __ffs(int(tmp)) - 1 : -1, first = __ffs(int(rb)) - 1;
+                  for (int q = 0; q < gpb && rb; ++q) rb &= rb - 1;
+                  const int xwFirst = 64 * __shfl_sync(kFull, W, first);
+                  cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
+                  if (makeKeyDev(b, xwFirst, t) >= cur) {
+                    done = true;
+                    break;
+                  }
+                  ++nWordTests;
+                  const long long tEx = J.stats ? clock64() : 0;
+                  const int xwG = 64 * __shfl_sync(kFull, W, src >= 0 ? src : 0);
+                  unsigned long long v = __shfl_sync(kFull, c, src >= 0 ? src : 0);
+                  if (src < 0) v = 0;
+                  if (v) v = exactRuns(occ, stride, y, runs, gl, m.nruns, gsz, xwG, v, l1, ov);
+                  for (int off = 1; off < gsz; off <<= 1) v &= __shfl_xor_sync(kFull, v, off);
+                  if (J.stats) cycExact += (unsigned long long)(clock64() - tEx);
+                  const unsigned fit = __ballot_sync(kFull, gl == 0 && v != 0);
+                  if (fit) {
+                    const int L = __ffs(int(fit)) - 1;
+                    const unsigned long long vL = __shfl_sync(kFull, v, L);
+                    const int xwL = __shfl_sync(kFull, xwG, L);
+                    if (lane == 0) atomicMin(slot, makeKeyDev(b, xwL + __ffsll((long long)vL) - 1, t));
+                    done = true;
+                  }
+                }
+                continue;
+              }
               // A large template: the warp tests one word at a time, lanes over the runs.
               for (unsigned rb = ballot; rb; rb &= rb - 1) {
                 const int src = __ffs(int(rb)) - 1, xw = 64 * __shfl_sync(kFull, W, src);
-                cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
+                if (!rePipe) cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
                 if (makeKeyDev(b, xw, t) >= cur) {
                   done = true;
                   break;
                 }
                 ++nWordTests;
+                const long long tEx = J.stats ? clock64() : 0;
+                const unsigned long long reW = rePipe ? vload(slot) : kNone;
                 unsigned long long v = __shfl_sync(kFull, c, src);
                 v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1, ov);
+                if (rePipe) cur = min(cur, __shfl_sync(kFull, reW, 0));
                 for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
+                if (J.stats) cycExact += (unsigned long long)(clock64() - tEx);
                 if (v) {
                   if (lane == 0) atomicMin(slot, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
                   done = true;
@@ -763,18 +936,40 @@ __global__ void __launch_bounds__(kThreads, 1)
             }
           }
         }
-        if (J.stats) warpBusy += (unsigned long long)(clock64() - tPhase);
+        if (J.stats) {
+          warpBusy += (unsigned long long)(clock64() - tPhase);
+          if (tPrev) itemLong = max(itemLong, (unsigned long long)(clock64() - tPrev));
+          if (lane == 0) {
+            statMax(&G->phaseMax[attempt % 3], (unsigned long long)(clock64() - tWarp));
+            statMax(&G->itemMax[attempt % 3], itemLong);
+            statMax(&G->itemsMax[attempt % 3], itemsHere);
+          }
+        }
         // The next chart's pre-filter on page 0, in this phase's idle time (after this warp's items).
         if (specOn && npages > 0 && k + 1 < J.n && specFor != k + 1)
           specFor = prefilter(J, k + 1, warpInG, nwarps, lane, lf, useSqw) ? k + 1 : specFor;
         // The next chart's templates into the other buffer (visible after the barrier's __syncthreads;
         // nobody reads that buffer in this phase).
         if (k + 1 < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 3])
-          sT[(k + 1) & 1][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k + 2] + int(threadIdx.x)];
+          sT[(k + 1) & 3][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k + 2] + int(threadIdx.x)];
         groupSync(G, nb);
         pend = -1;  // committed in this phase
         best = vload(slot);
-        if (leader) G->best[(attempt + 2) % 3] = kNone;
+        if (leader) {
+          G->best[(attempt + 2) % 3] = kNone;
+          G->next[(attempt + 2) % 3] = 0u;
+          if (J.stats) {
+            phaseMaxSum += vload(&G->phaseMax[attempt % 3]);
+            commitMaxSum += vload(&G->commitMax[attempt % 3]);
+            itemMaxSum += vload(&G->itemMax[attempt % 3]);
+            itemsMaxSum += vload(&G->itemsMax[attempt % 3]);
+            G->itemMax[(attempt + 2) % 3] = 0ull;
+            G->itemsMax[(attempt + 2) % 3] = 0ull;
+            ++nPhases;
+            G->phaseMax[(attempt + 2) % 3] = 0ull;
+            G->commitMax[(attempt + 2) % 3] = 0ull;
+          }
+        }
         ++attempt;
         if (best != kNone) break;
         if (pi == npages - 1 && ld(meta + 2) == 0) {
@@ -785,19 +980,26 @@ __global__ void __launch_bounds__(kThreads, 1)
       if (status) break;
       const long long tCommit = J.stats ? clock64() : 0;
       cyclesSearch += (unsigned long long)(tCommit - tSearch);
+      if (J.stats && leader) {
+        const int d = int(10LL * k / J.n);
+        atomicAdd(J.stats + kDecile0 + 2 * d, (unsigned long long)(tCommit - tSearch));
+        atomicAdd(J.stats + kDecile0 + 2 * d + 1, 1ull);
+      }
       ++nCharts;
       // Chart k's commit runs during chart k + 1's first search phase (one barrier per chart);
       // flag 4: commit now, behind its own barrier (the two-barrier loop, for comparison).
-      pend = k, pendT = tb + int(best & 0xFF), pendPage = pi, pendKey = best;
+      pend = k, pendPage = pi, pendKey = best;
       if (serialCommit) {
-        commitChart(J, pend, pendT, pendPage, pendKey, slotWords, warpInG, nwarps, lane, leader);
+        commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords,
+                    ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane, leader, oldSq);
         pend = -1;
         groupSync(G, nb);
         if (J.stats) cyclesCommit += (unsigned long long)(clock64() - tCommit);
       }
     }
     if (pend >= 0) {
-      commitChart(J, pend, pendT, pendPage, pendKey, slotWords, warpInG, nwarps, lane, leader);
+      commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords,
+                  ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane, leader, oldSq);
       pend = -1;
       groupSync(G, nb);
     }
@@ -809,11 +1011,20 @@ __global__ void __launch_bounds__(kThreads, 1)
         atomicAdd(J.stats + kWordTests, nWordTests);
         atomicAdd(J.stats + kCandWords, nCandWords);
         atomicAdd(J.stats + kWarpBusy, warpBusy);
+        atomicAdd(J.stats + kCommitBusy, commitBusy);
+        atomicAdd(J.stats + kCycHead, cycHead);
+        atomicAdd(J.stats + kCycCand, cycCand);
+        atomicAdd(J.stats + kCycExact, cycExact);
       }
       if (leader) {
         atomicAdd(J.stats + kCyclesSearch, cyclesSearch);
         atomicAdd(J.stats + kCyclesCommit, cyclesCommit);
         atomicAdd(J.stats + kCharts, nCharts);
+        atomicAdd(J.stats + kPhaseMax, phaseMaxSum);
+        atomicAdd(J.stats + kPhases, nPhases);
+        atomicAdd(J.stats + kCommitMax, commitMaxSum);
+        atomicAdd(J.stats + kItemMax, itemMaxSum);
+        atomicAdd(J.stats + kItemsMax, itemsMaxSum);
       }
     }
     if (leader) {
@@ -1457,8 +1668,9 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel, kThreads, 0), "occupancy"))
     return ck.err;
   bps = std::max(1, std::min(bps, 2));
-  static const int blocksEnv = [] {
-    const char* e = std::getenv("CITYLOD_PACK_CUDA_BLOCKS");  // tuning only: results do not depend on it
+  // Tuning only (results do not depend on them); read every call, so one process can time variants.
+  const int blocksEnv = [] {
+    const char* e = std::getenv("CITYLOD_PACK_CUDA_BLOCKS");
     return e ? std::atoi(e) : 0;
   }();
   // One block per SM (measured on the H100, largest set: 132 blocks 0.84 s, 264 blocks 1.15 s, fourth
@@ -1531,9 +1743,9 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       cleanup();
       return ck.err;
     }
-    static const int flagsEnv = [] {
+    const int flagsEnv = [] {
       const char* e = std::getenv("CITYLOD_PACK_CUDA_FLAGS");  // tuning only: results do not depend on it
-      return e ? std::atoi(e) : 0;
+      return e ? std::atoi(e) : kDefaultFlags;
     }();
     dj[i] = DevJob{tmplD, runsD, rowLenD, stats, flagsEnv, B.chartTmpl, bitsD, B.newPageW, B.occ, B.sq, B.sqw, maxStride <= 64 ? 1 : 0, B.maxRun, B.meta, B.state,
                    B.outPage, B.outKey, n, J.hlimit, maxStride, pool, B.surv};
@@ -1660,11 +1872,26 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       std::fprintf(stderr,
                    "pack cuda stats: %zu sets on %d blocks, %llu charts placed; per chart: %.0f items, %.0f past the "
                    "row test, %.0f candidate words, %.0f lane words past the filters, %.1f word tests (warp exact), %.0f search + %.0f commit cycles (group leader), "
-                   "%.0f search cycles per warp (mean); cudaPlace %.3f s, of it kernel %.3f s\n",
+                   "%.0f search cycles per warp (mean); %.0f cycles the longest warp of a phase (commit included, %.0f "
+                   "phases a chart), %.0f cycles the longest commit of a phase, %.0f commit cycles per warp (mean); per warp and chart (mean) %.0f cycles item heads, "
+                   "%.0f candidate-word rounds, %.0f warp word tests; %.0f cycles the longest item of a phase, %.1f items "
+                   "the most of a warp; cudaPlace %.3f s, of it kernel %.3f s\n",
                    jobs.size(), gridMax, c[kCharts], double(c[kItems]) / n, double(c[kItemsPassed]) / n,
                    double(c[kCandWords]) / n, double(c[kLaneTests]) / n, double(c[kWordTests]) / n, double(c[kCyclesSearch]) / n, double(c[kCyclesCommit]) / n,
                    double(c[kWarpBusy]) / n / (double(gridMax) * (kThreads / 32)),
+                   double(c[kPhaseMax]) / double(c[kPhases] ? c[kPhases] : 1), double(c[kPhases]) / n,
+                   double(c[kCommitMax]) / double(c[kPhases] ? c[kPhases] : 1),
+                   double(c[kCommitBusy]) / n / (double(gridMax) * (kThreads / 32)),
+                   double(c[kCycHead]) / n / (double(gridMax) * (kThreads / 32)),
+                   double(c[kCycCand]) / n / (double(gridMax) * (kThreads / 32)),
+                   double(c[kCycExact]) / n / (double(gridMax) * (kThreads / 32)),
+                   double(c[kItemMax]) / double(c[kPhases] ? c[kPhases] : 1), double(c[kItemsMax]) / double(c[kPhases] ? c[kPhases] : 1),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - tStart).count(), kernelSeconds);
+      std::fprintf(stderr, "pack cuda deciles (chart order: leader cycles a chart, charts):");
+      for (int d = 0; d < 10; ++d)
+        std::fprintf(stderr, " %.0f/%llu", c[kDecile0 + 2 * d + 1] ? double(c[kDecile0 + 2 * d]) / double(c[kDecile0 + 2 * d + 1]) : 0.0,
+                     c[kDecile0 + 2 * d + 1]);
+      std::fprintf(stderr, "\n");
     }
   }
   cleanupAll();
