@@ -3,12 +3,12 @@
 set(CITYLOD_TEST_TMP "${CMAKE_BINARY_DIR}/test-tmp")
 file(MAKE_DIRECTORY ${CITYLOD_TEST_TMP})
 
-# citylod_add_test(<name> SOURCES <files...> LIBS <targets...> [LABELS <labels...>])
 # Extra compile options of the test executables' own sources: `run` passes -O1 to the Release
 # build (libraries at -O3) and -O0 to the sanitizer build (libraries at -O1): the tests' own code
 # is not what they measure, and this cuts its compile time by a quarter / a half.
 set(CITYLOD_TEST_COMPILE_OPTIONS "" CACHE STRING "extra compile options of the test sources")
 
+# citylod_add_test(<name> SOURCES <files...> LIBS <targets...> [LABELS <labels...>])
 function(citylod_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
