@@ -297,7 +297,6 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
                 stitch::kStitchAlgorithmVersion, options.tolerance, options.snap, frame.originX, frame.originY,
                 frame.rootSize, frame.leafLevel);
   const std::uint64_t optHash = fnv(std::string(optText));
-  for (auto& s : tiles) s.sideHash = fnvU64(s.originalHash, fnv(keyHex(s.key), optHash));
   // Leaves without a mesh here but with a side record (imported from a plan, importStitchGlobal):
   // another part's tiles, joined with ours, never applied here. Their hash is the record's.
   {
@@ -311,6 +310,18 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
       }
     }
   }
+  // The sides each tile is clipped to: those facing another present leaf (stitch::neighbourSides).
+  std::vector<std::uint8_t> clip(n, 0);
+  {
+    std::vector<std::array<double, 4>> cells;
+    std::vector<std::size_t> at;
+    for (std::size_t i = 0; i < n; ++i)
+      if (tiles[i].present) cells.push_back(stitch::cellOf(leaves[i], frame)), at.push_back(i);
+    const auto m = stitch::neighbourSides(cells);
+    for (std::size_t k = 0; k < at.size(); ++k) clip[at[k]] = m[k];
+  }
+  for (std::size_t i = 0; i < n; ++i)
+    if (!tiles[i].remote) tiles[i].sideHash = fnvU64(tiles[i].originalHash, fnv(keyHex(tiles[i].key), fnvU64(clip[i], optHash)));
 
   std::mutex mu;
   std::vector<std::string> failure(n);
@@ -345,8 +356,8 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
                      stitch::PrepareStats ps;
                      stitch::TileSides sd;
                      try {
-                       ps = stitch::prepareTile(m, cell, options);
-                       sd = stitch::extractSides(m, job.key, cell);
+                       ps = stitch::prepareTile(m, cell, options, clip[i]);
+                       sd = stitch::extractSides(m, job.key, cell, clip[i]);
                      } catch (const std::bad_alloc&) {
                        throw;
                      } catch (const std::exception& e) {
@@ -493,7 +504,8 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
     ReadTxn txn = store.read();
     for (std::size_t i = 0; i < n; ++i) {
       if (!tiles[i].present || tiles[i].remote) continue;
-      tiles[i].doneHash = configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU64(tiles[i].originalHash, optHash)));
+      tiles[i].doneHash =
+          configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU64(tiles[i].originalHash, fnvU64(clip[i], optHash))));
       auto d = txn.getDone("stitch", leaves[i]);
       if (d && d->configHash == tiles[i].doneHash && !failure[i].size()) {
         ++skipped;
@@ -522,7 +534,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
                          original.indices = mesh.indices;
                          original.faceTexture = mesh.faceTexture;
                          original.faceChart = mesh.faceChart;
-                         stitch::prepareTile(mesh, stitch::cellOf(job.key, frame), options);
+                         stitch::prepareTile(mesh, stitch::cellOf(job.key, frame), options, clip[i]);
                          as = stitch::applyEdits(mesh, edits[i]);
                          if (const std::string v = mesh.validate(); !v.empty()) problem = "stitched mesh invalid: " + v;
                        } catch (const std::bad_alloc&) {

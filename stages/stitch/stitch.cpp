@@ -219,9 +219,32 @@ std::array<double, 4> cellOf(const TileKey& key, const QuadtreeFrame& frame) {
           frame.originY + lo(key.y + 1)};
 }
 
-PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const StitchOptions& options) {
+std::vector<std::uint8_t> neighbourSides(const std::vector<std::array<double, 4>>& cells) {
+  std::vector<std::uint8_t> mask(cells.size(), 0);
+  // axis 0: cells whose west side lies at x, keyed by x; axis 1: south sides by y.
+  for (std::size_t axis = 0; axis < 2; ++axis) {
+    const std::size_t other = 1 - axis;
+    std::multimap<double, std::size_t> byMin;
+    for (std::size_t i = 0; i < cells.size(); ++i) byMin.emplace(cells[i][axis], i);
+    for (std::size_t a = 0; a < cells.size(); ++a) {
+      const auto [first, last] = byMin.equal_range(cells[a][axis + 2]);
+      for (auto it = first; it != last; ++it) {
+        const std::size_t b = it->second;
+        if (b == a || std::min(cells[a][other + 2], cells[b][other + 2]) <= std::max(cells[a][other], cells[b][other]))
+          continue;
+        mask[a] = std::uint8_t(mask[a] | (1u << (2 * axis + 1)));  // a's east / north side
+        mask[b] = std::uint8_t(mask[b] | (1u << (2 * axis)));      // b's west / south side
+      }
+    }
+  }
+  return mask;
+}
+
+PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const StitchOptions& options,
+                         std::uint8_t sides) {
   PrepareStats st;
-  for (int p = 0; p < 4; ++p) clipPlane(mesh, planeOf(cell, p), st.clippedTriangles);
+  for (int p = 0; p < 4; ++p)
+    if ((sides >> p) & 1) clipPlane(mesh, planeOf(cell, p), st.clippedTriangles);
   compact(mesh);
   if (options.snap > 0 && mesh.triangleCount()) {
     const Topology topo(mesh);
@@ -232,6 +255,7 @@ PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const St
       if (!border[w]) continue;
       Vec3 p = posOf(mesh, topo.first[w]);
       for (int s = 0; s < 4; ++s) {
+        if (!((sides >> s) & 1)) continue;
         const Plane pl = planeOf(cell, s);
         const double d = std::abs(p[pl.axis] - pl.value);
         if (d > 0 && d <= options.snap) p[pl.axis] = pl.value, snapped[w] = 1;
@@ -248,10 +272,11 @@ PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const St
   return st;
 }
 
-TileSides extractSides(const Mesh& m, const TileKey& key, const std::array<double, 4>& cell) {
+TileSides extractSides(const Mesh& m, const TileKey& key, const std::array<double, 4>& cell, std::uint8_t clipped) {
   TileSides out;
   out.key = key;
   out.cell = cell;
+  out.clipped = clipped;
   if (!m.triangleCount()) return out;
   const Topology topo(m);
   std::vector<std::pair<std::uint32_t, std::uint32_t>> borderEdges;
@@ -260,6 +285,7 @@ TileSides extractSides(const Mesh& m, const TileKey& key, const std::array<doubl
   std::sort(borderEdges.begin(), borderEdges.end());
   const auto border = topo.borderVertices();
   for (int s = 0; s < 4; ++s) {
+    if (!((clipped >> s) & 1)) continue;
     const Plane pl = planeOf(cell, s);
     SideChain& ch = out.side[std::size_t(s)];
     std::vector<std::pair<Vec3, std::uint32_t>> pts;
@@ -312,7 +338,14 @@ JoinStats joinPair(const TileSides& a, const TileSides& b, const StitchOptions& 
   auto boundOfBoth = [&](double t) {
     return (t == a.cell[along] || t == a.cell[along + 2]) && (t == b.cell[along] || t == b.cell[along + 2]);
   };
-  const bool cornerLo = boundOfBoth(lo), cornerHi = boundOfBoth(hi);
+  bool cornerLo = boundOfBoth(lo), cornerHi = boundOfBoth(hi);
+  // An end where both cells end and neither was clipped on its side there (an outer corner):
+  // the shared part goes on beyond it, over both tiles' overruns.
+  const int loSide = int(2 * along), hiSide = loSide + 1;
+  const auto open = [](const TileSides& t, int side) { return !((t.clipped >> side) & 1); };
+  double from = lo, to = hi;
+  if (cornerLo && open(a, loSide) && open(b, loSide)) from = -kInf, cornerLo = false;
+  if (cornerHi && open(a, hiSide) && open(b, hiSide)) to = kInf, cornerHi = false;
   const SideChain* ch[2] = {&a.side[std::size_t(sA)], &b.side[std::size_t(sB)]};
   TileEdits* ed[2] = {&editsA, &editsB};
   // 0: not on the shared part; 1: a vertex to join; 2: a corner-line vertex (joinCorner's).
@@ -321,7 +354,7 @@ JoinStats joinPair(const TileSides& a, const TileSides& b, const StitchOptions& 
     role[s].resize(ch[s]->points.size());
     for (std::size_t i = 0; i < ch[s]->points.size(); ++i) {
       const double t = ch[s]->points[i][along];
-      role[s][i] = (t < lo || t > hi) ? 0 : ((t == lo && cornerLo) || (t == hi && cornerHi)) ? 2 : 1;
+      role[s][i] = (t < from || t > to) ? 0 : ((t == lo && cornerLo) || (t == hi && cornerHi)) ? 2 : 1;
     }
   }
   auto d2 = [&](const Vec3& p, const Vec3& q) {
@@ -405,6 +438,9 @@ JoinStats joinCorner(const std::vector<const TileSides*>& tiles, double x, doubl
   };
   std::vector<Entry> all;
   for (std::size_t i = 0; i < tiles.size(); ++i) {
+    const auto& c = tiles[i]->cell;
+    const int sx = x == c[0] ? 0 : x == c[2] ? 1 : -1, sy = y == c[1] ? 2 : y == c[3] ? 3 : -1;
+    if (sx < 0 || sy < 0 || !((tiles[i]->clipped >> sx) & 1) || !((tiles[i]->clipped >> sy) & 1)) continue;
     std::vector<double> zs;
     for (const auto& side : tiles[i]->side)
       for (const auto& p : side.points)
@@ -561,9 +597,10 @@ ApplyStats applyEdits(Mesh& m, const TileEdits& edits) {
 
 std::string encodeSides(const TileSides& s) {
   Writer w;
-  w.s = "STS1";
+  w.s = "STS2";
   w.put(s.key.level), w.put(s.key.x), w.put(s.key.y);
   for (double c : s.cell) w.put(c);
+  w.put(s.clipped);
   for (const auto& ch : s.side) {
     w.put(std::uint32_t(ch.points.size()));
     for (const auto& p : ch.points) putVec3(w, p);
@@ -574,13 +611,15 @@ std::string encodeSides(const TileSides& s) {
 }
 
 std::optional<TileSides> decodeSides(const std::string& bytes) {
-  if (bytes.size() < 4 || bytes.compare(0, 4, "STS1") != 0) return std::nullopt;
+  if (bytes.size() < 4 || bytes.compare(0, 4, "STS2") != 0) return std::nullopt;
   Reader r{bytes, 4};
   TileSides s;
   s.key.level = r.get<std::uint8_t>();
   s.key.x = r.get<std::uint32_t>();
   s.key.y = r.get<std::uint32_t>();
   for (double& c : s.cell) c = r.get<double>();
+  s.clipped = r.get<std::uint8_t>();
+  if (s.clipped > 0xF) return std::nullopt;
   for (auto& ch : s.side) {
     std::uint32_t n = 0;
     if (!r.count(n, 24)) return std::nullopt;
@@ -636,12 +675,15 @@ StitchStats stitchTiles(std::vector<std::pair<TileKey, Mesh>>& tiles, const Quad
   StitchStats st;
   std::sort(tiles.begin(), tiles.end(), [](const auto& l, const auto& r) { return depthFirstLess(l.first, r.first); });
   std::vector<TileSides> sides;
-  for (auto& [key, mesh] : tiles) {
-    const auto cell = cellOf(key, frame);
-    const auto p = prepareTile(mesh, cell, options);
+  std::vector<std::array<double, 4>> cells;
+  for (const auto& [key, mesh] : tiles) cells.push_back(cellOf(key, frame));
+  const auto clip = neighbourSides(cells);
+  for (std::size_t i = 0; i < tiles.size(); ++i) {
+    auto& [key, mesh] = tiles[i];
+    const auto p = prepareTile(mesh, cells[i], options, clip[i]);
     st.prepare.clippedTriangles += p.clippedTriangles;
     st.prepare.snappedVertices += p.snappedVertices;
-    sides.push_back(extractSides(mesh, key, cell));
+    sides.push_back(extractSides(mesh, key, cells[i], clip[i]));
   }
   std::vector<TileEdits> edits(tiles.size());
   auto add = [&](const JoinStats& j) {

@@ -18,7 +18,8 @@
 namespace citylod::stitch {
 
 /// Bumped when the output changes for the same options (goes into the stage hashes).
-inline constexpr int kStitchAlgorithmVersion = 1;
+/// 2: sides that face no other leaf are not clipped (their overrun stays).
+inline constexpr int kStitchAlgorithmVersion = 2;
 
 struct StitchOptions {
   bool enabled = false;     ///< `stitch.enabled`
@@ -38,15 +39,23 @@ using Vec3 = std::array<double, 3>;
 /// frame's leaf level, so that neighbours (of any level) get bit-identical shared sides.
 std::array<double, 4> cellOf(const TileKey& key, const QuadtreeFrame& frame);
 
+/// Which sides of each cell face another cell of the set with a shared part of positive length
+/// (bit s = side s: 0 west, 1 east, 2 south, 3 north). A leaf is clipped on those sides only:
+/// beyond a side that faces no leaf (the production's outer boundary, a tile that failed) its
+/// overrun is surface no other tile has, and stays. O(n log n).
+std::vector<std::uint8_t> neighbourSides(const std::vector<std::array<double, 4>>& cells);
+
 struct PrepareStats {
   std::size_t clippedTriangles = 0;   ///< input triangles that crossed or lay outside the cell
   std::size_t snappedVertices = 0;    ///< border vertices put onto a side
 };
 
-/// Step 1: clips `mesh` to `cell` (triangles crossing a side are split, the new vertices lie
-/// exactly on the side, UVs interpolated, faceTexture/faceChart kept), then snaps the open-border
-/// vertices within options.snap of a side onto it, and drops unused vertices. Deterministic.
-PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const StitchOptions& options);
+/// Step 1: clips `mesh` to the sides of `cell` in `sides` (bit s = side s; triangles crossing a
+/// side are split, the new vertices lie exactly on the side, UVs interpolated,
+/// faceTexture/faceChart kept), then snaps the open-border vertices within options.snap of one
+/// of those sides onto it, and drops unused vertices. Deterministic.
+PrepareStats prepareTile(Mesh& mesh, const std::array<double, 4>& cell, const StitchOptions& options,
+                         std::uint8_t sides = 0xF);
 
 /// A tile's open border on one cell side: the welded border vertices lying exactly on the side
 /// plane, and the border edges between two of them.
@@ -59,11 +68,13 @@ struct SideChain {
 struct TileSides {
   TileKey key;
   std::array<double, 4> cell{};
-  std::array<SideChain, 4> side;
+  std::uint8_t clipped = 0xF;  ///< the sides the tile was clipped to (prepareTile's `sides`)
+  std::array<SideChain, 4> side;  ///< empty for a side not clipped
 };
 
-/// Step 2a: the side chains of a prepared tile.
-TileSides extractSides(const Mesh& prepared, const TileKey& key, const std::array<double, 4>& cell);
+/// Step 2a: the side chains of a tile prepared with `clipped` (prepareTile's `sides`).
+TileSides extractSides(const Mesh& prepared, const TileKey& key, const std::array<double, 4>& cell,
+                       std::uint8_t clipped = 0xF);
 
 /// One tile's share of the common borders: vertices to move (by exact position) and border
 /// edges to split (the edge between positions a and b of the prepared tile, at parameter u from
@@ -96,13 +107,16 @@ std::optional<int> sharedSide(const TileSides& a, const TileSides& b);
 /// other side's polyline (mutual nearest vertices become one vertex at their midpoint; any other
 /// vertex is inserted into the other side's nearest border edge, both at the midpoint), so both
 /// sides end up with the same vertex positions there. Corner-line vertices are left to
-/// joinCorner. Deterministic.
+/// joinCorner. Where both cells end at the same point of the side and neither was clipped on its
+/// side there (an outer corner of the set), the shared part goes on beyond it: the two overruns
+/// are joined too. Deterministic.
 JoinStats joinPair(const TileSides& a, const TileSides& b, const StitchOptions& options, TileEdits& editsA,
                    TileEdits& editsB);
 
 /// Step 2c: the vertical line (x, y) where the corners of 2..4 cells meet: the corner-line
 /// vertices of the tiles, clustered by height (a cluster spans at most the tolerance), each
-/// become one vertex at the cluster's mean height (several of one tile collapse into it). `edits[i]` belongs to tiles[i].
+/// become one vertex at the cluster's mean height (several of one tile collapse into it). A tile
+/// not clipped on both of its sides through the point takes no part. `edits[i]` belongs to tiles[i].
 JoinStats joinCorner(const std::vector<const TileSides*>& tiles, double x, double y, const StitchOptions& options,
                      std::vector<TileEdits*>& edits);
 

@@ -161,18 +161,22 @@ TEST(Stitch, OverlappingPairGetsOneCommonBorderAndNoOverlap) {
   const Mesh& b = tiles[1].second;
   EXPECT_EQ(a.validate(), "");
   EXPECT_EQ(b.validate(), "");
-  // No overlap: each tile within its cell.
-  EXPECT_GE(minCoord(a, 0), 0.0);
+  // No overlap: each tile within its cell on the shared side; on the sides that face no other
+  // tile the overrun (surface no other tile has) stays, as it was.
   EXPECT_LE(maxCoord(a, 0), 10.0);
   EXPECT_GE(minCoord(b, 0), 10.0);
-  EXPECT_LE(maxCoord(b, 0), 20.0);
-  EXPECT_GE(minCoord(a, 1), 0.0);
-  EXPECT_LE(maxCoord(b, 1), 10.0);
-  // The shared side: the same border vertex positions, bit for bit, and plenty of them.
+  EXPECT_EQ(minCoord(a, 0), -0.15);
+  EXPECT_EQ(maxCoord(b, 0), 20.13);
+  EXPECT_EQ(minCoord(a, 1), -0.15);
+  EXPECT_GE(maxCoord(b, 1), 10.13);  // (10.14: b's corner of the overrun joined to a's, 10.15)
+  // The shared side: the same border vertex positions, bit for bit, and plenty of them, the two
+  // overruns beyond the cells' outer corners (y < 0, y > 10) included.
   const auto sa = onPlane(borderPositions(a), 0, 10.0);
   const auto sb = onPlane(borderPositions(b), 0, 10.0);
   EXPECT_GE(sa.size(), 17u + 19u);
   EXPECT_EQ(sa, sb);
+  EXPECT_LT(sa.begin()->at(1), 0.0);
+  EXPECT_GT(sa.rbegin()->at(1), 10.0);
   // Every open-border vertex near the shared side lies on it (nothing just off it).
   for (const auto& p : borderPositions(a)) {
     if (p[0] > 9.9) {
@@ -181,7 +185,7 @@ TEST(Stitch, OverlappingPairGetsOneCommonBorderAndNoOverlap) {
   }
   // UVs of the clipped borders are interpolated (UV is linear in x, y; positions moved by a few cm).
   for (std::size_t v = 0; v < a.vertexCount(); ++v)
-    if ((a.positions[3 * v] == 10.0 || a.positions[3 * v] == 0.0) && a.positions[3 * v + 1] > o.snap &&
+    if (a.positions[3 * v] == 10.0 && a.positions[3 * v + 1] > o.snap &&
         a.positions[3 * v + 1] < 10 - o.snap) {  // (corner-snapped vertices keep their UVs)
       EXPECT_NEAR(a.uvs[2 * v], a.positions[3 * v] / 64.0, 1e-5);
       EXPECT_NEAR(a.uvs[2 * v + 1], a.positions[3 * v + 1] / 64.0, 0.1 / 64.0);
@@ -227,6 +231,26 @@ TEST(Stitch, FourTilesShareTheirCorner) {
   EXPECT_EQ(side(0, 1, 0, 10), side(2, 1, 0, 10));    // y = 10, west column
   EXPECT_EQ(side(1, 1, 10, 20), side(3, 1, 10, 20));  // y = 10, east column
   EXPECT_GT(side(0, 0, 0, 10).size(), 10u);
+  // Beyond the outer corners the overruns of the two tiles are joined too (x = 10 south of y = 0,
+  // y = 10 west of x = 0), and the outer sides keep them.
+  EXPECT_EQ(side(0, 0, -1, 0), side(1, 0, -1, 0));
+  EXPECT_FALSE(side(0, 0, -1, -1e-9).empty());
+  EXPECT_EQ(side(0, 1, -1, 0), side(2, 1, -1, 0));
+  EXPECT_FALSE(side(0, 1, -1, -1e-9).empty());
+  EXPECT_LT(minCoord(tiles[0].second, 0), 0.0);
+}
+
+TEST(Stitch, NeighbourSidesAreTheSidesFacingAnotherCell) {
+  // A 2 x 2 block without its north-east cell, a cell of the next level south of it, and one apart.
+  const std::vector<std::array<double, 4>> cells{{0, 0, 10, 10},  {10, 0, 20, 10}, {0, 10, 10, 20},
+                                                  {0, -5, 5, 0},   {40, 40, 50, 50}};
+  const auto m = stitch::neighbourSides(cells);
+  ASSERT_EQ(m.size(), cells.size());
+  EXPECT_EQ(m[0], 0b1110);  // east (bit 1), south (bit 2: the small cell), north (bit 3); no west
+  EXPECT_EQ(m[1], 0b0001);  // west
+  EXPECT_EQ(m[2], 0b0100);  // south
+  EXPECT_EQ(m[3], 0b1000);  // north
+  EXPECT_EQ(m[4], 0b0000);
 }
 
 TEST(Stitch, TileWithoutNeighbourInsideItsCellIsUnchanged) {
