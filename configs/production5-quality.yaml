@@ -15,10 +15,10 @@ pipeline: [ingest, lod, export]   # no colour stage: production5 has no colour d
 ingest:
   format: osgb
 stitch:               # one common border per neighbour pair (stages/stitch): crack-free at every level.
-  enabled: true       # It clips the overlaps ContextCapture leaves between tiles, which costs the leaves
-                      # 2.5 dB against the unstitched input (45.2 against 47.7 dB at 16 bits; 48.7 dB even
-                      # without Draco): with `false` and the export keys below the leaves score 49.9 dB at
-                      # 24.66 MB, above ContextCapture's L19 (49.5 dB, 24.73 MB), but the cracks come back.
+  enabled: true       # Where two tiles' reconstructions disagree it moves their shared border (up to
+                      # 1.58 m in vegetation): leaves 51.04 dB (4x4 supersampled, bench/quality) against
+                      # 52.73 unstitched and ContextCapture's own L19 (the reference, Draco 16/14 bits)
+                      # 54.87; the production's outer edge is not clipped (it was: 48.40 dB)
 lod:
   texture: rebuild    # rebuild parents' textures; "downscale" keeps chart UVs (baseline, stalls)
   target_ratio: 0.8   # (production5.yaml: 0.25) at these view distances rendered PSNR follows the
