@@ -5,6 +5,7 @@
 // longest free run, the 32-row test, the free-square row word masks (candidate words), per
 // candidate word the square and probe bits, the key-row run and the sampled runs. Also times the
 // chart preparation per stage (single thread). Diagnostics only.
+#include <array>
 #include <chrono>
 
 #include "stages/pack/pack.cpp"
@@ -28,7 +29,116 @@ struct Counts {
 };
 }  // namespace
 
+// --spec: the speculative search's model. Per chart j and lag L = 1..3: is chart j's best key on
+// the state before chart j - L's commit (charts 0 .. j - L - 1 placed) its actual key? (It then
+// stands on the GPU once charts j - L .. j - 1 commit: commits only remove candidates, so the old
+// minimum is the new one iff it is still free.) And the pipelines that resolve up to d charts a
+// phase (the first unresolved chart exactly, the next d - 1 on the same state, standing in order
+// until the first one whose key changed): phases per chart, and the rows a re-search of a
+// collided chart scans from its old key's bottom against a full search from its bmin.
+int specModel(const std::vector<Chart>& all) {
+  PackOptions o;
+  const auto base = prepareBase(all, o, 2);
+  Job job{base, pageWidths(*base, o, 0), 0};
+  const auto& prep = base->prep;
+  const auto& order = base->order;
+  const std::size_t n = order.size();
+  constexpr int kLag = 4;
+  std::vector<std::array<std::uint64_t, kLag>> spec(n);  // spec[j][L]: best on the state before chart j - L
+  std::vector<std::uint64_t> actual(n, detail::kNoKey);
+  std::vector<int> bminOf(n);
+  std::vector<PageGrid> pages;
+  auto bestOn = [&](const PageGrid& g, const Prepared& p) {
+    std::uint64_t best = detail::kNoKey;
+    for (int t = 0; t < int(p.test.size()); ++t) {
+      const Mask& m = p.test[std::size_t(t)];
+      const int yMax = best == detail::kNoKey ? g.hlimit : detail::keyBottom(best) - m.h;
+      best = std::min(best, searchTemplate(g, m, t, yMax));
+    }
+    return best;
+  };
+  std::size_t multiPage = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const Prepared& p = prep[order[k]];
+    int bm = 1 << 30;
+    for (const Mask& m : p.test) bm = std::min(bm, m.h);
+    bminOf[k] = bm;
+    std::size_t pi = 0;
+    std::uint64_t best = detail::kNoKey;
+    for (; pi <= pages.size(); ++pi) {
+      if (pi == pages.size()) pages.push_back(newPage(job.newPageW[k], o.maxPageSize));
+      best = bestOn(pages[pi], p);
+      if (best != detail::kNoKey) break;
+    }
+    if (pi) ++multiPage;
+    actual[k] = best;
+    spec[k][0] = best;
+    // Charts k + 1 .. k + 3 on this state (before chart k commits), page pi only.
+    for (int L = 1; L < kLag && k + std::size_t(L) < n; ++L)
+      spec[k + std::size_t(L)][std::size_t(L)] = bestOn(pages[pi], prep[order[k + std::size_t(L)]]);
+    const int t = detail::keyTemplate(best);
+    const Mask& cm = p.commit[std::size_t(t)];
+    commit(pages[pi], cm, detail::keyX(best), detail::keyBottom(best) - cm.h);
+  }
+  // Lag 1 with a cheaper test: the old key stands only when its test box misses the box of chart
+  // j - 1's commit (no bitwise test of the masks).
+  std::size_t boxFree = 0;
+  for (std::size_t j = 1; j < n; ++j) {
+    if (spec[j][1] != actual[j]) continue;
+    const Prepared &a = prep[order[j]], &c = prep[order[j - 1]];
+    const Mask& ma = a.test[std::size_t(detail::keyTemplate(actual[j]))];
+    const Mask& mc = c.commit[std::size_t(detail::keyTemplate(actual[j - 1]))];
+    const int ax = detail::keyX(actual[j]), ay = detail::keyBottom(actual[j]) - ma.h;
+    const int cx = detail::keyX(actual[j - 1]), cy = detail::keyBottom(actual[j - 1]) - mc.h;
+    boxFree += ax + ma.w <= cx || cx + mc.w <= ax || ay + ma.h <= cy || cy + mc.h <= ay;
+  }
+  std::printf("lag 1, boxes apart too: %.1f%% of charts\n", 100.0 * double(boxFree) / double(n));
+  std::size_t same[kLag] = {};
+  for (std::size_t j = 0; j < n; ++j)
+    for (int L = 1; L < kLag && std::size_t(L) <= j; ++L) same[L] += spec[j][std::size_t(L)] == actual[j];
+  std::printf("%zu charts, %zu pages, %zu charts not on page 0's first try\n", n, pages.size(), multiPage);
+  for (int L = 1; L < kLag; ++L)
+    std::printf("lag %d: best key on the state before chart j - %d's commit = the actual key for %.1f%% of charts\n", L, L,
+                100.0 * double(same[L]) / double(n));
+  // Pipelines of depth d: phase = the first unresolved chart P (exact) and P + 1 .. P + d - 1 on
+  // P's state; P + i stands when P + 1 .. P + i - 1 stood and its key did not change (lag i).
+  // A chart that did not stand is the next phase's P, searched from its old key's bottom.
+  for (int d = 2; d <= kLag; ++d) {
+    std::size_t phases = 0, P = 0;
+    double rowsFull = 0, rowsBounded = 0, nBounded = 0;
+    std::vector<std::uint64_t> lower(n, 0);
+    while (P < n) {
+      ++phases;
+      // P's own search: from its lower bound (a previous phase's spec) or from bmin.
+      const double rows = double(detail::keyBottom(actual[P]) - (lower[P] ? detail::keyBottom(lower[P]) : bminOf[P]) + 1);
+      if (lower[P]) rowsBounded += rows, nBounded += 1;
+      else rowsFull += rows;
+      std::size_t i = 1;
+      while (i < std::size_t(d) && P + i < n && spec[P + i][i] == actual[P + i]) {
+        rowsFull += double(detail::keyBottom(actual[P + i]) - bminOf[P + i] + 1);
+        ++i;
+      }
+      if (P + i < n && i < std::size_t(d)) lower[P + i] = spec[P + i][i];  // collided: its old key bounds it
+      P += i;
+    }
+    std::printf("depth %d: %.3f phases a chart (%zu phases); rows scanned: full searches %.0f a chart, bounded re-searches "
+                "%.0f each (%.0f of them, %.1f%% of the charts)\n",
+                d, double(phases) / double(n), phases, rowsFull / double(n), nBounded ? rowsBounded / nBounded : 0.0, nBounded,
+                100.0 * nBounded / double(n));
+  }
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc > 1 && std::string(argv[1]) == "--spec") {
+    std::vector<Chart> all;
+    std::string err;
+    if (!bench::readAllCharts(argc > 2 ? argv[2] : CITYLOD_PACK_DEFAULT_CHARTS, all, err)) {
+      std::fprintf(stderr, "%s\n", err.c_str());
+      return 1;
+    }
+    return specModel(all);
+  }
   const std::string path = argc > 1 ? argv[1] : CITYLOD_PACK_DEFAULT_CHARTS;
   std::vector<Chart> all;
   std::string err;

@@ -40,6 +40,6 @@ if [ -n "$VARIANTS" ]; then
   timeout 200 $B/bench_pack --variants "$VARIANTS" --repeat "${REPEAT:-3}" 2>&1 | tee "$OUT/variants.txt"
 fi
 for fl in ${STATSFLAGS:-0}; do
-  echo "stats flags $fl: $(CITYLOD_PACK_CUDA_FLAGS=$fl CITYLOD_PACK_CUDA_STATS=1 timeout 60 $B/bench_pack --gpu-only 2>&1 | grep 'pack cuda' | tail -2)" | tee -a "$OUT/stats.txt"
+  echo "stats flags $fl: $(CITYLOD_PACK_CUDA_FLAGS=$fl CITYLOD_PACK_CUDA_STATS=1 timeout 60 $B/bench_pack --gpu-only 2>&1 | grep "pack cuda" | tail -3)" | tee -a "$OUT/stats.txt"
 done
 date -u

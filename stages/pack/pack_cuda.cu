@@ -19,7 +19,10 @@
 // one group barrier every thread reads the winner; its commit (mask rows, rows' longest free
 // runs, free-square maps and their word masks) runs during the next chart's search, whose exact
 // tests OR the pending mask into what they read; its filters may see the maps before or after
-// the commit, and both are necessary conditions (commits only clear free bits).
+// the commit, and both are necessary conditions (commits only clear free bits). With flags
+// 262144 / 524288 a phase also searches the next one or two charts on the same state; each stands
+// when the earlier charts of the phase stood and its box misses their commits (a commit only
+// removes candidates), so one barrier may resolve up to three charts (see placeKernel).
 //
 // The charts' templates are made on the device too (cudaPrepare, prepKernel: one block per chart,
 // the same raster, dilation, rotations, key runs, row runs and solid squares as pack.cpp's
@@ -51,7 +54,11 @@ constexpr int kLaneRuns = 24;  // templates with at most this many row runs: one
 constexpr int kSampledRuns = 8;  // larger templates: runs each lane tests on its own before the warp's exact test
 constexpr int kFirstRound = 4;
 // The search variants on by default (DevJob::flags; CITYLOD_PACK_CUDA_FLAGS replaces the whole value).
-constexpr int kDefaultFlags = 1024 | 8192;  // measured on the H100 (RESULTS.md, sixth session)
+// Measured on the H100 (RESULTS.md, seventh session): 1024 | 8192 | 262144 (two charts a phase)
+// 0.362 s against 0.450 s for 1024 | 8192 (the sixth session's default), placements equal.
+constexpr int kDefaultFlags = 1024 | 8192 | 262144;
+constexpr int kMaxPhase = 3;   // charts one search phase may resolve (flags 262144, 524288)
+constexpr int kTmplBufs = 16;  // per-block template buffers, by chart % 16 (pending, searched, next)
 constexpr int kSurvWords = 512;  // pre-filtered items per chart at most 32 * kSurvWords (16 per lane)   // candidate words the lanes take in an item's first round (then 32 a round)
 
 // A template as the search uses it: the test mask as runs of set bits per row (row | a << 16 |
@@ -89,7 +96,7 @@ inline int __popc(unsigned v) { return __builtin_popcount(v); }
 // Optional counters (CITYLOD_PACK_CUDA_STATS=1): where the placement loop spends its time.
 enum Stat { kItems, kItemsPassed, kWordTests, kCyclesSearch, kCyclesCommit, kCharts, kLaneTests, kCandWords, kWarpBusy,
             kPhaseMax, kCommitBusy, kPhases, kCycHead, kCycCand, kCycExact, kCommitMax, kItemMax, kItemsMax,
-            kDecile0, kStatCount = kDecile0 + 20 };  // kDecile0 + 2d: leader cycles / charts of chart decile d
+            kPairTries, kPairHits, kDecile0, kStatCount = kDecile0 + 20 };  // kDecile0 + 2d: leader cycles / charts of chart decile d
 
 struct DevJob {
   const DevTmpl* tmpl;
@@ -103,7 +110,8 @@ struct DevJob {
                               // next chart's pre-filter, 1024 = the best key re-read every round of
                               // candidate words, 2048 = items taken from a counter (dynamic), 4096 = the best
                               // key's re-read before a warp word test overlapped with the test, 8192 = first
-                              // round of 32 words in rows below the used height (with 65536: 16) (none changes the placements)
+                              // round of 32 words in rows below the used height (with 65536: 16), 131072 = grouped
+                              // word tests, 262144 = two charts a phase, 524288 = three (none changes the placements)
   const int* chartTmpl;  // per chart: first template, templates
   const unsigned long long* bits;
   const int* newPageW;
@@ -124,6 +132,7 @@ struct Group {
   unsigned count, gen;
   int job, pad;
   unsigned long long best[3];
+  unsigned long long bestS[kMaxPhase - 1][3];  // flags 262144 / 524288: the further charts' best keys, as best
   unsigned next[3];          // flag 2048: the phase's next item (past the first wave), by phase parity as best
   unsigned long long phaseMax[3], commitMax[3], itemMax[3], itemsMax[3];  // counters: the phase's longest warp, longest commit (cycles)
 };
@@ -177,6 +186,19 @@ __device__ __forceinline__ Runs combine(Runs a, Runs b) {
   r.best = max(max(a.best, b.best), a.suf + b.pre);
   return r;
 }
+// The runs of a whole row from each lane's runs of its words (lanes in word order): a tree of
+// combines over the warp; lane 0 holds the result.
+__device__ __forceinline__ Runs warpCombineRuns(Runs acc, int lane) {
+  for (int off = 1; off < 32; off <<= 1) {
+    Runs o;
+    o.len = __shfl_down_sync(0xffffffffu, acc.len, off);
+    o.pre = __shfl_down_sync(0xffffffffu, acc.pre, off);
+    o.suf = __shfl_down_sync(0xffffffffu, acc.suf, off);
+    o.best = __shfl_down_sync(0xffffffffu, acc.best, off);
+    if ((lane & (2 * off - 1)) == 0 && lane + off < 32) acc = combine(acc, o);
+  }
+  return acc;
+}
 __device__ __forceinline__ Runs wordRuns(unsigned long long occ) {
   if (occ == 0) return Runs{64, 64, 64, 64};
   Runs r{64, __ffsll((long long)occ) - 1, __clzll((long long)occ), 0};
@@ -205,13 +227,13 @@ __device__ __forceinline__ unsigned long long maskPageWord(const unsigned long l
   return v;
 }
 
-// The commits that run while the next chart searches (see placeKernel; two when the speculative
-// search of flag 16384 resolved a second chart): each one's mask (commit bits cb, `words` per row)
+// The commits that run while the next chart searches (see placeKernel; up to kMaxPhase when the
+// phase before resolved several charts, flags 262144 / 524288): each one's mask (commit bits cb, `words` per row)
 // at page column x (xw = x >> 6, s = x & 63), rows [y0, y0 + h). The exact tests treat their bits as
 // occupied whether or not the commit has reached the page yet.
 struct Overlay {
-  const unsigned long long* cb[2];
-  int words[2], xw[2], s[2], y0[2], h[2];
+  const unsigned long long* cb[kMaxPhase];
+  int words[kMaxPhase], xw[kMaxPhase], s[kMaxPhase], y0[kMaxPhase], h[kMaxPhase];
   int n;  // entries in use
 };
 __device__ __forceinline__ void overlayAdd(Overlay& ov, const unsigned long long* cb, int words, int x, int y0, int h) {
@@ -362,6 +384,20 @@ __device__ __forceinline__ int commitTasks(const DevTmpl& m, int y, int hl) {
   return max(m.h, rowsSq);
 }
 
+// Free-square map word p (page word w of a row of level side 4 << l, old value `old`) after a
+// commit whose bits in page words w, w + 1 of the rows the squares reach are lo, hi: the squares
+// starting in word w that meet a committed bit are cleared (stored only when the commit reaches
+// the word); bit w of `nonzero` (w < 64) set when the word keeps a free square.
+__device__ __forceinline__ void sqWordCommit(unsigned long long* p, unsigned long long old, unsigned long long lo,
+                                             unsigned long long hi, int side, int w, unsigned long long& nonzero) {
+  unsigned long long nv = old;
+  if (lo | hi) {
+    nv &= erodeWindow(~lo, ~hi, side);
+    __stcg(p, nv);
+  }
+  if (nv && w < 64) nonzero |= 1ull << w;
+}
+
 // m: the chart's template (shared memory), stride: page pi's row words. oldSq (flag 32768): the
 // free-square maps' update with lanes over words only (the rows of each word one by one).
 __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, unsigned long long best,
@@ -392,14 +428,7 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
       }
       acc = combine(acc, wordRuns(v));
     }
-    for (int off = 1; off < 32; off <<= 1) {
-      Runs o;
-      o.len = __shfl_down_sync(0xffffffffu, acc.len, off);
-      o.pre = __shfl_down_sync(0xffffffffu, acc.pre, off);
-      o.suf = __shfl_down_sync(0xffffffffu, acc.suf, off);
-      o.best = __shfl_down_sync(0xffffffffu, acc.best, off);
-      if ((lane & (2 * off - 1)) == 0 && lane + off < 32) acc = combine(acc, o);
-    }
+    acc = warpCombineRuns(acc, lane);
     if (lane == 0) __stcg(J.maxRun + (long long)pi * hl + y + r, acc.best);
   }
   // Free-square maps: a square is no longer free when it meets a committed bit (the maps only
@@ -453,14 +482,7 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
             lo |= __shfl_xor_sync(kFull, lo, off);
             hi |= __shfl_xor_sync(kFull, hi, off);
           }
-          if (mine && g == 0) {
-            unsigned long long nv = old;
-            if (lo | hi) {
-              nv &= erodeWindow(~lo, ~hi, side);
-              __stcg(p, nv);
-            }
-            if (nv && w < 64) nonzero |= 1ull << w;
-          }
+          if (mine && g == 0) sqWordCommit(p, old, lo, hi, side, w, nonzero);
         }
         if (J.sqwOn) {
           for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
@@ -480,12 +502,7 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
           hi |= maskPageWord(cbRow, m.words, w + 1, xw, s);
         }
         unsigned long long* p = sqp + l * slotWords + (long long)Y * stride + w;
-        unsigned long long nv = ld(p);
-        if (lo | hi) {
-          nv &= erodeWindow(~lo, ~hi, side);
-          __stcg(p, nv);
-        }
-        if (nv && w < 64) nonzero |= 1ull << w;
+        sqWordCommit(p, ld(p), lo, hi, side, w, nonzero);
       }
       if (J.sqwOn) {
         for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
@@ -502,6 +519,167 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
     __stcg(meta + 3, max(ld(meta + 3), y + m.h));
     J.outPage[k] = unsigned(pi);
     J.outKey[k] = best;
+  }
+}
+
+// Flags 262144 / 524288: commits n (2 .. kMaxPhase) charts resolved in one phase at once on page pi
+// (charts k0 .. k0 + n - 1, templates M[e] at keys K[e]). Their masks may share page words, so one
+// task per page row and per free-square map row takes every mask's bits there, as commitChart
+// does for one.
+__device__ void commitMany(const DevJob& J, int k0, int n, const DevTmpl* const* M, const unsigned long long* K, int pi,
+                           long long slotWords, int stride, int warpInG, int nwarps, int lane, bool leader) {
+  const int hl = J.hlimit;
+  int X[kMaxPhase], Y[kMaxPhase], XW[kMaxPhase], S[kMaxPhase], Last[kMaxPhase], H[kMaxPhase], Wd[kMaxPhase];
+  const unsigned long long* CB[kMaxPhase];
+  for (int e = 0; e < n; ++e) {
+    X[e] = int((K[e] >> 8) & 0xFFFFFF);
+    H[e] = M[e]->h;
+    Wd[e] = M[e]->words;
+    Y[e] = int(K[e] >> 32) - H[e];
+    XW[e] = X[e] >> 6;
+    S[e] = X[e] & 63;
+    Last[e] = (X[e] + M[e]->w - 1) >> 6;
+    CB[e] = J.bits + M[e]->commitOff;
+  }
+  int* meta = J.meta + 4 * pi;
+  unsigned long long* occ = J.occ + (long long)pi * slotWords;
+  const int q = (stride + 31) >> 5;
+  // Page rows: each chart's rows that no earlier chart of the list covers.
+  int rowsBefore[kMaxPhase + 1];
+  rowsBefore[0] = 0;
+  for (int e = 0; e < n; ++e) rowsBefore[e + 1] = rowsBefore[e] + H[e];
+  for (int task = warpInG; task < rowsBefore[n]; task += nwarps) {
+    int e0 = 0;
+    while (task >= rowsBefore[e0 + 1]) ++e0;
+    const int Yr = Y[e0] + task - rowsBefore[e0];
+    bool earlier = false;
+    for (int e = 0; e < e0; ++e) earlier = earlier || (Yr >= Y[e] && Yr < Y[e] + H[e]);
+    if (earlier) continue;
+    unsigned long long* row = occ + (long long)Yr * stride;
+    Runs acc{0, 0, 0, 0};
+    const int wEnd = min(stride, (lane + 1) * q);
+    for (int wi = lane * q; wi < wEnd; ++wi) {
+      unsigned long long v = ld(row + wi), add = 0;
+      for (int e = 0; e < n; ++e) {
+        const int r = Yr - Y[e];
+        if (r >= 0 && r < H[e] && wi >= XW[e] && wi <= Last[e])
+          add |= maskPageWord(CB[e] + (long long)r * Wd[e], Wd[e], wi, XW[e], S[e]);
+      }
+      if (add) {
+        v |= add;
+        __stcg(row + wi, v);
+      }
+      acc = combine(acc, wordRuns(v));
+    }
+    acc = warpCombineRuns(acc, lane);
+    if (lane == 0) __stcg(J.maxRun + (long long)pi * hl + Yr, acc.best);
+  }
+  // Free-square maps: per chart and level, the rows it reaches that no earlier chart reaches; per
+  // row the words from the lowest to the highest any chart reaching it reaches.
+  unsigned long long* sqp = J.sq + (long long)pi * 4 * slotWords;
+  int y0[kMaxPhase][4], nR[kMaxPhase][4], w0[kMaxPhase][4], wL[kMaxPhase][4];
+  long long sqBefore[kMaxPhase + 1];
+  sqBefore[0] = 0;
+  for (int e = 0; e < n; ++e) {
+    sqBefore[e + 1] = sqBefore[e];
+    for (int l = 0; l < 4; ++l) {
+      const int side = 4 << l;
+      y0[e][l] = max(0, Y[e] - side + 1);
+      nR[e][l] = min(hl, Y[e] + H[e]) - y0[e][l];
+      w0[e][l] = max(0, X[e] - side + 1) >> 6;
+      wL[e][l] = min(stride - 1, Last[e]);
+      sqBefore[e + 1] += nR[e][l];
+    }
+  }
+  for (long long task = warpInG; task < sqBefore[n]; task += nwarps) {
+    int e0 = 0;
+    while (task >= sqBefore[e0 + 1]) ++e0;
+    long long rem = task - sqBefore[e0];
+    int l = 0;
+    while (rem >= nR[e0][l]) rem -= nR[e0][l], ++l;
+    const int side = 4 << l, Yq = y0[e0][l] + int(rem);
+    bool earlier = false;
+    for (int e = 0; e < e0; ++e) earlier = earlier || (Yq >= y0[e][l] && Yq < y0[e][l] + nR[e][l]);
+    if (earlier) continue;  // an earlier chart's task
+    unsigned cov = 0;
+    int wA = 1 << 30, wB = -1;
+    for (int e = 0; e < n; ++e)
+      if (Yq >= y0[e][l] && Yq < y0[e][l] + nR[e][l]) cov |= 1u << e, wA = min(wA, w0[e][l]), wB = max(wB, wL[e][l]);
+    const int nw = wB - wA + 1;
+    int lpw = 1;
+    while (lpw < 32 && lpw * 2 * nw <= 32) lpw *= 2;
+    const int g = lane & (lpw - 1), wi = lane / lpw;
+    unsigned long long* mw = J.sqw + (long long)pi * 4 * hl + (long long)l * hl + Yq;
+    const unsigned long long oldMask = J.sqwOn && lane == 0 ? ld(mw) : 0ull;
+    unsigned long long nonzero = 0;
+    for (int wb = wA; wb <= wB; wb += 32 / lpw) {
+      const int w = wb + wi;
+      const bool mine = w <= wB;
+      unsigned long long* p = sqp + l * slotWords + (long long)Yq * stride + w;
+      const unsigned long long old = mine && g == 0 ? ld(p) : 0ull;
+      unsigned long long lo = 0, hi = 0;
+      if (mine)
+        for (int e = 0; e < n; ++e)
+          if (cov >> e & 1u) {
+            const int r1 = min(H[e] - 1, Yq - Y[e] + side - 1);
+            for (int r = max(0, Yq - Y[e]) + g; r <= r1; r += lpw) {
+              const unsigned long long* cbRow = CB[e] + (long long)r * Wd[e];
+              lo |= maskPageWord(cbRow, Wd[e], w, XW[e], S[e]);
+              hi |= maskPageWord(cbRow, Wd[e], w + 1, XW[e], S[e]);
+            }
+          }
+      for (int off = 1; off < lpw; off <<= 1) {
+        lo |= __shfl_xor_sync(kFull, lo, off);
+        hi |= __shfl_xor_sync(kFull, hi, off);
+      }
+      if (mine && g == 0) sqWordCommit(p, old, lo, hi, side, w, nonzero);
+    }
+    if (J.sqwOn) {
+      for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
+      if (lane == 0) {
+        const unsigned long long range = (wB >= 63 ? ~0ull : (2ull << wB) - 1) & ~((1ull << wA) - 1);
+        __stcg(mw, (oldMask & ~range) | nonzero);
+      }
+    }
+  }
+  if (leader) {
+    int uw = ld(meta + 2), uh = ld(meta + 3);
+    for (int e = 0; e < n; ++e) {
+      uw = max(uw, X[e] + M[e]->w);
+      uh = max(uh, Y[e] + H[e]);
+      J.outPage[k0 + e] = unsigned(pi);
+      J.outKey[k0 + e] = K[e];
+    }
+    __stcg(meta + 2, uw);
+    __stcg(meta + 3, uh);
+  }
+}
+
+// The pending commits: charts pend .. pend + pendN - 1 at keys pendK, on page `page`.
+__device__ __forceinline__ void commitPending(const DevJob& J, const DevTmpl (*sT)[4], int pend, int pendN,
+                                              const unsigned long long* pendK, int page, long long slotWords, int stride,
+                                              int warpIdx, int nwarps, int lane, bool leader, bool oldSq) {
+  if (pendN > 1) {
+    const DevTmpl* M[kMaxPhase];
+    for (int e = 0; e < pendN; ++e) M[e] = &sT[(pend + e) % kTmplBufs][pendK[e] & 0xFF];
+    commitMany(J, pend, pendN, M, pendK, page, slotWords, stride, warpIdx, nwarps, lane, leader);
+  } else {
+    commitChart(J, pend, sT[pend % kTmplBufs][pendK[0] & 0xFF], page, pendK[0], slotWords, stride, warpIdx, nwarps, lane,
+                leader, oldSq);
+  }
+}
+
+// Template a at key ka and template c at key kc: their boxes do not meet.
+__device__ __forceinline__ bool boxesApart(const DevTmpl& a, unsigned long long ka, const DevTmpl& c, unsigned long long kc) {
+  const int ax = int((ka >> 8) & 0xFFFFFF), ay = int(ka >> 32) - a.h, cx = int((kc >> 8) & 0xFFFFFF), cy = int(kc >> 32) - c.h;
+  return ax + a.w <= cx || cx + c.w <= ax || ay + a.h <= cy || cy + c.h <= ay;
+}
+
+// Charts from .. to's templates into the block's buffers (by chart % kTmplBufs).
+__device__ __forceinline__ void loadTemplates(DevTmpl (*sT)[4], const DevJob& J, int from, int to) {
+  for (int i = int(threadIdx.x); i < 4 * (to - from + 1); i += int(blockDim.x)) {
+    const int c = from + i / 4, t = i % 4;
+    if (t < J.chartTmpl[2 * c + 1]) sT[c % kTmplBufs][t] = J.tmpl[J.chartTmpl[2 * c] + t];
   }
 }
 
@@ -578,7 +756,7 @@ __global__ void __launch_bounds__(kThreads, 1)
   // the items read them from shared memory (no dependent global load per item).
   // With the pre-filter (flag 512): the chart's survivor words and their prefix counts, per block.
   struct Shared {
-    DevTmpl sT[4][4];  // by chart & 3: the pending commit's, the searched chart's, the next one's
+    DevTmpl sT[kTmplBufs][4];  // by chart % kTmplBufs: the pending commits', the searched charts', the next ones
     unsigned survW[kSurvWords];
     int survP[kSurvWords + 1];
   };
@@ -591,7 +769,7 @@ __global__ void __launch_bounds__(kThreads, 1)
   for (;;) {
     if (leader) {
       atomicExch(&G->job, atomicAdd(jobCounter, 1));
-      for (int s = 0; s < 3; ++s) G->best[s] = kNone, G->next[s] = 0u, G->phaseMax[s] = 0ull, G->commitMax[s] = 0ull,
+      for (int s = 0; s < 3; ++s) G->best[s] = kNone, G->bestS[0][s] = G->bestS[1][s] = kNone, G->next[s] = 0u, G->phaseMax[s] = 0ull, G->commitMax[s] = 0ull,
                                  G->itemMax[s] = 0ull, G->itemsMax[s] = 0ull;
     }
     groupSync(G, nb);
@@ -617,6 +795,7 @@ __global__ void __launch_bounds__(kThreads, 1)
     unsigned long long nItems = 0, nPassed = 0, nWordTests = 0, cyclesSearch = 0, cyclesCommit = 0, nCharts = 0;
     unsigned long long nLaneTests = 0, nCandWords = 0, warpBusy = 0, phaseMaxSum = 0, commitBusy = 0, nPhases = 0;
     unsigned long long cycHead = 0, cycCand = 0, cycExact = 0, commitMaxSum = 0, itemMaxSum = 0, itemsMaxSum = 0;
+    unsigned long long nPairTries = 0, nPairHits = 0;
     // Flag 1024: the best key re-read every round of candidate words (issued with the round's loads,
     // so an item above the winner's row stops after the round in flight). Flag 4096: the re-read
     // before a warp word test issued with the test's loads instead of before them. Flag 2048: after
@@ -630,25 +809,50 @@ __global__ void __launch_bounds__(kThreads, 1)
     const bool commitOnly = (J.flags & 16384) != 0, oldSq = (J.flags & 32768) != 0;
     const bool groupedExact = (J.flags & 131072) != 0;
     const bool serialCommit = (J.flags & 4) != 0;
-    int pend = -1, pendPage = 0;  // the chart whose commit is pending (-1: none)
+    // Flags 262144 (two) / 524288 (three): several charts a phase. Charts k + 1 (.. k + 2) are
+    // searched in chart k's phase, on the same page and page state (before chart k's commit).
+    // Commits only remove candidates, so a chart's minimum on that state is its minimum after the
+    // earlier charts' commits whenever it is still free there: when every earlier chart of the
+    // phase was resolved and its box misses their commit boxes, it is resolved too (and they all
+    // commit together in the next phase). A chart that is not resolved keeps what its search proved:
+    // no free candidate below its key on that page (its next search starts at that key's row), or
+    // none at all there (its next search starts on the next page).
+    const int depth = (J.flags & 524288) ? 3 : (J.flags & 262144) ? 2 : 1;
+    int pend = -1, pendN = 0, pendPage = 0;  // charts pend .. pend + pendN - 1 commit in the next phase
+    unsigned long long pendK[kMaxPhase] = {};
     // The chart whose pre-filtered items (page 0) are ready (-1: none). Flag 512: pre-filter the next
     // chart's items during the current chart's search (slower on the H100: 0.76 s vs 0.41 s).
     int specFor = -1;
-    const bool specOn = (J.flags & 512) != 0 && J.sqwOn && (long long)J.hlimit * 4 <= 32LL * kSurvWords;
-    unsigned long long pendKey = 0;
+    const bool specOn = (J.flags & 512) != 0 && depth == 1 && J.sqwOn && (long long)J.hlimit * 4 <= 32LL * kSurvWords;
     int status = 0, k = J.state[1];
-    if (k < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 1])
-      sT[k & 3][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k] + int(threadIdx.x)];
+    // Per chart k + i: pages before pg[i] fit it nowhere; on page pg[i] no free candidate has a key
+    // below low[i] (0: nothing known). Chart k is searched on page pg[0] next.
+    int pg[kMaxPhase] = {}, pi = 0;
+    unsigned long long low[kMaxPhase] = {};
+    int loaded = min(J.n - 1, k + depth - 1);  // templates in shared memory up to this chart
+    loadTemplates(sT, J, k, loaded);
     __syncthreads();
-    for (; k < J.n && status == 0; ++k) {
-      const int nt = J.chartTmpl[2 * k + 1];
-      const DevTmpl* T = sT[k & 3];
-      int bmin = hl;
-      for (int t = 0; t < nt; ++t) bmin = min(bmin, T[t].h);
-      unsigned long long best = kNone;
-      const long long tSearch = J.stats ? clock64() : 0;
-      int pi = 0;
-      for (;; ++pi) {
+    long long tSearch = J.stats ? clock64() : 0;
+    while (k < J.n && status == 0) {
+      pi = pg[0];
+      // The phase's charts: k, and (flags 262144 / 524288) k + 1, k + 2 while each is known to fit
+      // no earlier page than pi.
+      int nAct = 1;
+      while (nAct < depth && k + nAct < J.n && pg[nAct] == pi) ++nAct;
+      const DevTmpl* TA[kMaxPhase];
+      int ntA[kMaxPhase], bLowA[kMaxPhase];
+#ifdef __CUDACC__
+#pragma unroll
+#endif
+      for (int i = 0; i < kMaxPhase; ++i) {
+        TA[i] = sT[(k + i) % kTmplBufs];
+        ntA[i] = i < nAct ? J.chartTmpl[2 * (k + i) + 1] : 0;
+        int bm = hl;
+        for (int t = 0; t < ntA[i]; ++t) bm = min(bm, TA[i][t].h);
+        bLowA[i] = low[i] ? max(bm, int(low[i] >> 32)) : bm;  // the chart's lowest bottom row to search
+      }
+      unsigned long long best = kNone, bestA[kMaxPhase] = {kNone, kNone, kNone};
+      do {  // one search phase
         if (pi == npages) {
           if (npages == J.poolPages) {
             status = 1;
@@ -695,7 +899,7 @@ __global__ void __launch_bounds__(kThreads, 1)
         const unsigned long long* sq = J.sq + (long long)pi * 4 * slotWords;
         const unsigned long long* sqwPage = J.sqw + (long long)pi * 4 * hl;
         const int* mr = J.maxRun + (long long)pi * hl;
-        unsigned long long* slot = &G->best[attempt % 3];
+        unsigned long long* slotA[kMaxPhase] = {&G->best[attempt % 3], &G->bestS[0][attempt % 3], &G->bestS[1][attempt % 3]};
         // The pending commit (the previous chart) runs in this phase, and the exact tests see its
         // bits through the overlay; the filters (row runs, free squares) may still miss them,
         // which only lets more candidates through to the exact tests.
@@ -704,8 +908,8 @@ __global__ void __launch_bounds__(kThreads, 1)
         // The warps that search: all, or (flag 16384) those the pending commit leaves free.
         int sw = warpInG, nsw = nwarps;
         if (commitOnly && pend >= 0) {
-          const DevTmpl& pm = sT[pend & 3][pendKey & 0xFF];
-          const int Cs = min(commitTasks(pm, int(pendKey >> 32) - pm.h, hl), nwarps / 2);
+          const DevTmpl& pm = sT[pend % kTmplBufs][pendK[0] & 0xFF];
+          const int Cs = min(commitTasks(pm, int(pendK[0] >> 32) - pm.h, hl), nwarps / 2);
           nsw = nwarps - Cs;
           sw = (J.flags & 32) ? warpInG - Cs : warpInG;
         }
@@ -713,13 +917,14 @@ __global__ void __launch_bounds__(kThreads, 1)
           // The last warps commit: their items (the highest rows of each wave) matter least (flag 32:
           // the first warps).
           const int pstride = pendPage == pi ? stride : ld(J.meta + 4 * pendPage + 1);
-          commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords, pstride,
-                      (J.flags & 32) ? warpInG : nwarps - 1 - warpInG, nwarps, lane, leader, oldSq);
-          if (pendPage == pi) {
-            const DevTmpl& pm = sT[pend & 3][pendKey & 0xFF];
-            const int px = int((pendKey >> 8) & 0xFFFFFF);
-            overlayAdd(ov, J.bits + pm.commitOff, pm.words, px, int(pendKey >> 32) - pm.h, pm.h);
-          }
+          commitPending(J, sT, pend, pendN, pendK, pendPage, slotWords, pstride,
+                        (J.flags & 32) ? warpInG : nwarps - 1 - warpInG, nwarps, lane, leader, oldSq);
+          if (pendPage == pi)
+            for (int e = 0; e < pendN; ++e) {
+              const unsigned long long pk = pendK[e];
+              const DevTmpl& pm = sT[(pend + e) % kTmplBufs][pk & 0xFF];
+              overlayAdd(ov, J.bits + pm.commitOff, pm.words, int((pk >> 8) & 0xFFFFFF), int(pk >> 32) - pm.h, pm.h);
+            }
           if (J.stats) {
             const unsigned long long cc = (unsigned long long)(clock64() - tWarp);
             commitBusy += cc;
@@ -730,17 +935,26 @@ __global__ void __launch_bounds__(kThreads, 1)
         // are the only occupied texels left of wlimit; the pending commit counts), so a template
         // fits at (0, usedH). Its key bounds the winner's (the minimum does not change), so the
         // warps stop at its row instead of scanning the free rows below the winner (flag 256: off).
-        unsigned long long initKey = kNone;
+        unsigned long long initA[kMaxPhase] = {kNone, kNone, kNone};
         int uh = ld(meta + 3);
-        if (pend >= 0 && pendPage == pi) uh = max(uh, int(pendKey >> 32));
+        if (pend >= 0 && pendPage == pi)
+          for (int e = 0; e < pendN; ++e) uh = max(uh, int(pendK[e] >> 32));
         if ((J.flags & 256) == 0) {
-          for (int t = 0; t < nt; ++t)
-            if (T[t].w <= wl && uh + T[t].h <= hl) initKey = min(initKey, makeKeyDev(uh + T[t].h, 0, t));
-          if (leader && initKey != kNone) atomicMin(slot, initKey);
+#ifdef __CUDACC__
+#pragma unroll
+#endif
+          for (int i = 0; i < kMaxPhase; ++i) {
+            for (int t = 0; t < ntA[i]; ++t)
+              if (TA[i][t].w <= wl && uh + TA[i][t].h <= hl) initA[i] = min(initA[i], makeKeyDev(uh + TA[i][t].h, 0, t));
+            if (leader && initA[i] != kNone) atomicMin(slotA[i], initA[i]);
+          }
         }
-        // Search: items (b, t) in increasing b, spread over the group's warps.
+
+        // Search: items (b, t) in increasing b, spread over the group's warps (with a second chart:
+        // per row b its templates after chart k's, t = nt ..).
         const long long tPhase = J.stats ? clock64() : 0;
-        const long long total = (long long)(hl - bmin + 1) * nt;
+        const int ntc = ntA[0] + ntA[1] + ntA[2], bAll = min(bLowA[0], nAct > 1 ? min(bLowA[1], nAct > 2 ? bLowA[2] : hl) : hl);
+        const long long total = (long long)(hl - bAll + 1) * ntc;
         // With this chart's pre-filter (page 0): only the items past it, by rank in item order, so
         // every warp gets its share of the live items (lane L holds words 16L .. 16L + 15).
         const bool spec = specFor == k && pi == 0;
@@ -786,7 +1000,13 @@ __global__ void __launch_bounds__(kThreads, 1)
             for (long long z = sh.survP[lo]; z < it; ++z) v &= v - 1;
             i = 32LL * lo + __ffs(int(v)) - 1;
           }
-          const int b = bmin + int(i / nt), t = int(i % nt);
+          const int b = bAll + int(i / ntc);
+          int t = int(i % ntc), ci = 0;  // the item's chart (k + ci) and template
+          if (t >= ntA[0]) {
+            t -= ntA[0], ci = 1;
+            if (t >= ntA[1]) t -= ntA[1], ci = 2;
+          }
+          if (b < (ci == 0 ? bLowA[0] : ci == 1 ? bLowA[1] : bLowA[2])) continue;  // below the chart's lower bound
           const long long tItem = J.stats ? clock64() : 0;
           if (J.stats) {
             if (tPrev) itemLong = max(itemLong, (unsigned long long)(tItem - tPrev));
@@ -795,8 +1015,12 @@ __global__ void __launch_bounds__(kThreads, 1)
           }
           // The best key so far, the template, the row test's and the word masks' loads are
           // issued together (one round trip), then checked.
-          const unsigned long long curLane = vload(slot);
-          const DevTmpl& m = T[t];
+          unsigned long long* const slotc = ci == 0 ? slotA[0] : ci == 1 ? slotA[1] : slotA[2];  // the chart's best key
+          const unsigned long long initc = ci == 0 ? initA[0] : ci == 1 ? initA[1] : initA[2];
+          const unsigned long long curLane = vload(slotA[0]);
+          const unsigned long long curLane1 = nAct > 1 ? vload(slotA[1]) : kNone;
+          const unsigned long long curLane2 = nAct > 2 ? vload(slotA[2]) : kNone;
+          const DevTmpl& m = (ci == 0 ? TA[0] : ci == 1 ? TA[1] : TA[2])[t];
           const int y = b - m.h, xMax = wl - m.w;
           // Necessary: the page rows have free runs as long as the template rows' longest; the
           // lanes check 32 rows at once (every row of a short template; spread rows and the key
@@ -819,8 +1043,15 @@ __global__ void __launch_bounds__(kThreads, 1)
               wm = (M >> d) | (d + 1 < 64 ? M >> (d + 1) : 0ull);
             }
           }
-          unsigned long long cur = min(initKey, __shfl_sync(kFull, curLane, 0));
-          if (cur != kNone && int(cur >> 32) < b) break;
+          const unsigned long long cur0 = min(initA[0], __shfl_sync(kFull, curLane, 0));
+          const unsigned long long cur1 = min(initA[1], __shfl_sync(kFull, curLane1, 0));
+          const unsigned long long cur2 = min(initA[2], __shfl_sync(kFull, curLane2, 0));
+          const bool done0 = cur0 != kNone && int(cur0 >> 32) < b;
+          const bool done1 = nAct < 2 || (cur1 != kNone && int(cur1 >> 32) < b);
+          const bool done2 = nAct < 3 || (cur2 != kNone && int(cur2 >> 32) < b);
+          if (done0 && done1 && done2) break;
+          if (ci == 0 ? done0 : ci == 1 ? done1 : done2) continue;
+          unsigned long long cur = ci == 0 ? cur0 : ci == 1 ? cur1 : cur2;
           if (y < 0 || xMax < 0) continue;
           ++nItems;
           const bool rowFail = __ballot_sync(kFull, !ok) != 0;
@@ -853,7 +1084,7 @@ __global__ void __launch_bounds__(kThreads, 1)
               const int Wlast = __shfl_sync(kFull, W, int(width) - 1);
               rest = Wlast < 0 ? 0ull : rest & ~((2ull << (Wlast - base)) - 1);
               const int x0 = 64 * W;
-              const unsigned long long reLane = reRound ? vload(slot) : kNone;
+              const unsigned long long reLane = reRound ? vload(slotc) : kNone;
               const long long tCand = J.stats ? clock64() : 0;
               unsigned long long c =
                   W >= 0 ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, lf, sq, slotWords, useSq) : 0ull;
@@ -869,7 +1100,7 @@ __global__ void __launch_bounds__(kThreads, 1)
                   const unsigned long long cs = __shfl_sync(kFull, c, src);
                   const int ws = __shfl_sync(kFull, W, src);
                   const unsigned long long key = makeKeyDev(b, 64 * ws + __ffsll((long long)cs) - 1, t);
-                  if (lane == 0 && key < cur) atomicMin(slot, key);
+                  if (lane == 0 && key < cur) atomicMin(slotc, key);
                   done = true;
                 }
                 continue;
@@ -887,7 +1118,7 @@ __global__ void __launch_bounds__(kThreads, 1)
                   const int src = tmp ? __ffs(int(tmp)) - 1 : -1, first = __ffs(int(rb)) - 1;
                   for (int q = 0; q < gpb && rb; ++q) rb &= rb - 1;
                   const int xwFirst = 64 * __shfl_sync(kFull, W, first);
-                  cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
+                  cur = min(initc, __shfl_sync(kFull, vload(slotc), 0));
                   if (makeKeyDev(b, xwFirst, t) >= cur) {
                     done = true;
                     break;
@@ -905,7 +1136,7 @@ __global__ void __launch_bounds__(kThreads, 1)
                     const int L = __ffs(int(fit)) - 1;
                     const unsigned long long vL = __shfl_sync(kFull, v, L);
                     const int xwL = __shfl_sync(kFull, xwG, L);
-                    if (lane == 0) atomicMin(slot, makeKeyDev(b, xwL + __ffsll((long long)vL) - 1, t));
+                    if (lane == 0) atomicMin(slotc, makeKeyDev(b, xwL + __ffsll((long long)vL) - 1, t));
                     done = true;
                   }
                 }
@@ -914,21 +1145,21 @@ __global__ void __launch_bounds__(kThreads, 1)
               // A large template: the warp tests one word at a time, lanes over the runs.
               for (unsigned rb = ballot; rb; rb &= rb - 1) {
                 const int src = __ffs(int(rb)) - 1, xw = 64 * __shfl_sync(kFull, W, src);
-                if (!rePipe) cur = min(initKey, __shfl_sync(kFull, vload(slot), 0));
+                if (!rePipe) cur = min(initc, __shfl_sync(kFull, vload(slotc), 0));
                 if (makeKeyDev(b, xw, t) >= cur) {
                   done = true;
                   break;
                 }
                 ++nWordTests;
                 const long long tEx = J.stats ? clock64() : 0;
-                const unsigned long long reW = rePipe ? vload(slot) : kNone;
+                const unsigned long long reW = rePipe ? vload(slotc) : kNone;
                 unsigned long long v = __shfl_sync(kFull, c, src);
                 v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1, ov);
                 if (rePipe) cur = min(cur, __shfl_sync(kFull, reW, 0));
                 for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
                 if (J.stats) cycExact += (unsigned long long)(clock64() - tEx);
                 if (v) {
-                  if (lane == 0) atomicMin(slot, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
+                  if (lane == 0) atomicMin(slotc, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
                   done = true;
                   break;
                 }
@@ -950,13 +1181,18 @@ __global__ void __launch_bounds__(kThreads, 1)
           specFor = prefilter(J, k + 1, warpInG, nwarps, lane, lf, useSqw) ? k + 1 : specFor;
         // The next chart's templates into the other buffer (visible after the barrier's __syncthreads;
         // nobody reads that buffer in this phase).
-        if (k + 1 < J.n && int(threadIdx.x) < J.chartTmpl[2 * k + 3])
-          sT[(k + 1) & 3][threadIdx.x] = J.tmpl[J.chartTmpl[2 * k + 2] + int(threadIdx.x)];
+        {
+          const int upTo = min(J.n - 1, k + 2 * depth - 1);
+          if (upTo > loaded) loadTemplates(sT, J, loaded + 1, upTo);
+          loaded = max(loaded, upTo);
+        }
         groupSync(G, nb);
-        pend = -1;  // committed in this phase
-        best = vload(slot);
+        pend = -1, pendN = 0;  // committed in this phase
+        for (int i = 0; i < nAct; ++i) bestA[i] = vload(slotA[i]);
+        best = bestA[0];
         if (leader) {
           G->best[(attempt + 2) % 3] = kNone;
+          G->bestS[0][(attempt + 2) % 3] = G->bestS[1][(attempt + 2) % 3] = kNone;
           G->next[(attempt + 2) % 3] = 0u;
           if (J.stats) {
             phaseMaxSum += vload(&G->phaseMax[attempt % 3]);
@@ -971,13 +1207,18 @@ __global__ void __launch_bounds__(kThreads, 1)
           }
         }
         ++attempt;
-        if (best != kNone) break;
-        if (pi == npages - 1 && ld(meta + 2) == 0) {
-          status = 2;  // does not fit an empty page (internal error)
-          break;
-        }
-      }
+        if (best == kNone && pi == npages - 1 && ld(meta + 2) == 0) status = 2;  // does not fit an empty page (internal error)
+      } while (false);
       if (status) break;
+      // What the phase's other charts' searches proved (charts that stay unresolved keep it).
+      for (int i = 1; i < nAct; ++i) {
+        if (bestA[i] == kNone) pg[i] = pi + 1, low[i] = 0;
+        else low[i] = bestA[i];
+      }
+      if (best == kNone) {  // chart k fits page pi nowhere: the next page
+        pg[0] = pi + 1, low[0] = 0;
+        continue;
+      }
       const long long tCommit = J.stats ? clock64() : 0;
       cyclesSearch += (unsigned long long)(tCommit - tSearch);
       if (J.stats && leader) {
@@ -986,21 +1227,36 @@ __global__ void __launch_bounds__(kThreads, 1)
         atomicAdd(J.stats + kDecile0 + 2 * d + 1, 1ull);
       }
       ++nCharts;
-      // Chart k's commit runs during chart k + 1's first search phase (one barrier per chart);
+      // The resolved charts commit during the next search phase (one barrier per phase);
       // flag 4: commit now, behind its own barrier (the two-barrier loop, for comparison).
-      pend = k, pendPage = pi, pendKey = best;
+      // Chart k is resolved; k + i too while each earlier one was and its box misses theirs.
+      pend = k, pendPage = pi, pendK[0] = best, pendN = 1;
+      nPairTries += nAct > 1;
+      for (int i = 1; i < nAct && pendN == i && bestA[i] != kNone; ++i) {
+        const DevTmpl& mi = TA[i][bestA[i] & 0xFF];
+        bool apart = true;
+        for (int e = 0; e < i; ++e) apart = apart && boxesApart(mi, bestA[i], TA[e][pendK[e] & 0xFF], pendK[e]);
+        if (apart) pendK[pendN++] = bestA[i];
+      }
+      nCharts += (unsigned long long)(pendN - 1), nPairHits += (unsigned long long)(pendN - 1);
+      k += pendN;
+      for (int i = 0; i < kMaxPhase; ++i) {
+        pg[i] = i + pendN < kMaxPhase ? pg[i + pendN] : 0;
+        low[i] = i + pendN < kMaxPhase ? low[i + pendN] : 0ull;
+      }
+      tSearch = J.stats ? clock64() : 0;
       if (serialCommit) {
-        commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords,
-                    ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane, leader, oldSq);
-        pend = -1;
+        commitPending(J, sT, pend, pendN, pendK, pendPage, slotWords, ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane,
+                      leader, oldSq);
+        pend = -1, pendN = 0;
         groupSync(G, nb);
         if (J.stats) cyclesCommit += (unsigned long long)(clock64() - tCommit);
       }
     }
     if (pend >= 0) {
-      commitChart(J, pend, sT[pend & 3][pendKey & 0xFF], pendPage, pendKey, slotWords,
-                  ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane, leader, oldSq);
-      pend = -1;
+      commitPending(J, sT, pend, pendN, pendK, pendPage, slotWords, ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane,
+                    leader, oldSq);
+      pend = -1, pendN = 0;
       groupSync(G, nb);
     }
     if (J.stats) {
@@ -1025,6 +1281,8 @@ __global__ void __launch_bounds__(kThreads, 1)
         atomicAdd(J.stats + kCommitMax, commitMaxSum);
         atomicAdd(J.stats + kItemMax, itemMaxSum);
         atomicAdd(J.stats + kItemsMax, itemsMaxSum);
+        atomicAdd(J.stats + kPairTries, nPairTries);
+        atomicAdd(J.stats + kPairHits, nPairHits);
       }
     }
     if (leader) {
@@ -1887,6 +2145,9 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
                    double(c[kCycExact]) / n / (double(gridMax) * (kThreads / 32)),
                    double(c[kItemMax]) / double(c[kPhases] ? c[kPhases] : 1), double(c[kItemsMax]) / double(c[kPhases] ? c[kPhases] : 1),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - tStart).count(), kernelSeconds);
+      if (c[kPairTries])
+        std::fprintf(stderr, "pack cuda several charts a phase: %llu phases searched more than one, %llu further charts resolved (%.1f%%), %llu phases\n",
+                     c[kPairTries], c[kPairHits], 100.0 * double(c[kPairHits]) / double(c[kPairTries]), c[kPhases]);
       std::fprintf(stderr, "pack cuda deciles (chart order: leader cycles a chart, charts):");
       for (int d = 0; d < 10; ++d)
         std::fprintf(stderr, " %.0f/%llu", c[kDecile0 + 2 * d + 1] ? double(c[kDecile0 + 2 * d]) / double(c[kDecile0 + 2 * d + 1]) : 0.0,

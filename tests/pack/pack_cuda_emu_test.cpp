@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <random>
 
+#include "bench/pack/chart_file.h"
 #include "stages/pack/pack.h"
 
 using namespace citylod::pack;
@@ -121,4 +122,39 @@ TEST(PackCudaEmu, PageRowsWiderThan2048Texels) {
   for (const Placement& p : cpu.placements) far = far || p.x >= 2048;
   EXPECT_TRUE(far) << "the case must place a chart beyond column 2048";
   expectSame(cpu, onGpu(cs, o, 1, 64));
+}
+
+TEST(PackCudaEmu, SeveralChartsAPhaseEqualCpu) {
+  // Flags 262144 / 524288 (two / three charts a phase: charts k + 1, k + 2 searched on the state
+  // before chart k's commit, kept when their boxes miss the earlier ones', else searched again from
+  // their old keys, or from the next page when they found none): one page with many charts (three a
+  // phase: further charts kept and searched again), and small pages (two a phase: the further
+  // charts' page progress); each compared with the CPU path.
+  const char* old = std::getenv("CITYLOD_PACK_CUDA_FLAGS");
+  const std::string keep = old ? old : "";
+  {
+    // Production charts (a tile's simplified level, every 60th chart): most further charts stand.
+    setenv("CITYLOD_PACK_CUDA_FLAGS", std::to_string(524288 | 1024 | 8192).c_str(), 1);
+    std::vector<Chart> all, cs;
+    std::string err;
+    ASSERT_TRUE(citylod::pack::bench::readAllCharts(CITYLOD_SOURCE_DIR "/bench/pack/data/tile013_parent_r025.charts", all, err)) << err;
+    for (std::size_t i = 0; i < all.size(); i += 60) cs.push_back(all[i]);
+    PackOptions o;
+    o.maxPageSize = 192;
+    const PackResult cpu = packCharts(cs, o);
+    EXPECT_EQ(cpu.pageSizes.size(), 1u);
+    expectSame(cpu, onGpu(cs, o, 1, 32));
+  }
+  {
+    setenv("CITYLOD_PACK_CUDA_FLAGS", std::to_string(262144 | 1024 | 8192).c_str(), 1);
+    const auto cs = charts(32, 30, 16);
+    PackOptions o;
+    o.maxPageSize = 44;
+    o.sharedGutter = true;
+    const PackResult cpu = packCharts(cs, o);
+    EXPECT_GE(cpu.pageSizes.size(), 3u);
+    expectSame(cpu, onGpu(cs, o, 1, 32));
+  }
+  if (old) setenv("CITYLOD_PACK_CUDA_FLAGS", keep.c_str(), 1);
+  else unsetenv("CITYLOD_PACK_CUDA_FLAGS");
 }
