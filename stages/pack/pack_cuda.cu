@@ -398,6 +398,25 @@ __device__ __forceinline__ void sqWordCommit(unsigned long long* p, unsigned lon
   if (nv && w < 64) nonzero |= 1ull << w;
 }
 
+// The words of a free-square row that still hold a free square after a commit (`nonzero`, one
+// bit per word, each lane its own words) merged over the warp into the row's word mask `mw`:
+// bits wFirst..wLast replaced, the others kept from `oldMask`.
+__device__ __forceinline__ void sqwMaskCommit(unsigned long long* mw, unsigned long long oldMask,
+                                              unsigned long long nonzero, int wFirst, int wLast, int lane) {
+  for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
+  if (lane == 0) {
+    const unsigned long long range = (wLast >= 63 ? ~0ull : (2ull << wLast) - 1) & ~((1ull << wFirst) - 1);
+    __stcg(mw, (oldMask & ~range) | nonzero);
+  }
+}
+// OR of a word pair over each group of lpw lanes (lpw a power of two).
+__device__ __forceinline__ void groupOr(unsigned long long& lo, unsigned long long& hi, int lpw) {
+  for (int off = 1; off < lpw; off <<= 1) {
+    lo |= __shfl_xor_sync(kFull, lo, off);
+    hi |= __shfl_xor_sync(kFull, hi, off);
+  }
+}
+
 // m: the chart's template (shared memory), stride: page pi's row words. oldSq (flag 32768): the
 // free-square maps' update with lanes over words only (the rows of each word one by one).
 __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, unsigned long long best,
@@ -478,19 +497,10 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
               hi |= maskPageWord(cbRow, m.words, w + 1, xw, s);
             }
           }
-          for (int off = 1; off < lpw; off <<= 1) {
-            lo |= __shfl_xor_sync(kFull, lo, off);
-            hi |= __shfl_xor_sync(kFull, hi, off);
-          }
+          groupOr(lo, hi, lpw);
           if (mine && g == 0) sqWordCommit(p, old, lo, hi, side, w, nonzero);
         }
-        if (J.sqwOn) {
-          for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
-          if (lane == 0) {
-            const unsigned long long range = (wLast >= 63 ? ~0ull : (2ull << wLast) - 1) & ~((1ull << w0[l]) - 1);
-            __stcg(mw, (oldMask & ~range) | nonzero);
-          }
-        }
+        if (J.sqwOn) sqwMaskCommit(mw, oldMask, nonzero, w0[l], wLast, lane);
         continue;
       }
       for (int w = w0[l] + lane; w <= wLast; w += 32) {
@@ -505,12 +515,8 @@ __device__ void commitChart(const DevJob& J, int k, const DevTmpl& m, int pi, un
         sqWordCommit(p, ld(p), lo, hi, side, w, nonzero);
       }
       if (J.sqwOn) {
-        for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
-        if (lane == 0) {
-          unsigned long long* mw = J.sqw + (long long)pi * 4 * hl + (long long)l * hl + Y;
-          const unsigned long long range = (wLast >= 63 ? ~0ull : (2ull << wLast) - 1) & ~((1ull << w0[l]) - 1);
-          __stcg(mw, (ld(mw) & ~range) | nonzero);
-        }
+        unsigned long long* mw = J.sqw + (long long)pi * 4 * hl + (long long)l * hl + Y;
+        sqwMaskCommit(mw, lane == 0 ? ld(mw) : 0ull, nonzero, w0[l], wLast, lane);
       }
     }
   }
@@ -628,19 +634,10 @@ __device__ void commitMany(const DevJob& J, int k0, int n, const DevTmpl* const*
               hi |= maskPageWord(cbRow, Wd[e], w + 1, XW[e], S[e]);
             }
           }
-      for (int off = 1; off < lpw; off <<= 1) {
-        lo |= __shfl_xor_sync(kFull, lo, off);
-        hi |= __shfl_xor_sync(kFull, hi, off);
-      }
+      groupOr(lo, hi, lpw);
       if (mine && g == 0) sqWordCommit(p, old, lo, hi, side, w, nonzero);
     }
-    if (J.sqwOn) {
-      for (int off = 16; off; off >>= 1) nonzero |= __shfl_xor_sync(kFull, nonzero, off);
-      if (lane == 0) {
-        const unsigned long long range = (wB >= 63 ? ~0ull : (2ull << wB) - 1) & ~((1ull << wA) - 1);
-        __stcg(mw, (oldMask & ~range) | nonzero);
-      }
-    }
+    if (J.sqwOn) sqwMaskCommit(mw, oldMask, nonzero, wA, wB, lane);
   }
   if (leader) {
     int uw = ld(meta + 2), uh = ld(meta + 3);
