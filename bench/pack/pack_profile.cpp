@@ -129,7 +129,113 @@ int specModel(const std::vector<Chart>& all) {
   return 0;
 }
 
+
+// --dom: a lower bound from dominated charts. If chart i (placed earlier, on a freer page state)
+// has a template contained in every template of chart j (as test masks, at some offset), every
+// placement of j holds a placement of i with a bottom no lower, so j's winner is on i's page or
+// later and, on i's page, its bottom is at least i's. Counts how many charts get such a bound
+// from the last M charts and how many rows of their searches it would skip.
+namespace {
+bool containedAt(const Mask& a, const Mask& b, int dx, int dy) {  // a shifted by (dx, dy) within b
+  for (int r = 0; r < a.h; ++r)
+    for (int x = 0; x < a.w; ++x) {
+      const bool ab = (a.bits[std::size_t(r) * a.words + (x >> 6)] >> (x & 63)) & 1u;
+      if (!ab) continue;
+      const int X = x + dx, Y = r + dy;
+      if (!((b.bits[std::size_t(Y) * b.words + (X >> 6)] >> (X & 63)) & 1u)) return false;
+    }
+  return true;
+}
+bool contains(const Mask& b, const Mask& a) {  // a at some offset within b
+  if (a.w > b.w || a.h > b.h) return false;
+  for (int dy = 0; dy + a.h <= b.h; ++dy)
+    for (int dx = 0; dx + a.w <= b.w; ++dx)
+      if (containedAt(a, b, dx, dy)) return true;
+  return false;
+}
+}  // namespace
+int domModel(const std::vector<Chart>& all, int M) {
+  PackOptions o;
+  const auto base = prepareBase(all, o, 2);
+  Job job{base, pageWidths(*base, o, 0), 0};
+  const auto& prep = base->prep;
+  const auto& order = base->order;
+  const std::size_t n = order.size();
+  std::vector<PageGrid> pages;
+  std::vector<std::uint32_t> pageOf(n);
+  std::vector<std::uint64_t> keyOf(n);
+  double rowsFull = 0, rowsBound = 0, nBound = 0, nSame = 0, checks = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  double tCheck = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const Prepared& p = prep[order[k]];
+    int bm = 1 << 30;
+    for (const Mask& m : p.test) bm = std::min(bm, m.h);
+    // The bound: the latest (page, bottom) among the dominated charts of the last M.
+    const auto c0 = std::chrono::steady_clock::now();
+    std::uint32_t bPage = 0;
+    int bBottom = 0;
+    bool have = false;
+    const Mask& tj = p.test[0];
+    for (std::size_t i = k > std::size_t(M) ? k - std::size_t(M) : 0; i < k; ++i) {
+      const Prepared& q = prep[order[i]];
+      ++checks;
+      bool dom = false;
+      for (const Mask& ti : q.test) dom = dom || contains(tj, ti);
+      if (!dom) continue;
+      const std::uint32_t pg = pageOf[i];
+      const int bt = detail::keyBottom(keyOf[i]);
+      if (!have || pg > bPage || (pg == bPage && bt > bBottom)) bPage = pg, bBottom = bt;
+      have = true;
+      nSame += q.test.size() == p.test.size() && sameMask(q.test[0], tj);
+    }
+    tCheck += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+    std::size_t pi = 0;
+    std::uint64_t best = detail::kNoKey;
+    for (; pi <= pages.size(); ++pi) {
+      if (pi == pages.size()) pages.push_back(newPage(job.newPageW[k], o.maxPageSize));
+      const PageGrid& g = pages[pi];
+      best = detail::kNoKey;
+      for (int t = 0; t < int(p.test.size()); ++t) {
+        const Mask& m = p.test[std::size_t(t)];
+        const int yMax = best == detail::kNoKey ? g.hlimit : detail::keyBottom(best) - m.h;
+        best = std::min(best, searchTemplate(g, m, t, yMax));
+      }
+      const int bEnd = best == detail::kNoKey ? g.hlimit : detail::keyBottom(best);
+      rowsFull += bEnd - bm + 1;
+      if (have && pi < bPage) continue;  // skipped page
+      rowsBound += bEnd - (have && pi == bPage ? std::max(bm, bBottom) : bm) + 1;
+      if (have && pi == bPage && best != detail::kNoKey && detail::keyBottom(best) < bBottom) {
+        std::printf("BOUND VIOLATED at chart %zu\n", k);
+        return 1;
+      }
+      if (best != detail::kNoKey) break;
+    }
+    nBound += have;
+    pageOf[k] = std::uint32_t(pi);
+    keyOf[k] = best;
+    const int t = detail::keyTemplate(best);
+    const Mask& cm = p.commit[std::size_t(t)];
+    commit(pages[pi], cm, detail::keyX(best), detail::keyBottom(best) - cm.h);
+  }
+  const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("M %d: %zu charts, %.1f%% with a bound (%.1f%% from an identical chart), rows scanned a chart %.0f -> %.0f "
+              "(%.1f%%); dominance checks %.0f in %.3f s (whole model %.3f s)\n",
+              M, n, 100 * nBound / double(n), 100 * nSame / double(n), rowsFull / double(n), rowsBound / double(n),
+              100 * rowsBound / rowsFull, checks, tCheck, total);
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc > 2 && std::string(argv[1]) == "--dom") {
+    std::vector<Chart> all;
+    std::string err;
+    if (!bench::readAllCharts(argc > 3 ? argv[3] : CITYLOD_PACK_DEFAULT_CHARTS, all, err)) {
+      std::fprintf(stderr, "%s\n", err.c_str());
+      return 1;
+    }
+    return domModel(all, std::atoi(argv[2]));
+  }
   if (argc > 1 && std::string(argv[1]) == "--spec") {
     std::vector<Chart> all;
     std::string err;

@@ -128,6 +128,14 @@ struct DevJob {
   unsigned* surv;  // 2 x kSurvWords: per chart parity, the items past the pre-filter (bit per item)
 };
 
+// One lane's loads for an item's head (placeKernel): the best keys of the phase's charts, a page
+// row's longest free run and the template row's it must hold, a free-square row word mask.
+struct HeadLoads {
+  unsigned long long cur[3] = {~0ull, ~0ull, ~0ull};
+  int run = 1, need = 0;
+  unsigned long long sqw = ~0ull;
+};
+
 struct Group {
   unsigned count, gen;
   int job, pad;
@@ -739,6 +747,7 @@ __device__ __forceinline__ void statMax(unsigned long long* p, unsigned long lon
 #endif
 }
 
+template <bool kStats>
 __global__ void __launch_bounds__(kThreads, 1)
     placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
   const int nb = blocksPerGroup;
@@ -773,6 +782,9 @@ __global__ void __launch_bounds__(kThreads, 1)
     const int j = ld(&G->job);
     if (j >= njobs) return;
     const DevJob J = jobs[j];
+    // The counters (CITYLOD_PACK_CUDA_STATS) exist only in placeKernel<true>: in the kernel that
+    // runs by default none of them holds a register.
+    unsigned long long* const stp = kStats ? J.stats : nullptr;
     const bool l1 = (J.flags & 1) != 0, useSq = (J.flags & 2) == 0;
     // Filters (rows' longest free runs, row word masks, free-square maps, key-row and sampled runs)
     // read through L1: a stale value is an older page state, which only lets more through (commits
@@ -829,7 +841,7 @@ __global__ void __launch_bounds__(kThreads, 1)
     int loaded = min(J.n - 1, k + depth - 1);  // templates in shared memory up to this chart
     loadTemplates(sT, J, k, loaded);
     __syncthreads();
-    long long tSearch = J.stats ? clock64() : 0;
+    long long tSearch = stp ? clock64() : 0;
     while (k < J.n && status == 0) {
       pi = pg[0];
       // The phase's charts: k, and (flags 262144 / 524288) k + 1, k + 2 while each is known to fit
@@ -901,7 +913,7 @@ __global__ void __launch_bounds__(kThreads, 1)
         // bits through the overlay; the filters (row runs, free squares) may still miss them,
         // which only lets more candidates through to the exact tests.
         Overlay ov{};
-        const long long tWarp = J.stats ? clock64() : 0;
+        const long long tWarp = stp ? clock64() : 0;
         // The warps that search: all, or (flag 16384) those the pending commit leaves free.
         int sw = warpInG, nsw = nwarps;
         if (commitOnly && pend >= 0) {
@@ -922,7 +934,7 @@ __global__ void __launch_bounds__(kThreads, 1)
               const DevTmpl& pm = sT[(pend + e) % kTmplBufs][pk & 0xFF];
               overlayAdd(ov, J.bits + pm.commitOff, pm.words, int((pk >> 8) & 0xFFFFFF), int(pk >> 32) - pm.h, pm.h);
             }
-          if (J.stats) {
+          if (stp) {
             const unsigned long long cc = (unsigned long long)(clock64() - tWarp);
             commitBusy += cc;
             if (lane == 0) statMax(&G->commitMax[attempt % 3], cc);
@@ -949,7 +961,7 @@ __global__ void __launch_bounds__(kThreads, 1)
 
         // Search: items (b, t) in increasing b, spread over the group's warps (with a second chart:
         // per row b its templates after chart k's, t = nt ..).
-        const long long tPhase = J.stats ? clock64() : 0;
+        const long long tPhase = stp ? clock64() : 0;
         const int ntc = ntA[0] + ntA[1] + ntA[2], bAll = min(bLowA[0], nAct > 1 ? min(bLowA[1], nAct > 2 ? bLowA[2] : hl) : hl);
         const long long total = (long long)(hl - bAll + 1) * ntc;
         // With this chart's pre-filter (page 0): only the items past it, by rank in item order, so
@@ -981,9 +993,50 @@ __global__ void __launch_bounds__(kThreads, 1)
         unsigned nxt = 0;
         long long tPrev = 0;
         unsigned long long itemLong = 0, itemsHere = 0;
+        // An item's head loads (the best keys, the page rows' longest free runs and the template
+        // rows' for the row test, the row word masks of the free squares). Flag 2097152: issued one
+        // item ahead (during the previous item's candidate rounds), so an item starts without a
+        // round trip; the values are then one item older, which only lets more through (the best
+        // keys only fall and the page only fills), and the candidate rounds re-read the best key.
+        const bool pipeHead = (J.flags & 2097152) != 0 && !dyn && !spec;
+        HeadLoads hNext;
+        auto headLoad = [&](long long itx, HeadLoads& h) {
+          h = HeadLoads{};
+          if (itx >= nIt) return;
+          const int hb = bAll + int(itx / ntc);
+          int ht = int(itx % ntc), hci = 0;
+          if (ht >= ntA[0]) {
+            ht -= ntA[0], hci = 1;
+            if (ht >= ntA[1]) ht -= ntA[1], hci = 2;
+          }
+          if (hb < (hci == 0 ? bLowA[0] : hci == 1 ? bLowA[1] : bLowA[2])) return;  // the item is skipped
+          h.cur[0] = vload(slotA[0]);
+          if (nAct > 1) h.cur[1] = vload(slotA[1]);
+          if (nAct > 2) h.cur[2] = vload(slotA[2]);
+          const DevTmpl& hm = (hci == 0 ? TA[0] : hci == 1 ? TA[1] : TA[2])[ht];
+          const int hy = hb - hm.h;
+          if (hy < 0 || wl - hm.w < 0) return;
+          if (lane < hm.h) {
+            const int r = hm.h <= 32 ? lane : lane == 31 ? hm.keyRow : int((long long)lane * (hm.h - 1) / 30);
+            h.run = ldo(mr + hy + r, lf);
+            h.need = __ldg(J.rowLen + hm.rowLenOff + r);
+          }
+          if (useSqw && hm.sqLvl >= 0 && lane <= hm.nprobes) {
+            int lv = hm.sqLvl, py = hm.sqY;
+            if (lane > 0) lv = hm.probe[lane - 1] & 3, py = hm.probe[lane - 1] >> 17;
+            h.sqw = ldo(sqwPage + (long long)lv * hl + hy + py, lf);
+          }
+        };
+        if (pipeHead && sw >= 0 && sw < nsw) headLoad(sw, hNext);
         for (long long it = sw; sw >= 0 && sw < nsw && it < nIt;
              it = dyn ? nsw + (long long)__shfl_sync(kFull, nxt, 0) : it + nsw) {
           if (dyn && lane == 0) nxt = atomicAdd(nextSlot, 1u);  // the warp's next item (used at this one's end)
+          // This item's head: loaded one item ago (pipeHead, then the next one's issued now), or now.
+          HeadLoads hd;
+          if (pipeHead) {
+            hd = hNext;
+            headLoad(it + nsw, hNext);
+          }
           long long i = it;
           if (spec) {
             // The item of rank `it`: the word holding it (binary search of the prefix counts), then the bit.
@@ -1004,8 +1057,8 @@ __global__ void __launch_bounds__(kThreads, 1)
             if (t >= ntA[1]) t -= ntA[1], ci = 2;
           }
           if (b < (ci == 0 ? bLowA[0] : ci == 1 ? bLowA[1] : bLowA[2])) continue;  // below the chart's lower bound
-          const long long tItem = J.stats ? clock64() : 0;
-          if (J.stats) {
+          const long long tItem = stp ? clock64() : 0;
+          if (stp) {
             if (tPrev) itemLong = max(itemLong, (unsigned long long)(tItem - tPrev));
             tPrev = tItem;
             ++itemsHere;
@@ -1014,31 +1067,18 @@ __global__ void __launch_bounds__(kThreads, 1)
           // issued together (one round trip), then checked.
           unsigned long long* const slotc = ci == 0 ? slotA[0] : ci == 1 ? slotA[1] : slotA[2];  // the chart's best key
           const unsigned long long initc = ci == 0 ? initA[0] : ci == 1 ? initA[1] : initA[2];
-          const unsigned long long curLane = vload(slotA[0]);
-          const unsigned long long curLane1 = nAct > 1 ? vload(slotA[1]) : kNone;
-          const unsigned long long curLane2 = nAct > 2 ? vload(slotA[2]) : kNone;
+          if (!pipeHead) headLoad(i, hd);
+          const unsigned long long curLane = hd.cur[0], curLane1 = hd.cur[1], curLane2 = hd.cur[2];
           const DevTmpl& m = (ci == 0 ? TA[0] : ci == 1 ? TA[1] : TA[2])[t];
           const int y = b - m.h, xMax = wl - m.w;
           // Necessary: the page rows have free runs as long as the template rows' longest; the
           // lanes check 32 rows at once (every row of a short template; spread rows and the key
           // row of a tall one).
-          bool ok = true;
+          const bool ok = hd.run >= hd.need;
           unsigned long long wm = ~0ull;  // lane's square: words W whose placements it allows
-          if (y >= 0 && xMax >= 0) {
-            if (lane < m.h) {
-              const int r = m.h <= 32 ? lane : lane == 31 ? m.keyRow : int((long long)lane * (m.h - 1) / 30);
-              ok = ldo(mr + y + r, lf) >= __ldg(J.rowLen + m.rowLenOff + r);
-            }
-            if (useSqw && m.sqLvl >= 0 && lane <= m.nprobes) {
-              int lv = m.sqLvl, px = m.sqX, py = m.sqY;
-              if (lane > 0) {
-                const int P = m.probe[lane - 1];
-                lv = P & 3, px = (P >> 2) & 0x7FFF, py = P >> 17;
-              }
-              const unsigned long long M = ldo(sqwPage + (long long)lv * hl + y + py, lf);
-              const int d = px >> 6;
-              wm = (M >> d) | (d + 1 < 64 ? M >> (d + 1) : 0ull);
-            }
+          if (y >= 0 && xMax >= 0 && useSqw && m.sqLvl >= 0 && lane <= m.nprobes) {
+            const int px = lane > 0 ? (m.probe[lane - 1] >> 2) & 0x7FFF : m.sqX, d = px >> 6;
+            wm = (hd.sqw >> d) | (d + 1 < 64 ? hd.sqw >> (d + 1) : 0ull);
           }
           const unsigned long long cur0 = min(initA[0], __shfl_sync(kFull, curLane, 0));
           const unsigned long long cur1 = min(initA[1], __shfl_sync(kFull, curLane1, 0));
@@ -1052,7 +1092,7 @@ __global__ void __launch_bounds__(kThreads, 1)
           if (y < 0 || xMax < 0) continue;
           ++nItems;
           const bool rowFail = __ballot_sync(kFull, !ok) != 0;
-          if (J.stats) cycHead += (unsigned long long)(clock64() - tItem);
+          if (stp) cycHead += (unsigned long long)(clock64() - tItem);
           if (rowFail) continue;
           ++nPassed;
           const unsigned long long* runs = J.runs + m.runOff;
@@ -1082,7 +1122,7 @@ __global__ void __launch_bounds__(kThreads, 1)
               rest = Wlast < 0 ? 0ull : rest & ~((2ull << (Wlast - base)) - 1);
               const int x0 = 64 * W;
               const unsigned long long reLane = reRound ? vload(slotc) : kNone;
-              const long long tCand = J.stats ? clock64() : 0;
+              const long long tCand = stp ? clock64() : 0;
               unsigned long long c =
                   W >= 0 ? wordCandidates(occ, stride, y, m, runs, laneExact, x0, xMax, lf, sq, slotWords, useSq) : 0ull;
               if (reRound) cur = min(cur, __shfl_sync(kFull, reLane, 0));
@@ -1090,7 +1130,7 @@ __global__ void __launch_bounds__(kThreads, 1)
               // A small template: every run, exactly, by each lane on its own word.
               if (laneExact && c) c = exactRuns(occ, stride, y, runs, 0, m.nruns, 1, x0, c, l1, ov);
               const unsigned ballot = __ballot_sync(kFull, c != 0);
-              if (J.stats) cycCand += (unsigned long long)(clock64() - tCand);
+              if (stp) cycCand += (unsigned long long)(clock64() - tCand);
               if (laneExact) {
                 if (ballot) {
                   const int src = __ffs(int(ballot)) - 1;
@@ -1121,13 +1161,13 @@ __global__ void __launch_bounds__(kThreads, 1)
                     break;
                   }
                   ++nWordTests;
-                  const long long tEx = J.stats ? clock64() : 0;
+                  const long long tEx = stp ? clock64() : 0;
                   const int xwG = 64 * __shfl_sync(kFull, W, src >= 0 ? src : 0);
                   unsigned long long v = __shfl_sync(kFull, c, src >= 0 ? src : 0);
                   if (src < 0) v = 0;
                   if (v) v = exactRuns(occ, stride, y, runs, gl, m.nruns, gsz, xwG, v, l1, ov);
                   for (int off = 1; off < gsz; off <<= 1) v &= __shfl_xor_sync(kFull, v, off);
-                  if (J.stats) cycExact += (unsigned long long)(clock64() - tEx);
+                  if (stp) cycExact += (unsigned long long)(clock64() - tEx);
                   const unsigned fit = __ballot_sync(kFull, gl == 0 && v != 0);
                   if (fit) {
                     const int L = __ffs(int(fit)) - 1;
@@ -1148,13 +1188,13 @@ __global__ void __launch_bounds__(kThreads, 1)
                   break;
                 }
                 ++nWordTests;
-                const long long tEx = J.stats ? clock64() : 0;
+                const long long tEx = stp ? clock64() : 0;
                 const unsigned long long reW = rePipe ? vload(slotc) : kNone;
                 unsigned long long v = __shfl_sync(kFull, c, src);
                 v = exactRuns(occ, stride, y, runs, lane, m.nruns, 32, xw, v, l1, ov);
                 if (rePipe) cur = min(cur, __shfl_sync(kFull, reW, 0));
                 for (int off = 16; off; off >>= 1) v &= __shfl_xor_sync(kFull, v, off);
-                if (J.stats) cycExact += (unsigned long long)(clock64() - tEx);
+                if (stp) cycExact += (unsigned long long)(clock64() - tEx);
                 if (v) {
                   if (lane == 0) atomicMin(slotc, makeKeyDev(b, xw + __ffsll((long long)v) - 1, t));
                   done = true;
@@ -1164,7 +1204,7 @@ __global__ void __launch_bounds__(kThreads, 1)
             }
           }
         }
-        if (J.stats) {
+        if (stp) {
           warpBusy += (unsigned long long)(clock64() - tPhase);
           if (tPrev) itemLong = max(itemLong, (unsigned long long)(clock64() - tPrev));
           if (lane == 0) {
@@ -1191,7 +1231,7 @@ __global__ void __launch_bounds__(kThreads, 1)
           G->best[(attempt + 2) % 3] = kNone;
           G->bestS[0][(attempt + 2) % 3] = G->bestS[1][(attempt + 2) % 3] = kNone;
           G->next[(attempt + 2) % 3] = 0u;
-          if (J.stats) {
+          if (stp) {
             phaseMaxSum += vload(&G->phaseMax[attempt % 3]);
             commitMaxSum += vload(&G->commitMax[attempt % 3]);
             itemMaxSum += vload(&G->itemMax[attempt % 3]);
@@ -1216,12 +1256,12 @@ __global__ void __launch_bounds__(kThreads, 1)
         pg[0] = pi + 1, low[0] = 0;
         continue;
       }
-      const long long tCommit = J.stats ? clock64() : 0;
+      const long long tCommit = stp ? clock64() : 0;
       cyclesSearch += (unsigned long long)(tCommit - tSearch);
-      if (J.stats && leader) {
+      if (stp && leader) {
         const int d = int(10LL * k / J.n);
-        atomicAdd(J.stats + kDecile0 + 2 * d, (unsigned long long)(tCommit - tSearch));
-        atomicAdd(J.stats + kDecile0 + 2 * d + 1, 1ull);
+        atomicAdd(stp + kDecile0 + 2 * d, (unsigned long long)(tCommit - tSearch));
+        atomicAdd(stp + kDecile0 + 2 * d + 1, 1ull);
       }
       ++nCharts;
       // The resolved charts commit during the next search phase (one barrier per phase);
@@ -1241,13 +1281,13 @@ __global__ void __launch_bounds__(kThreads, 1)
         pg[i] = i + pendN < kMaxPhase ? pg[i + pendN] : 0;
         low[i] = i + pendN < kMaxPhase ? low[i + pendN] : 0ull;
       }
-      tSearch = J.stats ? clock64() : 0;
+      tSearch = stp ? clock64() : 0;
       if (serialCommit) {
         commitPending(J, sT, pend, pendN, pendK, pendPage, slotWords, ld(J.meta + 4 * pendPage + 1), warpInG, nwarps, lane,
                       leader, oldSq);
         pend = -1, pendN = 0;
         groupSync(G, nb);
-        if (J.stats) cyclesCommit += (unsigned long long)(clock64() - tCommit);
+        if (stp) cyclesCommit += (unsigned long long)(clock64() - tCommit);
       }
     }
     if (pend >= 0) {
@@ -1256,30 +1296,30 @@ __global__ void __launch_bounds__(kThreads, 1)
       pend = -1, pendN = 0;
       groupSync(G, nb);
     }
-    if (J.stats) {
-      atomicAdd(J.stats + kLaneTests, nLaneTests);
+    if (stp) {
+      atomicAdd(stp + kLaneTests, nLaneTests);
       if (lane == 0) {
-        atomicAdd(J.stats + kItems, nItems);
-        atomicAdd(J.stats + kItemsPassed, nPassed);
-        atomicAdd(J.stats + kWordTests, nWordTests);
-        atomicAdd(J.stats + kCandWords, nCandWords);
-        atomicAdd(J.stats + kWarpBusy, warpBusy);
-        atomicAdd(J.stats + kCommitBusy, commitBusy);
-        atomicAdd(J.stats + kCycHead, cycHead);
-        atomicAdd(J.stats + kCycCand, cycCand);
-        atomicAdd(J.stats + kCycExact, cycExact);
+        atomicAdd(stp + kItems, nItems);
+        atomicAdd(stp + kItemsPassed, nPassed);
+        atomicAdd(stp + kWordTests, nWordTests);
+        atomicAdd(stp + kCandWords, nCandWords);
+        atomicAdd(stp + kWarpBusy, warpBusy);
+        atomicAdd(stp + kCommitBusy, commitBusy);
+        atomicAdd(stp + kCycHead, cycHead);
+        atomicAdd(stp + kCycCand, cycCand);
+        atomicAdd(stp + kCycExact, cycExact);
       }
       if (leader) {
-        atomicAdd(J.stats + kCyclesSearch, cyclesSearch);
-        atomicAdd(J.stats + kCyclesCommit, cyclesCommit);
-        atomicAdd(J.stats + kCharts, nCharts);
-        atomicAdd(J.stats + kPhaseMax, phaseMaxSum);
-        atomicAdd(J.stats + kPhases, nPhases);
-        atomicAdd(J.stats + kCommitMax, commitMaxSum);
-        atomicAdd(J.stats + kItemMax, itemMaxSum);
-        atomicAdd(J.stats + kItemsMax, itemsMaxSum);
-        atomicAdd(J.stats + kPairTries, nPairTries);
-        atomicAdd(J.stats + kPairHits, nPairHits);
+        atomicAdd(stp + kCyclesSearch, cyclesSearch);
+        atomicAdd(stp + kCyclesCommit, cyclesCommit);
+        atomicAdd(stp + kCharts, nCharts);
+        atomicAdd(stp + kPhaseMax, phaseMaxSum);
+        atomicAdd(stp + kPhases, nPhases);
+        atomicAdd(stp + kCommitMax, commitMaxSum);
+        atomicAdd(stp + kItemMax, itemMaxSum);
+        atomicAdd(stp + kItemsMax, itemsMaxSum);
+        atomicAdd(stp + kPairTries, nPairTries);
+        atomicAdd(stp + kPairHits, nPairHits);
       }
     }
     if (leader) {
@@ -1920,7 +1960,7 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
   if (!ck(cudaGetDevice(&dev), "cudaGetDevice") ||
       !ck(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, dev), "attribute") ||
       !ck(cudaDeviceGetAttribute(&coop, cudaDevAttrCooperativeLaunch, dev), "attribute") ||
-      !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel, kThreads, 0), "occupancy"))
+      !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel<false>, kThreads, 0), "occupancy"))
     return ck.err;
   bps = std::max(1, std::min(bps, 2));
   // Tuning only (results do not depend on them); read every call, so one process can time variants.
@@ -2036,10 +2076,12 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
       return ck.err;
     }
     void* args[] = {&djDev, &njobs, &perGroup, &groups, &counter};
-    const cudaError_t le = coop ? cudaLaunchCooperativeKernel((const void*)placeKernel, dim3(unsigned(grid)),
-                                                              dim3(kThreads), args, 0, nullptr)
-                                : cudaLaunchKernel((const void*)placeKernel, dim3(unsigned(grid)), dim3(kThreads),
-                                                   args, 0, nullptr);
+    // The counting kernel when counters are wanted; flag 1048576: that kernel without counters
+    // (the previous build's register use, for timing against the default in one process).
+    const bool counting = stats || (launch[0].flags & 1048576) != 0;
+    const void* kern = counting ? (const void*)placeKernel<true> : (const void*)placeKernel<false>;
+    const cudaError_t le = coop ? cudaLaunchCooperativeKernel(kern, dim3(unsigned(grid)), dim3(kThreads), args, 0, nullptr)
+                                : cudaLaunchKernel(kern, dim3(unsigned(grid)), dim3(kThreads), args, 0, nullptr);
     const auto tLaunch = std::chrono::steady_clock::now();
     if (!ck(le, "placeKernel launch") || !ck(cudaDeviceSynchronize(), "placeKernel")) {
       cleanupAll();

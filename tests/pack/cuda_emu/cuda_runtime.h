@@ -112,5 +112,5 @@ inline void emuLaunch(dim3 grid, dim3, const std::function<void()>& body) {
   for (auto& t : ts) t.join();
 }
 #define cudaLaunchCooperativeKernel(f, g, b, args, sm, st) \
-  (emuLaunch(g, b, [&] { placeKernel(*(const DevJob**)args[0], *(int*)args[1], *(int*)args[2], *(Group**)args[3], *(int**)args[4]); }), 0)
+  (emuLaunch(g, b, [&] { (f == (const void*)placeKernel<true> ? placeKernel<true> : placeKernel<false>)(*(const DevJob**)args[0], *(int*)args[1], *(int*)args[2], *(Group**)args[3], *(int**)args[4]); }), 0)
 #define cudaLaunchKernel cudaLaunchCooperativeKernel
