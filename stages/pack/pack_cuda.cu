@@ -747,7 +747,7 @@ __device__ __forceinline__ void statMax(unsigned long long* p, unsigned long lon
 #endif
 }
 
-template <bool kStats>
+template <bool kStats, bool kPipe>
 __global__ void __launch_bounds__(kThreads, 1)
     placeKernel(const DevJob* jobs, int njobs, int blocksPerGroup, Group* groups, int* jobCounter) {
   const int nb = blocksPerGroup;
@@ -998,13 +998,15 @@ __global__ void __launch_bounds__(kThreads, 1)
         // item ahead (during the previous item's candidate rounds), so an item starts without a
         // round trip; the values are then one item older, which only lets more through (the best
         // keys only fall and the page only fills), and the candidate rounds re-read the best key.
-        const bool pipeHead = (J.flags & 2097152) != 0 && !dyn && !spec;
+        // Flag 2097152 runs placeKernel<false, true> (its registers are spent there only); the
+        // counting kernel (placeKernel<true, .>, one instance) reads the flag.
+        const bool pipeHead = (kStats ? (J.flags & 2097152) != 0 : kPipe) && !dyn && !spec;
         HeadLoads hNext;
         auto headLoad = [&](long long itx, HeadLoads& h) {
           h = HeadLoads{};
           if (itx >= nIt) return;
-          const int hb = bAll + int(itx / ntc);
-          int ht = int(itx % ntc), hci = 0;
+          const int hb = bAll + int(itx) / ntc;  // 32-bit: items are fewer than 2^31
+          int ht = int(itx) % ntc, hci = 0;
           if (ht >= ntA[0]) {
             ht -= ntA[0], hci = 1;
             if (ht >= ntA[1]) ht -= ntA[1], hci = 2;
@@ -1027,15 +1029,22 @@ __global__ void __launch_bounds__(kThreads, 1)
             h.sqw = ldo(sqwPage + (long long)lv * hl + hy + py, lf);
           }
         };
-        if (pipeHead && sw >= 0 && sw < nsw) headLoad(sw, hNext);
-        for (long long it = sw; sw >= 0 && sw < nsw && it < nIt;
-             it = dyn ? nsw + (long long)__shfl_sync(kFull, nxt, 0) : it + nsw) {
+        // The warp's item in wave jw (items jw * nsw .. jw * nsw + nsw - 1, any order within a wave).
+        // Flag 4194304: the warps' places in a wave turn by 5 every wave, so a warp does not meet the
+        // same template of the same chart in every wave (without it, when nsw is a multiple of a row's
+        // items, warp w takes template w % ntc in every wave).
+        const bool skew = (J.flags & 4194304) != 0 && !dyn;
+        auto staticItem = [&](long long jw) { return jw * nsw + (skew ? (sw + int(jw) * 5) % nsw : sw); };
+        long long wave = 0;
+        if (pipeHead && sw >= 0 && sw < nsw) headLoad(staticItem(0), hNext);
+        for (long long it = staticItem(0); sw >= 0 && sw < nsw && it < nIt;
+             it = dyn ? nsw + (long long)__shfl_sync(kFull, nxt, 0) : staticItem(++wave)) {
           if (dyn && lane == 0) nxt = atomicAdd(nextSlot, 1u);  // the warp's next item (used at this one's end)
           // This item's head: loaded one item ago (pipeHead, then the next one's issued now), or now.
           HeadLoads hd;
           if (pipeHead) {
             hd = hNext;
-            headLoad(it + nsw, hNext);
+            headLoad(staticItem(wave + 1), hNext);
           }
           long long i = it;
           if (spec) {
@@ -1050,8 +1059,8 @@ __global__ void __launch_bounds__(kThreads, 1)
             for (long long z = sh.survP[lo]; z < it; ++z) v &= v - 1;
             i = 32LL * lo + __ffs(int(v)) - 1;
           }
-          const int b = bAll + int(i / ntc);
-          int t = int(i % ntc), ci = 0;  // the item's chart (k + ci) and template
+          const int b = bAll + int(i) / ntc;
+          int t = int(i) % ntc, ci = 0;  // the item's chart (k + ci) and template
           if (t >= ntA[0]) {
             t -= ntA[0], ci = 1;
             if (t >= ntA[1]) t -= ntA[1], ci = 2;
@@ -1104,8 +1113,8 @@ __global__ void __launch_bounds__(kThreads, 1)
           for (int base = 0; base < nW && !done; base += 64) {
             unsigned long long cand = nW - base >= 64 ? ~0ull : (1ull << (nW - base)) - 1;
             if (useSqw && m.sqLvl >= 0) {  // sqwOn: nW <= 64, one window
-              for (int off = 16; off; off >>= 1) wm &= __shfl_xor_sync(kFull, wm, off);
-              cand &= wm;
+              cand &= (unsigned long long)__reduce_and_sync(kFull, unsigned(wm >> 32)) << 32 |
+                      __reduce_and_sync(kFull, unsigned(wm));  // the AND over the lanes
             }
             nCandWords += (unsigned long long)__popcll(cand);
             // Rounds of up to 32 candidate words, in increasing order: lane i takes the i-th.
@@ -1960,7 +1969,7 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
   if (!ck(cudaGetDevice(&dev), "cudaGetDevice") ||
       !ck(cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, dev), "attribute") ||
       !ck(cudaDeviceGetAttribute(&coop, cudaDevAttrCooperativeLaunch, dev), "attribute") ||
-      !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel<false>, kThreads, 0), "occupancy"))
+      !ck(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&bps, placeKernel<false, false>, kThreads, 0), "occupancy"))
     return ck.err;
   bps = std::max(1, std::min(bps, 2));
   // Tuning only (results do not depend on them); read every call, so one process can time variants.
@@ -2078,8 +2087,10 @@ std::string cudaPlace(std::vector<GpuJob*>& jobs) {
     void* args[] = {&djDev, &njobs, &perGroup, &groups, &counter};
     // The counting kernel when counters are wanted; flag 1048576: that kernel without counters
     // (the previous build's register use, for timing against the default in one process).
-    const bool counting = stats || (launch[0].flags & 1048576) != 0;
-    const void* kern = counting ? (const void*)placeKernel<true> : (const void*)placeKernel<false>;
+    // Flag 2097152: the kernel with the pipelined item heads (its registers are spent only there).
+    const bool counting = stats || (launch[0].flags & 1048576) != 0, pipe = (launch[0].flags & 2097152) != 0;
+    const void* kern = counting ? (const void*)placeKernel<true, false>
+                                : (pipe ? (const void*)placeKernel<false, true> : (const void*)placeKernel<false, false>);
     const cudaError_t le = coop ? cudaLaunchCooperativeKernel(kern, dim3(unsigned(grid)), dim3(kThreads), args, 0, nullptr)
                                 : cudaLaunchKernel(kern, dim3(unsigned(grid)), dim3(kThreads), args, 0, nullptr);
     const auto tLaunch = std::chrono::steady_clock::now();

@@ -57,6 +57,15 @@ inline unsigned __ballot_sync(unsigned, int pred) {
   w.bar->arrive_and_wait();
   return r;
 }
+inline unsigned __reduce_and_sync(unsigned, unsigned v) {
+  auto& w = emuBlock->warps[threadIdx.x / 32];
+  w.v[threadIdx.x % 32] = v;
+  w.bar->arrive_and_wait();
+  unsigned r = ~0u;
+  for (int i = 0; i < 32; ++i) r &= unsigned(w.v[i]);
+  w.bar->arrive_and_wait();
+  return r;
+}
 inline long long clock64() { return 0; }
 inline int __ffs(int v) { return v ? __builtin_ctz(unsigned(v)) + 1 : 0; }
 template <class T> T __ldg(const T* p) { return *p; }
@@ -112,5 +121,7 @@ inline void emuLaunch(dim3 grid, dim3, const std::function<void()>& body) {
   for (auto& t : ts) t.join();
 }
 #define cudaLaunchCooperativeKernel(f, g, b, args, sm, st) \
-  (emuLaunch(g, b, [&] { (f == (const void*)placeKernel<true> ? placeKernel<true> : placeKernel<false>)(*(const DevJob**)args[0], *(int*)args[1], *(int*)args[2], *(Group**)args[3], *(int**)args[4]); }), 0)
+  (emuLaunch(g, b, [&] { (f == (const void*)placeKernel<true, false>   ? placeKernel<true, false>  \
+   : f == (const void*)placeKernel<false, true>  ? placeKernel<false, true>  \
+                                                 : placeKernel<false, false>)(*(const DevJob**)args[0], *(int*)args[1], *(int*)args[2], *(Group**)args[3], *(int**)args[4]); }), 0)
 #define cudaLaunchKernel cudaLaunchCooperativeKernel
