@@ -22,6 +22,11 @@ include(cmake/Warnings.cmake)
 include(cmake/Dependencies.cmake)
 
 if(CITYLOD_WITH_CUDA)
+  # Unless given: H100 machine code, and PTX of the oldest architecture CUDA 13 supports for every
+  # other GPU (compiled at load time). One ptxas run, as the compiler's own default (sm_75) had.
+  if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+    set(CMAKE_CUDA_ARCHITECTURES "90-real;75-virtual")
+  endif()
   include(CheckLanguage)
   check_language(CUDA)
   if(CMAKE_CUDA_COMPILER)

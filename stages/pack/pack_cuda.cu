@@ -1113,8 +1113,13 @@ __global__ void __launch_bounds__(kThreads, 1)
           for (int base = 0; base < nW && !done; base += 64) {
             unsigned long long cand = nW - base >= 64 ? ~0ull : (1ull << (nW - base)) - 1;
             if (useSqw && m.sqLvl >= 0) {  // sqwOn: nW <= 64, one window
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ < 800
+              for (int off = 16; off; off >>= 1) wm &= __shfl_xor_sync(kFull, wm, off);
+              cand &= wm;
+#else
               cand &= (unsigned long long)__reduce_and_sync(kFull, unsigned(wm >> 32)) << 32 |
-                      __reduce_and_sync(kFull, unsigned(wm));  // the AND over the lanes
+                      __reduce_and_sync(kFull, unsigned(wm));  // the AND over the lanes (sm_80 on)
+#endif
             }
             nCandWords += (unsigned long long)__popcll(cand);
             // Rounds of up to 32 candidate words, in increasing order: lane i takes the i-th.
