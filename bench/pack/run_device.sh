@@ -2,7 +2,7 @@
 # One device call for the pack benchmark (GPU machine with CUDA, CMake and ninja only):
 #   run from the repository root; writes logs to $OUT (or /tmp/pack-out).
 #   bash bench/pack/run_device.sh [quick|tune]   (quick: no per-atlas tables; tune: only the
-#   VARIANTS and STATSFLAGS runs below)
+#   VARIANTS (first), SELFFLAGS and STATSFLAGS runs below)
 # Environment (all optional):
 #   SELFFLAGS="F ..."    pack_selfcheck (all its sets, CPU vs GPU bit for bit) again with each
 #                        CITYLOD_PACK_CUDA_FLAGS value (the default always runs first)
@@ -18,6 +18,10 @@ cmake -S stages/pack -B /tmp/b -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CUDA_
   ninja -C /tmp/b >"$OUT/build.log" 2>&1 || { tail -30 "$OUT/build.log"; exit 1; }
 B=/tmp/b/bench-pack
 date -u
+# tune: the variants first (what a call cut short by the device budget should have done).
+if [ "$1" = tune ] && [ -n "$VARIANTS" ]; then
+  timeout 200 $B/bench_pack --variants "$VARIANTS" --repeat "${REPEAT:-3}" 2>&1 | tee "$OUT/variants.txt"
+fi
 [ "$1" = tune ] || timeout 150 $B/pack_selfcheck 2>&1 | tee "$OUT/selfcheck.txt"
 for fl in $SELFFLAGS; do
   echo "pack_selfcheck with CITYLOD_PACK_CUDA_FLAGS=$fl" | tee -a "$OUT/selfcheck.txt"
@@ -36,7 +40,7 @@ done
 # Tuning variants (CITYLOD_PACK_CUDA_FLAGS bits, see pack_cuda.cu, and the grid; none changes the
 # placements, each is checked against the CPU): GPU path alone on the largest set, charts in to
 # placements out.
-if [ -n "$VARIANTS" ]; then
+if [ -n "$VARIANTS" ] && [ "$1" != tune ]; then
   timeout 200 $B/bench_pack --variants "$VARIANTS" --repeat "${REPEAT:-3}" 2>&1 | tee "$OUT/variants.txt"
 fi
 for fl in ${STATSFLAGS:-0}; do
