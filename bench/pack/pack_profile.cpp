@@ -36,12 +36,20 @@ struct Counts {
 // phase (the first unresolved chart exactly, the next d - 1 on the same state, standing in order
 // until the first one whose key changed): phases per chart, and the rows a re-search of a
 // collided chart scans from its old key's bottom against a full search from its bmin.
-int specModel(const std::vector<Chart>& all) {
+// The set prepared as the packer does (default options, 2 threads) and its first width trial.
+struct Prepped {
   PackOptions o;
-  const auto base = prepareBase(all, o, 2);
-  Job job{base, pageWidths(*base, o, 0), 0};
-  const auto& prep = base->prep;
-  const auto& order = base->order;
+  std::shared_ptr<Base> base;
+  Job job;
+  explicit Prepped(const std::vector<Chart>& all) : base(prepareBase(all, o, 2)), job{base, pageWidths(*base, o, 0), 0} {}
+};
+
+int specModel(const std::vector<Chart>& all) {
+  const Prepped P(all);
+  const PackOptions& o = P.o;
+  const Job& job = P.job;
+  const auto& prep = P.base->prep;
+  const auto& order = P.base->order;
   const std::size_t n = order.size();
   constexpr int kLag = 4;
   std::vector<std::array<std::uint64_t, kLag>> spec(n);  // spec[j][L]: best on the state before chart j - L
@@ -155,11 +163,9 @@ bool contains(const Mask& b, const Mask& a) {  // a at some offset within b
 }
 }  // namespace
 int domModel(const std::vector<Chart>& all, int M) {
-  PackOptions o;
-  const auto base = prepareBase(all, o, 2);
-  Job job{base, pageWidths(*base, o, 0), 0};
-  const auto& prep = base->prep;
-  const auto& order = base->order;
+  const Prepped P(all);
+  const auto& prep = P.base->prep;
+  const auto& order = P.base->order;
   const std::size_t n = order.size();
   std::vector<PageGrid> pages;
   std::vector<std::uint32_t> pageOf(n);
@@ -193,7 +199,7 @@ int domModel(const std::vector<Chart>& all, int M) {
     std::size_t pi = 0;
     std::uint64_t best = detail::kNoKey;
     for (; pi <= pages.size(); ++pi) {
-      if (pi == pages.size()) pages.push_back(newPage(job.newPageW[k], o.maxPageSize));
+      if (pi == pages.size()) pages.push_back(newPage(P.job.newPageW[k], P.o.maxPageSize));
       const PageGrid& g = pages[pi];
       best = detail::kNoKey;
       for (int t = 0; t < int(p.test.size()); ++t) {
@@ -227,31 +233,21 @@ int domModel(const std::vector<Chart>& all, int M) {
 }
 
 int main(int argc, char** argv) {
-  if (argc > 2 && std::string(argv[1]) == "--dom") {
-    std::vector<Chart> all;
-    std::string err;
-    if (!bench::readAllCharts(argc > 3 ? argv[3] : CITYLOD_PACK_DEFAULT_CHARTS, all, err)) {
-      std::fprintf(stderr, "%s\n", err.c_str());
-      return 1;
-    }
-    return domModel(all, std::atoi(argv[2]));
+  // pack_profile [CHARTS] | --spec [CHARTS] | --dom M [CHARTS]
+  const std::string mode = argc > 1 ? argv[1] : "";
+  const int pathArg = mode == "--dom" ? 3 : mode == "--spec" ? 2 : 1;
+  if (mode == "--dom" && argc < 3) {
+    std::fprintf(stderr, "usage: pack_profile --dom M [CHARTS]\n");
+    return 2;
   }
-  if (argc > 1 && std::string(argv[1]) == "--spec") {
-    std::vector<Chart> all;
-    std::string err;
-    if (!bench::readAllCharts(argc > 2 ? argv[2] : CITYLOD_PACK_DEFAULT_CHARTS, all, err)) {
-      std::fprintf(stderr, "%s\n", err.c_str());
-      return 1;
-    }
-    return specModel(all);
-  }
-  const std::string path = argc > 1 ? argv[1] : CITYLOD_PACK_DEFAULT_CHARTS;
   std::vector<Chart> all;
   std::string err;
-  if (!bench::readAllCharts(path, all, err)) {
+  if (!bench::readAllCharts(argc > pathArg ? argv[pathArg] : CITYLOD_PACK_DEFAULT_CHARTS, all, err)) {
     std::fprintf(stderr, "%s\n", err.c_str());
     return 1;
   }
+  if (mode == "--dom") return domModel(all, std::atoi(argv[2]));
+  if (mode == "--spec") return specModel(all);
   PackOptions o;
   // Preparation stages, one thread.
   {
