@@ -49,6 +49,27 @@ void expectSame(const PackResult& a, const PackResult& b) {
   }
 }
 
+// CITYLOD_PACK_CUDA_FLAGS set for one scope (the variant under test), restored after.
+class FlagsEnv {
+ public:
+  explicit FlagsEnv(int flags) {
+    const char* old = std::getenv("CITYLOD_PACK_CUDA_FLAGS");
+    had_ = old != nullptr;
+    if (old) old_ = old;
+    setenv("CITYLOD_PACK_CUDA_FLAGS", std::to_string(flags).c_str(), 1);
+  }
+  ~FlagsEnv() {
+    if (had_) setenv("CITYLOD_PACK_CUDA_FLAGS", old_.c_str(), 1);
+    else unsetenv("CITYLOD_PACK_CUDA_FLAGS");
+  }
+  FlagsEnv(const FlagsEnv&) = delete;
+  FlagsEnv& operator=(const FlagsEnv&) = delete;
+
+ private:
+  bool had_ = false;
+  std::string old_;
+};
+
 PackResult onGpu(const std::vector<Chart>& cs, PackOptions o, int sms, int threads) {
   setenv("EMU_SMS", std::to_string(sms).c_str(), 1);
   setenv("EMU_THREADS", std::to_string(threads).c_str(), 1);
@@ -130,11 +151,9 @@ TEST(PackCudaEmu, SeveralChartsAPhaseEqualCpu) {
   // their old keys, or from the next page when they found none): one page with many charts (three a
   // phase: further charts kept and searched again), and small pages (two a phase: the further
   // charts' page progress); each compared with the CPU path.
-  const char* old = std::getenv("CITYLOD_PACK_CUDA_FLAGS");
-  const std::string keep = old ? old : "";
   {
     // Production charts (a tile's simplified level, every 60th chart): most further charts stand.
-    setenv("CITYLOD_PACK_CUDA_FLAGS", std::to_string(524288 | 1024 | 8192).c_str(), 1);
+    const FlagsEnv f(524288 | 1024 | 8192);
     std::vector<Chart> all, cs;
     std::string err;
     ASSERT_TRUE(citylod::pack::bench::readAllCharts(CITYLOD_SOURCE_DIR "/bench/pack/data/tile013_parent_r025.charts", all, err)) << err;
@@ -146,7 +165,7 @@ TEST(PackCudaEmu, SeveralChartsAPhaseEqualCpu) {
     expectSame(cpu, onGpu(cs, o, 1, 32));
   }
   {
-    setenv("CITYLOD_PACK_CUDA_FLAGS", std::to_string(262144 | 1024 | 8192).c_str(), 1);
+    const FlagsEnv f(262144 | 1024 | 8192);
     const auto cs = charts(32, 30, 16);
     PackOptions o;
     o.maxPageSize = 44;
@@ -155,6 +174,18 @@ TEST(PackCudaEmu, SeveralChartsAPhaseEqualCpu) {
     EXPECT_GE(cpu.pageSizes.size(), 3u);
     expectSame(cpu, onGpu(cs, o, 1, 32));
   }
-  if (old) setenv("CITYLOD_PACK_CUDA_FLAGS", keep.c_str(), 1);
-  else unsetenv("CITYLOD_PACK_CUDA_FLAGS");
+}
+
+TEST(PackCudaEmu, PipelinedItemHeadsEqualCpu) {
+  // Flag 2097152 runs the kernel instance whose warps issue the next item's head loads (best keys,
+  // row runs, row word masks) during the current item; 4194304 turns the warps' places every wave.
+  // With two charts a phase, on several pages and on two warps of one block (so each warp has many
+  // items and the prefetched head is used after the best keys have moved), against the CPU path.
+  const FlagsEnv f(2097152 | 4194304 | 262144 | 1024 | 8192);
+  const auto cs = charts(7, 40, 18);
+  PackOptions o;
+  o.maxPageSize = 56;
+  const PackResult cpu = packCharts(cs, o);
+  EXPECT_GE(cpu.pageSizes.size(), 2u);
+  expectSame(cpu, onGpu(cs, o, 1, 64));
 }
