@@ -191,6 +191,8 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   ing.check("max_texture_size", c.ingest.maxTextureSize, c.ingest.maxTextureSize >= 16, "must be at least 16");
   ing.get("weld_tolerance", c.ingest.weldTolerance);
   ing.check("weld_tolerance", c.ingest.weldTolerance, c.ingest.weldTolerance >= 0, "must be >= 0");
+  ing.get("double_sided", c.ingest.doubleSided);
+  ing.oneOf("double_sided", c.ingest.doubleSided, {"auto", "true", "false"});
   ing.finish();
 
   Section lod(ctx, top.child("lod"), "lod");
@@ -348,6 +350,7 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "format" << YAML::Value << c.ingest.format;
   e << YAML::Key << "max_texture_size" << YAML::Value << c.ingest.maxTextureSize;
   e << YAML::Key << "weld_tolerance" << YAML::Value << c.ingest.weldTolerance;
+  e << YAML::Key << "double_sided" << YAML::Value << c.ingest.doubleSided;
   e << YAML::EndMap;
   e << YAML::Key << "lod" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "texture" << YAML::Value << c.lod.texture;
@@ -408,6 +411,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   o.precision(17);
   o << "input=" << c.input << ";format=" << c.ingest.format << ";maxtex=" << c.ingest.maxTextureSize
     << ";weld=" << c.ingest.weldTolerance;
+  if (c.ingest.doubleSided != "auto") o << ";sides=" << c.ingest.doubleSided;  // auto: the hash of before the key
   if (stage != "ingest" && (stage == "colour" || c.runs("colour"))) {
     const auto& k = c.colour;
     o << ";colour=v" << colour::kColourAlgorithmVersion << "," << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","

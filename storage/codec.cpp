@@ -28,6 +28,8 @@ constexpr Tag kMetaTag{"Meta", {'M', 'E', 'T'}};
 // Size in bytes of one Texture's metadata in a Mesh record: format u8, width u32, height u32,
 // channels u8, byte count u64.
 constexpr std::size_t kTextureMetaSize = 1 + 4 + 4 + 1 + 8;
+// Mesh record flags (the record's last byte).
+constexpr std::uint8_t kMeshDoubleSided = 1;
 
 class Writer {
  public:
@@ -238,7 +240,7 @@ Bytes encodeMesh(const Mesh& m) {
     throw std::length_error("codec: more than 2^32 textures");
   const std::size_t size = 5 * 8 + 4 + m.positions.size() * 8 + m.uvs.size() * 4 +
                            (m.indices.size() + m.faceTexture.size() + m.faceChart.size()) * 4 +
-                           m.textures.size() * kTextureMetaSize;
+                           m.textures.size() * kTextureMetaSize + 1;
   Writer w(kMeshTag, size);
   w.u64(m.positions.size());
   w.u64(m.uvs.size());
@@ -258,6 +260,7 @@ Bytes encodeMesh(const Mesh& m) {
     w.u8(t.channels);
     w.u64(t.bytes.size());
   }
+  w.u8(m.doubleSided ? kMeshDoubleSided : 0);
   return w.take();
 }
 
@@ -289,6 +292,9 @@ Mesh decodeMeshImpl(ByteView bytes, std::vector<std::uint64_t>* sizes) {
     const std::uint64_t n = r.u64();
     if (sizes) (*sizes)[i] = n;
   }
+  const std::uint8_t flags = r.u8();
+  if (flags & ~kMeshDoubleSided) r.fail("unknown mesh flags " + std::to_string(flags));
+  m.doubleSided = (flags & kMeshDoubleSided) != 0;
   r.end();
   return m;
 }

@@ -31,11 +31,11 @@ using Bytes = std::vector<std::uint8_t>;
 using ByteView = std::span<const std::uint8_t>;
 
 /// Version written by the encoders of this build and the only one the decoders accept.
-constexpr std::uint8_t kRecordVersion = 1;
+constexpr std::uint8_t kRecordVersion = 2;
 
 /// Format version of the store as a whole, kept in meta under kStoreFormatKey. Bumped when a
 /// database is added, removed or re-keyed, or any record version changes.
-constexpr std::uint32_t kStoreFormat = 1;
+constexpr std::uint32_t kStoreFormat = 2;
 constexpr std::string_view kStoreFormatKey = "citylod/store_format";
 
 // ---- values ------------------------------------------------------------------------------

@@ -75,6 +75,11 @@ struct Mesh {
   std::vector<std::uint32_t> faceTexture;  ///< 1 per triangle: index into textures, or kNoTexture
   std::vector<std::uint32_t> faceChart;    ///< 1 per triangle: texture chart id, or empty
   std::vector<Texture> textures;
+  /// Whether a viewer must draw both sides of every face (glTF `material.doubleSided`), as the
+  /// source's own viewer does: OSG draws both sides unless a CullFace is on, a glTF/3D Tiles
+  /// material says so itself, OBJ/PLY follow `ingest.double_sided`. ContextCapture's façades are
+  /// partly wound inwards, so culling back faces makes them vanish. false: back faces culled.
+  bool doubleSided = true;
 
   std::size_t vertexCount() const { return positions.size() / 3; }
   std::size_t triangleCount() const { return indices.size() / 3; }
@@ -89,7 +94,9 @@ struct Mesh {
   /// Bytes needed in memory while a stage works on it with decoded textures.
   std::size_t workingBytes() const;
 
-  /// Appends `other`, offsetting its indices and texture ids. Textures are moved in.
+  /// Appends `other`, offsetting its indices and texture ids. Textures are moved in. The result
+  /// is double-sided when either part with faces is (drawing both sides never hides what a
+  /// source shows).
   void append(Mesh&& other);
 
   /// Checks the invariants (array sizes agree, indices in range, texture ids in range).

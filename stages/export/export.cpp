@@ -431,6 +431,9 @@ std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& opti
       pbr["metallicFactor"] = 0.0;
       pbr["roughnessFactor"] = 1.0;
       mat["pbrMetallicRoughness"] = pbr;
+      // Both sides as the source's viewer draws them (Mesh::doubleSided); glTF's default is
+      // single-sided, so the key is written only when true.
+      if (mesh.doubleSided) mat["doubleSided"] = true;
       mat["extensions"]["KHR_materials_unlit"] = ojson::object();
       materials.push_back(mat);
       it = materialOfTexture.emplace(p.texture, int(materials.size() - 1)).first;

@@ -81,6 +81,8 @@ IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const 
                         std::string("reader failed: ") + e.what());
   }
   const std::string file = source.files.empty() ? source.name : source.files.front();
+  if (options.doubleSided == "true") r.mesh.doubleSided = true;
+  else if (options.doubleSided == "false") r.mesh.doubleSided = false;
   if (!r.diagnostics.hasErrors()) {
     if (auto why = r.mesh.validate(); !why.empty()) {
       r.diagnostics.error(file, "invalid mesh: " + why);

@@ -24,6 +24,10 @@ struct IngestOptions {
   std::string format = "auto";  ///< "auto" (detect), "osgb", "obj", "ply", "3dtiles"
   std::uint32_t maxTextureSize = 8192;  ///< textures larger than this (pixels per side) fail the tile
   double weldTolerance = 0.0;  ///< metres; >0 merges vertices closer than this (0: exact only)
+  /// Mesh::doubleSided of the tiles read: "auto" = what the source says (OSGB: both sides unless
+  /// a CullFace is on; glTF / 3D Tiles: the materials' doubleSided; OBJ and PLY say nothing:
+  /// both sides), "true" / "false" = every tile.
+  std::string doubleSided = "auto";
 };
 
 /// The quadtree that the input tiles are leaves of. Node (level, x, y) covers the square

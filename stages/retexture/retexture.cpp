@@ -1040,6 +1040,7 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
 
   // --- 5. fill, encode, output mesh -----------------------------------------------------------
   Mesh& out = r.mesh;
+  out.doubleSided = S.doubleSided;
   out.textures.resize(nPages);
   tbb::parallel_for(std::size_t(0), nPages, [&](std::size_t p) {
     const int W = packed.pageSizes[p][0], H = packed.pageSizes[p][1];

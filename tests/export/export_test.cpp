@@ -248,6 +248,24 @@ TEST(Export, OnePrimitivePerTextureWithUnlitMaterialsAndClampSampler) {
     }
 }
 
+TEST(Export, MaterialsAreDoubleSidedWhereTheMeshIs) {
+  // Mesh::doubleSided (the source draws both sides): every material says so; a single-sided
+  // mesh writes no key (glTF's default false).
+  for (const bool sides : {true, false}) {
+    Mesh m = makeGrid(0.0, 0.0, 0.0, 8.0, 4, 2, true);
+    m.doubleSided = sides;
+    Diagnostics d;
+    const ReadGlb r = readGlb(encodeNode(m, ExportOptions{}, d));
+    ASSERT_EQ(r.gltf["materials"].size(), 3u);
+    for (const auto& mat : r.gltf["materials"]) {
+      EXPECT_EQ(mat.contains("doubleSided"), sides) << mat.dump();
+      if (sides) {
+        EXPECT_EQ(mat["doubleSided"], true);
+      }
+    }
+  }
+}
+
 TEST(Export, SourceJpegIsEmbeddedUntouched) {
   const Mesh m = makeGrid(0.0, 0.0, 0.0, 8.0, 2, 1, false);
   Diagnostics d;

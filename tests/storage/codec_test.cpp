@@ -71,13 +71,31 @@ TEST(Codec, MeshRoundTripIsBitExactAndCarriesTextureMetadataOnly) {
   // Exact size from the README layout: no texture bytes in the mesh record.
   const std::size_t want = 4 + 5 * 8 + 4 + mesh.positions.size() * 8 + mesh.uvs.size() * 4 +
                            (mesh.indices.size() + mesh.faceTexture.size() + mesh.faceChart.size()) * 4 +
-                           mesh.textures.size() * 18;
+                           mesh.textures.size() * 18 + 1;
   EXPECT_EQ(bytes.size(), want);
   const Mesh back = codec::decodeMesh(bytes);
   expectSameMesh(mesh, back, /*withBytes=*/false);
+  EXPECT_TRUE(back.doubleSided);
+  EXPECT_EQ(bytes.back(), 1) << "flags byte: bit 0 = doubleSided";
   const auto sizes = codec::decodeMeshTextureSizes(bytes);
   ASSERT_EQ(sizes.size(), 4u);
   for (std::size_t i = 0; i < 4; ++i) EXPECT_EQ(sizes[i], mesh.textures[i].bytes.size());
+}
+
+TEST(Codec, MeshSidednessRoundTripsAndUnknownFlagsAreRefused) {
+  std::mt19937_64 rng(5);
+  Mesh mesh = makeMesh(rng, 20, 1, 100);
+  mesh.doubleSided = false;
+  Bytes bytes = codec::encodeMesh(mesh);
+  EXPECT_EQ(bytes.back(), 0);
+  EXPECT_FALSE(codec::decodeMesh(bytes).doubleSided);
+  bytes.back() = 0x81;
+  try {
+    codec::decodeMesh(bytes);
+    FAIL() << "unknown flags accepted";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown mesh flags 129"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Codec, EmptyMeshRoundTrips) {
@@ -113,9 +131,9 @@ TEST(Codec, TextureSourceDoneFailureMetaRoundTrip) {
 }
 
 TEST(Codec, LayoutIsTagVersionThenLittleEndianPayload) {
-  // storage/README.md, DoneRecord: "DON" 0x01, u32 length, hash bytes, u64 outputBytes.
+  // storage/README.md, DoneRecord: "DON" 0x02, u32 length, hash bytes, u64 outputBytes.
   const Bytes got = codec::encodeDone({"ab", 0x0102030405060708ull});
-  const Bytes want = {'D', 'O', 'N', 1, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1};
+  const Bytes want = {'D', 'O', 'N', 2, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1};
   EXPECT_EQ(got, want);
   for (const Sample& s : samples()) {
     ASSERT_GE(s.bytes.size(), 4u) << s.name;
@@ -153,13 +171,14 @@ TEST(Codec, RejectsWrongMagicAndVersionWithClearMessage) {
   } catch (const StoreError& e) {
     EXPECT_NE(std::string(e.what()).find("bad magic 'MSH', expected 'NOD'"), std::string::npos) << e.what();
   }
-  Bytes v2 = mesh;
-  v2[3] = 2;
+  Bytes other = mesh;
+  other[3] = codec::kRecordVersion + 1;
+  const std::string version = std::to_string(codec::kRecordVersion + 1);
   try {
-    codec::decodeMesh(v2);
-    FAIL() << "version 2 accepted";
+    codec::decodeMesh(other);
+    FAIL() << "version " << version << " accepted";
   } catch (const StoreError& e) {
-    EXPECT_NE(std::string(e.what()).find("unsupported version 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("unsupported version " + version), std::string::npos) << e.what();
   }
 }
 
@@ -183,8 +202,8 @@ TEST(Codec, RejectsUnknownImageFormat) {
   EXPECT_THROW(codec::decodeTexture(tex), StoreError);
   std::mt19937_64 rng(4);
   Bytes mesh = codec::encodeMesh(makeMesh(rng, 1, 1, 1));
-  // The last texture metadata starts 18 bytes before the end with its format byte.
-  mesh[mesh.size() - 18] = 200;
+  // The last texture metadata starts 18 bytes before the flags byte with its format byte.
+  mesh[mesh.size() - 19] = 200;
   EXPECT_THROW(codec::decodeMesh(mesh), StoreError);
 }
 

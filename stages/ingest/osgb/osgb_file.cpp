@@ -4,6 +4,7 @@
 #include "stages/ingest/jpeg_check.h"
 #include "stages/ingest/osgb/osgb_stream.h"
 
+#include <osg/CullFace>
 #include <osg/Geode>
 #include <osg/Geometry>
 #include <osg/Image>
@@ -110,7 +111,7 @@ osgDB::ReaderWriter* osgbReaderWriter() {
     reg->getReaderWriterForExtension("png");
     auto* wm = reg->getObjectWrapperManager();
     for (const char* c : {"osg::PagedLOD", "osg::Group", "osg::Geode", "osg::Geometry", "osg::StateSet",
-                          "osg::Material", "osg::Texture2D", "osg::Image", "osg::MatrixTransform",
+                          "osg::Material", "osg::CullFace", "osg::Texture2D", "osg::Image", "osg::MatrixTransform",
                           "osg::DrawElementsUInt", "osg::DrawElementsUShort", "osg::DrawArrays",
                           "osg::Vec3Array", "osg::Vec2Array", "osg::VertexBufferObject",
                           "osg::ElementBufferObject"})
@@ -130,6 +131,14 @@ struct TriangleSink {
   }
 };
 
+/// Face culling of a geometry as OSG draws it (osg::StateSet GL_CULL_FACE mode, osg::CullFace).
+struct Culling {
+  bool enabled = false;  // GL's default: both sides drawn
+  bool overridden = false;
+  osg::CullFace::Mode face = osg::CullFace::BACK;
+  bool faceOverridden = false;
+};
+
 /// Collects geometry in serialization order. PagedLOD: only inline children (empty file name).
 class Collector : public osg::NodeVisitor {
  public:
@@ -139,9 +148,13 @@ class Collector : public osg::NodeVisitor {
     std::vector<std::uint32_t> indices;
     const osg::Image* image = nullptr;
     bool textureWithoutImage = false;
+    Culling culling;  // as OSG draws this geometry
   };
 
-  Collector() : osg::NodeVisitor(TRAVERSE_ALL_CHILDREN) { matrices_.push_back(osg::Matrixd::identity()); }
+  Collector() : osg::NodeVisitor(TRAVERSE_ALL_CHILDREN) {
+    matrices_.push_back(osg::Matrixd::identity());
+    culling_.push_back(Culling{});
+  }
 
   std::vector<Piece> pieces;
   std::vector<const osg::Image*> images;  // unique, serialization order
@@ -152,27 +165,36 @@ class Collector : public osg::NodeVisitor {
   void apply(osg::Node& node) override {
     if (!enter(node)) return;
     noteStateSet(node.getStateSet());
+    culling_.push_back(inherit(culling_.back(), node.getStateSet()));
     traverse(node);
+    culling_.pop_back();
     path_.pop_back();
   }
 
   void apply(osg::Transform& t) override {
     if (!enter(t)) return;
     noteStateSet(t.getStateSet());
+    culling_.push_back(inherit(culling_.back(), t.getStateSet()));
     osg::Matrixd m = matrices_.back();
     t.computeLocalToWorldMatrix(m, this);
     matrices_.push_back(m);
     traverse(t);
     matrices_.pop_back();
+    culling_.pop_back();
     path_.pop_back();
   }
 
   void apply(osg::PagedLOD& lod) override {
     if (!enter(lod)) return;
+    culling_.push_back(inherit(culling_.back(), lod.getStateSet()));
     struct Leave {
       std::vector<const osg::Node*>& p;
-      ~Leave() { p.pop_back(); }
-    } leave{path_};
+      std::vector<Culling>& c;
+      ~Leave() {
+        p.pop_back();
+        c.pop_back();
+      }
+    } leave{path_, culling_};
     noteStateSet(lod.getStateSet());
     const unsigned nFiles = lod.getNumFileNames();
     for (unsigned i = 0; i < nFiles; ++i) {
@@ -191,6 +213,7 @@ class Collector : public osg::NodeVisitor {
   void apply(osg::Geometry& g) override {
     noteStateSet(g.getStateSet());
     Piece p;
+    p.culling = inherit(culling_.back(), g.getStateSet());
     const osg::Array* va = g.getVertexArray();
     if (!va || va->getNumElements() == 0) return;
     const osg::Matrixd& m = matrices_.back();
@@ -300,7 +323,30 @@ class Collector : public osg::NodeVisitor {
       }
   }
 
+  /// GL_CULL_FACE as OSG's state stack resolves it: a state set's mode replaces the inherited
+  /// one unless an ancestor set it with OVERRIDE and this one is not PROTECTED. The CullFace
+  /// attribute picks the side (BACK when absent, as in GL).
+  static Culling inherit(const Culling& parent, const osg::StateSet* ss) {
+    if (!ss) return parent;
+    Culling c = parent;
+    const osg::StateAttribute::GLModeValue mode = ss->getMode(GL_CULL_FACE);
+    if (!(mode & osg::StateAttribute::INHERIT) && (!parent.overridden || (mode & osg::StateAttribute::PROTECTED))) {
+      c.enabled = (mode & osg::StateAttribute::ON) != 0;
+      c.overridden = (mode & osg::StateAttribute::OVERRIDE) != 0;
+    }
+    if (const auto* cf = dynamic_cast<const osg::CullFace*>(ss->getAttribute(osg::StateAttribute::CULLFACE))) {
+      if (!parent.faceOverridden || (ss->getAttributePair(osg::StateAttribute::CULLFACE)->second &
+                                     osg::StateAttribute::PROTECTED)) {
+        c.face = cf->getMode();
+        c.faceOverridden = (ss->getAttributePair(osg::StateAttribute::CULLFACE)->second &
+                            osg::StateAttribute::OVERRIDE) != 0;
+      }
+    }
+    return c;
+  }
+
   std::vector<osg::Matrixd> matrices_;
+  std::vector<Culling> culling_;
   std::vector<const osg::Node*> path_;
 };
 
@@ -544,7 +590,25 @@ bool readFile(const std::string& path, FileContent& out, Diagnostics& diagnostic
   // Geometry, with the checks of bad input.
   bool anyUv = false;
   for (const auto& p : col.pieces) anyUv = anyUv || !p.uvs.empty();
-  std::size_t bad = 0;
+  std::size_t bad = 0, culledPieces = 0, drawnPieces = 0, hiddenPieces = 0;
+  for (auto& p : col.pieces) {
+    if (p.indices.empty()) continue;
+    if (p.culling.enabled && p.culling.face == osg::CullFace::FRONT_AND_BACK) {
+      ++hiddenPieces;  // OSG draws nothing of it
+      p.indices.clear();
+      continue;
+    }
+    if (p.culling.enabled && p.culling.face == osg::CullFace::FRONT)  // the back faces are what shows
+      for (std::size_t t = 0; t + 2 < p.indices.size(); t += 3) std::swap(p.indices[t + 1], p.indices[t + 2]);
+    ++(p.culling.enabled ? culledPieces : drawnPieces);
+  }
+  if (hiddenPieces)
+    diagnostics.warning(path, std::to_string(hiddenPieces) +
+                                  " geometries cull both faces (CullFace FRONT_AND_BACK: OSG draws nothing of them); "
+                                  "dropped");
+  // Double-sided unless every drawn geometry culls a side (a mix draws both: culling the rest
+  // would hide what the source shows).
+  mesh.doubleSided = drawnPieces > 0 || culledPieces == 0;
   for (const auto& p : col.pieces) {
     const std::size_t n = p.positions.size() / 3;
     const std::size_t base = mesh.vertexCount();

@@ -1,1 +1,1 @@
-citylod_add_test(test_ingest_obj SOURCES obj_reader_test.cpp LIBS citylod_ingest_obj citylod_synth LABELS ingest)
+citylod_add_test(test_ingest_obj SOURCES obj_reader_test.cpp LIBS citylod_ingest citylod_ingest_obj citylod_synth LABELS ingest)

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "stages/ingest/ingest.h"
 #include "tools/synth/synth.h"
 
 namespace fs = std::filesystem;
@@ -111,6 +112,33 @@ TEST(ObjReader, HandWrittenTileReadsTexturedAndUntexturedFaces) {
     EXPECT_FLOAT_EQ(m.uvs[2 * v + 1], float(1 - y / 2)) << "corner " << c << ": v flipped";
   }
   EXPECT_EQ(m.positions[3 * m.indices[8] + 2], 1.0);
+}
+
+TEST(ObjReader, InwardWoundBoxIsDoubleSidedUnlessTheConfigSaysOtherwise) {
+  // A closed box whose faces all wind clockwise seen from outside (normals inwards), as parts of
+  // ContextCapture's façades do. OBJ says nothing about culling: `ingest.double_sided: auto`
+  // draws both sides (a viewer then shows the walls from outside), `false` culls the backs.
+  const char* box =
+      "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n"
+      "f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n";
+  const fs::path root = tmpDir("inward");
+  writeHandTile(root, box, "", false);
+  const IngestPlan plan = planObj(root.string(), {});
+  ASSERT_EQ(plan.sources.size(), 1u) << plan.diagnostics.summary();
+  for (const auto& [option, want] : std::vector<std::pair<std::string, bool>>{{"auto", true}, {"true", true}, {"false", false}}) {
+    IngestOptions o;
+    o.doubleSided = option;
+    const IngestResult r = readTile(plan.sources.front(), plan, o);
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    ASSERT_EQ(r.mesh.triangleCount(), 12u);
+    EXPECT_EQ(r.mesh.doubleSided, want) << "ingest.double_sided: " << option;
+    // The winding is kept as written (inwards): the geometry is not "fixed".
+    const auto& p = r.mesh.positions;
+    const auto* i = &r.mesh.indices[0];
+    const double ax = p[3 * i[1]] - p[3 * i[0]], ay = p[3 * i[1] + 1] - p[3 * i[0] + 1];
+    const double bx = p[3 * i[2]] - p[3 * i[0]], by = p[3 * i[2] + 1] - p[3 * i[0] + 1];
+    EXPECT_GT(ax * by - ay * bx, 0) << "the bottom face (z = 0) winds counter-clockwise seen from above: inwards";
+  }
 }
 
 TEST(ObjReader, FinestLodFileOfAFolderIsChosen) {
