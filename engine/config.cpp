@@ -193,6 +193,9 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   ing.check("weld_tolerance", c.ingest.weldTolerance, c.ingest.weldTolerance >= 0, "must be >= 0");
   ing.get("double_sided", c.ingest.doubleSided);
   ing.oneOf("double_sided", c.ingest.doubleSided, {"auto", "true", "false"});
+  ing.get("fill_padding", c.ingest.fillPadding);
+  ing.get("jpeg_quality", c.ingest.jpegQuality);
+  ing.check("jpeg_quality", c.ingest.jpegQuality, c.ingest.jpegQuality >= 1 && c.ingest.jpegQuality <= 100, "must be 1..100");
   ing.finish();
 
   Section lod(ctx, top.child("lod"), "lod");
@@ -351,6 +354,8 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "max_texture_size" << YAML::Value << c.ingest.maxTextureSize;
   e << YAML::Key << "weld_tolerance" << YAML::Value << c.ingest.weldTolerance;
   e << YAML::Key << "double_sided" << YAML::Value << c.ingest.doubleSided;
+  e << YAML::Key << "fill_padding" << YAML::Value << c.ingest.fillPadding;
+  e << YAML::Key << "jpeg_quality" << YAML::Value << c.ingest.jpegQuality;
   e << YAML::EndMap;
   e << YAML::Key << "lod" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "texture" << YAML::Value << c.lod.texture;
@@ -412,6 +417,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
   o << "input=" << c.input << ";format=" << c.ingest.format << ";maxtex=" << c.ingest.maxTextureSize
     << ";weld=" << c.ingest.weldTolerance;
   if (c.ingest.doubleSided != "auto") o << ";sides=" << c.ingest.doubleSided;  // auto: the hash of before the key
+  if (c.ingest.fillPadding) o << ";pad=" << c.ingest.jpegQuality;  // off: the hash of before the key
   if (stage != "ingest" && (stage == "colour" || c.runs("colour"))) {
     const auto& k = c.colour;
     o << ";colour=v" << colour::kColourAlgorithmVersion << "," << k.enabled << "," << k.field.strength << "," << k.field.falloff << "," << k.border.tolerance << ","

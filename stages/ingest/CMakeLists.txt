@@ -22,5 +22,6 @@ target_link_libraries(citylod_ingest_tiles3d PUBLIC citylod_gltf nlohmann_json::
 target_compile_definitions(citylod_ingest_tiles3d PUBLIC CITYLOD_HAVE_DRACO=1)
 
 add_library(citylod_ingest STATIC ingest.cpp)
-target_link_libraries(citylod_ingest PUBLIC citylod_ingest_osgb citylod_ingest_obj citylod_ingest_ply citylod_ingest_tiles3d)
+target_link_libraries(citylod_ingest PUBLIC citylod_ingest_osgb citylod_ingest_obj citylod_ingest_ply citylod_ingest_tiles3d
+  PRIVATE citylod_retexture)  # retex::fillAtlasPadding (ingest.fill_padding)
 citylod_warnings(citylod_ingest)

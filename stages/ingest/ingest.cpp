@@ -1,4 +1,5 @@
 #include "stages/ingest/ingest.h"
+#include "stages/retexture/padding.h"
 
 #include <filesystem>
 
@@ -100,6 +101,16 @@ IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const 
       if (r.mesh.triangleCount() == 0)
         r.diagnostics.error(file, before == 0 ? "tile has no triangles" : "tile has no triangles left after repair");
     }
+  }
+  if (options.fillPadding && !r.diagnostics.hasErrors()) {
+    Diagnostics fill;
+    const retex::PaddingFillStats st = retex::fillAtlasPadding(r.mesh, options.jpegQuality, fill);
+    for (auto& item : fill.items) item.file = file;
+    r.diagnostics.merge(fill);
+    if (st.texturesFilled)
+      r.diagnostics.info(file, "padding filled in " + std::to_string(st.texturesFilled) + " textures (" +
+                                   std::to_string(st.texelsFilled) + " texels), " + std::to_string(st.bytesBefore) +
+                                   " -> " + std::to_string(st.bytesAfter) + " bytes");
   }
   if (r.diagnostics.hasErrors()) r.mesh = Mesh{};
   return r;

@@ -28,6 +28,10 @@ struct IngestOptions {
   /// a CullFace is on; glTF / 3D Tiles: the materials' doubleSided; OBJ and PLY say nothing:
   /// both sides), "true" / "false" = every tile.
   std::string doubleSided = "auto";
+  /// Fill the padding between the charts of every tile's textures (stages/retexture/padding.h),
+  /// re-encoding them at jpegQuality: the viewer's mip levels then keep the charts' colours.
+  bool fillPadding = false;
+  int jpegQuality = 92;  ///< JPEG quality of textures that ingest re-encodes (fillPadding)
 };
 
 /// The quadtree that the input tiles are leaves of. Node (level, x, y) covers the square

@@ -217,7 +217,8 @@ SurfaceHit SurfaceIndex::ray(const std::array<double, 3>& org, const std::array<
   return h;
 }
 
-TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding) : mesh_(mesh) {
+TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding, double keepRadius)
+    : mesh_(mesh) {
   images_.resize(mesh.textures.size());
   for (std::size_t t = 0; t < mesh.textures.size(); ++t) {
     const auto& tex = mesh.textures[t];
@@ -231,6 +232,7 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
     if (images_[t].empty()) diagnostics.error("", "texture " + std::to_string(t) + " cannot be decoded");
   }
   if (!fillPadding || !mesh.hasUvs() || mesh.faceTexture.empty()) return;
+  filled_.assign(images_.size(), 0);
   std::vector<std::vector<std::uint32_t>> facesOf(images_.size());
   for (std::size_t f = 0; f < mesh.triangleCount(); ++f)
     if (mesh.faceTexture[f] < images_.size()) facesOf[mesh.faceTexture[f]].push_back(std::uint32_t(f));
@@ -247,10 +249,11 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
         P[k][1] = double(mesh.uvs[2 * std::size_t(v) + 1]) * H;
         P[k][2] = 0;
       }
-      const int x0 = std::max(0, int(std::floor(std::min({P[0][0], P[1][0], P[2][0]}) - 1)));
-      const int x1 = std::min(W - 1, int(std::ceil(std::max({P[0][0], P[1][0], P[2][0]}) + 1)));
-      const int y0 = std::max(0, int(std::floor(std::min({P[0][1], P[1][1], P[2][1]}) - 1)));
-      const int y1 = std::min(H - 1, int(std::ceil(std::max({P[0][1], P[1][1], P[2][1]}) + 1)));
+      const double pad = std::ceil(keepRadius);
+      const int x0 = std::max(0, int(std::floor(std::min({P[0][0], P[1][0], P[2][0]}) - pad)));
+      const int x1 = std::min(W - 1, int(std::ceil(std::max({P[0][0], P[1][0], P[2][0]}) + pad)));
+      const int y0 = std::max(0, int(std::floor(std::min({P[0][1], P[1][1], P[2][1]}) - pad)));
+      const int y1 = std::min(H - 1, int(std::ceil(std::max({P[0][1], P[1][1], P[2][1]}) + pad)));
       if (double(x1 - x0) * double(y1 - y0) > 16e6) continue;  // broken UVs: leave as is
       for (int y = y0; y <= y1; ++y)
         for (int x = x0; x <= x1; ++x) {
@@ -260,7 +263,7 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
           const auto b = closestOnTriangle(p, P[0], P[1], P[2]);
           const double qx = (1 - b[0] - b[1]) * P[0][0] + b[0] * P[1][0] + b[1] * P[2][0] - p[0];
           const double qy = (1 - b[0] - b[1]) * P[0][1] + b[0] * P[1][1] + b[1] * P[2][1] - p[1];
-          if (qx * qx + qy * qy < 0.5) wt = 1;  // within ~0.7 texel: a texel the chart reads
+          if (qx * qx + qy * qy < keepRadius * keepRadius) wt = 1;  // a texel the chart reads
         }
     }
     std::vector<float> rgb(3 * w.size());
@@ -277,6 +280,7 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
       for (int x = 0; x < W; ++x) {
         const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
         if (keep[i] > 0) continue;
+        ++filled_[t];
         for (int k = 0; k < 3; ++k) row[3 * x + k] = cv::saturate_cast<std::uint8_t>(std::lround(rgb[3 * i + std::size_t(k)]));
       }
     }

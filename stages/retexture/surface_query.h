@@ -58,7 +58,9 @@ class TextureSampler {
   /// fillPadding: texels farther than 1 texel from every face of the mesh (the padding
   /// between charts) are refilled by push-pull from the chart texels, so bilinear lookups
   /// at chart borders do not pull in the padding colour.
-  TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding = false);
+  /// keepRadius: texels whose centre lies within this many texels of a face are kept.
+  TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding = false,
+                 double keepRadius = 0.7071);
   /// RGB 0..255 of the mesh at a surface point; false when the face has no texture.
   bool sample(std::uint32_t face, double b1, double b2, std::array<float, 3>& rgb) const;
   /// Area-filtered colour at a surface point, for a texel of a coarser atlas whose sides are
@@ -74,10 +76,13 @@ class TextureSampler {
   /// Bilinear lookup at glTF UV (u right, v down, 0..1) in texture t, clamped at the edges.
   void sampleUv(std::uint32_t t, double u, double v, std::array<float, 3>& rgb) const;
   const std::vector<cv::Mat>& images() const { return images_; }
+  /// Texels of texture t that fillPadding replaced (0 without fillPadding).
+  std::size_t filledTexels(std::uint32_t t) const { return t < filled_.size() ? filled_[t] : 0; }
 
  private:
   const Mesh& mesh_;
   std::vector<cv::Mat> images_;
+  std::vector<std::size_t> filled_;
 };
 
 /// Fills texels of weight 0 (rgb: 3 floats per texel, w: 0..1 per texel, W x H) by pull-push
