@@ -189,6 +189,42 @@ TEST_F(ServeTest, SendsFilesUncompressed) {
   EXPECT_EQ(r.body, js);
 }
 
+TEST_F(ServeTest, NeverServesTheStoreOrOtherHiddenFiles) {
+  writeFile(tiles / ".store" / "data.mdb", "LMDB");
+  writeFile(tiles / ".lock", "1234");
+  writeFile(tiles / "tiles" / ".x.glb.tmp", "partial");
+  EXPECT_EQ(get("/tiles/.store/data.mdb").status, 403);
+  EXPECT_EQ(get("/tiles/.lock").status, 403);
+  EXPECT_EQ(get("/tiles/tiles/.x.glb.tmp").status, 403);
+  EXPECT_EQ(get("/tiles/%2Estore/data.mdb").status, 403) << "percent-encoded";
+  EXPECT_EQ(get("/tiles/tileset.json").status, 200);
+}
+
+TEST_F(ServeTest, StreamsLargeFilesByteForByte) {
+  std::string big(3u << 20, '\0');
+  for (std::size_t i = 0; i < big.size(); ++i) big[i] = char((i * 2654435761u) >> 13);
+  writeFile(tiles / "big.glb", big);
+  const Reply r = get("/tiles/big.glb");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_NE(r.head.find("Content-Length: " + std::to_string(big.size())), std::string::npos) << r.head;
+  EXPECT_TRUE(r.body == big) << "body of " << r.body.size() << " bytes differs";
+}
+
+TEST_F(ServeTest, APortInUseIsAnErrorNotShared) {
+  ServeOptions o;
+  o.port = port;  // the fixture's server listens there
+  o.viewerDir = viewer.string();
+  o.nodeModulesDir = modules.string();
+  Server second(tiles.string(), o);
+  try {
+    second.start();
+    FAIL() << "a second server bound port " << port;
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot bind"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(get("/tiles/tileset.json").status, 200);
+}
+
 TEST(Serve, DefaultsToLoopback) {
   EXPECT_EQ(ServeOptions{}.host, "127.0.0.1");
 }

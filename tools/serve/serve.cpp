@@ -15,6 +15,7 @@
 #include <iostream>
 #include <iterator>
 #include <sstream>
+#include <vector>
 #include <stdexcept>
 #include <thread>
 #include <utility>
@@ -42,13 +43,22 @@ fs::path canonicalDir(const std::string& dir, const char* what) {
   return c;
 }
 
-bool readFile(const fs::path& file, std::string& out) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) return false;
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  out = std::move(ss).str();
-  return static_cast<bool>(in) || in.eof();
+/// A segment of the tileset folder that is never served: the build's own hidden files (the
+/// LMDB store `.store/`, the lock, temporary files), and any other dot-name.
+bool hiddenSegment(std::string_view relative) {
+  size_t start = 0;
+  while (start < relative.size()) {
+    if (relative[start] == '.') return true;
+    const size_t end = relative.find('/', start);
+    if (end == std::string_view::npos) break;
+    start = end + 1;
+  }
+  return false;
+}
+
+/// Whether `host` only reaches this machine.
+bool loopbackHost(const std::string& host) {
+  return host == "localhost" || host == "::1" || host.rfind("127.", 0) == 0;
 }
 
 std::string lower(std::string s) {
@@ -122,15 +132,19 @@ struct Server::Impl {
   int port = 0;
   bool running = false;
 
-  void sendFile(const fs::path& root, std::string_view relative, httplib::Response& res) const {
-    const Resolved r = resolveUnder(root, relative);
+  void sendFile(const fs::path& root, std::string_view relative, httplib::Response& res,
+                bool tileset = false) const {
+    const Resolved r = tileset && hiddenSegment(relative) ? Resolved{ResolveStatus::Forbidden, {}}
+                                                          : resolveUnder(root, relative);
     if (r.status == ResolveStatus::Forbidden) {
       res.status = 403;
       res.set_content("403 forbidden\n", "text/plain");
       return;
     }
-    std::string body;
-    if (r.status != ResolveStatus::Ok || !readFile(r.file, body)) {
+    std::error_code ec;
+    const std::uintmax_t size = r.status == ResolveStatus::Ok ? fs::file_size(r.file, ec) : 0;
+    auto in = r.status == ResolveStatus::Ok && !ec ? std::make_shared<std::ifstream>(r.file, std::ios::binary) : nullptr;
+    if (!in || !*in) {
       res.status = 404;
       res.set_content("404 not found\n", "text/plain");
       return;
@@ -138,13 +152,20 @@ struct Server::Impl {
     res.status = 200;
     res.set_header("X-Content-Type-Options", "nosniff");
     res.set_header("Cache-Control", "no-cache");
-    // A provider of known length, not set_content: Debian's httplib is built with Brotli and
-    // would compress every text/JavaScript/JSON body at quality 11 (seconds for three.js), and
-    // the byte counts of the browser test are meant to be the files' own sizes.
-    auto data = std::make_shared<const std::string>(std::move(body));
-    res.set_content_provider(data->size(), contentTypeFor(r.file).c_str(),
-                             [data](size_t offset, size_t length, httplib::DataSink& sink) {
-                               return sink.write(data->data() + offset, length);
+    // Streamed from the file in pieces of at most 256 KiB (a tile or a store-sized file is never
+    // read whole into memory), through a provider of known length, not set_content: Debian's
+    // httplib is built with Brotli and would compress every text/JavaScript/JSON body at quality
+    // 11 (seconds for three.js), and the byte counts of the browser test are meant to be the
+    // files' own sizes.
+    res.set_content_provider(size_t(size), contentTypeFor(r.file).c_str(),
+                             [in](size_t offset, size_t length, httplib::DataSink& sink) {
+                               std::vector<char> buf(std::min<size_t>(length, 256u << 10));
+                               in->clear();
+                               in->seekg(std::streamoff(offset));
+                               in->read(buf.data(), std::streamsize(buf.size()));
+                               const auto got = size_t(in->gcount());
+                               if (got == 0) return false;  // the file shrank under us
+                               return sink.write(buf.data(), got);
                              });
   }
 
@@ -157,7 +178,7 @@ struct Server::Impl {
       res.set_content("400 bad request\n", "text/plain");
       return;
     }
-    if (p.substr(0, kTiles.size()) == kTiles) return sendFile(tilesRoot, p.substr(kTiles.size()), res);
+    if (p.substr(0, kTiles.size()) == kTiles) return sendFile(tilesRoot, p.substr(kTiles.size()), res, true);
     if (p.substr(0, kModules.size()) == kModules) {
       std::string_view rest = p.substr(kModules.size());
       const size_t slash = rest.find('/');
@@ -192,6 +213,12 @@ Server::Server(const std::string& tilesetDir, ServeOptions options) : impl_(std:
   impl_->modulesRoot =
       canonicalDir(o.nodeModulesDir.empty() ? defaultNodeModulesDir() : o.nodeModulesDir, "node_modules");
   Impl* impl = impl_.get();
+  // SO_REUSEADDR only: httplib's default also sets SO_REUSEPORT, with which a second server binds
+  // a port another one is listening on (and the two share its connections).
+  impl_->http.set_socket_options([](socket_t sock) {
+    int yes = 1;
+    ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, reinterpret_cast<const char*>(&yes), sizeof yes);
+  });
   impl_->http.Get(".*", [impl](const httplib::Request& req, httplib::Response& res) { impl->handle(req, res); });
   if (o.logRequests) {
     impl_->http.set_logger([](const httplib::Request& req, const httplib::Response& res) {
@@ -212,7 +239,8 @@ int Server::start() {
     if (s.port <= 0) throw std::runtime_error("serve: cannot bind " + o.host + " on any port");
   } else {
     if (!s.http.bind_to_port(o.host.c_str(), o.port))
-      throw std::runtime_error("serve: cannot bind " + o.host + ":" + std::to_string(o.port));
+      throw std::runtime_error("serve: cannot bind " + o.host + ":" + std::to_string(o.port) +
+                               " (is another server using the port? try --port)");
     s.port = o.port;
   }
   s.running = true;
@@ -241,6 +269,9 @@ int serve(const std::string& tilesetDir, const ServeOptions& options) {
     const int port = server.start();
     std::signal(SIGINT, onStopSignal);
     std::signal(SIGTERM, onStopSignal);
+    if (!loopbackHost(options.host))
+      std::cerr << "warning: serving on " << options.host
+                << ", beyond loopback: anyone who can reach this machine can read the tileset\n";
     const std::string shownHost = options.host.find(':') != std::string::npos ? "[" + options.host + "]" : options.host;
     std::cout << "serving " << tilesetDir << " at http://" << shownHost << ":" << port
               << "/?tileset=/tiles/tileset.json (Ctrl-C stops)" << std::endl;

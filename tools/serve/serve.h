@@ -3,13 +3,15 @@
 // Layout of what it serves (and nothing else):
 //   /                 the viewer page (viewerDir/index.html)
 //   /<file>           the viewer's own files (viewerDir/<file>: main.js, ...)
-//   /tiles/<path>     the tileset folder
+//   /tiles/<path>     the tileset folder, but no path with a segment starting with "." (the
+//                     build's store `.store/`, its lock and temporary files are never served)
 //   /node_modules/<package>/<path>
 //                     the npm packages the viewer imports, only those named in kServedPackages
 //
 // Every request path is resolved under its root and refused (403) when it names "..", ".", a
 // backslash or an absolute path, or when it resolves (symlinks followed) outside that root.
-// Binds to loopback unless told otherwise.
+// Files are streamed in pieces, never read whole. Binds to loopback unless told otherwise (and
+// warns when told otherwise); a port another server listens on is an error, not shared.
 #pragma once
 
 #include <filesystem>
