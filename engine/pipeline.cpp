@@ -20,6 +20,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -40,6 +41,7 @@
 #include "engine/scheduler.h"
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
+#include "stages/ingest/tiles3d/quirks.h"
 #include "stages/lod/lod.h"
 #include "stages/pack/pack.h"
 #include "stages/merge/merge.h"
@@ -73,6 +75,15 @@ struct BuildContext {
   std::size_t totalCount[kStageCount]{};
   std::mutex failMu;
   std::vector<json> failures;
+  /// Producer quirks tolerated by the readers in this run (stages/ingest/tiles3d/quirks.h):
+  /// kind -> files (the plan's and the tiles read in this run; guarded by failMu).
+  std::map<std::string, std::size_t> tolerated;
+  void countTolerated(const Diagnostics& d) {
+    const auto q = tiles3d::toleratedQuirks(d);
+    if (q.empty()) return;
+    std::lock_guard lk(failMu);
+    for (const auto& [k, n] : q) tolerated[k] += n;
+  }
   /// Tree phase: hold lod jobs back instead of starting them (set while a phase that needs
   /// every leaf ingested has not run yet); they collect in `heldLod`.
   bool holdLod = false;
@@ -129,6 +140,7 @@ void runIngest(BuildContext& c, const TileKey& k) {
   }
   const SourceRecord& src = c.sources.at(k);
   IngestResult r = readTile(src, c.plan, c.cfg.ingest);
+  c.countTolerated(r.diagnostics);
   for (const auto& d : r.diagnostics.items)
     if (d.severity == Severity::Warning) c.log->warn("ingest {}: {}: {}", src.name, d.file, d.message);
   if (r.diagnostics.hasErrors()) {
@@ -415,6 +427,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
 
   log->info("planning input {}", cfg.input);
   c.plan = planInput(cfg.input, cfg.ingest);
+  c.countTolerated(c.plan.diagnostics);
   for (const auto& d : c.plan.diagnostics.items) {
     if (d.severity == Severity::Error) log->error("{}: {}", d.file, d.message);
     else if (d.severity == Severity::Warning) log->warn("{}: {}", d.file, d.message);
@@ -612,10 +625,18 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
 
   // ---- phase 2: merge (the output tree) ---------------------------------------------------
   const bool subset = part || colourPlan;  // no output tree, no export, no tileset.json
-  if (!subset) planOutput(c);
+  // A whole build in which no input tile could be read has nothing to show: it writes no
+  // tileset (an empty one would pass for a result and a viewer shows nothing) and ends with
+  // exit 2 (unusable input) once report.json lists the failures.
+  bool noTileRead = false;
+  if (!subset) {
+    auto txn = store->read();
+    noTileRead = std::none_of(c.sources.begin(), c.sources.end(), [&](const auto& s) { return txn.getNode(s.first).has_value(); });
+  }
+  if (!subset && !noTileRead) planOutput(c);
 
   // ---- phase 3: export --------------------------------------------------------------------
-  if (cfg.runs("export") && !subset) {
+  if (cfg.runs("export") && !subset && !noTileRead) {
     std::vector<Job> initial;
     for (const auto& o : c.output.nodes)
       if (!o.content.empty()) initial.push_back({kExport, o.info.key, estimateExport(c, o.info.key)});
@@ -687,9 +708,14 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       for (const auto& d : dirs)
         if (fs::is_empty(d, ec)) fs::remove(d, ec);
     }
-    const std::string js = buildTilesetJson(tiles, c.plan.georef, cfg.exportOptions);
-    std::vector<std::uint8_t> bytes(js.begin(), js.end());
-    writeFileAtomic(summary.tilesetPath, bytes);
+    if (noTileRead) {
+      fs::remove(summary.tilesetPath, ec);  // an earlier run's tileset does not describe this input
+      summary.tilesetPath.clear();
+    } else {
+      const std::string js = buildTilesetJson(tiles, c.plan.georef, cfg.exportOptions);
+      std::vector<std::uint8_t> bytes(js.begin(), js.end());
+      writeFileAtomic(summary.tilesetPath, bytes);
+    }
   }
 
   summary.tiles = c.sources.size();
@@ -734,6 +760,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   json fl = json::array();
   for (const auto& [stage, key, msg] : failures) fl.push_back({{"stage", stage}, {"node", key.name()}, {"message", msg}});
   report["failures"] = fl;
+  report["tolerated"] = c.tolerated;  // producer quirks read as meant: kind -> files, this run
   if (!c.colourReport.is_null()) report["colour"] = c.colourReport;
   if (!c.stitchReport.is_null()) report["stitch"] = c.stitchReport;
   {
@@ -767,6 +794,19 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   if (!cfg.trace.empty()) {
     std::ofstream o(cfg.trace);
     o << c.profiler.traceJson().dump() << "\n";
+  }
+  if (noTileRead) {
+    constexpr std::size_t kShown = 5;
+    std::string msg = "no input tile could be read (all " + std::to_string(c.sources.size()) +
+                      " failed); no tileset written. First failures:";
+    std::size_t shown = 0;
+    for (const auto& [stage, key, text] : failures) {
+      if (stage != "ingest" || !c.sources.count(key) || shown == kShown) continue;
+      ++shown;
+      msg += "\n  " + text.substr(0, text.find('\n'));  // the first (error) line: "error: FILE: PROBLEM"
+    }
+    if (c.sources.size() > shown) msg += "\n  ... (" + cfg.report + " lists them all)";
+    throw ConfigError(msg);
   }
   return summary;
 }

@@ -166,8 +166,17 @@ bool parseB3dm(const std::uint8_t* data, std::size_t size, B3dmView& out, std::s
     error = "b3dm feature/batch table lengths (" + std::to_string(glbOffset - 28) + " bytes) run past the end of the file";
     return false;
   }
-  if ((28 + ftJson) % 8 || ftBin % 8 || btJson % 8 || btBin % 8 || size % 8)
-    warning = "b3dm sections do not start and end on 8-byte boundaries";
+  {  // every section starts and ends on 8 bytes (3D Tiles 1.0 b3dm "Padding"): name the ones that do not
+    std::string off;
+    auto note = [&](const std::string& what) { off += (off.empty() ? "" : ", ") + what; };
+    const std::uint64_t ends[4] = {28 + ftJson, 28 + ftJson + ftBin, 28 + ftJson + ftBin + btJson, glbOffset};
+    const char* names[4] = {"feature table JSON", "feature table binary", "batch table JSON", "batch table binary"};
+    for (int i = 0; i < 4; ++i)
+      if (ends[i] % 8 && (i == 0 || ends[i] != ends[i - 1]))
+        note(std::string(names[i]) + " ends at byte " + std::to_string(ends[i]));
+    if (size % 8) note("byteLength " + std::to_string(size) + " is not a multiple of 8");
+    if (!off.empty()) warning = "b3dm sections do not start and end on 8-byte boundaries (" + off + ")";
+  }
   out.featureTableJson.assign(reinterpret_cast<const char*>(data + 28), ftJson);
   out.batchTableJson.assign(reinterpret_cast<const char*>(data + 28 + ftJson + ftBin), btJson);
   out.glbOffset = std::size_t(glbOffset);

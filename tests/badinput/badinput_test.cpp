@@ -20,6 +20,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <regex>
 #include <set>
 #include <sstream>
@@ -27,6 +28,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "stages/gltf/glb.h"
 #include "stages/ingest/ingest.h"
 #include "stages/ingest/jpeg_check.h"
 #include "stages/ingest/mesh_repair.h"
@@ -726,4 +728,98 @@ TEST(BadInput, WholeRunFinishesTheGoodTilesAndExits1) {
   std::size_t glbs = 0;
   for (const auto& e : fs::recursive_directory_iterator(dir / "out/tiles")) glbs += e.path().extension() == ".glb";
   EXPECT_GE(glbs, 1u) << "the good tiles reach the output";
+}
+
+// Issue 21: a build in which no input tile can be read writes no tileset (an empty one would
+// pass for a result, and a viewer shows nothing), exits 2 (unusable input) and names the first
+// failures; report.json lists them all. The output of an earlier good run of the same folder
+// goes too: it does not describe this input.
+TEST(BadInput, WholeRunWhereEveryTileFailsWritesNoTilesetAndExits2) {
+  const fs::path dir = tmpDir("allfail");
+  const fs::path city = synthCity(dir / "in", 2);
+  writeText(dir / "run.yaml", "input: in\noutput: out\nlod:\n  texture: downscale\nexport:\n  draco: false\n");
+  const CmdResult good = run(q(kBin) + " build -c " + q(dir / "run.yaml"));
+  ASSERT_EQ(good.code, 0) << good.out;
+  ASSERT_TRUE(fs::exists(dir / "out/tileset.json"));
+
+  editObj(tileObj(city, 0), "v ", "v nan 0 0");
+  editObj(tileObj(city, 1), "f ", "f 1/1 2/2 99999/3");
+  fs::remove_all(dir / "out/.store");  // the store would resume the good run (inputs are not hashed)
+  const CmdResult r = run(q(kBin) + " build -c " + q(dir / "run.yaml"));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("no input tile could be read"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(tileObj(city, 0).string() + ": line"), std::string::npos) << "file and problem\n" << r.out;
+  EXPECT_NE(r.out.find(tileObj(city, 1).string() + ": face"), std::string::npos) << "file and problem\n" << r.out;
+  EXPECT_EQ(r.out.find("tileset: "), std::string::npos) << "no tileset to point at\n" << r.out;
+  EXPECT_FALSE(fs::exists(dir / "out/tileset.json")) << "the earlier run's tileset is gone";
+  std::size_t contents = 0;
+  if (fs::exists(dir / "out/tiles"))
+    for (const auto& e : fs::recursive_directory_iterator(dir / "out/tiles")) contents += e.is_regular_file();
+  EXPECT_EQ(contents, 0u) << "no tiles either";
+  const auto report = nlohmann::json::parse(readText(dir / "out/report.json"));
+  EXPECT_FALSE(report["ok"].get<bool>());
+  EXPECT_EQ(report["failures"].size(), 2u) << report["failures"].dump(1);
+}
+
+// Issue 21: a CesiumLab-made 3D Tiles 1.0 set writes every integer of its glTF JSON as a float
+// ("texCoord":0.0, "index":0.0, "componentType":5126.0) and leaves out the root's refine. Four
+// Mars leaves rewritten that way build, the output passes `citylod check`, and every leaf logs
+// one warning per kind of quirk instead of failing.
+TEST(BadInput, WholeRunOfACesiumLabStyleTilesetBuilds) {
+  const fs::path dir = tmpDir("cesiumlab");
+  const fs::path mars = kData / "mars-jpl-landform-3dtiles";
+  std::function<void(nlohmann::json&)> floatify = [&](nlohmann::json& j) {
+    if (j.is_number_integer())
+      j = double(j.get<std::int64_t>());
+    else if (j.is_structured())
+      for (auto& v : j) floatify(v);
+  };
+  for (const char* name : {"000.b3dm", "0000.b3dm", "0001.b3dm", "0002.b3dm", "0003.b3dm"}) {
+    const std::string b = readText(mars / name);
+    B3dmView bv;
+    GlbView gv;
+    std::string err, warn;
+    ASSERT_TRUE(parseB3dm(reinterpret_cast<const std::uint8_t*>(b.data()), b.size(), bv, err, warn)) << err;
+    ASSERT_TRUE(parseGlb(reinterpret_cast<const std::uint8_t*>(b.data()) + bv.glbOffset, bv.glbSize, gv, err, warn))
+        << err;
+    auto g = nlohmann::json::parse(gv.json);
+    g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["texCoord"] = 0;
+    floatify(g);
+    const auto out = wrapB3dm(writeGlb(g.dump(), std::vector<std::uint8_t>(gv.bin, gv.bin + gv.binSize)));
+    writeText(dir / "in" / name, std::string(out.begin(), out.end()));
+  }
+  // The Mars subtree of 000.b3dm (four leaves) as the whole tileset, its root without refine.
+  auto ts = nlohmann::json::parse(readText(mars / "tileset.json"));
+  std::function<const nlohmann::json*(const nlohmann::json&)> find = [&](const nlohmann::json& t) -> const nlohmann::json* {
+    if (t.contains("content") && t["content"]["uri"] == "000.b3dm") return &t;
+    if (t.contains("children"))
+      for (const auto& c : t["children"])
+        if (const auto* f = find(c)) return f;
+    return nullptr;
+  };
+  const nlohmann::json* sub = find(ts["root"]);
+  ASSERT_NE(sub, nullptr);
+  nlohmann::json root = *sub;
+  root.erase("refine");
+  ts["root"] = root;
+  writeText(dir / "in/tileset.json", ts.dump());
+  writeText(dir / "run.yaml", "input: in/tileset.json\noutput: out\nlod:\n  texture: downscale\nexport:\n  draco: false\n");
+
+  const CmdResult r = run(q(kBin) + " build -c " + q(dir / "run.yaml"));
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::size_t floats = 0;
+  for (std::size_t at = r.out.find("tolerated integer_as_float"); at != std::string::npos;
+       at = r.out.find("tolerated integer_as_float", at + 1))
+    ++floats;
+  EXPECT_EQ(floats, 4u) << "one warning per leaf\n" << r.out;
+  EXPECT_NE(r.out.find("tolerated refine_missing"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("texCoord"), std::string::npos) << r.out;
+  const CmdResult c = run(q(kBin) + " check " + q(dir / "out/tileset.json"));
+  EXPECT_EQ(c.code, 0) << c.out;
+  const auto report = nlohmann::json::parse(readText(dir / "out/report.json"));
+  EXPECT_TRUE(report["ok"].get<bool>());
+  EXPECT_EQ(report["input"]["tiles"].get<std::size_t>(), 4u);
+  // The run report counts the quirks: files per kind.
+  EXPECT_EQ(report["tolerated"].value("integer_as_float", std::size_t(0)), 4u) << report["tolerated"].dump();
+  EXPECT_GE(report["tolerated"].value("refine_missing", std::size_t(0)), 1u) << report["tolerated"].dump();
 }

@@ -343,5 +343,29 @@ TEST(Check, ValidatorScriptFailsOnAnInvalidGlb) {
   EXPECT_NE(readText(log).find("ACCESSOR_MAX_MISMATCH"), std::string::npos) << readText(log);
 }
 
+
+// Issue 21: a tileset in which no tile has content passes every per-tile rule, and a viewer
+// shows nothing: an error.
+TEST(Check, TilesetWithoutAnyContentIsAnError) {
+  const fs::path dir = freshDir();
+  exportTree(dir, ExportOptions{});
+  std::function<void(json&)> strip = [&](json& t) {
+    t.erase("content");
+    if (t.contains("children"))
+      for (auto& c : t["children"]) strip(c);
+  };
+  editJson(dir / "tileset.json", [&](json& j) { strip(j["root"]); });
+  const auto r = checkTileset((dir / "tileset.json").string(), TilesetCheckOptions{});
+  EXPECT_EQ(r.contents, 0u);
+  EXPECT_TRUE(hasErrorContaining(r, "no tile has content")) << r.diagnostics.summary();
+  // A lone root without content (what an empty build would have written).
+  writeText(dir / "tileset.json",
+            R"({"asset":{"version":"1.1"},"geometricError":0,"root":{"boundingVolume":{"box":[0,0,0,1,0,0,0,1,0,0,0,1]},)"
+            R"("geometricError":0,"refine":"REPLACE"}})");
+  const auto lone = checkTileset((dir / "tileset.json").string(), TilesetCheckOptions{});
+  ASSERT_EQ(lone.diagnostics.items.size(), 1u) << lone.diagnostics.summary();
+  EXPECT_TRUE(hasErrorContaining(lone, "no tile has content")) << lone.diagnostics.summary();
+}
+
 }  // namespace
 }  // namespace citylod

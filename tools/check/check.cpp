@@ -195,6 +195,7 @@ struct Checker {
   std::vector<std::size_t> tileStack{};
   std::size_t contentTile = 0;
   TileContentMesh* meshSink = nullptr;
+  std::size_t contentEntries = 0;  ///< content objects met (uri or not, external tilesets included)
 
   void error(const std::string& file, const std::string& msg) { report.diagnostics.error(file, msg); }
   void warning(const std::string& file, const std::string& msg) { report.diagnostics.warning(file, msg); }
@@ -876,6 +877,7 @@ struct Checker {
           contents.push_back({&tile["contents"][i], where + ".contents[" + std::to_string(i) + "]"});
     }
     for (const auto& [content, cwhere] : contents) {
+      ++contentEntries;
       if (!content->is_object()) {
         error(file, cwhere + " must be an object");
         continue;
@@ -1009,6 +1011,19 @@ struct Checker {
     openTilesets.erase(canonical);
     gltfToZUp = savedUp;
   }
+
+  // The top tileset, then the rule on the whole: a tileset must show something. One without
+  // any content (an empty build's, say) passes every per-tile rule and a viewer shows nothing.
+  void checkAll(const fs::path& path) {
+    checkTilesetFile(path, kIdentity, nullptr, std::numeric_limits<double>::infinity(), 0);
+    if (report.contents > 0 || report.tiles == 0) return;  // no root: reported already
+    if (contentEntries == 0)
+      error(path.string(), "no tile has content: the tileset's " + std::to_string(report.tiles) +
+                               " tile(s) hold no geometry, so a viewer shows nothing");
+    else
+      error(path.string(), "no content file of the tileset exists: " + std::to_string(report.tiles) +
+                               " tile(s), nothing a viewer could show");
+  }
 };
 
 }  // namespace
@@ -1016,7 +1031,7 @@ struct Checker {
 TilesetCheckReport checkTileset(const std::string& tilesetPath, const TilesetCheckOptions& options) {
   TilesetCheckReport report;
   Checker checker{options, report, fs::path(tilesetPath).parent_path(), {}};
-  checker.checkTilesetFile(fs::path(tilesetPath), kIdentity, nullptr, std::numeric_limits<double>::infinity(), 0);
+  checker.checkAll(fs::path(tilesetPath));
   return report;
 }
 
@@ -1029,7 +1044,7 @@ TilesetCheckReport loadTileMeshes(const std::string& tilesetPath, const std::fun
   checker.onTile = &onTile;
   checker.onContent = &onContent;
   checker.withoutRootTransform = withoutRootTransform;
-  checker.checkTilesetFile(fs::path(tilesetPath), kIdentity, nullptr, std::numeric_limits<double>::infinity(), 0);
+  checker.checkAll(fs::path(tilesetPath));
   return report;
 }
 

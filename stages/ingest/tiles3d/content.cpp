@@ -17,6 +17,8 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <set>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -26,8 +28,10 @@
 #endif
 
 #include "stages/gltf/glb.h"
+#include "stages/gltf/json_integer.h"
 #include "stages/ingest/jpeg_check.h"
 #include "stages/ingest/tiles3d/image_header.h"
+#include "stages/ingest/tiles3d/quirks.h"
 
 namespace citylod::tiles3d {
 
@@ -43,6 +47,11 @@ constexpr std::uint64_t kMaxUnbackedCount = std::uint64_t(1) << 26;  // accessor
 // glTF componentType and primitive mode values.
 constexpr std::uint64_t kByte = 5120, kUByte = 5121, kShort = 5122, kUShort = 5123, kUInt = 5125, kFloat = 5126;
 constexpr std::uint64_t kModeTriangles = 4, kModeStrip = 5, kModeFan = 6;
+// bufferView targets.
+constexpr std::uint64_t kArrayBuffer = 34962, kElementArrayBuffer = 34963;
+// Largest index into a glTF array that is accepted.
+constexpr std::uint64_t kMaxIndex = std::uint64_t(std::numeric_limits<std::int32_t>::max());
+constexpr std::uint64_t kMaxUnsigned = std::numeric_limits<std::uint64_t>::max();
 
 std::uint32_t le32(const std::uint8_t* p) {
   return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
@@ -114,6 +123,24 @@ bool readFile(const std::filesystem::path& path, std::vector<std::uint8_t>& out,
   return true;
 }
 
+// The one place an integer is taken from the content's JSON (gltf::readUnsignedInteger): `v`
+// is field `field` of `where`. An integral float (0.0, 1e2) is read as the integer it is and
+// noted as a producer quirk; a fraction or a value outside [0, max] is false with `why`
+// naming the field and the value.
+bool jsonInteger(const json& v, const std::string& where, const char* field, std::uint64_t max, std::uint64_t& out,
+                 QuirkLog& quirks, std::string& why) {
+  const gltf::IntegerForm form = gltf::readUnsignedInteger(v, max, out);
+  if (form == gltf::IntegerForm::Integer) return true;
+  const std::string what = where + " '" + field + "'";
+  if (form == gltf::IntegerForm::IntegralFloat) {
+    quirks.note("integer_as_float", field,
+                "integer field " + what + " is written as the float " + v.dump() + "; read as " + std::to_string(out));
+    return true;
+  }
+  why = gltf::integerError(what, v, form, max);
+  return false;
+}
+
 // A range of bytes inside a buffer (GLB BIN chunk, data: URI or external file).
 struct Bytes {
   const std::uint8_t* data = nullptr;
@@ -128,6 +155,7 @@ struct Reader {
   const json& doc;
   const GlbView& glb;
   Mesh& mesh;
+  QuirkLog& quirks;
   const json* accessors = &emptyArray();
   const json* bufferViews = &emptyArray();
   const json* buffers = &emptyArray();
@@ -142,6 +170,8 @@ struct Reader {
   std::map<std::size_t, std::uint32_t> textureOfImage{};                 // glTF image -> mesh texture
   std::size_t nodeVisits = 0;
   bool anyUvs = false;
+  bool anyDoubleSided = false;     // some triangle primitive's material is doubleSided
+  std::size_t trianglePrimitives = 0;
   bool warnedTextureTransform = false;
   bool failed = false;
 
@@ -162,15 +192,21 @@ struct Reader {
     return true;
   }
 
-  // Optional non-negative integer member: -1 when absent; -2 (after an error) when malformed.
+  // A glTF integer field (jsonInteger); false after an error naming the field.
+  bool integer(const json& v, const std::string& where, const char* field, std::uint64_t max, std::uint64_t& out) {
+    std::string why;
+    if (jsonInteger(v, where, field, max, out, quirks, why)) return true;
+    error(why);
+    return false;
+  }
+
+  // Optional index member: -1 when absent; -2 (after an error) when malformed.
   std::int64_t index(const json& obj, const char* key, const std::string& where) {
     const json* v = member(obj, key);
     if (v == nullptr) return -1;
-    if (!v->is_number_unsigned() || v->get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
-      error(where + ": '" + key + "' is not a valid index");
-      return -2;
-    }
-    return static_cast<std::int64_t>(v->get<std::uint64_t>());
+    std::uint64_t u = 0;
+    if (!integer(*v, where, key, kMaxIndex, u)) return -2;
+    return static_cast<std::int64_t>(u);
   }
 
   // Optional non-negative integer member with a default; false (after an error) when malformed.
@@ -181,11 +217,23 @@ struct Reader {
       out = dflt;
       return true;
     }
-    if (!v->is_number_unsigned()) {
-      error(where + ": '" + key + "' is not a non-negative integer");
+    return integer(*v, where, key, kMaxUnsigned, out);
+  }
+
+  // Elements of index array `key` of `obj` (node children, scene nodes); false after an error.
+  bool indexArray(const json& obj, const char* key, const std::string& where, std::vector<std::int64_t>& out) {
+    out.clear();
+    const json* a = member(obj, key);
+    if (a == nullptr) return true;
+    if (!a->is_array()) {
+      error(where + " " + key + " is not an array");
       return false;
     }
-    out = v->get<std::uint64_t>();
+    for (std::size_t k = 0; k < a->size(); ++k) {
+      std::uint64_t u = 0;
+      if (!integer((*a)[k], where + " " + key + "[" + std::to_string(k) + "]", key, kMaxIndex, u)) return false;
+      out.push_back(static_cast<std::int64_t>(u));
+    }
     return true;
   }
 
@@ -281,7 +329,10 @@ struct Reader {
   }
 
   // Buffer view `i`: its bytes (checked to lie inside its buffer) and byteStride (0: packed).
-  bool bufferView(std::int64_t i, const std::string& tag, Bytes& out, std::uint64_t& stride) {
+  // `use` is the target its use needs (kArrayBuffer for vertex attributes, kElementArrayBuffer
+  // for indices, 0 for images and Draco streams, which ask for none): a `target` that says
+  // otherwise is a producer quirk (viewers bind by use) and is noted, not followed.
+  bool bufferView(std::int64_t i, const std::string& tag, Bytes& out, std::uint64_t& stride, std::uint64_t use = 0) {
     if (i < 0 || std::size_t(i) >= bufferViews->size()) {
       error(tag + ": bufferView " + std::to_string(i) + " does not exist");
       return false;
@@ -299,6 +350,18 @@ struct Reader {
     if (!unsignedField(*bv, "byteOffset", 0, where, off) || !unsignedField(*bv, "byteLength", 0, where, len) ||
         !unsignedField(*bv, "byteStride", 0, where, stride))
       return false;
+    std::uint64_t target = 0;
+    if (!unsignedField(*bv, "target", 0, where, target)) return false;
+    if (target != 0 && use != 0 && target != use) {
+      auto targetName = [](std::uint64_t t) {
+        return t == kArrayBuffer          ? std::string("34962 (ARRAY_BUFFER)")
+               : t == kElementArrayBuffer ? std::string("34963 (ELEMENT_ARRAY_BUFFER)")
+                                          : std::to_string(t) + " (not a glTF target)";
+      };
+      quirks.note("buffer_view_target", "target",
+                  where + " has target " + targetName(target) + " but is read as " + tag + ", which needs " +
+                      targetName(use) + "; read by its use");
+    }
     Bytes buf;
     if (!buffer(b, tag, buf)) return false;
     if (off > buf.size || len > buf.size - off) {
@@ -368,11 +431,15 @@ struct Reader {
     const json* a = element(*accessors, i, "accessor");
     if (a == nullptr) return nullptr;
     const json* ct = member(*a, "componentType");
-    if (ct == nullptr || !ct->is_number_unsigned() || componentBytes(ct->get<std::uint64_t>()) == 0) {
-      error(tag + " has an unexpected type or component type");
+    if (ct == nullptr) {
+      error(tag + " has no componentType");
       return nullptr;
     }
-    componentType = ct->get<std::uint64_t>();
+    if (!integer(*ct, tag, "componentType", kMaxUnsigned, componentType)) return nullptr;
+    if (componentBytes(componentType) == 0) {
+      error(tag + " has an unexpected component type " + std::to_string(componentType));
+      return nullptr;
+    }
     return a;
   }
 
@@ -383,6 +450,7 @@ struct Reader {
 
   // Reads accessor `i` (its type must have `comps` components) as doubles.
   bool readAccessor(std::int64_t i, int comps, const char* what, std::vector<double>& out) {
+    const std::uint64_t use = std::strcmp(what, "indices") == 0 ? kElementArrayBuffer : kArrayBuffer;
     const std::string tag = std::string(what) + " accessor " + std::to_string(i);
     std::uint64_t ct = 0;
     const json* a = accessor(i, tag, ct);
@@ -416,7 +484,7 @@ struct Reader {
     }
     Bytes view;
     std::uint64_t stride = 0;
-    if (!bufferView(bvi, tag, view, stride)) return false;
+    if (!bufferView(bvi, tag, view, stride, use)) return false;
     const std::size_t cb = componentBytes(ct);
     const std::size_t elem = cb * std::size_t(comps);
     if (stride == 0) stride = elem;
@@ -447,9 +515,11 @@ struct Reader {
   }
 
   // Mesh texture of the primitive's base colour, kNoTexture when it has none; `texCoord` is
-  // the TEXCOORD set it uses.
-  std::uint32_t textureOf(const json& prim, std::uint64_t& texCoord) {
+  // the TEXCOORD set it uses, `doubleSided` its material's (glTF: false by default, and for
+  // the default material of a primitive without one).
+  std::uint32_t textureOf(const json& prim, std::uint64_t& texCoord, bool& doubleSided) {
     texCoord = 0;
+    doubleSided = false;
     const std::int64_t mi = index(prim, "material", "primitive");
     if (mi < 0) return kNoTexture;
     if (std::size_t(mi) >= materials->size()) {
@@ -458,6 +528,17 @@ struct Reader {
     }
     const json* mat = element(*materials, mi, "material");
     if (mat == nullptr) return kNoTexture;
+    if (const json* ds = member(*mat, "doubleSided")) {
+      if (ds->is_boolean()) {
+        doubleSided = ds->get<bool>();
+      } else {
+        // 0 / 1 (a writer without booleans) mean what they say; anything else the default.
+        doubleSided = ds->is_number() && ds->get<double>() != 0;
+        quirks.note("double_sided_not_boolean", "doubleSided",
+                    "material " + std::to_string(mi) + " doubleSided is " + ds->dump() + ", not a boolean; read as " +
+                        (doubleSided ? "true" : "false"));
+      }
+    }
     const json* pbr = member(*mat, "pbrMetallicRoughness");
     const json* info = pbr != nullptr ? member(*pbr, "baseColorTexture") : nullptr;
     if (info == nullptr) return kNoTexture;
@@ -625,12 +706,14 @@ struct Reader {
     }
     auto attribute = [&](const std::string& key) -> const draco::PointAttribute* {
       const json* id = member(*attrs, key.c_str());
-      if (id == nullptr || !id->is_number_unsigned() ||
-          id->get<std::uint64_t>() > std::numeric_limits<std::uint32_t>::max())
+      std::uint64_t u = 0;
+      if (id == nullptr ||
+          !integer(*id, "KHR_draco_mesh_compression attributes", key.c_str(), std::numeric_limits<std::uint32_t>::max(), u))
         return nullptr;
-      return dm->GetAttributeByUniqueId(static_cast<std::uint32_t>(id->get<std::uint64_t>()));
+      return dm->GetAttributeByUniqueId(static_cast<std::uint32_t>(u));
     };
     const draco::PointAttribute* pa = attribute("POSITION");
+    if (failed) return false;
     if (pa == nullptr || pa->num_components() != 3) {
       error("Draco mesh has no 3-component POSITION attribute");
       return false;
@@ -638,6 +721,7 @@ struct Reader {
     const std::uint32_t n = dm->num_points();
     g.positions.resize(std::size_t(n) * 3);
     const draco::PointAttribute* ta = attribute("TEXCOORD_" + std::to_string(texCoord));
+    if (failed) return false;
     if (ta != nullptr && ta->num_components() != 2) ta = nullptr;
     if (ta != nullptr) g.uvs.resize(std::size_t(n) * 2);
     for (std::uint32_t i = 0; i < n; ++i) {
@@ -677,8 +761,11 @@ struct Reader {
       return;
     }
     std::uint64_t texCoord = 0;
-    const std::uint32_t tex = textureOf(prim, texCoord);
+    bool doubleSided = false;
+    const std::uint32_t tex = textureOf(prim, texCoord, doubleSided);
     if (failed) return;
+    ++trianglePrimitives;
+    anyDoubleSided = anyDoubleSided || doubleSided;
     Geometry g;
     const json* exts = member(prim, "extensions");
     if (const json* d = exts != nullptr ? member(*exts, "KHR_draco_mesh_compression") : nullptr) {
@@ -801,21 +888,7 @@ struct Reader {
 
   // Child node indices of node `n`; false after an error.
   bool children(const json& n, std::int64_t i, std::vector<std::int64_t>& out) {
-    out.clear();
-    const json* c = member(n, "children");
-    if (c == nullptr) return true;
-    if (!c->is_array()) {
-      error("node " + std::to_string(i) + " children is not an array");
-      return false;
-    }
-    for (const auto& v : *c) {
-      if (!v.is_number_unsigned() || v.get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
-        error("node " + std::to_string(i) + " has a malformed child index");
-        return false;
-      }
-      out.push_back(static_cast<std::int64_t>(v.get<std::uint64_t>()));
-    }
-    return true;
+    return indexArray(n, "children", "node " + std::to_string(i), out);
   }
 
   void addNode(std::int64_t i, const Mat4& parent, int depth) {
@@ -871,6 +944,7 @@ struct Reader {
         !topArray("meshes", meshes) || !topArray("nodes", nodes) || !topArray("materials", materials) ||
         !topArray("textures", textures) || !topArray("images", images) || !topArray("scenes", scenes))
       return;
+    noteUndeclaredExtensions();
     if (const json* req = member(doc, "extensionsRequired"))
       for (const auto& e : req->is_array() ? *req : emptyArray()) {
         if (!e.is_string()) continue;
@@ -887,19 +961,7 @@ struct Reader {
       if (s < 0 || std::size_t(s) >= scenes->size()) s = 0;
       const json* scene = element(*scenes, s, "scene");
       if (scene == nullptr) return;
-      if (const json* ns = member(*scene, "nodes")) {
-        if (!ns->is_array()) {
-          error("scene " + std::to_string(s) + " nodes is not an array");
-          return;
-        }
-        for (const auto& v : *ns) {
-          if (!v.is_number_unsigned() || v.get<std::uint64_t>() > std::uint64_t(std::numeric_limits<std::int32_t>::max())) {
-            error("scene " + std::to_string(s) + " has a malformed node index");
-            return;
-          }
-          roots.push_back(static_cast<std::int64_t>(v.get<std::uint64_t>()));
-        }
-      }
+      if (!indexArray(*scene, "nodes", "scene " + std::to_string(s), roots)) return;
     } else {  // no scene: every node that is nobody's child
       std::vector<bool> child(nodes->size(), false);
       std::vector<std::int64_t> kids;
@@ -915,11 +977,47 @@ struct Reader {
     }
     for (std::int64_t r : roots) addNode(r, datasetFromGltf, 0);
     if (!anyUvs) mesh.uvs.clear();
+    // Both sides are drawn when any primitive's material asks for it (a mesh has one flag);
+    // primitives whose materials are all single-sided (glTF's default) give a culled mesh.
+    if (trianglePrimitives > 0) mesh.doubleSided = anyDoubleSided;
+  }
+
+  // Extensions used on materials, textures, meshes, ... but missing from extensionsUsed
+  // (KHR_materials_unlit is the usual one): the glTF is read as if they were declared, and
+  // each is noted once.
+  void noteUndeclaredExtensions() {
+    std::set<std::string> declared;
+    if (const json* used = member(doc, "extensionsUsed"); used != nullptr && used->is_array())
+      for (const auto& e : *used)
+        if (e.is_string()) declared.insert(e.get<std::string>());
+    std::map<std::string, std::string> undeclared;  // extension -> where it is first used
+    std::vector<std::pair<const json*, std::string>> stack{{&doc, std::string()}};
+    while (!stack.empty()) {
+      const auto [v, path] = stack.back();
+      stack.pop_back();
+      if (v->is_object()) {
+        for (auto it = v->begin(); it != v->end(); ++it) {
+          if (it.key() == "extras") continue;  // application data, not glTF
+          if (it.key() == "extensions" && it->is_object()) {
+            for (auto e = it->begin(); e != it->end(); ++e)
+              if (!declared.count(e.key())) undeclared.emplace(e.key(), path.empty() ? "the glTF root" : path);
+          }
+          if (it->is_structured()) stack.push_back({&*it, path.empty() ? it.key() : path + "." + it.key()});
+        }
+      } else if (v->is_array()) {
+        for (std::size_t k = 0; k < v->size(); ++k)
+          if ((*v)[k].is_structured()) stack.push_back({&(*v)[k], path + "[" + std::to_string(k) + "]"});
+      }
+    }
+    for (const auto& [ext, where] : undeclared)
+      quirks.note("undeclared_extension", ext,
+                  ext + " is used (" + where + ") but not listed in extensionsUsed; read as if it were");
   }
 };
 
 bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
-             const Mat4& datasetFromGltf, const IngestOptions& options, Mesh& mesh, Diagnostics& diags) {
+             const Mat4& datasetFromGltf, const IngestOptions& options, Mesh& mesh, Diagnostics& diags,
+             QuirkLog& quirks) {
   if (size < 20) {
     diags.error(name, "truncated glTF binary: " + std::to_string(size) + " bytes");
     return false;
@@ -950,6 +1048,7 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
     diags.error(name, "malformed glTF binary: " + err);
     return false;
   }
+  if (!misaligned.empty()) quirks.note("glb_chunk_misaligned", "", misaligned + "; read as it is");
   std::size_t jsonEnd = glb.json.size();
   while (jsonEnd > 0 && (glb.json[jsonEnd - 1] == ' ' || glb.json[jsonEnd - 1] == '\0')) --jsonEnd;
   json doc = json::parse(glb.json.begin(), glb.json.begin() + std::ptrdiff_t(jsonEnd), nullptr,
@@ -958,7 +1057,7 @@ bool readGlb(const std::uint8_t* data, std::size_t size, const std::string& name
     diags.error(name, "glTF JSON could not be parsed");
     return false;
   }
-  Reader r{name, baseDir, options, diags, doc, glb, mesh};
+  Reader r{name, baseDir, options, diags, doc, glb, mesh, quirks};
   try {
     r.run(datasetFromGltf);
   } catch (const std::exception& e) {  // a JSON type error missed above, or out of memory
@@ -989,12 +1088,21 @@ std::string percentDecode(const std::string& s) {
   return out;
 }
 
-bool readContent(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
-                 const ContentPlacement& placement, const IngestOptions& options, Mesh& mesh, Diagnostics& diags) {
-  mesh = Mesh{};
+namespace {
+
+bool readContentTolerant(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
+                         const ContentPlacement& placement, const IngestOptions& options, Mesh& mesh,
+                         Diagnostics& diags, QuirkLog& quirks) {
   if (size >= 4 && std::memcmp(data, "glTF", 4) == 0)
     return readGlb(data, size, name, baseDir, mul(placement.datasetFromTile, placement.gltfUpFix), options, mesh,
-                   diags);
+                   diags, quirks);
+  if (size >= 4)
+    for (const auto& [magic, what] : {std::pair{"pnts", "a point cloud (pnts)"}, std::pair{"i3dm", "instanced models (i3dm)"},
+                                      std::pair{"cmpt", "a composite (cmpt)"}})
+      if (std::memcmp(data, magic, 4) == 0) {
+        diags.error(name, std::string("content is ") + what + ", not a b3dm or glb mesh");
+        return false;
+      }
   if (size < 28) {
     diags.error(name, "truncated b3dm: " + std::to_string(size) + " bytes, the header alone needs 28");
     return false;
@@ -1027,13 +1135,14 @@ bool readContent(const std::uint8_t* data, std::size_t size, const std::string& 
                           std::to_string(size) + "-byte file");
     return false;
   }
-  // Sections off the 8-byte grid (older writers) are read as they are: the warning is dropped.
+  // Sections off the 8-byte grid (older writers) are read as they are, noted as a quirk.
   B3dmView b3dm;
   std::string err, misaligned;
   if (!parseB3dm(data, size, b3dm, err, misaligned)) {
     diags.error(name, "malformed b3dm: " + err);
     return false;
   }
+  if (!misaligned.empty()) quirks.note("b3dm_misaligned", "", misaligned + "; read as it is");
   Mat4 tileFromGltf = placement.gltfUpFix;
   if (!b3dm.featureTableJson.empty()) {
     const auto ft = nlohmann::json::parse(b3dm.featureTableJson, nullptr, /*allow_exceptions=*/false);
@@ -1050,8 +1159,14 @@ bool readContent(const std::uint8_t* data, std::size_t size, const std::string& 
           ok = ok && (*rtc)[i].is_number();
           if (ok) c[i] = (*rtc)[i].get<double>();
         }
-      } else if (rtc->is_object() && rtc->contains("byteOffset") && (*rtc)["byteOffset"].is_number_unsigned()) {
-        const auto off = (*rtc)["byteOffset"].get<std::uint64_t>();
+      } else if (rtc->is_object() && rtc->contains("byteOffset")) {
+        std::uint64_t off = 0;
+        std::string why;
+        if (!jsonInteger((*rtc)["byteOffset"], "b3dm feature table RTC_CENTER", "byteOffset", kMaxUnsigned, off, quirks,
+                         why)) {
+          diags.error(name, why);
+          return false;
+        }
         if (off <= ftBin && ftBin - off >= 12) {
           ok = true;
           for (int i = 0; i < 3; ++i) {
@@ -1069,7 +1184,18 @@ bool readContent(const std::uint8_t* data, std::size_t size, const std::string& 
     }
   }
   return readGlb(data + b3dm.glbOffset, b3dm.glbSize, name, baseDir, mul(placement.datasetFromTile, tileFromGltf),
-                 options, mesh, diags);
+                 options, mesh, diags, quirks);
+}
+
+}  // namespace
+
+bool readContent(const std::uint8_t* data, std::size_t size, const std::string& name, const std::string& baseDir,
+                 const ContentPlacement& placement, const IngestOptions& options, Mesh& mesh, Diagnostics& diags) {
+  mesh = Mesh{};
+  QuirkLog quirks;
+  const bool ok = readContentTolerant(data, size, name, baseDir, placement, options, mesh, diags, quirks);
+  quirks.flush(diags, name);  // one warning per kind of quirk, also on a failed tile
+  return ok;
 }
 
 bool readContentFile(const std::string& path, const ContentPlacement& placement, const IngestOptions& options,

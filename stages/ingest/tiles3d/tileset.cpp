@@ -5,11 +5,13 @@
 // asset.gltfUpAxis says otherwise (as CesiumJS, cesium-native and 3DTilesRendererJS read it).
 #include "stages/ingest/tiles3d/tileset.h"
 #include "stages/ingest/tiles3d/content.h"
+#include "stages/ingest/tiles3d/quirks.h"
 
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -47,6 +49,13 @@ struct Walker {
   Tileset& out;
   fs::path rootDir;
   std::vector<std::string> tilesetStack;  // cycle guard for external tilesets
+  std::map<std::string, QuirkLog> quirks{};  // per tileset file, flushed by loadTileset
+
+  // One warning per kind of quirk on each tileset file.
+  void flushQuirks() {
+    for (auto& [file, log] : quirks) log.flush(out.diagnostics, file);
+    quirks.clear();
+  }
 
   // Parses one tileset file; on success `doc` holds it.
   bool parseFile(const fs::path& file, json& doc) {
@@ -99,9 +108,11 @@ struct Walker {
     return v;
   }
 
-  // Walks `tile`; returns the number of leaves emitted in its subtree.
+  // Walks `tile` (at JSON path `where` of `file`: "root", "root.children[3]"); returns the
+  // number of leaves emitted in its subtree.
   std::size_t walk(const json& tile, const Mat4& parentFromRoot, const Mat4& upFix, const fs::path& file,
-                   const std::string& inheritedRefine, int depth) {
+                   const std::string& inheritedRefine, int depth, const std::string& where = "root") {
+    QuirkLog& q = quirks[file.string()];
     if (depth > kMaxDepth) {
       out.diagnostics.error(file.string(), "tiles nested deeper than " + std::to_string(kMaxDepth));
       return 0;
@@ -114,22 +125,38 @@ struct Walker {
       else
         out.diagnostics.warning(file.string(), "tile transform is not 16 finite numbers; ignored");
     }
+    // refine: inherited when absent (allowed below a tileset's root, where the specification
+    // requires it: the top root then reads as REPLACE, an external tileset's root as the tile
+    // that refers to it); "add" / "replace" in lower case are read as meant.
     std::string refine = inheritedRefine;
-    if (const auto r = tile.find("refine"); r != tile.end() && r->is_string()) refine = r->get<std::string>();
-    std::transform(refine.begin(), refine.end(), refine.begin(), [](unsigned char c) { return char(std::toupper(c)); });
+    if (const auto r = tile.find("refine"); r != tile.end()) {
+      std::string v = r->is_string() ? r->get<std::string>() : std::string();
+      std::transform(v.begin(), v.end(), v.begin(), [](unsigned char c) { return char(std::toupper(c)); });
+      if (v == "ADD" || v == "REPLACE")
+        refine = v;
+      else
+        q.note("refine_invalid", "refine",
+               "tile " + where + " has refine " + r->dump() + ", neither \"ADD\" nor \"REPLACE\"; read as " + refine);
+    } else if (where == "root") {
+      q.note("refine_missing", "refine",
+             "root tile has no refine (the specification requires it on a tileset's root); read as " + refine);
+    }
 
     // Contents: 1.0 `content` (uri, or url in pre-1.0 writers), 1.1 `contents`.
     std::vector<std::string> uris;
     auto takeContent = [&](const json& c) {
       if (!c.is_object()) return;
-      for (const char* key : {"uri", "url"}) {
-        const auto u = c.find(key);
-        if (u != c.end() && u->is_string()) {
-          uris.push_back(u->get<std::string>());
-          return;
-        }
+      if (const auto u = c.find("uri"); u != c.end() && u->is_string()) {
+        uris.push_back(u->get<std::string>());
+        return;
       }
-      out.diagnostics.warning(file.string(), "tile content without a uri; ignored");
+      if (const auto u = c.find("url"); u != c.end() && u->is_string()) {  // 3D Tiles 1.0 pre-release
+        q.note("content_url", "url",
+               "tile " + where + " names its content with 'url' (3D Tiles pre-1.0) instead of 'uri'; read as the uri");
+        uris.push_back(u->get<std::string>());
+        return;
+      }
+      out.diagnostics.warning(file.string(), "tile " + where + " content without a uri; ignored");
     };
     if (const auto c = tile.find("content"); c != tile.end()) takeContent(*c);
     if (const auto cs = tile.find("contents"); cs != tile.end() && cs->is_array())
@@ -146,16 +173,27 @@ struct Walker {
       const fs::path p = (file.parent_path() / uri).lexically_normal();
       const std::string ext = lowerExtension(uri);
       if (ext == ".json") {
-        below += walkExternal(p, m, depth + 1);
+        below += walkExternal(p, m, depth + 1, refine);
       } else if (ext == ".b3dm" || ext == ".glb") {
         meshContents.push_back(p);
+      } else if (ext == ".pnts") {
+        q.note("point_cloud_content", ".pnts",
+               "tile " + where + " content '" + raw + "' is a point cloud (pnts), not mesh input; skipped");
       } else {
-        out.diagnostics.warning(p.string(), "content type '" + ext + "' is not a mesh input (b3dm, glb); ignored");
+        q.note("unsupported_content", ext.empty() ? "(no extension)" : ext,
+               "tile " + where + " content '" + raw + "' (" + (ext.empty() ? std::string("no extension") : ext) +
+                   ") is not b3dm or glb mesh input; skipped");
       }
     }
-    if (const auto ch = tile.find("children"); ch != tile.end() && ch->is_array())
-      for (const auto& c : *ch)
-        if (c.is_object()) below += walk(c, m, upFix, file, refine, depth + 1);
+    if (const auto ch = tile.find("children"); ch != tile.end() && ch->is_array()) {
+      if (ch->empty())
+        q.note("empty_children", "children",
+               "tile " + where + " has an empty children array (the specification wants it absent or non-empty); "
+               "read as a tile without children");
+      for (std::size_t i = 0; i < ch->size(); ++i)
+        if ((*ch)[i].is_object())
+          below += walk((*ch)[i], m, upFix, file, refine, depth + 1, where + ".children[" + std::to_string(i) + "]");
+    }
 
     // The finest geometry: leaves; with ADD refinement a tile's own content stays visible
     // under its children, so it is input too; a tile whose subtree holds no mesh content
@@ -179,7 +217,8 @@ struct Walker {
     return below + meshContents.size();
   }
 
-  std::size_t walkExternal(const fs::path& file, const Mat4& parentFromRoot, int depth) {
+  // An external tileset: its root inherits the referring tile's refine when it has none.
+  std::size_t walkExternal(const fs::path& file, const Mat4& parentFromRoot, int depth, const std::string& refine) {
     const std::string key = file.string();
     if (std::find(tilesetStack.begin(), tilesetStack.end(), key) != tilesetStack.end()) {
       out.diagnostics.error(key, "external tileset refers back to itself (cycle)");
@@ -188,7 +227,7 @@ struct Walker {
     json doc;
     if (!parseFile(file, doc)) return 0;
     tilesetStack.push_back(key);
-    const std::size_t n = walk(doc["root"], parentFromRoot, upFixOf(doc, key, out.diagnostics), file, "REPLACE", depth);
+    const std::size_t n = walk(doc["root"], parentFromRoot, upFixOf(doc, key, out.diagnostics), file, refine, depth);
     tilesetStack.pop_back();
     return n;
   }
@@ -304,6 +343,7 @@ Tileset loadTileset(const std::string& pathIn) {
     out.diagnostics.warning(file.string(), "tileset has no asset.version");
   const json& root = doc["root"];
   w.walk(root, kIdentity, Walker::upFixOf(doc, file.string(), out.diagnostics), file, "REPLACE", 0);
+  w.flushQuirks();
   if (out.diagnostics.hasErrors()) return out;
   if (out.leaves.empty()) {
     out.diagnostics.error(file.string(), "tileset has no b3dm or glb leaf content");

@@ -624,3 +624,416 @@ TEST(Tiles3dBad, BrokenGltfReferencesNameTheFile) {
     EXPECT_EQ(r.mesh.triangleCount(), 0u) << edit.second;
   }
 }
+
+// ---- producer quirks (issue 21): read as meant, one warning per kind and file, counted -----
+
+#include "stages/gltf/glb.h"
+#include "stages/ingest/tiles3d/content.h"
+#include "stages/ingest/tiles3d/quirks.h"
+
+namespace {
+
+using nlohmann::json;
+
+// The JSON and BIN chunk of a GLB.
+struct GlbParts {
+  json doc;
+  std::vector<std::uint8_t> bin;
+};
+GlbParts splitGlb(const std::uint8_t* data, std::size_t size) {
+  GlbView v;
+  std::string err, warn;
+  EXPECT_TRUE(parseGlb(data, size, v, err, warn)) << err;
+  GlbParts p;
+  p.doc = json::parse(v.json);
+  if (v.bin != nullptr) p.bin.assign(v.bin, v.bin + v.binSize);
+  return p;
+}
+GlbParts splitGlb(const std::vector<std::uint8_t>& glb) { return splitGlb(glb.data(), glb.size()); }
+
+// A b3dm's feature table JSON and its GLB.
+struct B3dmParts {
+  std::string featureTable;
+  std::vector<std::uint8_t> glb;
+};
+B3dmParts splitB3dm(const std::vector<std::uint8_t>& b) {
+  B3dmView v;
+  std::string err, warn;
+  EXPECT_TRUE(parseB3dm(b.data(), b.size(), v, err, warn)) << err;
+  return {v.featureTableJson, std::vector<std::uint8_t>(b.begin() + std::ptrdiff_t(v.glbOffset),
+                                                        b.begin() + std::ptrdiff_t(v.glbOffset + v.glbSize))};
+}
+
+// Every integer of `j` written as a float (what CesiumLab does): 0 -> 0.0, 5126 -> 5126.0.
+void floatify(json& j) {
+  if (j.is_number_integer())
+    j = double(j.get<std::int64_t>());
+  else if (j.is_structured())
+    for (auto& v : j) floatify(v);
+}
+
+// A real Mars leaf whose glTF JSON `edit` rewrites (the binary chunk is kept).
+std::vector<std::uint8_t> marsTileWith(const std::function<void(json&)>& edit) {
+  const B3dmParts b = splitB3dm(readBytes(kMars / "0000.b3dm"));
+  GlbParts g = splitGlb(b.glb);
+  edit(g.doc);
+  return makeB3dm(writeGlb(g.doc.dump(), g.bin), b.featureTable);  // writeGlb pads to 8: an aligned b3dm
+}
+
+// `glb`'s JSON text with `from` replaced by `to` (first occurrence), rewrapped.
+std::vector<std::uint8_t> replacedInGlb(const std::vector<std::uint8_t>& glb, const std::string& from,
+                                        const std::string& to) {
+  GlbView v;
+  std::string err, warn;
+  EXPECT_TRUE(parseGlb(glb.data(), glb.size(), v, err, warn)) << err;
+  std::string text = v.json;
+  const auto at = text.find(from);
+  EXPECT_NE(at, std::string::npos) << from;
+  if (at != std::string::npos) text.replace(at, from.size(), to);
+  while (!text.empty() && text.back() == ' ') text.pop_back();
+  return makeGlb(text, std::vector<std::uint8_t>(v.bin, v.bin + v.binSize));
+}
+
+// The tolerated-quirk warnings of `d` whose kind is `kind`.
+std::vector<std::string> quirkWarnings(const Diagnostics& d, const std::string& kind) {
+  std::vector<std::string> out;
+  for (const auto& i : d.items)
+    if (tiles3d::toleratedKind(i) == kind) out.push_back(i.file + ": " + i.message);
+  return out;
+}
+
+bool sameMesh(const Mesh& a, const Mesh& b) {
+  return a.positions == b.positions && a.indices == b.indices && a.uvs == b.uvs && a.faceTexture == b.faceTexture &&
+         a.textures.size() == b.textures.size() && (a.textures.empty() || a.textures[0].bytes == b.textures[0].bytes);
+}
+
+}  // namespace
+
+// CesiumLab writes every integer of its glTF JSON as a float ("texCoord":0.0, "index":0.0,
+// "componentType":5126.0, ...). The tile reads exactly as the original, with one warning that
+// names the fields, counted once.
+TEST(Tiles3dQuirks, IntegersWrittenAsFloatsReadAsTheOriginal) {
+  const fs::path good = oneTileTileset("float-ints-orig", "t.b3dm", readBytes(kMars / "0000.b3dm"));
+  const IngestResult want = readOnly(good);
+  ASSERT_FALSE(want.diagnostics.hasErrors()) << want.diagnostics.summary();
+  ASSERT_GT(want.mesh.triangleCount(), 0u);
+
+  const auto quirky = marsTileWith([](json& g) {
+    g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["texCoord"] = 0;
+    floatify(g);
+  });
+  const std::string text(quirky.begin(), quirky.end());
+  ASSERT_NE(text.find("\"texCoord\":0.0"), std::string::npos);
+  ASSERT_NE(text.find("\"index\":0.0"), std::string::npos);
+  ASSERT_NE(text.find("\"componentType\":5126.0"), std::string::npos);
+  const fs::path dir = oneTileTileset("float-ints", "t.b3dm", quirky);
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_TRUE(sameMesh(r.mesh, want.mesh)) << "read as the integers they are";
+  const auto w = quirkWarnings(r.diagnostics, "integer_as_float");
+  ASSERT_EQ(w.size(), 1u) << "one warning per kind and file:\n" << r.diagnostics.summary();
+  EXPECT_NE(w[0].find((dir / "t.b3dm").string()), std::string::npos) << w[0];
+  for (const char* field : {"texCoord", "index", "componentType", "bufferView", "byteLength", "count"})
+    EXPECT_NE(w[0].find(field), std::string::npos) << field << " not named in: " << w[0];
+  EXPECT_EQ(tiles3d::toleratedQuirks(r.diagnostics), (std::map<std::string, std::size_t>{{"integer_as_float", 1}}))
+      << r.diagnostics.summary();
+}
+
+// Exactly the two floats of the issue, one at a time: each alone is named.
+TEST(Tiles3dQuirks, TexCoordAndIndexAsFloatsAreNamed) {
+  for (const auto& [field, edit] :
+       std::vector<std::pair<std::string, std::function<void(json&)>>>{
+           {"texCoord", [](json& g) { g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["texCoord"] = 0.0; }},
+           {"index", [](json& g) { g["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["index"] = 0.0; }}}) {
+    SCOPED_TRACE(field);
+    const fs::path dir = oneTileTileset("float-" + field, "t.b3dm", marsTileWith(edit));
+    const IngestResult r = readOnly(dir);
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    ASSERT_EQ(r.mesh.textures.size(), 1u);
+    for (auto ft : r.mesh.faceTexture) ASSERT_EQ(ft, 0u) << "the texture is still used";
+    const auto w = quirkWarnings(r.diagnostics, "integer_as_float");
+    ASSERT_EQ(w.size(), 1u) << r.diagnostics.summary();
+    EXPECT_NE(w[0].find("material 0 baseColorTexture '" + field + "' is written as the float 0.0"), std::string::npos)
+        << w[0];
+  }
+}
+
+// Exponent notation (3.6e1 = 36, 1e0 = 1) is an integer too.
+TEST(Tiles3dQuirks, IntegersInExponentNotationAreRead) {
+  auto glb = replacedInGlb(triangleGlb(), R"("byteOffset":36)", R"("byteOffset":3.6e1)");
+  glb = replacedInGlb(glb, R"("bufferView":1,)", R"("bufferView":1e0,)");
+  const fs::path dir = oneTileTileset("exp-ints", "t.glb", glb);
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 1u);
+  const auto w = quirkWarnings(r.diagnostics, "integer_as_float");
+  ASSERT_EQ(w.size(), 1u) << r.diagnostics.summary();
+  EXPECT_NE(w[0].find("2 times"), std::string::npos) << w[0];
+  EXPECT_NE(w[0].find("byteOffset"), std::string::npos) << w[0];
+  EXPECT_NE(w[0].find("bufferView"), std::string::npos) << w[0];
+}
+
+// A fraction or an out-of-range value is no integer: the tile fails, the error names the field.
+TEST(Tiles3dQuirks, NonIntegralOrOutOfRangeIntegersStayErrors) {
+  const std::string mat = R"(,"materials":[{"pbrMetallicRoughness":{"baseColorTexture":{"index":0,"texCoord":0}}}],)"
+                          R"("textures":[{"source":0}],"images":[{"uri":"i.png"}])";
+  const std::vector<std::tuple<std::string, std::string, std::string>> cases = {
+      {R"("texCoord":0)", R"("texCoord":0.5)", "'texCoord' is 0.5, not an integer"},
+      {R"("index":0)", R"("index":-1)", "'index' is -1, out of range"},
+      {R"("componentType":5126)", R"("componentType":5126.5)", "'componentType' is 5126.5, not an integer"},
+      {R"("count":3,"type":"VEC3")", R"("count":1e30,"type":"VEC3")", "'count' is 1e+30, out of range"},
+      {R"("byteOffset":36)", R"("byteOffset":"36")", "'byteOffset' is \"36\", not an integer"},
+      {R"("nodes":[0])", R"("nodes":[0.25])", "'nodes' is 0.25, not an integer"},
+  };
+  int n = 0;
+  for (const auto& [from, to, words] : cases) {
+    SCOPED_TRACE(to);
+    const fs::path dir = oneTileTileset("bad-int" + std::to_string(n++), "t.glb",
+                                        replacedInGlb(triangleGlb(2, mat), from, to));
+    writeBytes(dir / "i.png", pngHeaderBytes(4, 4));
+    const IngestResult r = readOnly(dir);
+    EXPECT_TRUE(hasErrorNaming(r.diagnostics, dir / "t.glb", words)) << r.diagnostics.summary();
+    EXPECT_EQ(r.mesh.triangleCount(), 0u);
+  }
+}
+
+// b3dm byteLength and table lengths off the 8-byte grid, an unpadded GLB at the end, and GLB
+// chunk lengths that are not multiples of 4: read as they are, with a warning each.
+TEST(Tiles3dQuirks, MisalignedB3dmAndGlbAreReadWithAWarning) {
+  // GLB whose JSON chunk is not padded (length 4k+1) and whose BIN chunk follows at once.
+  const auto good = splitGlb(triangleGlb());
+  std::string js = good.doc.dump();
+  while (js.size() % 4 != 1) js.push_back(' ');
+  std::vector<std::uint8_t> glb = {'g', 'l', 'T', 'F'};
+  put32(glb, 2);
+  put32(glb, std::uint32_t(12 + 8 + js.size() + 8 + good.bin.size()));
+  put32(glb, std::uint32_t(js.size()));
+  put32(glb, 0x4E4F534A);
+  glb.insert(glb.end(), js.begin(), js.end());
+  put32(glb, std::uint32_t(good.bin.size()));
+  put32(glb, 0x004E4942);
+  glb.insert(glb.end(), good.bin.begin(), good.bin.end());
+  // b3dm: feature table JSON of 18 bytes (ends at 46), no padding anywhere; total length odd.
+  const std::string ft = R"({"BATCH_LENGTH":0})";
+  std::vector<std::uint8_t> b = {'b', '3', 'd', 'm'};
+  put32(b, 1);
+  put32(b, std::uint32_t(28 + ft.size() + glb.size()));
+  put32(b, std::uint32_t(ft.size()));
+  put32(b, 0);
+  put32(b, 0);
+  put32(b, 0);
+  b.insert(b.end(), ft.begin(), ft.end());
+  b.insert(b.end(), glb.begin(), glb.end());
+  ASSERT_NE(b.size() % 8, 0u);
+
+  const fs::path dir = oneTileTileset("misaligned", "t.b3dm", b);
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  ASSERT_EQ(r.mesh.triangleCount(), 1u);
+  EXPECT_DOUBLE_EQ(r.mesh.positions[0], 1);
+  const auto wb = quirkWarnings(r.diagnostics, "b3dm_misaligned");
+  ASSERT_EQ(wb.size(), 1u) << r.diagnostics.summary();
+  EXPECT_NE(wb[0].find("feature table JSON ends at byte 46"), std::string::npos) << wb[0];
+  EXPECT_NE(wb[0].find("byteLength " + std::to_string(b.size()) + " is not a multiple of 8"), std::string::npos) << wb[0];
+  const auto wg = quirkWarnings(r.diagnostics, "glb_chunk_misaligned");
+  ASSERT_EQ(wg.size(), 1u) << r.diagnostics.summary();
+  EXPECT_NE(wg[0].find("not a multiple of 4"), std::string::npos) << wg[0];
+
+  // Real data: the Mars set ships 0001.b3dm with byteLength 18916 (the GLB is not padded).
+  const auto mars = readBytes(kMars / "0001.b3dm");
+  Mesh m;
+  Diagnostics d;
+  ASSERT_TRUE(tiles3d::readContent(mars.data(), mars.size(), "0001.b3dm", kMars.string(), {}, IngestOptions{}, m, d))
+      << d.summary();
+  const auto wm = quirkWarnings(d, "b3dm_misaligned");
+  ASSERT_EQ(wm.size(), 1u) << d.summary();
+  EXPECT_NE(wm[0].find("byteLength 18916 is not a multiple of 8"), std::string::npos) << wm[0];
+}
+
+// A root tile without `refine` reads as REPLACE; a child inherits; an external tileset's root
+// without one inherits the referring tile's; lower-case values are read as meant.
+TEST(Tiles3dQuirks, MissingRefineIsInherited) {
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "tiles3d" / "refine";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  writeBytes(dir / "a.glb", triangleGlb());
+  writeBytes(dir / "b.glb", triangleGlb());
+  const std::string box = R"("boundingVolume":{"box":[0,0,0,10,0,0,0,10,0,0,0,10]})";
+  auto tileset = [&](const std::string& rootRefine) {
+    std::ofstream(dir / "tileset.json") << R"({"asset":{"version":"1.0"},"geometricError":2,"root":{)" << box
+                                        << R"(,"geometricError":1,)" << rootRefine
+                                        << R"("content":{"uri":"a.glb"},"children":[{)" << box
+                                        << R"(,"geometricError":0,"content":{"uri":"b.glb"}}]}})";
+  };
+  tileset("");
+  IngestPlan plan = planTiles3d(dir.string(), IngestOptions{});
+  ASSERT_FALSE(plan.diagnostics.hasErrors()) << plan.diagnostics.summary();
+  ASSERT_EQ(plan.sources.size(), 1u) << "REPLACE: the root's content is not input";
+  EXPECT_EQ(plan.sources[0].name, "b.glb");
+  const auto w = quirkWarnings(plan.diagnostics, "refine_missing");
+  ASSERT_EQ(w.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(w[0].find("read as REPLACE"), std::string::npos) << w[0];
+  EXPECT_EQ(w[0].rfind((dir / "tileset.json").string(), 0), 0u) << "names the tileset file: " << w[0];
+
+  tileset(R"("refine":"add",)");
+  plan = planTiles3d(dir.string(), IngestOptions{});
+  EXPECT_EQ(plan.sources.size(), 2u) << "ADD (inherited by the child): both contents are input";
+  EXPECT_TRUE(tiles3d::toleratedQuirks(plan.diagnostics).empty()) << plan.diagnostics.summary();
+
+  tileset(R"("refine":"MERGE",)");  // no such refinement: the default (REPLACE) is read
+  plan = planTiles3d(dir.string(), IngestOptions{});
+  EXPECT_EQ(plan.sources.size(), 1u);
+  const auto wi = quirkWarnings(plan.diagnostics, "refine_invalid");
+  ASSERT_EQ(wi.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(wi[0].find("tile root has refine \"MERGE\""), std::string::npos) << wi[0];
+
+  // External tileset: its root has no refine and inherits ADD from the referring tile.
+  std::ofstream(dir / "ext.json") << R"({"asset":{"version":"1.0"},"geometricError":1,"root":{)" << box
+                                  << R"(,"geometricError":1,"content":{"uri":"a.glb"},"children":[{)" << box
+                                  << R"(,"geometricError":0,"content":{"uri":"b.glb"}}]}})";
+  std::ofstream(dir / "tileset.json") << R"({"asset":{"version":"1.0"},"geometricError":2,"root":{)" << box
+                                      << R"(,"geometricError":1,"refine":"ADD","content":{"uri":"ext.json"}}})";
+  plan = planTiles3d(dir.string(), IngestOptions{});
+  ASSERT_FALSE(plan.diagnostics.hasErrors()) << plan.diagnostics.summary();
+  EXPECT_EQ(plan.sources.size(), 2u) << plan.diagnostics.summary();
+  const auto we = quirkWarnings(plan.diagnostics, "refine_missing");
+  ASSERT_EQ(we.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(we[0].find((dir / "ext.json").string()), std::string::npos) << we[0];
+  EXPECT_NE(we[0].find("read as ADD"), std::string::npos) << we[0];
+}
+
+// 3D Tiles 1.0 pre-release `url` and an empty `children` array.
+TEST(Tiles3dQuirks, ContentUrlAndEmptyChildrenAreRead) {
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "tiles3d" / "url";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  writeBytes(dir / "t.glb", triangleGlb());
+  std::ofstream(dir / "tileset.json")
+      << R"({"asset":{"version":"0.0"},"geometricError":1,"root":{"refine":"REPLACE","boundingVolume":{"box":[0,0,0,10,0,0,0,10,0,0,0,10]},)"
+      << R"("geometricError":0,"content":{"url":"t.glb"},"children":[]}})";
+  IngestPlan plan;
+  const IngestResult r = readOnly(dir, &plan);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 1u);
+  EXPECT_EQ(quirkWarnings(plan.diagnostics, "content_url").size(), 1u) << plan.diagnostics.summary();
+  const auto w = quirkWarnings(plan.diagnostics, "empty_children");
+  ASSERT_EQ(w.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(w[0].find("tile root has an empty children array"), std::string::npos) << w[0];
+}
+
+// Point clouds and other contents that are no mesh input are skipped, counted, and the tile
+// beside them is read; a .b3dm that is really a point cloud fails naming what it is.
+TEST(Tiles3dQuirks, NonMeshContentsAreSkippedAndCounted) {
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "tiles3d" / "pnts";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  writeBytes(dir / "t.glb", triangleGlb());
+  std::vector<std::uint8_t> pnts = {'p', 'n', 't', 's'};
+  put32(pnts, 1);
+  put32(pnts, 28);
+  pnts.resize(28, 0);
+  for (const char* f : {"a.pnts", "b.pnts", "c.i3dm", "d.cmpt"}) writeBytes(dir / f, pnts);
+  const std::string box = R"("boundingVolume":{"box":[0,0,0,10,0,0,0,10,0,0,0,10]},"geometricError":0)";
+  std::ofstream(dir / "tileset.json")
+      << R"({"asset":{"version":"1.0"},"geometricError":1,"root":{"refine":"ADD",)" << box
+      << R"(,"content":{"uri":"t.glb"},"children":[{)" << box << R"(,"content":{"uri":"a.pnts"}},{)" << box
+      << R"(,"content":{"uri":"b.pnts"}},{)" << box << R"(,"content":{"uri":"c.i3dm"}},{)" << box
+      << R"(,"content":{"uri":"d.cmpt"}}]}})";
+  IngestPlan plan;
+  const IngestResult r = readOnly(dir, &plan);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 1u);
+  const auto w = quirkWarnings(plan.diagnostics, "point_cloud_content");
+  ASSERT_EQ(w.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(w[0].find("2 times"), std::string::npos) << w[0];
+  const auto u = quirkWarnings(plan.diagnostics, "unsupported_content");
+  ASSERT_EQ(u.size(), 1u) << plan.diagnostics.summary();
+  EXPECT_NE(u[0].find(".i3dm"), std::string::npos) << u[0];
+  EXPECT_NE(u[0].find(".cmpt"), std::string::npos) << u[0];
+  EXPECT_EQ(tiles3d::toleratedQuirks(plan.diagnostics),
+            (std::map<std::string, std::size_t>{{"point_cloud_content", 1}, {"unsupported_content", 1}}));
+
+  const fs::path fake = oneTileTileset("pnts-as-b3dm", "t.b3dm", pnts);
+  const IngestResult f = readOnly(fake);
+  EXPECT_TRUE(hasErrorNaming(f.diagnostics, fake / "t.b3dm", "point cloud (pnts)")) << f.diagnostics.summary();
+}
+
+// KHR_materials_unlit used but not declared in extensionsUsed: read, noted once.
+TEST(Tiles3dQuirks, UndeclaredUnlitIsToleratedWithAWarning) {
+  const std::string mat = R"(,"materials":[{"extensions":{"KHR_materials_unlit":{}}}])";
+  const fs::path dir = oneTileTileset("unlit", "t.glb", triangleGlb(2, mat));
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 1u);
+  const auto w = quirkWarnings(r.diagnostics, "undeclared_extension");
+  ASSERT_EQ(w.size(), 1u) << r.diagnostics.summary();
+  EXPECT_NE(w[0].find("KHR_materials_unlit is used (materials[0]) but not listed in extensionsUsed"), std::string::npos)
+      << w[0];
+  // Declared: nothing to say (the Mars tiles declare it).
+  const fs::path ok = oneTileTileset("unlit-declared", "t.glb",
+                                     triangleGlb(2, mat, R"(,"extensionsUsed":["KHR_materials_unlit"])"));
+  const IngestResult rd = readOnly(ok);
+  ASSERT_FALSE(rd.diagnostics.hasErrors()) << rd.diagnostics.summary();
+  EXPECT_TRUE(tiles3d::toleratedQuirks(rd.diagnostics).empty()) << rd.diagnostics.summary();
+}
+
+// A bufferView target that disagrees with its use (ARRAY_BUFFER on indices, ELEMENT_ARRAY_BUFFER
+// on positions) is read by its use, with a warning; matching targets say nothing.
+TEST(Tiles3dQuirks, BufferViewTargetThatDisagreesIsReadByUse) {
+  auto glb = replacedInGlb(triangleGlb(), R"("byteOffset":36,"byteLength":6)", R"("byteOffset":36,"byteLength":6,"target":34962)");
+  glb = replacedInGlb(glb, R"("byteOffset":0,"byteLength":36)", R"("byteOffset":0,"byteLength":36,"target":34963)");
+  const fs::path dir = oneTileTileset("target", "t.glb", glb);
+  const IngestResult r = readOnly(dir);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  EXPECT_EQ(r.mesh.triangleCount(), 1u);
+  const auto w = quirkWarnings(r.diagnostics, "buffer_view_target");
+  ASSERT_EQ(w.size(), 1u) << r.diagnostics.summary();
+  EXPECT_NE(w[0].find("2 times"), std::string::npos) << w[0];
+  EXPECT_NE(w[0].find("bufferView"), std::string::npos) << w[0];
+
+  auto right = replacedInGlb(triangleGlb(), R"("byteOffset":36,"byteLength":6)", R"("byteOffset":36,"byteLength":6,"target":34963)");
+  right = replacedInGlb(right, R"("byteOffset":0,"byteLength":36)", R"("byteOffset":0,"byteLength":36,"target":34962)");
+  const IngestResult rr = readOnly(oneTileTileset("target-ok", "t.glb", right));
+  ASSERT_FALSE(rr.diagnostics.hasErrors()) << rr.diagnostics.summary();
+  EXPECT_TRUE(quirkWarnings(rr.diagnostics, "buffer_view_target").empty()) << rr.diagnostics.summary();
+}
+
+// ---- material sidedness ---------------------------------------------------------------------
+
+// Mesh::doubleSided from the glTF materials: true when any primitive's material is
+// doubleSided, false when all are single-sided (glTF's default, also without a material).
+TEST(Tiles3dSmall, DoubleSidedFollowsTheMaterials) {
+  struct Case {
+    std::string name, material;
+    bool want;
+  };
+  for (const Case& c : std::vector<Case>{{"none", "", false},
+                                         {"default", R"(,"materials":[{}])", false},
+                                         {"single", R"(,"materials":[{"doubleSided":false}])", false},
+                                         {"double", R"(,"materials":[{"doubleSided":true}])", true},
+                                         {"number", R"(,"materials":[{"doubleSided":1}])", true}}) {
+    SCOPED_TRACE(c.name);
+    const IngestResult r = readOnly(oneTileTileset("sided-" + c.name, "t.glb", triangleGlb(2, c.material)));
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    EXPECT_EQ(r.mesh.doubleSided, c.want);
+    EXPECT_EQ(quirkWarnings(r.diagnostics, "double_sided_not_boolean").size(), c.name == "number" ? 1u : 0u)
+        << r.diagnostics.summary();
+  }
+  // Two primitives, one double-sided and one without a material: the mesh draws both sides.
+  auto twoPrims = [](const std::string& second) {
+    return replacedInGlb(triangleGlb(2, R"(,"materials":[{"doubleSided":false},{"doubleSided":true}])"),
+                         R"("material":0})", R"("material":0},{"attributes":{"POSITION":0},"indices":1)" + second + "}");
+  };
+  const IngestResult mixed = readOnly(oneTileTileset("sided-mixed", "t.glb", twoPrims(R"(,"material":1)")));
+  ASSERT_FALSE(mixed.diagnostics.hasErrors()) << mixed.diagnostics.summary();
+  EXPECT_EQ(mixed.mesh.triangleCount(), 2u);
+  EXPECT_TRUE(mixed.mesh.doubleSided);
+  const IngestResult single = readOnly(oneTileTileset("sided-single2", "t.glb", twoPrims("")));
+  ASSERT_FALSE(single.diagnostics.hasErrors()) << single.diagnostics.summary();
+  EXPECT_EQ(single.mesh.triangleCount(), 2u);
+  EXPECT_FALSE(single.mesh.doubleSided) << "material 0 single-sided, the second primitive has the default material";
+  // The Mars landform materials say nothing: single-sided terrain.
+  const IngestResult mars = readOnly(oneTileTileset("sided-mars", "t.b3dm", readBytes(kMars / "0000.b3dm")));
+  ASSERT_FALSE(mars.diagnostics.hasErrors()) << mars.diagnostics.summary();
+  EXPECT_FALSE(mars.mesh.doubleSided);
+}
