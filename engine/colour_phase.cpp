@@ -424,7 +424,9 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       if (newHash != s.originalHash || s.fromBackup) w.putMeta(origKey(s.key), encodeBackup(b));
     }
     w.eraseFailure("colour", s.key);
-    if (!doneHash.empty()) w.putDone("colour", s.key, DoneRecord{doneHash, mesh.storedBytes()});
+    // outputHash: the textures left in the store, so a tile ingested again since is balanced
+    // again even where the graph came out the same.
+    if (!doneHash.empty()) w.putDone("colour", s.key, DoneRecord{doneHash, mesh.storedBytes(), 0, newHash});
   };
 
   if (!options.enabled) {
@@ -602,7 +604,7 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     for (std::uint32_t i = 0; i < n; ++i) {
       if (!tiles[i].present || !local[i]) continue;
       auto d = txn.getDone("colour", leaves[i]);
-      if (d && d->configHash == doneHash) {
+      if (d && d->configHash == doneHash && d->outputHash == tiles[i].currentHash) {
         ++skipped;
         continue;
       }

@@ -12,6 +12,12 @@
 // Resume: every job's output and its completion record (with the hash of the options it
 // depends on; for export also the hash of the output tile's content list) go in one
 // transaction, so a killed run redoes only what was not committed.
+// Rerun (issue 22): a record counts only while its inputs' identities match too (DoneRecord
+// inputHash): ingest the source files (stamp fast path, then content), lod which children exist
+// and their stored records (ReadTxn::contentHash), export the content nodes'. A changed, added,
+// removed or repaired tile redoes itself and every node above it; nodes of tiles gone from the
+// input are dropped. The output folder is locked for the whole run (<output>/.lock), and a store
+// that belongs to another input is refused unless BuildScope::force starts it fresh.
 //
 // Stage registry (one place): name, concurrency class, working-set estimator, work function.
 // The stage options are parsed in engine/config.cpp; the stage code in stages/ knows nothing
@@ -22,6 +28,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -29,6 +38,9 @@
 #include <set>
 #include <thread>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -45,6 +57,7 @@
 #include "stages/lod/lod.h"
 #include "stages/pack/pack.h"
 #include "stages/merge/merge.h"
+#include "storage/hash.h"
 #include "storage/tile_store.h"
 
 namespace fs = std::filesystem;
@@ -112,19 +125,51 @@ struct BuildContext {
     }
   }
 
+  /// Identities of stored nodes (ReadTxn::contentHash) seen in this run; an entry is dropped
+  /// whenever this run writes the node (forget), and all of them after the leaf phases.
+  std::mutex contentMu;
+  std::map<TileKey, std::optional<std::uint64_t>> contentCache;
+  std::optional<std::uint64_t> contentHash(const TileKey& key) {
+    {
+      std::lock_guard lk(contentMu);
+      if (auto it = contentCache.find(key); it != contentCache.end()) return it->second;
+    }
+    const auto h = store.read().contentHash(key);
+    std::lock_guard lk(contentMu);
+    contentCache[key] = h;
+    return h;
+  }
+  void forget(const TileKey& key) {
+    std::lock_guard lk(contentMu);
+    contentCache.erase(key);
+  }
+
+  /// Records a failure; the stage's earlier output of this node is no longer valid: its completion
+  /// record goes, and a leaf that no longer reads loses its node (as in a fresh build), so the
+  /// parents above it are built again without it.
   void fail(const char* stage, const TileKey& key, const Diagnostics& d) {
     ++failed;
     const std::string text = d.summary();
-    store.write([&](WriteTxn& t) { t.putFailure(stage, key, text); });
+    forget(key);
+    store.write([&](WriteTxn& t) {
+      t.putFailure(stage, key, text);
+      t.eraseDone(stage, key);
+      if (std::string_view(stage) == "ingest") {  // no node: nothing of it is done any more
+        t.eraseNode(key);
+        for (const char* st : {"stitch", "colour", "export"}) t.eraseDone(st, key);
+      }
+    });
     for (const auto& item : d.items)
       if (item.severity == Severity::Error) log->error("{} {}: {}{}", stage, key.name(), item.file.empty() ? "" : item.file + ": ", item.message);
     std::lock_guard lk(failMu);
     failures.push_back({{"stage", stage}, {"node", key.name()}, {"message", text}});
     if (cfg.stopOnError) throw std::runtime_error(std::string(stage) + " failed on " + key.name() + ":\n" + text);
   }
-  bool isDone(std::uint32_t stage, const TileKey& key, const char* name) {
+  /// Done: the completion record has this run's options hash and `inputHash` (the identity of
+  /// the inputs now).
+  bool isDone(std::uint32_t stage, const TileKey& key, const char* name, std::uint64_t inputHash) {
     auto r = store.read().getDone(name, key);
-    return r && r->configHash == hash[stage];
+    return r && r->configHash == hash[stage] && r->inputHash == inputHash;
   }
 };
 
@@ -132,13 +177,98 @@ struct BuildContext {
 
 std::size_t estimateIngest(BuildContext& c, const TileKey& k) { return estimateReadBytes(c.sources.at(k)); }
 
+// ---- input identities (issue 22) -------------------------------------------------------
+
+/// The cheap stamp of a tile's source files: per file its path, then size, mtime, ctime (ns) and
+/// inode, or "absent" (3D Tiles sources list their placement as a second "file": it is hashed as
+/// text). Any write to a file moves its ctime (which no tool can set back), so an equal stamp
+/// means unchanged contents; a different one only means "hash the contents to know".
+std::string sourceStamp(const SourceRecord& s) {
+  std::string out;
+  auto put = [&](std::uint64_t v) { out.append(reinterpret_cast<const char*>(&v), sizeof v); };
+  put(s.files.size());
+  for (const auto& f : s.files) {
+    put(f.size());
+    out += f;
+    struct stat st {};
+    if (::stat(f.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) {
+      out += "absent";
+      continue;
+    }
+    put(std::uint64_t(st.st_size));
+    put(std::uint64_t(st.st_mtim.tv_sec) * 1000000000ull + std::uint64_t(st.st_mtim.tv_nsec));
+    put(std::uint64_t(st.st_ctim.tv_sec) * 1000000000ull + std::uint64_t(st.st_ctim.tv_nsec));
+    put(std::uint64_t(st.st_ino));
+  }
+  return out;
+}
+
+/// The identity of a tile's input: its name, format and every source file's path and contents
+/// (Hash64, 1 MiB reads; a missing or unreadable file hashes as such, and reading it fails the
+/// tile anyway).
+std::uint64_t sourceContentHash(const SourceRecord& s) {
+  Hash64 h(0x736f75726365ull);  // "source"
+  h.str(s.name).str(s.format).u64(s.files.size());
+  std::vector<char> buf(1u << 20);
+  for (const auto& f : s.files) {
+    h.str(f);
+    std::FILE* fp = std::fopen(f.c_str(), "rb");
+    if (!fp) {
+      h.str("absent");
+      continue;
+    }
+    std::uint64_t n = 0;
+    for (;;) {
+      const std::size_t got = std::fread(buf.data(), 1, buf.size(), fp);
+      if (got == 0) break;
+      h.bytes(buf.data(), got);
+      n += got;
+    }
+    const bool bad = std::ferror(fp) != 0;
+    std::fclose(fp);
+    h.u64(n).str(bad ? "unreadable" : "read");
+  }
+  return h.digest();
+}
+
+/// Whether tile `k` is ingested from its files as they are now. An equal stamp is enough; else
+/// the files' contents decide (a copied or touched production keeps its work, and the record gets
+/// the new stamp). `identity` gets the contents' hash when it was computed.
+bool ingestDone(BuildContext& c, const TileKey& k, const SourceRecord& src, std::uint64_t& identity, std::string& stamp) {
+  stamp = sourceStamp(src);
+  auto r = c.store.read().getDone("ingest", k);
+  if (!r || r->configHash != c.hash[kIngest]) return false;
+  if (!c.store.read().getNode(k)) return false;
+  if (r->inputHash != 0 && r->inputStamp == stamp) return true;
+  identity = sourceContentHash(src);
+  if (identity != r->inputHash) {
+    c.log->info("ingest {}: its source files changed since the last run: read again", src.name);
+    return false;
+  }
+  r->inputStamp = stamp;
+  c.store.write([&](WriteTxn& t) { t.putDone("ingest", k, *r); });
+  return true;
+}
+
+/// The identity of a parent's inputs: which children exist and their stored records.
+std::uint64_t childrenIdentity(BuildContext& c, const TileKey& k) {
+  Hash64 h(0x6368696c6472656eull);  // "children"
+  for (int i = 0; i < 4; ++i)
+    if (const auto ch = c.contentHash(k.child(i))) h.u64(std::uint64_t(i)).u64(*ch);
+  return h.digest();
+}
+
 void runIngest(BuildContext& c, const TileKey& k) {
   Profiler::Scope scope(c.profiler, kIngest, "ingest " + k.name());
-  if (c.isDone(kIngest, k, "ingest")) {
+  const SourceRecord& src = c.sources.at(k);
+  std::uint64_t identity = 0;
+  std::string stamp;
+  if (ingestDone(c, k, src, identity, stamp)) {
     scope.finish(0, 0, false, true);
     return;
   }
-  const SourceRecord& src = c.sources.at(k);
+  // Identified before reading: a file changed while it is read gets another identity next time.
+  if (identity == 0) identity = sourceContentHash(src);
   IngestResult r = readTile(src, c.plan, c.cfg.ingest);
   c.countTolerated(r.diagnostics);
   for (const auto& d : r.diagnostics.items)
@@ -159,10 +289,11 @@ void runIngest(BuildContext& c, const TileKey& k) {
   for (const auto& t : r.mesh.textures) info.texels += std::uint64_t(t.width) * t.height;
   info.source = src.name;
   const std::size_t out = r.mesh.storedBytes();
+  c.forget(k);
   c.store.write([&](WriteTxn& t) {
     t.putNode(info, r.mesh);
     t.eraseFailure("ingest", k);
-    t.putDone("ingest", k, DoneRecord{c.hash[kIngest], out});
+    t.putDone("ingest", k, DoneRecord{c.hash[kIngest], out, identity, t.contentHash(k).value_or(0), stamp});
   });
   scope.setTriangles(info.triangles);
   scope.finish(src.inputBytes, out, false, false);
@@ -180,7 +311,8 @@ std::size_t estimateLod(BuildContext& c, const TileKey& k) {
 
 void runLod(BuildContext& c, const TileKey& k) {
   Profiler::Scope scope(c.profiler, kLod, "lod " + k.name());
-  if (c.isDone(kLod, k, "lod")) {
+  const std::uint64_t identity = childrenIdentity(c, k);
+  if (c.isDone(kLod, k, "lod", identity)) {
     scope.finish(0, 0, false, true);
     return;
   }
@@ -197,8 +329,12 @@ void runLod(BuildContext& c, const TileKey& k) {
       children.emplace_back(*info, std::move(*mesh));
     }
   }
-  if (children.empty()) {  // every tile below failed: no node here
-    c.store.write([&](WriteTxn& t) { t.putDone("lod", k, DoneRecord{c.hash[kLod], 0}); });
+  c.forget(k);
+  if (children.empty()) {  // every tile below failed: no node here (an earlier run's goes)
+    c.store.write([&](WriteTxn& t) {
+      t.eraseNode(k);
+      t.putDone("lod", k, DoneRecord{c.hash[kLod], 0, identity});
+    });
     scope.finish(0, 0, false, false);
     return;
   }
@@ -224,6 +360,7 @@ void runLod(BuildContext& c, const TileKey& k) {
       // Positive, so viewers refine into the children (an empty node shows nothing).
       empty.geometricError = std::max(empty.geometricError, c.plan.frame.nodeSize(k.level) / 16.0);
       c.store.write([&](WriteTxn& t) { t.putNode(empty, Mesh{}); });
+      c.forget(k);
       scope.finish(in, 0, true, false);
       return;
     }
@@ -250,7 +387,7 @@ void runLod(BuildContext& c, const TileKey& k) {
   c.store.write([&](WriteTxn& t) {
     t.putNode(info, mesh);
     t.eraseFailure("lod", k);
-    t.putDone("lod", k, DoneRecord{c.hash[kLod], out});
+    t.putDone("lod", k, DoneRecord{c.hash[kLod], out, identity, t.contentHash(k).value_or(0)});
   });
   scope.finish(in, out, false, false);
 }
@@ -294,9 +431,16 @@ void runExport(BuildContext& c, const TileKey& k) {
   Profiler::Scope scope(c.profiler, kExport, "export " + k.name());
   const OutputNode& o = c.output.nodes.at(c.outputIndex.at(k));
   const std::string hash = exportHash(c, o);
+  std::uint64_t identity = 0;  // the stored records of the nodes its content is made of
+  {
+    Hash64 h(0x636f6e74656e74ull);  // "content"
+    for (const auto& ck : o.content) h.u64(c.contentHash(ck).value_or(0));
+    identity = h.digest();
+  }
   {
     auto r = c.store.read().getDone("export", k);
-    if (r && r->configHash == hash && fs::exists(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions))) {
+    if (r && r->configHash == hash && r->inputHash == identity &&
+        fs::exists(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions))) {
       scope.finish(0, 0, false, true);
       return;
     }
@@ -330,7 +474,7 @@ void runExport(BuildContext& c, const TileKey& k) {
   writeFileAtomic(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions), bytes);
   c.store.write([&](WriteTxn& t) {
     t.eraseFailure("export", k);
-    t.putDone("export", k, DoneRecord{hash, bytes.size()});
+    t.putDone("export", k, DoneRecord{hash, bytes.size(), identity, Hash64::of(bytes.data(), bytes.size())});
   });
   scope.finish(in, bytes.size(), false, false);
 }
@@ -408,15 +552,146 @@ void invalidateChanged(BuildContext& c) {
   });
 }
 
+/// Drops what belongs to no node of this run's tree (tiles gone from the input, or moved to other
+/// keys): their nodes, meshes and textures, source records, completion and failure records, so
+/// the store, the merge pass and the output equal a fresh build's.
+void dropStale(BuildContext& c) {
+  auto inTree = [&](const TileKey& k) { return c.sources.count(k) || c.internal.count(k); };
+  auto txn = c.store.read();
+  std::vector<TileKey> nodes, sources;
+  std::vector<std::pair<std::string, TileKey>> done, failed;
+  std::set<std::string> goneTiles;
+  for (const auto& n : txn.listNodes())
+    if (!inTree(n.key)) nodes.push_back(n.key);
+  for (const auto& s : txn.listSources())
+    if (!c.sources.count(s.key)) {
+      sources.push_back(s.key);
+      goneTiles.insert(s.name);
+    }
+  for (auto& [stage, key] : txn.listDone())
+    if (!inTree(key)) done.emplace_back(stage, key);
+  for (auto& [stage, key, msg] : txn.listFailures())
+    if (!inTree(key)) failed.emplace_back(stage, key);
+  txn = c.store.read();
+  if (nodes.empty() && sources.empty() && done.empty() && failed.empty()) return;
+  for (const auto& s : c.plan.sources) goneTiles.erase(s.name);  // moved to another key: not gone
+  std::string names;
+  for (const auto& n : goneTiles) names += (names.empty() ? "" : ", ") + n;
+  c.log->warn("input changed since the last run: {} tile(s) gone{}{}; {} node(s) of them dropped", goneTiles.size(),
+              names.empty() ? "" : ": ", names.size() > 300 ? names.substr(0, 300) + " ..." : names, nodes.size());
+  c.store.write([&](WriteTxn& t) {
+    for (const auto& k : nodes) t.eraseNode(k);
+    for (const auto& k : sources) t.eraseSource(k);
+    for (const auto& [stage, k] : done) t.eraseDone(stage, k);
+    for (const auto& [stage, k] : failed) t.eraseFailure(stage, k);
+  });
+}
+
+/// The exclusive lock on an output folder, held for the whole build: flock on `<output>/.lock`,
+/// which holds the holder's PID while it runs (emptied when it ends, so the folder's files equal
+/// any other build's). The kernel releases it when the process dies (SIGKILL included).
+class OutputLock {
+ public:
+  explicit OutputLock(const fs::path& dir) : path_(dir / ".lock") {
+    fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw OutputError(path_.string() + ": cannot open the output folder's lock file: " + std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      const int err = errno;
+      std::string holder;
+      if (err == EWOULDBLOCK) {
+        char buf[32] = {};
+        const ssize_t n = ::pread(fd_, buf, sizeof buf - 1, 0);
+        if (n > 0) holder = std::string(buf, std::size_t(n));
+        while (!holder.empty() && (holder.back() == '\n' || holder.back() == ' ')) holder.pop_back();
+      }
+      ::close(fd_);
+      if (err != EWOULDBLOCK) throw OutputError(path_.string() + ": cannot lock the output folder: " + std::strerror(err));
+      throw ConfigError("output folder " + dir.string() + " is in use by another build (" +
+                        (holder.empty() ? std::string("a process") : "PID " + holder) + " holds " + path_.string() +
+                        "): wait for it to end, or build into another output folder");
+    }
+    const std::string pid = std::to_string(::getpid()) + "\n";
+    if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, pid.data(), pid.size(), 0) != ssize_t(pid.size())) {
+      // The lock holds without the PID; a refused build then names "a process".
+    }
+  }
+  ~OutputLock() {
+    if (::ftruncate(fd_, 0) != 0) {
+    }
+    ::close(fd_);  // releases the lock
+  }
+  OutputLock(const OutputLock&) = delete;
+  OutputLock& operator=(const OutputLock&) = delete;
+
+ private:
+  fs::path path_;
+  int fd_ = -1;
+};
+
+/// Another input's store in this output folder: refused (exit 2) before anything is written. The
+/// store's input is its manifest's path and format; the same production with tiles added or
+/// removed is the same input (a change), but one sharing no tile name with the store's is not.
+void checkSameInput(BuildContext& c) {
+  auto txn = c.store.read();
+  const auto text = txn.getMeta("manifest");
+  if (!text) return;  // a new store, or one killed before its first manifest
+  json m;
+  try {
+    m = json::parse(*text);
+  } catch (const std::exception&) {
+    return;
+  }
+  const std::string oldInput = m.value("input", std::string());
+  const std::string oldFormat = m.value("format", std::string());
+  auto canon = [](const std::string& p) {
+    std::error_code ec;
+    const fs::path q = fs::weakly_canonical(fs::absolute(p), ec);
+    return ec ? fs::path(p).lexically_normal().string() : q.string();
+  };
+  std::string why;
+  if (!oldInput.empty() && canon(oldInput) != canon(c.cfg.input)) why = "another input path";
+  else if (!oldFormat.empty() && oldFormat != c.plan.format) why = "another format (" + oldFormat + ", now " + c.plan.format + ")";
+  else {
+    const auto stored = txn.listSources();
+    std::set<std::string> now;
+    for (const auto& s : c.plan.sources) now.insert(s.name);
+    if (!stored.empty() && std::none_of(stored.begin(), stored.end(), [&](const SourceRecord& s) { return now.count(s.name); }))
+      why = "no tile name in common";
+  }
+  if (why.empty()) return;
+  throw ConfigError("output folder " + c.cfg.output + " holds the build of another input: " + oldInput + " (" +
+                    std::to_string(m.value("tiles", 0)) + " tiles, store " + c.cfg.store + "); this build's input is " +
+                    c.cfg.input + " (" + std::to_string(c.plan.sources.size()) + " tiles; " + why +
+                    "). Use --force to start this output folder fresh (its store and the tiles it wrote are removed), "
+                    "or build into another output folder");
+}
+
+/// --force: the output folder starts fresh: the store, the content files, tileset.json and the
+/// report go (nothing else of the folder is touched).
+void startFresh(const RunConfig& cfg, spdlog::logger& log) {
+  std::error_code ec;
+  const fs::path out(cfg.output);
+  bool any = false;
+  for (const fs::path& p : {fs::path(cfg.store), out / "tiles", out / "tileset.json", fs::path(cfg.report)}) {
+    if (!fs::exists(p, ec)) continue;
+    any = true;
+    fs::remove_all(p, ec);
+    if (ec) throw OutputError(p.string() + ": cannot remove (--force): " + ec.message());
+  }
+  if (any) log.warn("--force: {} starts fresh (its store, tiles, tileset.json and report removed)", cfg.output);
+}
+
 }  // namespace
 
 BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log, const BuildScope& scope) {
   const auto t0 = std::chrono::steady_clock::now();
   BuildSummary summary;
   fs::create_directories(cfg.output);
-  {
-    std::ofstream o(fs::path(cfg.output) / "config.resolved.yaml");
-    o << resolvedConfigYaml(cfg);
+  const OutputLock outputLock(cfg.output);  // refused at once while another build writes here
+  if (scope.force) {
+    if (!scope.roots.empty() || scope.colourPlanOut || scope.stitchPlanOut)
+      throw std::logic_error("runBuild: force is for a whole build");
+    startFresh(cfg, *log);
   }
   TileStore::Options so;
   so.path = cfg.store;
@@ -451,6 +726,11 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
             c.plan.georef.valid ? fmt::format("origin {:.5f}E {:.5f}N", c.plan.georef.longitudeDeg, c.plan.georef.latitudeDeg)
                                 : std::string("not georeferenced"));
 
+  checkSameInput(c);  // before anything of this run is written into the folder
+  {
+    std::ofstream o(fs::path(cfg.output) / "config.resolved.yaml");
+    o << resolvedConfigYaml(cfg);
+  }
   invalidateChanged(c);
   for (const auto& s : c.plan.sources) c.sources[s.key] = s;
   for (const auto& s : c.plan.sources) {
@@ -471,6 +751,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       }
     }
   }
+  dropStale(c);
   c.store.write([&](WriteTxn& t) {
     json manifest = {{"format_version", 1}, {"input", cfg.input}, {"format", c.plan.format},
                      {"tiles", c.plan.sources.size()},
@@ -619,6 +900,10 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       progress.setTotal(kColourProfile, cp.items + cp.skipped + cp.failed);
     }
     c.holdLod = false;
+    {  // the leaf phases rewrote leaves: their identities are read again
+      std::lock_guard lk(c.contentMu);
+      c.contentCache.clear();
+    }
     if (!colourPlan) runPhase(std::move(c.heldLod));  // the plan's colour pass stops here
     c.heldLod.clear();
   }

@@ -41,10 +41,18 @@ struct BuildScope {
   /// The plan's global pass with stitching on: the leaves are stitched in the plan's store (so
   /// its colour samples are taken on stitched borders) and the records filled in here.
   StitchGlobal* stitchPlanOut = nullptr;
+  /// `citylod build --force` (a whole build only): the output folder starts fresh (its store,
+  /// content files, tileset.json and report are removed first), also when its store belongs to
+  /// another input (which is refused otherwise).
+  bool force = false;
 };
 
 /// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless
 /// on_error: stop); environment errors (store, disk) throw and leave the run resumable.
+/// Holds an exclusive lock on the output folder (`<output>/.lock`) for the whole run: while
+/// another process holds it, throws ConfigError naming that process's PID. A store in the output
+/// folder that belongs to another input (another input path or format, or no tile name in
+/// common) throws ConfigError unless `scope.force`.
 BuildSummary runBuild(const RunConfig& config, std::shared_ptr<spdlog::logger> log, const BuildScope& scope = {});
 
 }  // namespace citylod

@@ -272,7 +272,9 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
       }
     }
     w.eraseFailure("stitch", s.key);
-    if (!doneHash.empty()) w.putDone("stitch", s.key, DoneRecord{doneHash, mesh.storedBytes()});
+    // outputHash: the geometry left in the store, so a tile ingested again since (changed, or
+    // repaired) is applied again even where its edits and original hash came out the same.
+    if (!doneHash.empty()) w.putDone("stitch", s.key, DoneRecord{doneHash, mesh.storedBytes(), 0, newHash});
   };
 
   if (!options.enabled) {
@@ -507,7 +509,7 @@ StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& l
       tiles[i].doneHash =
           configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU64(tiles[i].originalHash, fnvU64(clip[i], optHash))));
       auto d = txn.getDone("stitch", leaves[i]);
-      if (d && d->configHash == tiles[i].doneHash && !failure[i].size()) {
+      if (d && d->configHash == tiles[i].doneHash && d->outputHash == tiles[i].currentHash && !failure[i].size()) {
         ++skipped;
         continue;
       }

@@ -366,9 +366,12 @@ SourceRecord decodeSource(ByteView bytes) {
 // ---- DoneRecord, failures, meta ----------------------------------------------------------
 
 Bytes encodeDone(const DoneRecord& d) {
-  Writer w(kDoneTag, 4 + d.configHash.size() + 8);
+  Writer w(kDoneTag, 4 + d.configHash.size() + 24 + 4 + d.inputStamp.size());
   w.str(d.configHash);
   w.u64(d.outputBytes);
+  w.u64(d.inputHash);
+  w.u64(d.outputHash);
+  w.str(d.inputStamp);
   return w.take();
 }
 
@@ -377,6 +380,9 @@ DoneRecord decodeDone(ByteView bytes) {
   DoneRecord d;
   d.configHash = r.str("configHash");
   d.outputBytes = r.u64();
+  d.inputHash = r.u64();
+  d.outputHash = r.u64();
+  d.inputStamp = r.str("inputStamp");
   r.end();
   return d;
 }

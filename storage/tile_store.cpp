@@ -33,6 +33,7 @@
 #include <unistd.h>
 
 #include "storage/codec.h"
+#include "storage/hash.h"
 
 namespace citylod {
 
@@ -363,9 +364,9 @@ std::optional<Mesh> ReadTxn::getMesh(const TileKey& key, bool withTextures) cons
       throw StoreError(s.prefix() + "textures " + what + " is missing (the mesh record lists " +
                        std::to_string(m.textures.size()) + ")");
     m.textures[i] = s.decode("textures", what, [&] { return codec::decodeTexture(*tv); });
-    TileStore::Impl::releasePages(*tv);
+    if (!writable_) TileStore::Impl::releasePages(*tv);  // a write txn's dirty pages are heap memory
   }
-  TileStore::Impl::releasePages(*v);
+  if (!writable_) TileStore::Impl::releasePages(*v);
   return m;
 }
 
@@ -376,7 +377,7 @@ std::optional<Texture> ReadTxn::getTexture(const TileKey& key, std::uint16_t ind
   const auto v = s.get(t, s.textures, val(ByteView(tk)), "textures", what);
   if (!v) return std::nullopt;
   Texture tex = s.decode("textures", what, [&] { return codec::decodeTexture(*v); });
-  TileStore::Impl::releasePages(*v);
+  if (!writable_) TileStore::Impl::releasePages(*v);  // a write txn's dirty pages are heap memory
   return tex;
 }
 
@@ -387,6 +388,46 @@ std::optional<DoneRecord> ReadTxn::getDone(std::string_view stage, const TileKey
   const auto v = s.get(t, s.done, val(ByteView(k)), "done", what);
   if (!v) return std::nullopt;
   return s.decode("done", what, [&] { return codec::decodeDone(*v); });
+}
+
+std::vector<std::pair<std::string, TileKey>> ReadTxn::listDone() const {
+  CITYLOD_TXN;
+  std::vector<std::pair<std::string, TileKey>> out;
+  s.scan(t, s.done, "done", [&](ByteView k, ByteView) {
+    out.push_back(s.decode("done", "cursor", [&] { return codec::decodeStageKey(k); }));
+  });
+  return out;
+}
+
+std::optional<std::uint64_t> ReadTxn::contentHash(const TileKey& key) const {
+  CITYLOD_TXN;
+  const auto k = key.encode();
+  const auto nv = s.get(t, s.nodes, val(ByteView(k)), "nodes", key.name());
+  if (!nv) return std::nullopt;
+  const auto mv = s.get(t, s.meshes, val(ByteView(k)), "meshes", key.name());
+  if (!mv) return std::nullopt;
+  // The texture count T is the u32 at offset 44 of the Mesh record (storage/README.md); the
+  // record is not decoded (its arrays are hashed as bytes).
+  if (mv->size() < 48) throw StoreError(s.prefix() + "meshes " + key.name() + ": Mesh record truncated");
+  std::size_t textures = 0;
+  for (int i = 3; i >= 0; --i) textures = (textures << 8) | (*mv)[44 + std::size_t(i)];
+  Hash64 h(0x6e6f6465636f6e74ull);  // "nodecont"
+  h.u64(nv->size()).bytes(nv->data(), nv->size());
+  h.u64(mv->size()).bytes(mv->data(), mv->size());
+  h.u64(textures);
+  for (std::size_t i = 0; i < textures && i <= 0xFFFF; ++i) {
+    const auto tk = codec::textureKey(key, std::uint16_t(i));
+    const std::string what = key.name() + "#" + std::to_string(i);
+    const auto tv = s.get(t, s.textures, val(ByteView(tk)), "textures", what);
+    if (!tv)
+      throw StoreError(s.prefix() + "textures " + what + " is missing (the mesh record lists " + std::to_string(textures) +
+                       ")");
+    h.u64(tv->size()).bytes(tv->data(), tv->size());
+    // Not in a write txn: its own writes live in malloc'd dirty pages, which MADV_DONTNEED zeroes.
+    if (!writable_) TileStore::Impl::releasePages(*tv);
+  }
+  if (!writable_) TileStore::Impl::releasePages(*mv);
+  return h.digest();
 }
 
 std::optional<std::string> ReadTxn::getFailure(std::string_view stage, const TileKey& key) const {
@@ -421,6 +462,12 @@ void WriteTxn::putSource(const SourceRecord& rec) {
   CITYLOD_TXN;
   const auto k = rec.key.encode();
   s.put(t, s.sources, val(ByteView(k)), codec::encodeSource(rec), "sources", rec.key.name());
+}
+
+void WriteTxn::eraseSource(const TileKey& key) {
+  CITYLOD_TXN;
+  const auto k = key.encode();
+  s.del(t, s.sources, val(ByteView(k)), "sources", key.name());
 }
 
 void WriteTxn::putNode(const NodeInfo& info, const Mesh& mesh) {

@@ -53,9 +53,21 @@ struct SourceRecord {
   std::uint64_t inputBytes = 0;    ///< sum of file sizes
 };
 
+/// A stage's completion record. A node is done for a stage when the options AND the inputs'
+/// identities match the record (engine/pipeline.cpp BuildContext::isDone).
 struct DoneRecord {
   std::string configHash;  ///< hash of the stage options that produced the output
   std::uint64_t outputBytes = 0;
+  /// Identity of the inputs the output was made from (0: none recorded). ingest: the source
+  /// files' contents; lod: which children exist and their contentHash; export: the output tile's
+  /// content nodes' contentHash.
+  std::uint64_t inputHash = 0;
+  /// Identity of what the stage wrote (0: none recorded): lod / ingest the node's contentHash,
+  /// stitch the geometry hash, colour the textures hash it left in the store.
+  std::uint64_t outputHash = 0;
+  /// A cheap stamp of the inputs, checked before inputHash is recomputed (ingest: per source
+  /// file its path, size, mtime, ctime, inode; empty for the other stages).
+  std::string inputStamp{};
 };
 
 class TileStore;
@@ -80,6 +92,12 @@ class ReadTxn {
   std::optional<Mesh> getMesh(const TileKey& key, bool withTextures = true) const;
   std::optional<Texture> getTexture(const TileKey& key, std::uint16_t index) const;
   std::optional<DoneRecord> getDone(std::string_view stage, const TileKey& key) const;
+  /// (stage, key) of every completion record, in key order.
+  std::vector<std::pair<std::string, TileKey>> listDone() const;
+  /// Identity of the node as stored: Hash64 over its NodeInfo, Mesh and Texture records' bytes
+  /// (storage/hash.h), without decoding them; std::nullopt when the node or its mesh is absent.
+  /// Equal records give equal hashes in any store.
+  std::optional<std::uint64_t> contentHash(const TileKey& key) const;
   std::optional<std::string> getFailure(std::string_view stage, const TileKey& key) const;
   /// (stage, key, message) of every failure record.
   std::vector<std::tuple<std::string, TileKey, std::string>> listFailures() const;
@@ -98,6 +116,7 @@ class WriteTxn : public ReadTxn {
  public:
   void putMeta(std::string_view key, std::string_view value);
   void putSource(const SourceRecord& rec);
+  void eraseSource(const TileKey& key);
   /// Stores the node, its mesh and its textures (replacing any previous ones, including
   /// textures with higher indices left from an earlier version).
   void putNode(const NodeInfo& info, const Mesh& mesh);

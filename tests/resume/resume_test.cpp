@@ -109,6 +109,8 @@ std::uint64_t fnv1a64(const std::string& bytes) {
 ///   trace*.json          timestamps of the work items (only written with --trace)
 ///   .store/              the LMDB environment: page layout depends on commit order and history
 ///   *.log                this test's captured stdout/stderr of each run
+///   .lock                the output folder's lock (the PID of a build while it runs; a killed
+///                        run leaves its PID, a finished one leaves it empty)
 /// tileset.json and every content file (.glb/.b3dm) are compared.
 std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> hashOutput(const fs::path& dir) {
   std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> out;
@@ -120,7 +122,7 @@ std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> hashOutput(const
       continue;
     }
     const std::string name = rel.filename().string();
-    if (top == ".store" || name == "report.json" || name == "config.resolved.yaml" ||
+    if (top == ".store" || name == "report.json" || name == "config.resolved.yaml" || name == ".lock" ||
         name.rfind("trace", 0) == 0 || rel.extension() == ".log")
       continue;
     const std::string bytes = slurp(it->path());

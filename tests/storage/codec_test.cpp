@@ -123,6 +123,11 @@ TEST(Codec, TextureSourceDoneFailureMetaRoundTrip) {
   const DoneRecord db = codec::decodeDone(codec::encodeDone(d));
   EXPECT_EQ(db.configHash, d.configHash);
   EXPECT_EQ(db.outputBytes, d.outputBytes);
+  const DoneRecord e{"h", 7, 0xdeadbeefcafef00dull, 42, std::string("st\0mp", 5)};
+  const DoneRecord eb = codec::decodeDone(codec::encodeDone(e));
+  EXPECT_EQ(eb.inputHash, e.inputHash);
+  EXPECT_EQ(eb.outputHash, e.outputHash);
+  EXPECT_EQ(eb.inputStamp, e.inputStamp);
 
   const std::string binary("a\0b\xff", 4);
   EXPECT_EQ(codec::decodeFailure(codec::encodeFailure(binary)), binary);
@@ -131,9 +136,11 @@ TEST(Codec, TextureSourceDoneFailureMetaRoundTrip) {
 }
 
 TEST(Codec, LayoutIsTagVersionThenLittleEndianPayload) {
-  // storage/README.md, DoneRecord: "DON" 0x02, u32 length, hash bytes, u64 outputBytes.
-  const Bytes got = codec::encodeDone({"ab", 0x0102030405060708ull});
-  const Bytes want = {'D', 'O', 'N', 2, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1};
+  // storage/README.md, DoneRecord: "DON" 0x02, u32 length, hash bytes, u64 outputBytes,
+  // u64 inputHash, u64 outputHash, u32 length, stamp bytes.
+  const Bytes got = codec::encodeDone({"ab", 0x0102030405060708ull, 0x11, 0x2200000000000000ull, "xy"});
+  const Bytes want = {'D', 'O', 'N', 2, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1, 0x11, 0, 0, 0, 0, 0, 0, 0,
+                      0,   0,   0,   0, 0, 0, 0, 0x22, 2, 0, 0, 0, 'x', 'y'};
   EXPECT_EQ(got, want);
   for (const Sample& s : samples()) {
     ASSERT_GE(s.bytes.size(), 4u) << s.name;

@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "storage/codec.h"
+#include "storage/hash.h"
 #include "test_util.h"
 
 namespace citylod {
@@ -588,6 +589,94 @@ TEST(TileStore, RejectsMoreTexturesThanAU16Index) {
   m.textures.resize(0x10001);
   EXPECT_THROW(store->write([&](WriteTxn& t) { t.putNode(makeNode({1, 1, 1}, m), m); }), std::invalid_argument);
   EXPECT_FALSE(store->read().getNode({1, 1, 1}));
+}
+
+}  // namespace
+}  // namespace citylod
+
+namespace citylod {
+namespace {
+
+using namespace citylod::test;
+
+TEST(TileStore, ContentHashFollowsTheRecordsAndListDoneAndEraseSource) {
+  const std::string dir = scratchDir();
+  std::mt19937_64 rng(22);
+  const Mesh m = makeMesh(rng, 300, 2, 5000);
+  auto store = openStore(dir, 1u << 20);
+  const TileKey k{2, 1, 1}, other{2, 1, 2};
+  EXPECT_FALSE(store->read().contentHash(k)) << "no node, no identity";
+  store->write([&](WriteTxn& t) {
+    t.putNode(makeNode(k, m), m);
+    t.putNode(makeNode(other, m), m);
+    t.putDone("ingest", k, {"h", 1, 2, 3, "stamp"});
+    t.putDone("lod", other, {"h", 1});
+    SourceRecord s;
+    s.key = k;
+    s.name = "T";
+    t.putSource(s);
+  });
+  const auto h = store->read().contentHash(k);
+  ASSERT_TRUE(h);
+  EXPECT_NE(store->read().contentHash(other), h) << "the NodeInfo record holds the key";
+  // Another store with the same records: the same identity.
+  {
+    auto second = openStore(scratchDir(), 1u << 20);
+    second->write([&](WriteTxn& t) { t.putNode(makeNode(k, m), m); });
+    EXPECT_EQ(second->read().contentHash(k), h);
+  }
+  // One texel byte changed: another identity.
+  Mesh changed = m;
+  changed.textures[1].bytes[changed.textures[1].bytes.size() / 2] ^= 1;
+  store->write([&](WriteTxn& t) { t.putNode(makeNode(k, changed), changed); });
+  EXPECT_NE(store->read().contentHash(k), h);
+  // The node info alone changed: another identity.
+  store->write([&](WriteTxn& t) {
+    NodeInfo n = makeNode(k, m);
+    t.putNode(n, m);
+    n.geometricError += 1;
+    t.putNodeInfo(n);
+  });
+  EXPECT_NE(store->read().contentHash(k), h);
+  const auto done = store->read().listDone();
+  ASSERT_EQ(done.size(), 2u);
+  EXPECT_EQ(done[0].first, "ingest");
+  EXPECT_EQ(done[0].second, k);
+  EXPECT_EQ(done[1].first, "lod");
+  EXPECT_EQ(store->read().getDone("ingest", k)->inputStamp, "stamp");
+  store->write([&](WriteTxn& t) { t.eraseSource(k); });
+  EXPECT_TRUE(store->read().listSources().empty());
+}
+
+TEST(TileStore, ContentHashInAWriteTxnLeavesItsOwnWritesIntact) {
+  // A write txn's uncommitted values live in heap pages: hashing them must not drop those pages.
+  std::mt19937_64 rng(23);
+  const Mesh m = makeMesh(rng, 5000, 1, 400000);
+  auto store = openStore(scratchDir(), 4u << 20);
+  std::optional<std::uint64_t> inTxn;
+  store->write([&](WriteTxn& t) {
+    t.putNode(makeNode({1, 0, 0}, m), m);
+    inTxn = t.contentHash({1, 0, 0});
+    expectSameMesh(m, *t.getMesh({1, 0, 0}));
+  });
+  expectSameMesh(m, *store->read().getMesh({1, 0, 0}));
+  EXPECT_EQ(store->read().contentHash({1, 0, 0}), inTxn);
+}
+
+TEST(Hash64, StreamingEqualsOneShotAndNoticesChanges) {
+  std::string s(1000, '\0');
+  for (std::size_t i = 0; i < s.size(); ++i) s[i] = char(i * 7);
+  const std::uint64_t whole = Hash64::of(s.data(), s.size());
+  for (std::size_t cut : {0u, 1u, 3u, 8u, 13u, 999u}) {
+    Hash64 h;
+    h.bytes(s.data(), cut).bytes(s.data() + cut, s.size() - cut);
+    EXPECT_EQ(h.digest(), whole) << cut;
+  }
+  std::string t = s;
+  t[500] ^= 0x40;
+  EXPECT_NE(Hash64::of(t.data(), t.size()), whole);
+  EXPECT_NE(Hash64::of(s.data(), s.size() - 1), whole);
+  EXPECT_NE(Hash64().str("ab").str("c").digest(), Hash64().str("a").str("bc").digest());
 }
 
 }  // namespace

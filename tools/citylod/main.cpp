@@ -28,7 +28,7 @@ namespace {
 std::shared_ptr<spdlog::logger> makeLogger(bool verbose) { return citylod::cli::logger(verbose); }
 
 int cmdBuild(const std::string& configPath, const std::string& input, const std::string& output,
-             const std::string& memory, unsigned threads, const std::string& trace, bool verbose) {
+             const std::string& memory, unsigned threads, const std::string& trace, bool verbose, bool force) {
   auto log = makeLogger(verbose);
   RunConfig cfg;
   try {
@@ -56,7 +56,9 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
     return 2;
   }
   try {
-    const BuildSummary s = runBuild(cfg, log);
+    BuildScope scope;
+    scope.force = force;
+    const BuildSummary s = runBuild(cfg, log, scope);
     log->info("{} tiles, {} failed; {} nodes in {} levels", s.tiles, s.failedTiles, s.nodes, s.levels);
     std::cout << "tileset: " << s.tilesetPath << "\nreport:  " << s.reportPath << "\n";
     std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
@@ -91,6 +93,10 @@ int main(int argc, char** argv) {
   build->add_option("--memory", memory, "byte budget, e.g. 2GiB (overrides budget.memory)");
   build->add_option("--threads", threads, "worker threads (overrides budget.threads)");
   build->add_option("--trace", trace, "write a Chrome-trace JSON of every work item");
+  bool buildForce = false;
+  build->add_flag("--force", buildForce,
+                  "start the output folder fresh: remove its store, tiles, tileset.json and report first (also when "
+                  "it holds another input's build)");
   std::string buildManifest;
   int buildJobId = -1;
   build->add_option("--manifest", buildManifest, "a planned build's manifest.json (citylod plan): build one part of it, as build-job does")
@@ -192,8 +198,8 @@ int main(int argc, char** argv) {
 
   if (*build) {
     if (!buildManifest.empty()) {  // citylod build [-c CONFIG] --manifest M --job K: one part
-      if (!input.empty() || !output.empty() || !trace.empty()) {
-        std::cerr << "citylod build --manifest: input, output and --trace come from the manifest\n";
+      if (!input.empty() || !output.empty() || !trace.empty() || buildForce) {
+        std::cerr << "citylod build --manifest: input, output and --trace come from the manifest (and --force is for a whole build)\n";
         return 2;
       }
       return citylod::cli::buildJob({config, buildManifest, memory, buildJobId, threads, verbose});
@@ -202,7 +208,7 @@ int main(int argc, char** argv) {
       std::cerr << "citylod build --job needs --manifest (the plan's manifest.json)\n";
       return 2;
     }
-    return cmdBuild(config, input, output, memory, threads, trace, verbose);
+    return cmdBuild(config, input, output, memory, threads, trace, verbose, buildForce);
   }
   if (*convert) {
     auto log = makeLogger(verbose);
