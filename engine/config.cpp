@@ -216,6 +216,8 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.get("packer", c.lod.packer);
   lod.oneOf("packer", c.lod.packer, {"atlas", "shelf"});
   lod.get("reuse_source_uv", c.lod.reuseSourceUv);
+  lod.get("charts", c.lod.charts);
+  lod.oneOf("charts", c.lod.charts, {"source", "grow"});
   lod.get("bake_taps", c.lod.bakeTaps);
   lod.get("texel_density_ratio", c.lod.texelDensityRatio);
   lod.check("texel_density_ratio", c.lod.texelDensityRatio, c.lod.texelDensityRatio >= 0.25 && c.lod.texelDensityRatio <= 1,
@@ -366,6 +368,7 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::Key << "jpeg_quality" << YAML::Value << c.lod.jpegQuality;
   e << YAML::Key << "packer" << YAML::Value << c.lod.packer;
   e << YAML::Key << "reuse_source_uv" << YAML::Value << c.lod.reuseSourceUv;
+  e << YAML::Key << "charts" << YAML::Value << c.lod.charts;
   e << YAML::Key << "bake_taps" << YAML::Value << c.lod.bakeTaps;
   e << YAML::Key << "texel_density_ratio" << YAML::Value << c.lod.texelDensityRatio;
   e << YAML::Key << "pack_queue" << YAML::Value << c.lod.packQueue;
@@ -429,6 +432,7 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     o << ";lod=v" << kLodAlgorithmVersion << "," << c.lod.texture << "," << c.lod.targetRatio << "," << c.lod.maxAtlasSize << ","
       << c.lod.borderTolerance << "," << c.lod.maxErrorFraction << "," << c.lod.jpegQuality << "," << c.lod.packer;
     if (c.lod.reuseSourceUv) o << ",reuse_source_uv";  // off (the default): the hash of before the key
+    if (c.lod.charts != "source") o << ",charts=" << c.lod.charts;  // source: the hash of before the key
     o << ",taps=" << c.lod.bakeTaps << ",density=" << c.lod.texelDensityRatio;
     if (c.stitch.enabled)  // the leaves the parents are built from (engine/stitch_phase)
       o << ";stitch=v" << stitch::kStitchAlgorithmVersion << "," << c.stitch.tolerance << "," << c.stitch.snap;

@@ -1,7 +1,7 @@
 // bench_retexture: speed of `texture: rebuild` on real ContextCapture tiles.
 //
 // Usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads LIST]
-//                        [--reuse LIST] [--samples N] [--budget F] [--taps N]
+//                        [--reuse LIST] [--samples N] [--budget F] [--taps N] [--charts source|grow]
 // For each tile (default Tile_+000_+012 and Tile_+000_+013 of ../shared/data/cc-osgb-production5):
 // read with citylod's OSGB reader, weld, simplify to R (default 0.25, seams ignored as buildParent
 // does), then retexture() at the default density (half the finer median) for each thread count,
@@ -121,6 +121,7 @@ int main(int argc, char** argv) {
   std::uint32_t samples = 100000;
   double budget = 0;
   int taps = RetextureOptions{}.bakeFootprintTaps;
+  std::string charts = RetextureOptions{}.charts;  // --charts source|grow
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -136,6 +137,7 @@ int main(int argc, char** argv) {
     else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
     else if (a == "--budget") budget = std::atof(next().c_str());
     else if (a == "--taps") taps = std::clamp(std::atoi(next().c_str()), 1, 8);
+    else if (a == "--charts") charts = next();
     else if (a == "--samples") samples = std::uint32_t(std::max(0, std::atoi(next().c_str())));
     else if (a == "--reuse") {
       reuse.clear();
@@ -217,6 +219,7 @@ int main(int argc, char** argv) {
           ro.reuseSourceUv = ru != 0;
           ro.bakeReusedFromSource = ru == 1;
           ro.bakeFootprintTaps = taps;
+          ro.charts = charts;
           if (budget > 0) ro.maxTexels = std::max<std::uint64_t>(std::uint64_t(budget * double(finerTexels)), 64 * 64);
           RetextureResult rr = retexture(simplified, finer, ro);
           const double wall = secondsSince(t0);
@@ -253,6 +256,11 @@ int main(int argc, char** argv) {
                         s.finerTexelsPerMetre, s.texelsPerMetre, d.charts, d.p5, d.p50, d.p95, d.minChart, d.maxChart,
                         d.maxChart / d.minChart);
           densityLines.push_back(line);
+          std::printf("<!-- %s charts %s: %llu charts, %.1f faces/chart, utilization %.3f, %llu page texels -->\n",
+                      name.c_str(), charts.c_str(), (unsigned long long)s.charts,
+                      double(simplified.triangleCount()) / double(std::max<std::uint64_t>(1, s.charts)), s.utilization,
+                      (unsigned long long)s.texels);
+          std::printf("<!-- split %llu source charts %llu -->\n", (unsigned long long)s.splitCharts, (unsigned long long)s.sourceCharts);
         }
       }
     }

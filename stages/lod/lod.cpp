@@ -148,6 +148,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     ro.densityRatio = ratio;
     ro.packer = options.packer;
     ro.reuseSourceUv = options.reuseSourceUv;
+    ro.charts = options.charts;
     ro.bakeFootprintTaps = options.bakeTaps;
     ro.pack = options.pack;
     RetextureResult rr = retexture(m, finer, ro);

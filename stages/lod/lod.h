@@ -42,6 +42,9 @@ struct LodOptions {
   /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map
   /// is clean (RetextureOptions::reuseSourceUv), else LSCM. Off by default (measured no better).
   bool reuseSourceUv = false;
+  /// Rebuilt atlases: "source" charts (from the finer mesh's charts) or "grow" (grown on the
+  /// simplified mesh, RetextureOptions::charts).
+  std::string charts = "source";
   /// Rebuilt atlases: the bake's area filter, up to bakeTaps x bakeTaps bilinear lookups over a
   /// texel's footprint in the finer texture (RetextureOptions::bakeFootprintTaps); 1 = one.
   int bakeTaps = 4;

@@ -520,14 +520,24 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
       vote[f] = best < 0 ? kNoTexture : ids[best];
     });
   }
-  DSU initial(nf);
-  for (std::size_t f = 0; f < nf; ++f)
-    for (int c = 0; c < 3; ++c) {
-      const std::uint32_t g = adj[3 * f + std::size_t(c)];
-      if (g != kNoTexture && vote[g] == vote[f]) initial.unite(std::uint32_t(f), g);
-    }
   std::vector<std::uint32_t> initialId(nf);
-  for (std::size_t f = 0; f < nf; ++f) initialId[f] = initial.find(std::uint32_t(f));
+  if (options.charts == "grow") {
+    std::uint32_t grown = 0;
+    const std::vector<std::uint32_t> chartOf = retex::growCharts(S, weld, adj, options.segment, grown);
+    // Group ids are face ids (the first face of each grown chart), as the vote's DSU roots are.
+    std::vector<std::uint32_t> first(grown, kNoTexture);
+    for (std::size_t f = 0; f < nf; ++f)
+      if (first[chartOf[f]] == kNoTexture) first[chartOf[f]] = std::uint32_t(f);
+    for (std::size_t f = 0; f < nf; ++f) initialId[f] = first[chartOf[f]];
+  } else {
+    DSU initial(nf);
+    for (std::size_t f = 0; f < nf; ++f)
+      for (int c = 0; c < 3; ++c) {
+        const std::uint32_t g = adj[3 * f + std::size_t(c)];
+        if (g != kNoTexture && vote[g] == vote[f]) initial.unite(std::uint32_t(f), g);
+      }
+    for (std::size_t f = 0; f < nf; ++f) initialId[f] = initial.find(std::uint32_t(f));
+  }
 
   // Merge small charts into neighbours (normal cone via area-weighted normal sums, disc test
   // by Euler characteristic V - E + F = 1).

@@ -32,6 +32,7 @@
 #include "engine/core/diagnostics.h"
 #include "engine/core/mesh.h"
 #include "stages/pack/pack.h"
+#include "stages/retexture/segment.h"
 
 namespace citylod {
 
@@ -69,6 +70,12 @@ struct RetextureOptions {
   /// Charts of fewer faces than this are merged into an edge neighbour when the union stays
   /// within `mergeNormalDegrees` of its mean normal (0 = no merging: pure source charts).
   std::uint32_t mergeBelowFaces = 64;
+  /// Where charts come from: "source" = each face votes for the finer chart it covers and
+  /// edge-connected faces of one vote form a chart (then the small ones merge, see above);
+  /// "grow" = charts grown on the simplified mesh itself by normal cone and compactness
+  /// (retex::growCharts, stages/retexture/segment.h), the source charts ignored.
+  std::string charts = "source";
+  retex::SegmentOptions segment;  ///< charts: grow
   double mergeNormalDegrees = 50;     ///< degrees, normal cone half angle for merged charts
   int votesPerFace = 4;               ///< closest-point samples per face for the chart vote (1..7)
   /// Texels of the new atlas: a bake ray along the face normal (both ways) may travel twice
