@@ -46,3 +46,17 @@ if(EXISTS ${CITYLOD_DATA_DIR}/cc-osgb-production5/metadata.xml)
     "rm -rf ${_vt}/production5 && ${_cli} build ${CITYLOD_DATA_DIR}/cc-osgb-production5 ${_vt}/production5/tiles"
     ${_vt}/production5/tiles LABELS e2e)
 endif()
+
+# Viewer fidelity benchmark (bench/quality/viewer): its renders must be deterministic. The small
+# synthetic city, two views rendered twice each as the benchmark renders candidates (cold start, 1
+# sample per pixel), plus one view twice as it renders the reference (supersampled, anisotropy 16,
+# double-sided); fails unless every pair is pixel-identical and non-empty.
+add_test(NAME viewer_bench_determinism_prepare
+  COMMAND sh -c "rm -rf ${_vt}/vbench && ${_cli} synth ${_vt}/vbench/in --tiles-x 2 --tiles-y 2 && ${_cli} build ${_vt}/vbench/in ${_vt}/vbench/tiles")
+set_tests_properties(viewer_bench_determinism_prepare PROPERTIES FIXTURES_SETUP viewer_bench_determinism TIMEOUT 300)
+add_test(NAME viewer_bench_determinism
+  COMMAND ${CITYLOD_NODE} ${PROJECT_SOURCE_DIR}/bench/quality/viewer/viewer_bench.mjs selfcheck
+          --tileset ${_vt}/vbench/tiles/tileset.json --views 2 --out ${_vt}/vbench_determinism.json
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(viewer_bench_determinism PROPERTIES FIXTURES_REQUIRED viewer_bench_determinism
+  LABELS viewer TIMEOUT 120 RUN_SERIAL TRUE ENVIRONMENT "CITYLOD_CHROMIUM=${CITYLOD_CHROMIUM}")
