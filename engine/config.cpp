@@ -201,8 +201,17 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   Section lod(ctx, top.child("lod"), "lod");
   lod.get("texture", c.lod.texture);
   lod.oneOf("texture", c.lod.texture, {"downscale", "rebuild"});
-  lod.get("target_ratio", c.lod.targetRatio);
-  lod.check("target_ratio", c.lod.targetRatio, c.lod.targetRatio > 0 && c.lod.targetRatio <= 1, "must be in (0, 1]");
+  // A number, or a list from the finest level up (the last entry holds for the levels above).
+  if (const YAML::Node tr = lod.child("target_ratio"); tr.IsDefined() && tr.IsSequence()) {
+    lod.get("target_ratio", c.lod.targetRatioByHeight);
+    lod.check("target_ratio", std::string("[]"), !c.lod.targetRatioByHeight.empty(), "must list at least one ratio");
+    for (double r : c.lod.targetRatioByHeight) lod.check("target_ratio", r, r > 0 && r <= 1, "every ratio must be in (0, 1]");
+    c.lod.targetRatio = c.lod.targetRatioByHeight.back();
+  } else {
+    lod.get("target_ratio", c.lod.targetRatio);
+    lod.check("target_ratio", c.lod.targetRatio, c.lod.targetRatio > 0 && c.lod.targetRatio <= 1, "must be in (0, 1]");
+  }
+  lod.get("keep_pieces_below", c.lod.keepPiecesBelow);
   lod.get("max_atlas_size", c.lod.maxAtlasSize);
   lod.check("max_atlas_size", c.lod.maxAtlasSize, c.lod.maxAtlasSize >= 64 && c.lod.maxAtlasSize <= 16384,
             "must be 64 .. 16384");
@@ -361,7 +370,11 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::EndMap;
   e << YAML::Key << "lod" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "texture" << YAML::Value << c.lod.texture;
-  e << YAML::Key << "target_ratio" << YAML::Value << c.lod.targetRatio;
+  if (c.lod.targetRatioByHeight.empty())
+    e << YAML::Key << "target_ratio" << YAML::Value << c.lod.targetRatio;
+  else
+    e << YAML::Key << "target_ratio" << YAML::Value << YAML::Flow << c.lod.targetRatioByHeight;
+  e << YAML::Key << "keep_pieces_below" << YAML::Value << c.lod.keepPiecesBelow;
   e << YAML::Key << "max_atlas_size" << YAML::Value << c.lod.maxAtlasSize;
   e << YAML::Key << "border_tolerance" << YAML::Value << c.lod.borderTolerance;
   e << YAML::Key << "max_error_fraction" << YAML::Value << c.lod.maxErrorFraction;
@@ -434,6 +447,8 @@ std::string stageConfigHash(const RunConfig& c, const std::string& stage) {
     if (c.lod.reuseSourceUv) o << ",reuse_source_uv";  // off (the default): the hash of before the key
     if (c.lod.charts != "source") o << ",charts=" << c.lod.charts;  // source: the hash of before the key
     o << ",taps=" << c.lod.bakeTaps << ",density=" << c.lod.texelDensityRatio;
+    for (double r : c.lod.targetRatioByHeight) o << ",ratio=" << r;
+    o << ",pieces=" << c.lod.keepPiecesBelow;
     if (c.stitch.enabled)  // the leaves the parents are built from (engine/stitch_phase)
       o << ";stitch=v" << stitch::kStitchAlgorithmVersion << "," << c.stitch.tolerance << "," << c.stitch.snap;
   }

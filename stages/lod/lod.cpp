@@ -128,7 +128,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
   const auto fp = frame.footprint(key);
   Mesh finer;  // the children merged: the parent's error is measured against it
   SimplifyOptions so;
-  so.targetRatio = options.targetRatio;
+  so.targetRatio = options.ratioAt(frame.leafLevel - int(key.level));
   so.maxError = options.maxErrorFraction * frame.nodeSize(key.level);
   if (options.texture == "rebuild") {
     // Simplify freely (UV seams ignored), then rebuild the texture from the merged children.
@@ -137,6 +137,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     finer = m;
     so.ignoreSeams = true;
     so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
+    lockSmallComponents(m, options.keepPiecesBelow, so.locked);
     r.simplify = simplifyMesh(m, so);
     RetextureOptions ro;
     ro.maxAtlasSize = options.maxAtlasSize;
@@ -246,6 +247,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     finer.positions = m.positions;
     finer.indices = m.indices;
     so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
+    lockSmallComponents(m, options.keepPiecesBelow, so.locked);
     r.simplify = simplifyMesh(m, so);
 
   }

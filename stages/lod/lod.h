@@ -19,8 +19,8 @@ namespace citylod {
 /// Bumped when buildParent's output changes for the same options (2: geometricError from the
 /// sampled Hausdorff distance; 4: the rebuild bake's area filter, lod.bake_taps). Meant for
 /// the lod stage's config hash, so that stores built by an older version redo their parents
-/// on resume.
-inline constexpr int kLodAlgorithmVersion = 4;
+/// on resume. 5: small connected pieces kept (lod.keep_pieces_below).
+inline constexpr int kLodAlgorithmVersion = 5;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -28,6 +28,18 @@ struct LodOptions {
   /// the children (stages/retexture), half the children's texel density.
   std::string texture = "rebuild";
   double targetRatio = 0.25;          ///< parent triangles / sum of children's triangles
+  /// Per level, from the finest up: entry h-1 is the ratio of the parents h levels above the
+  /// frame's leaf level (`lod.target_ratio: [0.8, 0.5, 0.25]`); heights beyond the list use
+  /// targetRatio. Empty: targetRatio everywhere.
+  std::vector<double> targetRatioByHeight;
+  double ratioAt(int height) const {
+    return height >= 1 && std::size_t(height) <= targetRatioByHeight.size() ? targetRatioByHeight[std::size_t(height) - 1]
+                                                                            : targetRatio;
+  }
+  /// Connected pieces of fewer faces than this (a lamp post, a cable, a floating fragment)
+  /// are kept as they are instead of simplified away: erased, each would set the parent's
+  /// geometric error by its own size (stages/simplify lockSmallComponents). 0 = off.
+  std::uint32_t keepPiecesBelow = 64;
   std::uint32_t maxAtlasSize = 4096;  ///< pixels per side of a parent atlas page
   /// metres: open-border vertices this close to a footprint side, or outside it, are locked.
   /// ContextCapture tiles overrun their cut planes by up to ~0.17 m (production5), so 0.25.

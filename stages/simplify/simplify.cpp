@@ -310,6 +310,34 @@ std::size_t weldExact(Mesh& mesh) {
   return nv > count ? nv - count : 0;
 }
 
+std::size_t lockSmallComponents(const Mesh& mesh, std::size_t maxFaces, std::vector<std::uint8_t>& locked) {
+  const std::size_t nv = mesh.vertexCount(), nt = mesh.triangleCount();
+  locked.resize(nv, 0);
+  if (maxFaces == 0 || nt == 0) return 0;
+  std::vector<std::uint32_t> posId;
+  const std::uint32_t np = positionIds(mesh.positions, posId);
+  std::vector<std::uint32_t> parent(np);
+  for (std::uint32_t p = 0; p < np; ++p) parent[p] = p;
+  auto find = [&](std::uint32_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (std::size_t t = 0; t < nt; ++t)
+    for (int k = 1; k < 3; ++k) {
+      const std::uint32_t a = find(posId[mesh.indices[3 * t]]), b = find(posId[mesh.indices[3 * t + std::size_t(k)]]);
+      if (a != b) parent[std::max(a, b)] = std::min(a, b);
+    }
+  std::vector<std::uint32_t> faces(np, 0);
+  for (std::size_t t = 0; t < nt; ++t) ++faces[find(posId[mesh.indices[3 * t]])];
+  std::size_t lockedFaces = 0;
+  for (std::size_t t = 0; t < nt; ++t) {
+    if (faces[find(posId[mesh.indices[3 * t]])] >= maxFaces) continue;
+    ++lockedFaces;
+    for (int k = 0; k < 3; ++k) locked[mesh.indices[3 * t + std::size_t(k)]] = 1;
+  }
+  return lockedFaces;
+}
+
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
                                               double maxY, double tolerance) {
   const std::size_t nv = mesh.vertexCount();

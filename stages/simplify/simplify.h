@@ -67,4 +67,11 @@ std::size_t weldExact(Mesh& mesh);
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
                                               double maxY, double tolerance);
 
+/// Sets `locked` (per vertex, sized to the mesh) for every vertex of a connected component
+/// (faces joined through shared positions) of fewer than `maxFaces` triangles. A quadric
+/// simplifier erases such pieces first (a few faces of a lamp post, a cable, a floating
+/// fragment of reconstruction), and the distance from the erased piece to the rest is then the
+/// simplified mesh's geometric error: metres, for ~1% of the faces. Returns the faces locked.
+std::size_t lockSmallComponents(const Mesh& mesh, std::size_t maxFaces, std::vector<std::uint8_t>& locked);
+
 }  // namespace citylod

@@ -470,5 +470,45 @@ TEST(LockFootprintBorder, LocksOnlyOpenVerticesOnOrOutsideTheSides) {
   EXPECT_EQ(lock3[0], 1) << "outside";
 }
 
+TEST(Simplify, SmallPiecesAreKeptWhenLocked) {
+  // A bumpy 20 x 20 ground and, 3 m above it, a floating fragment of 2 x 2 cells (8 faces, as
+  // a reconstruction leaves of a cable or a canopy). Simplified freely, the fragment goes
+  // first; with lockSmallComponents it stays exactly as it was.
+  Mesh ground = makeGrid(20, 20, bumpy);
+  Mesh piece = makeGrid(2, 2, [](double, double) { return 3.0; }, 30);
+  const std::vector<double> piecePositions = piece.positions;
+  ground.append(std::move(piece));
+  std::vector<std::uint8_t> locked;
+  EXPECT_EQ(lockSmallComponents(ground, 16, locked), 8u);
+  ASSERT_EQ(locked.size(), ground.vertexCount());
+  std::size_t lockedVertices = 0;
+  for (std::size_t v = 0; v < ground.vertexCount(); ++v) {
+    lockedVertices += locked[v];
+    EXPECT_EQ(locked[v] != 0, ground.positions[3 * v] >= 30) << "vertex " << v;
+  }
+  EXPECT_EQ(lockedVertices, 9u);
+  EXPECT_EQ(lockSmallComponents(ground, 0, locked), 0u) << "0 = off";
+
+  for (const bool keep : {false, true}) {
+    Mesh m = ground;
+    SimplifyOptions o;
+    o.targetRatio = 0.05;
+    if (keep) lockSmallComponents(m, 16, o.locked);
+    simplifyMesh(m, o);
+    EXPECT_EQ(checkValid(m), "");
+    std::size_t pieceFaces = 0;
+    for (std::size_t t = 0; t < m.triangleCount(); ++t) pieceFaces += m.positions[3 * m.indices[3 * t]] >= 30;
+    if (keep) {
+      EXPECT_EQ(pieceFaces, 8u) << "the locked fragment is kept whole";
+      std::vector<double> kept;
+      for (std::size_t v = 0; v < m.vertexCount(); ++v)
+        if (m.positions[3 * v] >= 30) kept.insert(kept.end(), &m.positions[3 * v], &m.positions[3 * v] + 3);
+      EXPECT_EQ(kept.size(), piecePositions.size());
+    } else {
+      EXPECT_LT(pieceFaces, 8u) << "unlocked, the simplifier takes the fragment apart";
+    }
+  }
+}
+
 }  // namespace
 }  // namespace citylod

@@ -13,12 +13,14 @@
 //   node viewer_bench.mjs bench --out DIR --ref TILESET.json --anchor NAME=TILESET.json ...
 //       --cand NAME=TILESET.json[@ET,ET,...] ... [--width 1280 --height 720 --supersample 4
 //       --factors 0.6,1.5,4 --azimuths 8 --elevation 40 --results FILE.md --plot FILE.png
-//       --title TEXT --commands TEXT --quick 1 --png 0|1]
+//       --title TEXT --commands TEXT --quick 1 --png 0|1 --reuse DIR]
 //       renders the reference (--ref, supersampled S x S, anisotropy 16, double-sided, cache
 //       unlimited), the anchors (1 sample per pixel, double-sided, errorTarget 16) and each
 //       candidate at each error target (default 16; 1 sample per pixel, materials as the file
 //       says, the library's defaults) from every view, scores them, writes DIR/scores.json,
-//       DIR/png/<run>/<view>.png, the markdown table and the plot
+//       DIR/png/<run>/<view>.png, DIR/reference.bin, the markdown table and the plot; --reuse DIR
+//       takes the reference and the anchors from an earlier run into DIR (scores.json,
+//       reference.bin) and renders only the candidates
 //   node viewer_bench.mjs report --out DIR [--results FILE.md --plot FILE.png ...]
 //       the table and the plot again from DIR/scores.json
 //   node viewer_bench.mjs selfcheck --tileset TILESET.json [--views 2] [--out RESULT.json]
@@ -171,7 +173,27 @@ async function bench() {
       runs: [],
     };
     const refImgs = [];
-    for (const run of all) {
+    // --reuse DIR: the reference and the anchors of an earlier `bench` into DIR (same views,
+    // same sizes) are taken from its scores.json and reference.bin instead of rendered again.
+    let todo = all;
+    if (opts.reuse) {
+      const prev = JSON.parse(readFileSync(join(resolve(opts.reuse), 'scores.json'), 'utf8'));
+      if (JSON.stringify(prev.views.map(v => v.pose)) !== JSON.stringify(scores.views.map(v => v.pose)) ||
+          prev.meta.width !== W || prev.meta.height !== H || prev.meta.supersample !== S)
+        throw new Error(`--reuse ${opts.reuse}: its views or image size differ from this run's`);
+      const bin = readFileSync(join(resolve(opts.reuse), 'reference.bin'));
+      const n = W * H;
+      for (let i = 0, off = 0; i < views.length; i++) {
+        const rgb = new Float32Array(n * 3), cov = new Uint8Array(n);
+        Buffer.from(rgb.buffer).set(bin.subarray(off, off + 12 * n)); off += 12 * n;
+        cov.set(bin.subarray(off, off + n)); off += n;
+        refImgs.push({ width: W, height: H, rgb, cov });
+      }
+      for (const r of prev.runs) if (r.kind !== 'candidate') scores.runs.push(r);
+      todo = all.filter(r => r.kind === 'candidate');
+      console.log(`reference and ${scores.runs.length - 1} anchors reused from ${opts.reuse}`);
+    }
+    for (const run of todo) {
       const settings = { ...SETTINGS[run.kind] };
       if (run.kind === 'reference') settings.supersample = S;
       const rec = { name: run.name, base: run.base || run.name, kind: run.kind, tileset: resolve(run.path), errorTarget: run.errorTarget, settings, views: [] };
@@ -204,6 +226,8 @@ async function bench() {
           (pv.psnr !== undefined ? `, PSNR ${pv.psnr.toFixed(2)} dB, SSIM ${pv.ssim.toFixed(4)}` : '') +
           `, coverage ${pv.coverage.toFixed(4)}` + (pv.refused ? `, REFUSED ${pv.refused}` : ''));
       }
+      if (run.kind === 'reference')  // for --reuse: float RGB (12 bytes a pixel) then coverage, per view
+        writeFileSync(join(out, 'reference.bin'), Buffer.concat(refImgs.flatMap(im => [Buffer.from(im.rgb.buffer), Buffer.from(im.cov)])));
       rec.seconds = (Date.now() - tr) / 1000;
       scores.runs.push(rec);
       scores.meta.seconds = (Date.now() - t0) / 1000;
