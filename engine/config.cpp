@@ -202,12 +202,17 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   lod.get("texture", c.lod.texture);
   lod.oneOf("texture", c.lod.texture, {"downscale", "rebuild"});
   // A number, or a list from the finest level up (the last entry holds for the levels above).
-  if (const YAML::Node tr = lod.child("target_ratio"); tr.IsDefined() && tr.IsSequence()) {
+  const YAML::Node tr = lod.child("target_ratio");
+  if (tr.IsDefined() && tr.IsSequence()) {
     lod.get("target_ratio", c.lod.targetRatioByHeight);
     lod.check("target_ratio", std::string("[]"), !c.lod.targetRatioByHeight.empty(), "must list at least one ratio");
     for (double r : c.lod.targetRatioByHeight) lod.check("target_ratio", r, r > 0 && r <= 1, "every ratio must be in (0, 1]");
+    // Canonical form: the trailing entries equal to the last one are the "every level above".
     c.lod.targetRatio = c.lod.targetRatioByHeight.back();
-  } else {
+    while (!c.lod.targetRatioByHeight.empty() && c.lod.targetRatioByHeight.back() == c.lod.targetRatio)
+      c.lod.targetRatioByHeight.pop_back();
+  } else if (tr.IsDefined() && !tr.IsNull()) {  // one number: every level
+    c.lod.targetRatioByHeight.clear();
     lod.get("target_ratio", c.lod.targetRatio);
     lod.check("target_ratio", c.lod.targetRatio, c.lod.targetRatio > 0 && c.lod.targetRatio <= 1, "must be in (0, 1]");
   }
@@ -370,10 +375,13 @@ std::string resolvedConfigYaml(const RunConfig& c) {
   e << YAML::EndMap;
   e << YAML::Key << "lod" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "texture" << YAML::Value << c.lod.texture;
-  if (c.lod.targetRatioByHeight.empty())
+  if (c.lod.targetRatioByHeight.empty()) {
     e << YAML::Key << "target_ratio" << YAML::Value << c.lod.targetRatio;
-  else
-    e << YAML::Key << "target_ratio" << YAML::Value << YAML::Flow << c.lod.targetRatioByHeight;
+  } else {
+    std::vector<double> ratios = c.lod.targetRatioByHeight;
+    ratios.push_back(c.lod.targetRatio);
+    e << YAML::Key << "target_ratio" << YAML::Value << YAML::Flow << ratios;
+  }
   e << YAML::Key << "keep_pieces_below" << YAML::Value << c.lod.keepPiecesBelow;
   e << YAML::Key << "max_atlas_size" << YAML::Value << c.lod.maxAtlasSize;
   e << YAML::Key << "border_tolerance" << YAML::Value << c.lod.borderTolerance;

@@ -30,7 +30,7 @@ struct IngestOptions {
   std::string doubleSided = "auto";
   /// Fill the padding between the charts of every tile's textures (stages/retexture/padding.h),
   /// re-encoding them at jpegQuality: the viewer's mip levels then keep the charts' colours.
-  bool fillPadding = false;
+  bool fillPadding = true;
   int jpegQuality = 92;  ///< JPEG quality of textures that ingest re-encodes (fillPadding)
 };
 

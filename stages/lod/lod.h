@@ -29,9 +29,12 @@ struct LodOptions {
   std::string texture = "rebuild";
   double targetRatio = 0.25;          ///< parent triangles / sum of children's triangles
   /// Per level, from the finest up: entry h-1 is the ratio of the parents h levels above the
-  /// frame's leaf level (`lod.target_ratio: [0.8, 0.5, 0.25]`); heights beyond the list use
-  /// targetRatio. Empty: targetRatio everywhere.
-  std::vector<double> targetRatioByHeight;
+  /// frame's leaf level; heights beyond the list use targetRatio. Empty: targetRatio everywhere.
+  /// Default `lod.target_ratio: [0.8, 0.8, 0.25]`: the two levels above the leaves stay close
+  /// to them in geometry (their geometric errors small, so a viewer stops there instead of
+  /// fetching leaves; their textures still halve in density), the levels above shrink fast
+  /// (bench/quality/RESULTS-viewer.md).
+  std::vector<double> targetRatioByHeight{0.8, 0.8};
   double ratioAt(int height) const {
     return height >= 1 && std::size_t(height) <= targetRatioByHeight.size() ? targetRatioByHeight[std::size_t(height) - 1]
                                                                             : targetRatio;
@@ -48,7 +51,7 @@ struct LodOptions {
   /// (0.005: 1 m on a 200 m node). Seam-keeping simplification stalls long before the
   /// target on chart soup; this bound stops it accepting very costly collapses there.
   double maxErrorFraction = 0.005;
-  int jpegQuality = 90;               ///< 1..100 for the rebuilt atlases
+  int jpegQuality = 80;               ///< 1..100 for the rebuilt atlases (seen minified through mip levels)
   /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".
   std::string packer = "atlas";
   /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map

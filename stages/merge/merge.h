@@ -27,7 +27,8 @@ namespace citylod {
 struct MergeOptions {
   bool enabled = true;                     ///< `merge.enabled`
   std::uint64_t minBytes = 64u << 10;      ///< `merge.min_bytes`: siblings smaller than this in total are merged
-  double maxRatio = 0.66;                  ///< `merge.max_ratio`: merge when parent triangles >= this * children's
+  double maxRatio = 0.9;                   ///< `merge.max_ratio`: merge when parent triangles >= this * children's
+                                           ///< (0.9: above lod.target_ratio's default 0.8 for the levels near the leaves)
   std::uint64_t maxTileBytes = 4u << 20;   ///< `merge.max_tile_bytes`: never merge into a larger content (0 = no cap)
 };
 

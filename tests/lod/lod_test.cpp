@@ -74,6 +74,7 @@ TEST(Lod, ParentSimplifiesKeepsFootprintBorderAndRaisesError) {
   const std::size_t inTris = kids[0].second.triangleCount() + kids[1].second.triangleCount();
   LodOptions o;
   o.texture = "downscale";
+  o.targetRatioByHeight.clear();  // 25% at every level
   LodResult r = buildParent(parent, kids, f, o);
   ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
   EXPECT_EQ(r.mesh.validate(), "");
@@ -105,6 +106,7 @@ namespace {
 LodOptions mode(const char* texture) {
   LodOptions o;
   o.texture = texture;
+  o.targetRatioByHeight.clear();  // 25% at every level: what these tests measure against
   return o;
 }
 }  // namespace
