@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Wall time of the default production5 build against the previous default's (issue 19: "production5
+# default build wall time within 1.25x of today's in the same run"). Alternates the two builds
+# REPEAT times (fresh output folders each time) and prints each wall time and the ratio of the
+# medians. The previous default = the options this session changed, set back:
+#   lod.target_ratio 0.25, lod.jpeg_quality 90, lod.keep_pieces_below 0, ingest.fill_padding false,
+#   merge.max_ratio 0.66.
+#   bench/quality/build_time.sh [REPEAT (3)] [OUT_DIR (out/build-time)]
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+BIN=${CITYLOD_BIN:-$ROOT/build/bin/citylod}
+DATA=$(cd "${CITYLOD_DATA_DIR:-$ROOT/../shared/data}/cc-osgb-production5" && pwd)
+REPEAT=${1:-3}
+OUT=$(mkdir -p "${2:-$ROOT/out/build-time}" && cd "${2:-$ROOT/out/build-time}" && pwd)
+cat >"$OUT/previous.yaml" <<YAML
+input: $DATA
+output: $OUT/previous
+ingest: {fill_padding: false}
+lod: {target_ratio: 0.25, jpeg_quality: 90, keep_pieces_below: 0}
+merge: {max_ratio: 0.66}
+YAML
+printf 'input: %s\noutput: %s\n' "$DATA" "$OUT/default" >"$OUT/default.yaml"
+declare -A times
+for ((i = 1; i <= REPEAT; i++)); do
+  for name in previous default; do
+    rm -rf "${OUT:?}/$name"
+    t0=$(date +%s.%N)
+    "$BIN" build -c "$OUT/$name.yaml" >"$OUT/$name.log" 2>&1
+    t=$(echo "$(date +%s.%N) - $t0" | bc)
+    times[$name]="${times[$name]:-} $t"
+    echo "run $i $name: $t s"
+  done
+done
+median() { tr ' ' '\n' | grep . | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}'; }
+p=$(echo "${times[previous]}" | median)
+d=$(echo "${times[default]}" | median)
+echo "median: previous default $p s, default $d s, ratio $(echo "scale=3; $d / $p" | bc)"
