@@ -31,6 +31,7 @@
 #include <nlohmann/json.hpp>
 
 #include "storage/tile_store.h"
+#include "tests/common/run_command.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -55,23 +56,7 @@ struct Exit {
 
 /// Starts `citylod args...` (fork + execv), stdout and stderr to `logFile`; returns its PID.
 pid_t start(const std::vector<std::string>& args, const fs::path& logFile) {
-  std::vector<std::string> all{kBin.string()};
-  all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fd = ::open(logFile.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (fd >= 0) {
-      dup2(fd, 1);
-      dup2(fd, 2);
-      close(fd);
-    }
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
-  return pid;
+  return citylod::test_support::startProcess(kBin, args, logFile);
 }
 
 int finish(pid_t pid) {

@@ -4,6 +4,8 @@
 // output is detected, the log says what is redone, and the result equals a fresh build.
 #include <gtest/gtest.h>
 
+#include "tests/common/run_command.h"
+
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -48,23 +50,8 @@ struct Exit {
 /// Runs `citylod args...` (fork + execv), stdout and stderr to `logFile`. With `killAfter` > 0 the
 /// child is sent SIGKILL after that many seconds unless it ended before.
 Exit spawn(const std::vector<std::string>& args, const fs::path& logFile, double killAfter = 0) {
-  std::vector<std::string> all{kBin.string()};
-  all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
   const auto t0 = std::chrono::steady_clock::now();
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fd = ::open(logFile.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (fd >= 0) {
-      dup2(fd, 1);
-      dup2(fd, 2);
-      close(fd);
-    }
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
+  const pid_t pid = citylod::test_support::startProcess(kBin, args, logFile);
   Exit e;
   if (pid < 0) return e;
   int status = 0;
