@@ -254,3 +254,18 @@ TEST_F(Cli, ConfigErrorsNameTheirPlace) {
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("bad.yaml:4:3: lod.targte_ratio: unknown key"), std::string::npos) << r.out;
 }
+
+// Command-line errors exit 2 as README "Exit codes" says (CLI11's own codes are 104-109);
+// --help and --version exit 0.
+TEST(CliArgs, ErrorsExit2HelpAndVersionExit0) {
+  const CmdResult v = run(q(kBin) + " --version");
+  EXPECT_EQ(v.code, 0) << v.out;
+  EXPECT_NE(v.out.find("citylod 0."), std::string::npos) << v.out;
+  EXPECT_EQ(run(q(kBin) + " --help").code, 0);
+  EXPECT_EQ(run(q(kBin) + " build --help").code, 0);
+  for (const char* bad : {" build --no-such-flag", " no-such-command", " build --threads many a b",
+                          " inspect", " compare onlyone"}) {
+    const CmdResult r = run(q(kBin) + bad);
+    EXPECT_EQ(r.code, 2) << "citylod" << bad << ":\n" << r.out;
+  }
+}

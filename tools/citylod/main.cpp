@@ -80,6 +80,7 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
 
 int main(int argc, char** argv) {
   CLI::App app{"citylod: city-scale photogrammetry meshes to streaming OGC 3D Tiles"};
+  app.set_version_flag("--version", std::string("citylod ") + CITYLOD_VERSION);
   app.require_subcommand(1);
   bool verbose = false;
   app.add_flag("-v,--verbose", verbose, "debug logging");
@@ -174,7 +175,16 @@ int main(int argc, char** argv) {
     actions.emplace_back(sub, c.setup(*sub));
   }
 
-  CLI11_PARSE(app, argc, argv);
+  // Every command-line error exits 2 (README "Exit codes"), not CLI11's own codes (104-109);
+  // --help and --version exit 0.
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::Success& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return 2;
+  }
 
   for (auto& [sub, action] : actions)
     if (*sub) return action();
