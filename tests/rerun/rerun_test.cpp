@@ -31,12 +31,17 @@
 #include <nlohmann/json.hpp>
 
 #include "storage/tile_store.h"
+#include "tests/common/output_hash.h"
 #include "tests/common/run_command.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
+
+using Hashed = citylod::test_support::OutputHashes;
+using citylod::test_support::diffOutputs;
+using citylod::test_support::hashOutput;
 
 // One folder per process: CTest runs this file's tests as separate processes, in parallel.
 const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / ("rerun-" + std::to_string(::getpid()));
@@ -97,45 +102,6 @@ fs::path tile(const fs::path& city, int x, int y) {
   char name[32];
   std::snprintf(name, sizeof name, "Tile_%+04d_%+04d", x, y);
   return city / "Data" / name;
-}
-
-std::uint64_t fnv1a64(const std::string& bytes) {
-  std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char ch : bytes) h = (h ^ ch) * 1099511628211ull;
-  return h;
-}
-
-using Hashed = std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>>;
-
-/// Every output file but the ones that legitimately differ between runs (report.json: timings and
-/// counts; config.resolved.yaml: the output path; .store/: LMDB's page layout; logs).
-Hashed hashOutput(const fs::path& dir) {
-  Hashed out;
-  for (auto it = fs::recursive_directory_iterator(dir); it != fs::recursive_directory_iterator(); ++it) {
-    const fs::path rel = fs::relative(it->path(), dir);
-    const std::string top = rel.begin()->string();
-    if (it->is_directory()) {
-      if (top == ".store") it.disable_recursion_pending();
-      continue;
-    }
-    const std::string name = rel.filename().string();
-    if (top == ".store" || name == "report.json" || name == "config.resolved.yaml" || rel.extension() == ".log") continue;
-    const std::string bytes = slurp(it->path());
-    out[rel.generic_string()] = {bytes.size(), fnv1a64(bytes)};
-  }
-  return out;
-}
-
-std::string diffOutputs(const Hashed& want, const Hashed& got) {
-  std::ostringstream o;
-  for (const auto& [p, h] : want) {
-    auto it = got.find(p);
-    if (it == got.end()) o << "  missing: " << p << "\n";
-    else if (it->second != h) o << "  differs: " << p << " (" << h.first << " vs " << it->second.first << " bytes)\n";
-  }
-  for (const auto& [p, h] : got)
-    if (!want.count(p)) o << "  extra:   " << p << "\n";
-  return o.str();
 }
 
 /// The store's node keys, source names and failure records ("stage key"), sorted.

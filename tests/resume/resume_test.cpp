@@ -4,6 +4,7 @@
 // output is detected, the log says what is redone, and the result equals a fresh build.
 #include <gtest/gtest.h>
 
+#include "tests/common/output_hash.h"
 #include "tests/common/run_command.h"
 
 #include <algorithm>
@@ -33,6 +34,9 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
+
+using citylod::test_support::diffOutputs;
+using citylod::test_support::hashOutput;
 
 // One folder per process: CTest runs this file's tests as separate processes, in parallel.
 const fs::path kTmp = fs::path(CITYLOD_TEST_TMP) / ("resume-" + std::to_string(::getpid()));
@@ -81,55 +85,6 @@ std::string slurp(const fs::path& p) {
   std::stringstream s;
   s << in.rdbuf();
   return s.str();
-}
-
-std::uint64_t fnv1a64(const std::string& bytes) {
-  std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char ch : bytes) h = (h ^ ch) * 1099511628211ull;
-  return h;
-}
-
-/// Every output file that must be byte-identical across runs: relative path -> (size, FNV-1a 64).
-/// Left out, because they legitimately differ between runs of the same build:
-///   report.json          wall/CPU seconds, peak RSS, per-run item and skip counts
-///   config.resolved.yaml the absolute output path (A vs B) and the thread count
-///   trace*.json          timestamps of the work items (only written with --trace)
-///   .store/              the LMDB environment: page layout depends on commit order and history
-///   *.log                this test's captured stdout/stderr of each run
-///   .lock                the output folder's lock (the PID of a build while it runs; a killed
-///                        run leaves its PID, a finished one leaves it empty)
-/// tileset.json and every content file (.glb/.b3dm) are compared.
-std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> hashOutput(const fs::path& dir) {
-  std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>> out;
-  for (auto it = fs::recursive_directory_iterator(dir); it != fs::recursive_directory_iterator(); ++it) {
-    const fs::path rel = fs::relative(it->path(), dir);
-    const std::string top = rel.begin()->string();
-    if (it->is_directory()) {
-      if (top == ".store") it.disable_recursion_pending();
-      continue;
-    }
-    const std::string name = rel.filename().string();
-    if (top == ".store" || name == "report.json" || name == "config.resolved.yaml" || name == ".lock" ||
-        name.rfind("trace", 0) == 0 || rel.extension() == ".log")
-      continue;
-    const std::string bytes = slurp(it->path());
-    out[rel.generic_string()] = {bytes.size(), fnv1a64(bytes)};
-  }
-  return out;
-}
-
-/// Lists the differences between two hashed outputs (empty when equal).
-std::string diffOutputs(const std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>>& a,
-                        const std::map<std::string, std::pair<std::uintmax_t, std::uint64_t>>& b) {
-  std::ostringstream o;
-  for (const auto& [p, h] : a) {
-    auto it = b.find(p);
-    if (it == b.end()) o << "  missing: " << p << "\n";
-    else if (it->second != h) o << "  differs: " << p << " (" << h.first << " vs " << it->second.first << " bytes)\n";
-  }
-  for (const auto& [p, h] : b)
-    if (!a.count(p)) o << "  extra:   " << p << "\n";
-  return o.str();
 }
 
 std::vector<std::string> buildArgs(const fs::path& out, const std::string& threads = "2") {
