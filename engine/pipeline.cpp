@@ -53,7 +53,6 @@
 #include "engine/scheduler.h"
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
-#include "stages/ingest/tiles3d/quirks.h"
 #include "stages/lod/lod.h"
 #include "stages/pack/pack.h"
 #include "stages/merge/merge.h"
@@ -88,11 +87,11 @@ struct BuildContext {
   std::size_t totalCount[kStageCount]{};
   std::mutex failMu;
   std::vector<json> failures;
-  /// Producer quirks tolerated by the readers in this run (stages/ingest/tiles3d/quirks.h):
-  /// kind -> files (the plan's and the tiles read in this run; guarded by failMu).
+  /// Producer quirks tolerated by the readers in this run (Diagnostic::kind): kind -> files
+  /// (the plan's and the tiles read in this run; guarded by failMu).
   std::map<std::string, std::size_t> tolerated;
   void countTolerated(const Diagnostics& d) {
-    const auto q = tiles3d::toleratedQuirks(d);
+    const auto q = d.toleratedCounts();
     if (q.empty()) return;
     std::lock_guard lk(failMu);
     for (const auto& [k, n] : q) tolerated[k] += n;

@@ -9,8 +9,8 @@
 //     tolerated <kind>: <what, with the fields named> (<N> times in this file)
 //
 // so the log stays short on a city of thousands of tiles and the run report can count them:
-// `toleratedQuirks(diagnostics)` gives, per kind, the number of such warnings (i.e. of files
-// with that quirk). The kinds are listed in stages/ingest/README.md.
+// the warning carries the kind (Diagnostic::kind), and Diagnostics::toleratedCounts() gives,
+// per kind, the number of such warnings (i.e. of files with that quirk). The kinds are listed in stages/ingest/README.md.
 #pragma once
 
 #include <cstddef>
@@ -61,7 +61,7 @@ class QuirkLog {
         }
         msg += ")";
       }
-      diags.warning(file, std::move(msg));
+      diags.tolerated(file, kind, std::move(msg));
     }
     entries_.clear();
   }
@@ -78,24 +78,9 @@ class QuirkLog {
 };
 
 /// The kind of a tolerated-quirk warning ("" when `d` is not one).
-inline std::string toleratedKind(const Diagnostic& d) {
-  if (d.severity != Severity::Warning) return {};
-  const std::string prefix = kToleratedPrefix;
-  if (d.message.compare(0, prefix.size(), prefix) != 0) return {};
-  const auto colon = d.message.find(':', prefix.size());
-  if (colon == std::string::npos || colon == prefix.size()) return {};
-  std::string kind = d.message.substr(prefix.size(), colon - prefix.size());
-  for (char c : kind)
-    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_')) return {};
-  return kind;
-}
+inline std::string toleratedKind(const Diagnostic& d) { return d.kind; }
 
 /// Per kind, the number of tolerated-quirk warnings in `d` (one per file and kind).
-inline std::map<std::string, std::size_t> toleratedQuirks(const Diagnostics& d) {
-  std::map<std::string, std::size_t> out;
-  for (const auto& item : d.items)
-    if (const std::string k = toleratedKind(item); !k.empty()) ++out[k];
-  return out;
-}
+inline std::map<std::string, std::size_t> toleratedQuirks(const Diagnostics& d) { return d.toleratedCounts(); }
 
 }  // namespace citylod::tiles3d
