@@ -30,6 +30,7 @@
 
 #include "engine/core/mesh.h"
 #include "engine/core/node.h"
+#include "engine/core/source_record.h"
 #include "engine/core/tile_key.h"
 
 namespace citylod {
@@ -42,15 +43,6 @@ class StoreError : public std::runtime_error {
   int code() const { return code_; }  ///< LMDB error code, 0 if none
  private:
   int code_;
-};
-
-/// An input tile as found by the planner: which file(s) to read for which leaf.
-struct SourceRecord {
-  TileKey key;
-  std::string name;                ///< tile name, e.g. "Tile_+000_+012"
-  std::string format;              ///< "osgb", "obj", "ply", "3dtiles"
-  std::vector<std::string> files;  ///< files to read (absolute paths)
-  std::uint64_t inputBytes = 0;    ///< sum of file sizes
 };
 
 /// A stage's completion record. A node is done for a stage when the options AND the inputs'

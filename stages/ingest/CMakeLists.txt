@@ -3,7 +3,7 @@
 find_package(JPEG REQUIRED)
 add_library(citylod_ingest_common STATIC tile_grid.cpp metadata_xml.cpp jpeg_check.cpp mesh_repair.cpp)
 target_include_directories(citylod_ingest_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(citylod_ingest_common PUBLIC citylod::core citylod_storage PROJ::proj PRIVATE JPEG::JPEG)
+target_link_libraries(citylod_ingest_common PUBLIC citylod::core PROJ::proj PRIVATE JPEG::JPEG)
 citylod_warnings(citylod_ingest_common)
 
 # One library per reader (stages/ingest/<format>/*.cpp) so each builds and tests alone,

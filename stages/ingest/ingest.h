@@ -16,7 +16,7 @@
 #include "engine/core/diagnostics.h"
 #include "engine/core/georef.h"
 #include "engine/core/mesh.h"
-#include "storage/tile_store.h"
+#include "engine/core/source_record.h"
 
 namespace citylod {
 
