@@ -1,0 +1,277 @@
+// Step 2 of retexture(): parameterization of the charts, split on failure (steps.h).
+//
+//   for each chart   with reuseSourceUv and of one source chart: its source UVs (vertices
+//                    projected onto that chart, UVs interpolated, uniform scale to the
+//                    density) when clean; else LSCM;
+//                    flipped / self-overlapping / over-stretched -> split (source charts,
+//                    then halves along the longest axis, down to single triangles)
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <map>
+#include <unordered_map>
+
+#include <tbb/parallel_for.h>
+
+#include "stages/retexture/lscm.h"
+#include "stages/retexture/steps.h"
+
+namespace citylod::retex::steps {
+
+namespace {
+
+void buildLocal(const Mesh& m, const std::vector<std::uint32_t>& weld, Chart& c, std::vector<V3>& positions) {
+  std::map<std::uint32_t, std::uint32_t> local;
+  c.verts.clear();
+  c.tris.clear();
+  positions.clear();
+  for (std::uint32_t f : c.faces) {
+    std::array<std::uint32_t, 3> t{};
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t v = m.indices[3 * std::size_t(f) + std::size_t(k)];
+      auto [it, inserted] = local.emplace(weld[v], std::uint32_t(c.verts.size()));
+      if (inserted) {
+        c.verts.push_back(weld[v]);
+        positions.push_back(pos(m, v));
+      }
+      t[std::size_t(k)] = it->second;
+    }
+    c.tris.push_back(t);
+  }
+}
+
+/// Texel centres strictly inside two triangles of the chart (UV in texels).
+std::size_t selfOverlap(const Chart& c) {
+  double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+  for (const auto& p : c.uv)
+    for (int k = 0; k < 2; ++k) {
+      lo[k] = std::min(lo[k], p[std::size_t(k)]);
+      hi[k] = std::max(hi[k], p[std::size_t(k)]);
+    }
+  const int x0 = int(std::floor(lo[0])), y0 = int(std::floor(lo[1]));
+  const int W = int(std::ceil(hi[0])) - x0 + 1, H = int(std::ceil(hi[1])) - y0 + 1;
+  if (double(W) * H > 64e6) return 0;  // too large to check cheaply; stretch check still applies
+  std::vector<std::uint8_t> cov(std::size_t(W) * std::size_t(H), 0);
+  std::size_t overlaps = 0;
+  for (const auto& t : c.tris) {
+    const V2 &a = c.uv[t[0]], &b = c.uv[t[1]], &d = c.uv[t[2]];
+    const double area = (b[0] - a[0]) * (d[1] - a[1]) - (d[0] - a[0]) * (b[1] - a[1]);
+    if (!(std::abs(area) > 0)) continue;
+    const double s = area > 0 ? 1 : -1;
+    const int bx0 = std::max(0, int(std::floor(std::min({a[0], b[0], d[0]}))) - x0);
+    const int bx1 = std::min(W - 1, int(std::ceil(std::max({a[0], b[0], d[0]}))) - x0);
+    const int by0 = std::max(0, int(std::floor(std::min({a[1], b[1], d[1]}))) - y0);
+    const int by1 = std::min(H - 1, int(std::ceil(std::max({a[1], b[1], d[1]}))) - y0);
+    for (int y = by0; y <= by1; ++y)
+      for (int x = bx0; x <= bx1; ++x) {
+        const double px = x0 + x + 0.5, py = y0 + y + 0.5;
+        const double e0 = s * ((b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0]));
+        const double e1 = s * ((d[0] - b[0]) * (py - b[1]) - (d[1] - b[1]) * (px - b[0]));
+        const double e2 = s * ((a[0] - d[0]) * (py - d[1]) - (a[1] - d[1]) * (px - d[0]));
+        if (e0 > 0 && e1 > 0 && e2 > 0) {
+          auto& cv = cov[std::size_t(y) * std::size_t(W) + std::size_t(x)];
+          if (cv) ++overlaps;
+          cv = 1;
+        }
+      }
+  }
+  return overlaps;
+}
+
+// Source-UV reuse for a chart of one source chart `src` (P: its chart-local positions).
+// Each vertex: the closest point of the finer mesh among the faces of `src` within its bound
+// (its distance to the whole finer surface plus its longest chart edge: a border vertex may
+// lie up to one face beyond the source chart), then the source UV of that face's affine map
+// at the vertex projected onto the face's plane (the interpolated UV on the face; a planar
+// extension past the source chart's border). UVs in source-page texels, then one uniform
+// scale per chart so that UV area = surface area (metres, as lscm() leaves them), mirrored
+// when the source winds the other way. False when a vertex has no source point in bound or
+// the chart spans no UV area; the caller checks flips, stretch and self-overlap.
+bool reuseUv(const Finer& fi, Chart& c, const std::vector<V3>& P, std::uint32_t src) {
+  const Mesh& finer = fi.mesh;
+  const TextureSampler& sampler = fi.sampler;
+  const std::size_t n = P.size();
+  std::vector<double> reach(n, 0.0);
+  for (const auto& t : c.tris)
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t a = t[std::size_t(k)], b = t[std::size_t((k + 1) % 3)];
+      const double l = norm(sub(P[b], P[a]));
+      reach[a] = std::max(reach[a], l);
+      reach[b] = std::max(reach[b], l);
+    }
+  c.uv.assign(n, V2{0, 0});
+  std::uint32_t page = kNoTexture;
+  for (std::size_t v = 0; v < n; ++v) {
+    const SurfaceHit all = fi.closest(P[v]);
+    if (!all.found()) return false;
+    const SurfaceHit h = fi.index.closestTagged(P[v], all.distance + reach[v], fi.sourceChart.data(), src);
+    if (!h.found()) return false;
+    const std::uint32_t t = finer.faceTexture.empty() ? kNoTexture : finer.faceTexture[h.face];
+    if (t == kNoTexture || t >= sampler.images().size() || sampler.images()[t].empty()) return false;
+    if (page == kNoTexture) page = t;
+    if (page != t) return false;  // a source chart lies in one texture; guard anyway
+    const auto* I = &finer.indices[3 * std::size_t(h.face)];
+    const V3 a = pos(finer, I[0]), e1 = sub(pos(finer, I[1]), a), e2 = sub(pos(finer, I[2]), a), d = sub(P[v], a);
+    const double m11 = dot(e1, e1), m12 = dot(e1, e2), m22 = dot(e2, e2), det = m11 * m22 - m12 * m12;
+    double l1 = h.b1, l2 = h.b2;  // degenerate face: the closest point itself
+    if (det > 1e-12 * m11 * m22) {
+      const double r1 = dot(d, e1), r2 = dot(d, e2);
+      l1 = (m22 * r1 - m12 * r2) / det;
+      l2 = (m11 * r2 - m12 * r1) / det;
+    }
+    const float* ua = &finer.uvs[2 * std::size_t(I[0])];
+    const float* ub = &finer.uvs[2 * std::size_t(I[1])];
+    const float* uc = &finer.uvs[2 * std::size_t(I[2])];
+    const double W = sampler.images()[t].cols, H = sampler.images()[t].rows, l0 = 1 - l1 - l2;
+    c.uv[v] = {W * (l0 * ua[0] + l1 * ub[0] + l2 * uc[0]), H * (l0 * ua[1] + l1 * ub[1] + l2 * uc[1])};
+  }
+  double a3 = 0, au = 0;  // surface area, signed UV area (source texels)
+  for (const auto& t : c.tris) {
+    a3 += 0.5 * norm(cross(sub(P[t[1]], P[t[0]]), sub(P[t[2]], P[t[0]])));
+    const V2 &p = c.uv[t[0]], &q = c.uv[t[1]], &w = c.uv[t[2]];
+    au += 0.5 * ((q[0] - p[0]) * (w[1] - p[1]) - (w[0] - p[0]) * (q[1] - p[1]));
+  }
+  if (!(a3 > 0) || !(std::abs(au) > 0) || !std::isfinite(au)) return false;
+  c.sourceUv = c.uv;
+  c.sourceChart = src;
+  c.sourceTexture = page;
+  const double s = std::sqrt(a3 / std::abs(au)), sy = au < 0 ? -s : s;  // metres per source texel
+  for (auto& p : c.uv) p = {p[0] * s, p[1] * sy};
+  return true;
+}
+
+/// One chart's parameterization attempt: reuse (when asked and the chart is of one source
+/// chart), else LSCM, each kept only when it passes the checks; a degenerate single triangle
+/// is kept with zero area. Returns whether it was accepted; `rejected`: a reuse attempt failed.
+bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr, Chart& c, double density,
+                       double maxStretch, const RetextureOptions& options, bool& rejected) {
+  const auto& vote = cr.vote;
+  std::vector<V3> P;
+  buildLocal(S, cr.weld, c, P);
+  // The checks every parameterization must pass (c.uv in metres, area-normalized).
+  auto clean = [&] {
+    const auto q = retex::paramQuality(P, c.tris, c.uv);
+    if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) return false;
+    if (c.faces.size() == 1) return true;
+    std::vector<V2> metres = c.uv;
+    for (auto& p : c.uv) p = {p[0] * density, p[1] * density};
+    const bool none = selfOverlap(c) == 0;
+    c.uv = std::move(metres);
+    return none;
+  };
+  bool ok = false;
+  c.reused = false;
+  if (options.reuseSourceUv) {
+    const std::uint32_t src = vote[c.faces[0]];
+    bool single = src != kNoTexture;
+    for (std::uint32_t f : c.faces) single = single && vote[f] == src;
+    if (single) {
+      ok = c.reused = reuseUv(finer, c, P, src) && clean();
+      rejected = !ok;
+    }
+  }
+  if (!ok) {
+    c.sourceUv.clear();
+    ok = retex::lscm(P, c.tris, c.uv) && clean();
+  }
+  if (!ok && c.faces.size() == 1) {  // a degenerate single triangle: keep it, zero area
+    c.uv.assign(3, V2{0, 0});
+    const auto& t = c.tris[0];
+    const double l = norm(sub(P[t[1]], P[t[0]]));
+    c.uv[t[1]] = {l, 0};
+    c.uv[t[2]] = {0, 1e-6};
+    ok = true;
+  }
+  return ok;
+}
+
+/// Splits a chart that failed: by initial (source) chart if merged, else in two halves along
+/// the longest axis; each part may fall apart into several edge-connected pieces, which are
+/// appended to `queue`.
+void splitChart(const Mesh& S, const ChartsResult& cr, const Chart& c, std::deque<Chart>& queue) {
+  const auto& initialId = cr.initialId;
+  const auto& adj = cr.adjacency;
+  std::map<std::uint32_t, std::vector<std::uint32_t>> parts;
+  if (c.merged) {
+    for (std::uint32_t f : c.faces) parts[initialId[f]].push_back(f);
+  }
+  if (parts.size() < 2) {
+    parts.clear();
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    std::vector<V3> cen(c.faces.size());
+    for (std::size_t k = 0; k < c.faces.size(); ++k) {
+      const auto* I = &S.indices[3 * std::size_t(c.faces[k])];
+      const V3 a = pos(S, I[0]), b = pos(S, I[1]), d = pos(S, I[2]);
+      for (int j = 0; j < 3; ++j) {
+        cen[k][std::size_t(j)] = (a[std::size_t(j)] + b[std::size_t(j)] + d[std::size_t(j)]) / 3;
+        lo[j] = std::min(lo[j], cen[k][std::size_t(j)]);
+        hi[j] = std::max(hi[j], cen[k][std::size_t(j)]);
+      }
+    }
+    int axis = 0;
+    for (int j = 1; j < 3; ++j)
+      if (hi[j] - lo[j] > hi[axis] - lo[axis]) axis = j;
+    std::vector<double> vals;
+    for (const auto& p : cen) vals.push_back(p[std::size_t(axis)]);
+    std::nth_element(vals.begin(), vals.begin() + std::ptrdiff_t(vals.size() / 2), vals.end());
+    const double mid = vals[vals.size() / 2];
+    for (std::size_t k = 0; k < c.faces.size(); ++k)
+      parts[cen[k][std::size_t(axis)] < mid ? 0u : 1u].push_back(c.faces[k]);
+    if (parts.size() < 2) {  // all centroids equal: split by index
+      parts.clear();
+      for (std::size_t k = 0; k < c.faces.size(); ++k) parts[k < c.faces.size() / 2 ? 0u : 1u].push_back(c.faces[k]);
+    }
+  }
+  // Each part may fall apart into several edge-connected pieces.
+  for (auto& [key, faces] : parts) {
+    std::unordered_map<std::uint32_t, std::uint32_t> in;
+    for (std::size_t k = 0; k < faces.size(); ++k) in[faces[k]] = std::uint32_t(k);
+    DSU d(faces.size());
+    for (std::size_t k = 0; k < faces.size(); ++k)
+      for (int e = 0; e < 3; ++e) {
+        const std::uint32_t o = adj[3 * std::size_t(faces[k]) + std::size_t(e)];
+        auto it = o == kNoTexture ? in.end() : in.find(o);
+        if (it != in.end()) d.unite(std::uint32_t(k), it->second);
+      }
+    std::map<std::uint32_t, Chart> pieces;
+    for (std::size_t k = 0; k < faces.size(); ++k) pieces[d.find(std::uint32_t(k))].faces.push_back(faces[k]);
+    for (auto& [root, piece] : pieces) queue.push_back(std::move(piece));
+  }
+}
+
+}  // namespace
+
+ParamResult parameterizeCharts(const Mesh& simplified, const Finer& finer, const ChartsResult& cr,
+                               std::vector<Chart> initial, double density, const RetextureOptions& options) {
+  ParamResult r;
+  std::deque<Chart> queue(std::make_move_iterator(initial.begin()), std::make_move_iterator(initial.end()));
+  initial = {};
+  std::vector<Chart>& charts = r.charts;
+  const double maxStretch = options.maxChartDistortion > 1 ? options.maxChartDistortion : 1e300;
+  while (!queue.empty()) {
+    // Parameterize a batch in parallel, then split the failures serially (deterministic).
+    std::vector<Chart> batch(std::make_move_iterator(queue.begin()), std::make_move_iterator(queue.end()));
+    queue.clear();
+    std::vector<std::uint8_t> good(batch.size(), 0), rejected(batch.size(), 0);
+    tbb::parallel_for(std::size_t(0), batch.size(), [&](std::size_t i) {
+      bool rej = false;
+      good[i] = parameterizeChart(simplified, finer, cr, batch[i], density, maxStretch, options, rej) ? 1 : 0;
+      rejected[i] = rej ? 1 : 0;
+    });
+    for (std::size_t i = 0; i < batch.size(); ++i) {
+      Chart& c = batch[i];
+      r.reuseRejected += rejected[i];
+      if (good[i]) {
+        charts.push_back(std::move(c));
+        continue;
+      }
+      ++r.splitCharts;
+      splitChart(simplified, cr, c, queue);
+    }
+  }
+  // Deterministic chart order: by first face.
+  std::sort(charts.begin(), charts.end(), [](const Chart& a, const Chart& b) { return a.faces[0] < b.faces[0]; });
+  return r;
+}
+
+}  // namespace citylod::retex::steps
