@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/core/options.h"
 #include "stages/colour/colour.h"
 #include "stages/export/export.h"
 #include "stages/ingest/ingest.h"
@@ -54,8 +55,21 @@ RunConfig loadConfig(const std::string& path);
 RunConfig parseConfig(const std::string& text, const std::string& where, const std::string& baseDir);
 /// The resolved config as YAML (every option, defaults filled in).
 std::string resolvedConfigYaml(const RunConfig& config);
-/// Hash of what a stage's output depends on (its options and the input), hex.
+/// Hash of what a phase's output depends on, hex: the options of that phase and of every phase
+/// before it that runs (each key's OptionInfo::phase), the phases' on/off and algorithm versions.
+/// `stage`: ingest, stitch, colour, lod, merge or export.
 std::string stageConfigHash(const RunConfig& config, const std::string& stage);
+
+/// One config key as the tables describe it (engine/core/options.h), with its default's text.
+struct ConfigKey {
+  std::string key;  ///< "lod.jpeg_quality"
+  OptionInfo info;
+  std::string defaultValue;
+};
+/// Every key, in the order of the resolved config.
+std::vector<ConfigKey> configKeys();
+/// The README's config table (`citylod options`), made from configKeys().
+std::string configKeysMarkdown();
 
 /// Parses "2GiB", "512MiB", "1.5G", "1000000" into bytes. Throws ConfigError.
 std::size_t parseByteSize(const std::string& text);

@@ -423,6 +423,23 @@ void writeFileAtomic(const fs::path& path, const std::vector<std::uint8_t>& byte
   }
 }
 
+/// Whether the output file is the one the export's completion record says it wrote: its size and
+/// its bytes' Hash64 (a truncated, overwritten or missing file is exported again).
+bool outputFileIntact(const fs::path& path, const DoneRecord& r) {
+  std::error_code ec;
+  const auto size = fs::file_size(path, ec);
+  if (ec || size != r.outputBytes || r.outputHash == 0) return false;
+  std::FILE* fp = std::fopen(path.c_str(), "rb");
+  if (!fp) return false;
+  Hash64 h;
+  std::vector<char> buf(1u << 20);
+  std::uint64_t n = 0;
+  for (std::size_t got; (got = std::fread(buf.data(), 1, buf.size(), fp)) > 0; n += got) h.bytes(buf.data(), got);
+  const bool bad = std::ferror(fp) != 0;
+  std::fclose(fp);
+  return !bad && n == r.outputBytes && h.digest() == r.outputHash;
+}
+
 /// The completion hash of an output tile: the export options and what its content is made of.
 std::string exportHash(BuildContext& c, const OutputNode& o) { return c.hash[kExport] + "/" + outputNodeHash(o); }
 
@@ -439,7 +456,7 @@ void runExport(BuildContext& c, const TileKey& k) {
   {
     auto r = c.store.read().getDone("export", k);
     if (r && r->configHash == hash && r->inputHash == identity &&
-        fs::exists(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions))) {
+        outputFileIntact(fs::path(c.cfg.output) / contentPath(k, c.cfg.exportOptions), *r)) {
       scope.finish(0, 0, false, true);
       return;
     }
@@ -680,12 +697,35 @@ void startFresh(const RunConfig& cfg, spdlog::logger& log) {
   if (any) log.warn("--force: {} starts fresh (its store, tiles, tileset.json and report removed)", cfg.output);
 }
 
+/// --repair: the store with every damaged record dropped (with the nodes they belong to), said in
+/// the log.
+std::unique_ptr<TileStore> openRepaired(const TileStore::Options& so, spdlog::logger& log) {
+  TileStore::RepairReport rep;
+  auto store = TileStore::openRepaired(so, rep);
+  if (rep.damaged.empty()) {
+    log.info("--repair: every record of the store checks; nothing to repair");
+    return store;
+  }
+  for (std::size_t i = 0; i < rep.damaged.size() && i < 10; ++i) log.warn("--repair: damaged: {}", rep.damaged[i]);
+  if (rep.damaged.size() > 10) log.warn("--repair: ... {} damaged in all", rep.damaged.size());
+  if (rep.startedFresh) log.warn("--repair: the store starts fresh ({}): everything is built again", rep.freshReason);
+  else log.warn("--repair: {} node(s) dropped with their completion records, {} record(s) kept: they and the nodes above them are built again", rep.droppedNodes, rep.keptRecords);
+  return store;
+}
+
 }  // namespace
 
 BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log, const BuildScope& scope) {
   const auto t0 = std::chrono::steady_clock::now();
   BuildSummary summary;
-  fs::create_directories(cfg.output);
+  {  // before anything is created: the input must exist, the output folder must be writable
+    std::error_code ec;
+    if (!fs::exists(cfg.input, ec)) throw ConfigError("no such file or folder: " + cfg.input + " (the input)");
+    fs::create_directories(cfg.output, ec);
+    if (ec) throw ConfigError("cannot create the output folder " + cfg.output + ": " + ec.message());
+    if (::access(cfg.output.c_str(), W_OK | X_OK) != 0)
+      throw ConfigError("the output folder " + cfg.output + " is not writable: " + std::strerror(errno));
+  }
   const OutputLock outputLock(cfg.output);  // refused at once while another build writes here
   if (scope.force) {
     if (!scope.roots.empty() || scope.colourPlanOut || scope.stitchPlanOut)
@@ -694,7 +734,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   }
   TileStore::Options so;
   so.path = cfg.store;
-  auto store = TileStore::open(so);
+  auto store = scope.repair ? openRepaired(so, *log) : TileStore::open(so);
   BuildContext c(cfg, *store, !cfg.trace.empty());
   c.log = log;
   for (std::uint32_t s = 0; s < kStageCount; ++s) c.hash[s] = stageConfigHash(cfg, kRegistry[s].name);
@@ -1010,6 +1050,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   summary.levels = outLevels;
   summary.ok = failures.empty();
   summary.reportPath = cfg.report;
+  for (const auto& st : c.profiler.stages()) summary.workItems += st.items + st.failed;
 
   json report;
   report["citylod_version"] = "0.1.0";
@@ -1017,7 +1058,10 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   report["input"] = {{"path", cfg.input}, {"format", c.plan.format}, {"tiles", c.sources.size()}};
   report["georeference"] = {{"valid", c.plan.georef.valid}, {"srs", c.plan.georef.srs},
                             {"longitude", c.plan.georef.longitudeDeg}, {"latitude", c.plan.georef.latitudeDeg},
-                            {"height", c.plan.georef.height}};
+                            {"height", c.plan.georef.height}, {"source", c.plan.georef.source},
+                            {"vertical_datum", c.plan.georef.verticalDatum},
+                            {"geoid_undulation", c.plan.georef.geoidUndulation},
+                            {"height_offset", c.plan.georef.heightOffset}};
   report["stages"] = c.profiler.stagesJson();
   report["threads"] = cfg.budget.threads ? cfg.budget.threads : std::thread::hardware_concurrency();
   json lv = json::array();

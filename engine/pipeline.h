@@ -23,6 +23,9 @@ struct BuildSummary {
   std::size_t nodes = 0;     ///< nodes in the output tree
   int levels = 0;
   bool ok = false;           ///< false if any tile or node failed
+  /// Work items this run did or failed, over every phase: 0 when every record matched (a
+  /// complete rerun: "nothing to do").
+  std::size_t workItems = 0;
 };
 
 /// A part of a build (subtree jobs, engine/jobs.h): with `roots` set, only the input tiles at
@@ -45,6 +48,9 @@ struct BuildScope {
   /// content files, tileset.json and report are removed first), also when its store belongs to
   /// another input (which is refused otherwise).
   bool force = false;
+  /// `citylod build --repair`: every store record is checked first; damaged ones are dropped with
+  /// the nodes they belong to and the completion records above them (TileStore::openRepaired).
+  bool repair = false;
 };
 
 /// Runs the pipeline of `config`. Bad input tiles are reported and skipped (unless

@@ -63,6 +63,14 @@ void Progress::observe(ProgressSample s) {
   for (std::size_t i = 0; i < names_.size(); ++i)
     if (s.stages[i].total == 0) s.stages[i].total = totals_[i];
   const double t = now();
+  std::uint64_t done = 0, total = 0;
+  for (const auto& st : s.stages) {
+    done += std::min(st.done, st.total);
+    total += st.total;
+  }
+  // Never backwards: a stage's total is known only when it starts (export's after lod), which
+  // would make the share of all items done drop.
+  if (total) shownFraction_ = std::max(shownFraction_, double(done) / double(total));
   history_.push_back({t, std::move(s)});
   while (history_.size() > 2 && history_[1].t <= t - o_.window) history_.pop_front();
   if (t - lastEmit_ >= (tty_ ? o_.redrawPeriod : o_.period)) {
@@ -109,6 +117,20 @@ double Progress::rateOf(std::size_t stage, bool triangles) const {
 }
 
 double Progress::itemRate(std::size_t stage) const { return rateOf(stage, false); }
+
+std::size_t Progress::runningStage() const {
+  if (history_.empty() || names_.empty()) return 0;
+  const auto& b = history_.back().s.stages;
+  const auto& a = history_.front().s.stages;
+  // The last stage that moved within the window and has work left; else the first with work left.
+  for (std::size_t i = names_.size(); i-- > 0;)
+    if (b[i].total > 0 && b[i].done < b[i].total && b[i].done > a[i].done) return i;
+  for (std::size_t i = 0; i < names_.size(); ++i)
+    if (b[i].total > 0 && b[i].done < b[i].total) return i;
+  for (std::size_t i = names_.size(); i-- > 0;)
+    if (b[i].total > 0) return i;
+  return 0;
+}
 double Progress::triangleRate(std::size_t stage) const { return rateOf(stage, true); }
 
 double Progress::stageEta(std::size_t stage) const {
@@ -172,7 +194,7 @@ std::string Progress::line() const {
     done += std::min(st.done, st.total);
     total += st.total;
   }
-  std::string l = "progress " + std::to_string(total ? done * 100 / total : 100) + "%";
+  std::string l = "progress " + std::to_string(total ? int(shownFraction_ * 100 + 1e-9) : 100) + "%";
   for (std::size_t i = 0; i < names_.size(); ++i) {
     const auto& st = s.stages[i];
     if (st.total == 0) continue;
@@ -196,7 +218,7 @@ std::string Progress::bar(int width) const {
     done += std::min(st.done, st.total);
     total += st.total;
   }
-  const double f = total ? double(done) / double(total) : 1.0;
+  const double f = total ? shownFraction_ : 1.0;
   std::string counts;
   for (std::size_t i = 0; i < names_.size(); ++i) {
     const auto& st = s.stages[i];
@@ -204,9 +226,10 @@ std::string Progress::bar(int width) const {
     counts += " " + names_[i] + " " + std::to_string(st.done) + "/" + std::to_string(st.total);
   }
   std::string rate;
-  if (!names_.empty()) {
-    const double tr = triangleRate(0);
-    rate = tr > 0 ? " " + formatCount(tr) + " tri/s" : " " + formatCount(itemRate(0)) + " " + names_[0] + "/s";
+  if (!names_.empty()) {  // the rate of the stage running now, not of the first one
+    const std::size_t r = runningStage();
+    const double tr = triangleRate(r);
+    rate = " " + names_[r] + " " + (tr > 0 ? formatCount(tr) + " tri/s" : formatCount(itemRate(r)) + "/s");
   }
   char pct[16];
   std::snprintf(pct, sizeof pct, "%3d%%", int(f * 100));

@@ -79,6 +79,9 @@ class Progress {
   double itemRate(std::size_t stage) const;
   /// Triangles/s of `stage` over the window (0 when unknown).
   double triangleRate(std::size_t stage) const;
+  /// The stage running now: the last one that moved within the window and has work left (else
+  /// the first with work left); the TTY bar shows its rate.
+  std::size_t runningStage() const;
   /// Seconds until `stage` is done at its rate; 0 when done; < 0 when unknown.
   double stageEta(std::size_t stage) const;
   /// Seconds until the run is done (largest stage ETA); < 0 when unknown.
@@ -113,6 +116,7 @@ class Progress {
   double t0_ = 0, lastEmit_ = -1e300;
   std::deque<Point> history_;
   bool drewTty_ = false;
+  double shownFraction_ = 0;  ///< the share of all items done, as shown: never decreases
 };
 
 }  // namespace citylod

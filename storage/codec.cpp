@@ -3,6 +3,9 @@
 // record read side by side.
 #include "storage/codec.h"
 
+#include "storage/hash.h"
+
+#include <algorithm>
 #include <bit>
 #include <cstring>
 #include <limits>
@@ -410,6 +413,51 @@ std::string decodeMeta(ByteView bytes) {
   Reader r(kMetaTag, bytes);
   std::string s = r.str("value");
   r.end();
+  return s;
+}
+
+// ---- seals ---------------------------------------------------------------------------
+
+namespace {
+constexpr std::uint64_t kSealSeed = 0x7265636f72647333ull;  // "recordS3"
+}
+
+std::uint64_t sealOf(std::string_view db, ByteView key, ByteView record) {
+  Hash64 h(kSealSeed);
+  h.str(db).u64(key.size()).bytes(key.data(), key.size()).u64(record.size()).bytes(record.data(), record.size());
+  return h.digest();
+}
+
+Bytes seal(std::string_view db, ByteView key, Bytes record) {
+  const std::uint64_t c = sealOf(db, key, record);
+  for (int i = 0; i < 8; ++i) record.push_back(std::uint8_t(c >> (8 * i)));
+  return record;
+}
+
+std::uint64_t storedSeal(ByteView stored) {
+  std::uint64_t c = 0;
+  for (std::size_t i = 0; i < kSealSize; ++i) c |= std::uint64_t(stored[stored.size() - kSealSize + i]) << (8 * i);
+  return c;
+}
+
+bool sealChecks(std::string_view db, ByteView key, ByteView stored) {
+  return stored.size() >= kSealSize && storedSeal(stored) == sealOf(db, key, stored.first(stored.size() - kSealSize));
+}
+
+ByteView unseal(std::string_view db, ByteView key, ByteView stored) {
+  if (stored.size() < kSealSize)
+    throw StoreError("value of " + std::to_string(stored.size()) + " bytes, shorter than its checksum");
+  if (!sealChecks(db, key, stored)) throw StoreError("checksum mismatch");
+  return stored.first(stored.size() - kSealSize);
+}
+
+std::optional<std::string> legacyStoreFormat(ByteView b) {
+  if (b.size() < 8 || b[0] != 'M' || b[1] != 'E' || b[2] != 'T' || b[3] == 0 || b[3] >= kRecordVersion) return std::nullopt;
+  std::uint32_t n = 0;
+  for (int i = 3; i >= 0; --i) n = (n << 8) | b[4 + std::size_t(i)];
+  if (n == 0 || n > 16 || b.size() != 8 + std::size_t(n)) return std::nullopt;
+  std::string s(reinterpret_cast<const char*>(b.data() + 8), n);
+  if (!std::all_of(s.begin(), s.end(), [](char ch) { return ch >= '0' && ch <= '9'; })) return std::nullopt;
   return s;
 }
 

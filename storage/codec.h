@@ -15,6 +15,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -31,12 +32,38 @@ using Bytes = std::vector<std::uint8_t>;
 using ByteView = std::span<const std::uint8_t>;
 
 /// Version written by the encoders of this build and the only one the decoders accept.
-constexpr std::uint8_t kRecordVersion = 2;
+/// Version 3 (store format 3): the record layouts of version 2, stored sealed (below).
+constexpr std::uint8_t kRecordVersion = 3;
 
 /// Format version of the store as a whole, kept in meta under kStoreFormatKey. Bumped when a
 /// database is added, removed or re-keyed, or any record version changes.
-constexpr std::uint32_t kStoreFormat = 2;
+constexpr std::uint32_t kStoreFormat = 3;
 constexpr std::string_view kStoreFormatKey = "citylod/store_format";
+
+// ---- seals: the checksum that ends every stored value (store format 3) ---------------------
+//
+// The store writes every record as `record bytes, u64 checksum` (little-endian), where the
+// checksum is Hash64 (storage/hash.h) over the database name, the LMDB key and the record bytes
+// (each length-prefixed). A flipped bit anywhere in the value, a value moved under another key or
+// into another database, or a value cut short fails the check before anything is decoded.
+
+constexpr std::size_t kSealSize = 8;
+
+/// The checksum of `record` stored under `key` in database `db`.
+std::uint64_t sealOf(std::string_view db, ByteView key, ByteView record);
+/// `record` followed by its checksum: the value the store writes.
+Bytes seal(std::string_view db, ByteView key, Bytes record);
+/// The checksum a stored value ends with (the value must be at least kSealSize bytes).
+std::uint64_t storedSeal(ByteView stored);
+/// The record inside a stored value, after checking its checksum. StoreError ("checksum
+/// mismatch", "N bytes, shorter than its checksum") when it does not check.
+ByteView unseal(std::string_view db, ByteView key, ByteView stored);
+/// Whether the stored value checks (unseal without the exception).
+bool sealChecks(std::string_view db, ByteView key, ByteView stored);
+
+/// The format string of a store written before seals (formats 1 and 2): its format record is a
+/// bare version-2 Meta record ("MET" 0x02, str). std::nullopt when `stored` is not one.
+std::optional<std::string> legacyStoreFormat(ByteView stored);
 
 // ---- values ------------------------------------------------------------------------------
 

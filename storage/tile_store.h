@@ -11,7 +11,9 @@
 //   done      stage\0TileKey -> DoneRecord    stage completion records
 //   failed    stage\0TileKey -> message       tiles a stage could not process
 //
-// TileKey keys are TileKey::encode(): big-endian, depth-first pre-order.
+// TileKey keys are TileKey::encode(): big-endian, depth-first pre-order. Every value is a record
+// followed by its checksum (store format 3, storage/codec.h "seals"), checked on every read: a
+// damaged record, a short data.mdb or a damaged B-tree page is StoreDamaged, never a crash.
 //
 // Concurrency: any number of ReadTxns from any threads (MDB_NOTLS); one write transaction
 // at a time (write() serializes callers). A node's outputs and its completion record go in
@@ -43,6 +45,24 @@ class StoreError : public std::runtime_error {
   int code() const { return code_; }  ///< LMDB error code, 0 if none
  private:
   int code_;
+};
+
+/// A record of the store, or the store's file, is damaged: a checksum that does not check, a
+/// record that does not decode, a record missing that another one lists, an LMDB structure error
+/// (MDB_CORRUPTED, MDB_PAGE_NOTFOUND, MDB_INVALID, ...), a read that faulted (SIGBUS, SIGSEGV) or
+/// a data.mdb shorter than its map needs. what() is "store damaged at <where> (<detail>) in
+/// '<store>': rerun with --repair"; `where` is "<database>/<key>" or "data.mdb".
+class StoreDamaged : public StoreError {
+ public:
+  StoreDamaged(const std::string& store, const std::string& where, const std::string& detail, int code = 0)
+      : StoreError("store damaged at " + where + " (" + detail + ") in '" + store + "': rerun with --repair", code),
+        where_(where),
+        detail_(detail) {}
+  const std::string& where() const { return where_; }
+  const std::string& detail() const { return detail_; }
+
+ private:
+  std::string where_, detail_;
 };
 
 /// A stage's completion record. A node is done for a stage when the options AND the inputs'
@@ -86,9 +106,10 @@ class ReadTxn {
   std::optional<DoneRecord> getDone(std::string_view stage, const TileKey& key) const;
   /// (stage, key) of every completion record, in key order.
   std::vector<std::pair<std::string, TileKey>> listDone() const;
-  /// Identity of the node as stored: Hash64 over its NodeInfo, Mesh and Texture records' bytes
-  /// (storage/hash.h), without decoding them; std::nullopt when the node or its mesh is absent.
-  /// Equal records give equal hashes in any store.
+  /// Identity of the node as stored: Hash64 over the sizes and checksums (seals) of its NodeInfo,
+  /// Mesh and Texture values, each checked over all its bytes first (StoreDamaged if one does not
+  /// check), without decoding them; std::nullopt when the node or its mesh is absent. Equal
+  /// records give equal hashes in any store.
   std::optional<std::uint64_t> contentHash(const TileKey& key) const;
   std::optional<std::string> getFailure(std::string_view stage, const TileKey& key) const;
   /// (stage, key, message) of every failure record.
@@ -133,8 +154,25 @@ class TileStore {
     bool readOnly = false;
   };
 
-  /// Opens or creates the store. Throws StoreError (path, and what failed).
+  /// Opens or creates the store. Throws StoreError (path, and what failed); StoreDamaged when
+  /// data.mdb is shorter than its map needs or LMDB finds it corrupt.
   static std::unique_ptr<TileStore> open(const Options& options);
+
+  /// What openRepaired() found and did.
+  struct RepairReport {
+    std::vector<std::string> damaged;  ///< "<where> (<detail>)" of every damaged record found
+    std::size_t droppedNodes = 0;      ///< nodes dropped with their completion records
+    std::size_t keptRecords = 0;       ///< verified records copied into the repaired store
+    bool startedFresh = false;         ///< the store could not be repaired record by record
+    std::string freshReason;           ///< why (with startedFresh)
+  };
+  /// Opens the store after checking every record (citylod build --repair). When something is
+  /// damaged, the store is rebuilt from its verified records into a new environment, without the
+  /// damaged records, the nodes they belong to (node, mesh, textures and every completion record
+  /// of the node) and the "lod" completion records of every node above those, so the next build
+  /// redoes exactly these; see storage/README.md "Damage and --repair" for what starts the store
+  /// fresh instead. A store with nothing damaged is left as it is. Not for read-only options.
+  static std::unique_ptr<TileStore> openRepaired(const Options& options, RepairReport& report);
   ~TileStore();
 
   ReadTxn read();
@@ -154,6 +192,9 @@ class TileStore {
   struct Impl;
  private:
   explicit TileStore(std::unique_ptr<Impl> impl);
+  /// open(); `salvage` (openRepaired reading a damaged store): no size check, a damaged format
+  /// record is left to the scan.
+  static std::unique_ptr<TileStore> openChecked(const Options& options, bool salvage);
   std::unique_ptr<Impl> impl_;
   friend class ReadTxn;
   friend class WriteTxn;

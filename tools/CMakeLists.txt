@@ -1,4 +1,4 @@
-foreach(tool synth check seams cracks serve viewer compare profile perturb citylod)
+foreach(tool synth check seams cracks inspect convert serve viewer compare profile perturb citylod)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${tool}/CMakeLists.txt)
     add_subdirectory(${tool})
   endif()

@@ -1,7 +1,8 @@
 // bench_pack [CHARTS] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
 // [--no-all] [--trials N] [--gpu-only] [--variants F:B,F:B,... [--repeat R]]: packs a chart set (chart_file.h) with the CPU path on 1
 // and 2 threads and the GPU path when present (--gpu-only: the GPU alone, for tuning runs), in one run, and reports net utilization (chart texels without gutter / page
-// texels), gross (with gutter), pages and time; checks that all runs gave the same placements.
+// texels), gross (with gutter), pages, time and an FNV hash of the placements and page sizes (equal
+// hashes from two builds = equal placements); checks that all runs gave the same placements.
 // --per-atlas: also each source atlas alone (a markdown table) and all atlases as one queue
 // (packChartSets) on CPU x1, CPU x2 and GPU.
 // --variants: GPU tuning variants in one process (CITYLOD_PACK_CUDA_FLAGS=F, CITYLOD_PACK_CUDA_BLOCKS=B,
@@ -36,6 +37,21 @@ PackResult timed(const std::vector<Chart>& charts, PackOptions o, double& second
   return r;
 }
 
+// FNV-1a of the placements and page sizes: equal hashes across builds = equal placements.
+std::uint64_t placementHash(const PackResult& r) {
+  std::uint64_t h = 1469598103934665603ull;
+  auto mix = [&](std::uint64_t v) {
+    for (int i = 0; i < 8; ++i) h = (h ^ ((v >> (8 * i)) & 0xFF)) * 1099511628211ull;
+  };
+  for (const Placement& p : r.placements) {
+    std::uint32_t sb = 0;
+    std::memcpy(&sb, &p.scale, 4);
+    mix(p.page), mix(std::uint32_t(p.x)), mix(std::uint32_t(p.y)), mix(p.rotation), mix(sb);
+  }
+  for (const auto& ps : r.pageSizes) mix(std::uint32_t(ps[0])), mix(std::uint32_t(ps[1]));
+  return h;
+}
+
 void print(const char* label, const PackResult& r, double s) {
   std::printf("%-10s net %6.2f%%  gross %6.2f%%  pages %2zu  chart texels %10zu  page texels %10zu  %8.3f s",
               label, 100 * r.stats.netUtilization, 100 * r.stats.grossUtilization, r.pageSizes.size(),
@@ -43,7 +59,7 @@ void print(const char* label, const PackResult& r, double s) {
   std::printf("  bound %6.2f%%  sizes", 100 * r.stats.netBound);
   for (const auto& p : r.pageSizes) std::printf(" %dx%d", p[0], p[1]);
   if (r.stats.scaledCharts) std::printf("  (%zu charts scaled down)", r.stats.scaledCharts);
-  std::printf("\n");
+  std::printf("  placements %016llx\n", (unsigned long long)placementHash(r));
 }
 }  // namespace
 

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Wall time of the default production5 build against the previous default's (issue 19: "production5
 # default build wall time within 1.25x of today's in the same run"). Alternates the two builds
-# REPEAT times (fresh output folders each time) and prints each wall time and the ratio of the
-# medians. The previous default = the options this session changed, set back:
+# REPEAT times (fresh output folders each time) and prints each wall time and CPU time (user +
+# system, all threads) and the ratios of the medians; on a shared box the CPU time is the steadier
+# figure. The previous default = the options this session changed, set back:
 #   lod.target_ratio 0.25, lod.jpeg_quality 90, lod.keep_pieces_below 0, ingest.fill_padding false,
 #   merge.max_ratio 0.66.
 #   bench/quality/build_time.sh [REPEAT (3)] [OUT_DIR (out/build-time)]
@@ -20,18 +21,25 @@ lod: {target_ratio: 0.25, jpeg_quality: 90, keep_pieces_below: 0}
 merge: {max_ratio: 0.66}
 YAML
 printf 'input: %s\noutput: %s\n' "$DATA" "$OUT/default" >"$OUT/default.yaml"
-declare -A times
+declare -A times cpus
 for ((i = 1; i <= REPEAT; i++)); do
   for name in previous default; do
     rm -rf "${OUT:?}/$name"
     t0=$(date +%s.%N)
+    c0=$(awk '{print $14 + $15 + $16 + $17}' /proc/$$/stat)  # this shell's and its waited-for children's CPU ticks
     "$BIN" build -c "$OUT/$name.yaml" >"$OUT/$name.log" 2>&1
     t=$(echo "$(date +%s.%N) - $t0" | bc)
+    c1=$(awk '{print $14 + $15 + $16 + $17}' /proc/$$/stat)
+    c=$(echo "scale=2; ($c1 - $c0) / $(getconf CLK_TCK)" | bc)
     times[$name]="${times[$name]:-} $t"
-    echo "run $i $name: $t s"
+    cpus[$name]="${cpus[$name]:-} $c"
+    echo "run $i $name: $t s wall, $c s cpu"
   done
 done
 median() { tr ' ' '\n' | grep . | sort -g | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}'; }
 p=$(echo "${times[previous]}" | median)
 d=$(echo "${times[default]}" | median)
+pc=$(echo "${cpus[previous]}" | median)
+dc=$(echo "${cpus[default]}" | median)
 echo "median: previous default $p s, default $d s, ratio $(echo "scale=3; $d / $p" | bc)"
+echo "median cpu: previous default $pc s, default $dc s, ratio $(echo "scale=3; $dc / $pc" | bc)"

@@ -1,8 +1,31 @@
 #include "engine/core/georef.h"
 
 #include <cmath>
+#include <locale>
+#include <sstream>
 
 namespace citylod {
+
+bool parseOriginLatLonH(const std::string& text, std::array<double, 3>& out) {
+  std::string t = text;
+  for (auto& c : t)
+    if (c == ',' || c == ';') c = ' ';
+  std::istringstream in(t);
+  in.imbue(std::locale::classic());
+  double v[3] = {0, 0, 0};
+  int n = 0;
+  double x;
+  while (in >> x) {
+    if (n == 3) return false;
+    v[n++] = x;
+  }
+  if (!in.eof() || n < 2) return false;
+  for (double d : v)
+    if (!std::isfinite(d)) return false;
+  if (std::abs(v[0]) > 90 || std::abs(v[1]) > 180) return false;
+  out = {v[0], v[1], v[2]};
+  return true;
+}
 
 std::array<double, 16> enuToEcef(double lonDeg, double latDeg, double h) {
   constexpr double a = 6378137.0;

@@ -213,45 +213,22 @@ std::vector<std::uint8_t> exportImage(const Texture& tex, const ExportOptions& o
   }
 }
 
-}  // namespace
-
-std::string validateExportOptions(const ExportOptions& o) {
-  if (o.imageFormat != "jpeg" && o.imageFormat != "webp") return "imageFormat must be \"jpeg\" or \"webp\", not \"" + o.imageFormat + "\"";
-  if (o.jpegQuality < 1 || o.jpegQuality > 100) return "jpegQuality must be in 1..100";
-  if (o.webpQuality < 1 || o.webpQuality > 100) return "webpQuality must be in 1..100";
-  if (o.dracoPositionBits < 0 || o.dracoPositionBits > 30) return "dracoPositionBits must be in 0..30";
-  if (o.dracoTexcoordBits < 0 || o.dracoTexcoordBits > 30) return "dracoTexcoordBits must be in 0..30";
-  if (o.dracoSpeed < 0 || o.dracoSpeed > 10) return "dracoSpeed must be in 0..10";
+/// Empty when `mesh` can be encoded with `options`, else why not.
+std::string unusableInput(const Mesh& mesh, const ExportOptions& options) {
+  if (const std::string bad = validateExportOptions(options); !bad.empty()) return bad;
+  if (const std::string bad = mesh.validate(); !bad.empty()) return "invalid mesh: " + bad;
+  for (double v : mesh.positions)
+    if (!std::isfinite(v)) return "mesh has a non-finite vertex coordinate";
+  for (float v : mesh.uvs)
+    if (!std::isfinite(v)) return "mesh has a non-finite texture coordinate";
   return {};
 }
 
-std::array<double, 3> contentCenter(const Mesh& mesh) { return mesh.bounds().center(); }
-
-std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& options, Diagnostics& diagnostics) {
-  const std::string where = "export";
-  if (const std::string bad = validateExportOptions(options); !bad.empty()) {
-    diagnostics.error(where, bad);
-    return {};
-  }
-  if (const std::string bad = mesh.validate(); !bad.empty()) {
-    diagnostics.error(where, "invalid mesh: " + bad);
-    return {};
-  }
-  for (double v : mesh.positions)
-    if (!std::isfinite(v)) {
-      diagnostics.error(where, "mesh has a non-finite vertex coordinate");
-      return {};
-    }
-  for (float v : mesh.uvs)
-    if (!std::isfinite(v)) {
-      diagnostics.error(where, "mesh has a non-finite texture coordinate");
-      return {};
-    }
-
-  // Group triangles by texture; degenerate (index-repeating) triangles draw nothing and are dropped.
+/// Triangle ids by texture (kNoTexture last). Degenerate (index-repeating) triangles draw nothing
+/// and are dropped; textured faces of a mesh without UVs go untextured (`droppedTextures` set).
+std::map<std::uint32_t, std::vector<std::uint32_t>> groupByTexture(const Mesh& mesh, bool& droppedTextures) {
   const bool textured = mesh.hasUvs();
-  std::map<std::uint32_t, std::vector<std::uint32_t>> groups;  // texture -> triangle ids (kNoTexture last)
-  bool droppedTextures = false;
+  std::map<std::uint32_t, std::vector<std::uint32_t>> groups;
   for (std::size_t t = 0; t < mesh.triangleCount(); ++t) {
     const std::uint32_t a = mesh.indices[3 * t], b = mesh.indices[3 * t + 1], c = mesh.indices[3 * t + 2];
     if (a == b || b == c || a == c) continue;
@@ -262,29 +239,40 @@ std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& opti
     }
     groups[tex].push_back(std::uint32_t(t));
   }
-  if (droppedTextures) diagnostics.warning(where, "mesh has textured faces but no UVs; exported untextured");
-  if (groups.empty()) {
-    diagnostics.error(where, "mesh has no (non-degenerate) triangles");
-    return {};
-  }
+  return groups;
+}
 
-  // Node centre and Y-up relative float positions.
+/// A node's glTF frame: the centre its positions are relative to (the glTF node translation) and
+/// the Draco quantization box shared by all its primitives, so that the primitives' shared
+/// borders quantize to the same grid (Draco needs the values inside [origin, origin + range]).
+struct NodeFrame {
+  std::array<double, 3> center{};
+  std::array<float, 3> quantOrigin{};  ///< Y-up, relative to the centre, one float step below the box
+  float quantRange = 0;
+};
+
+NodeFrame nodeFrame(const Mesh& mesh) {
+  NodeFrame f;
   const Box3 box = mesh.bounds();
   const auto c = box.center();
+  f.center = c;
+  const float quantOrigin[3] = {float(box.min[0] - c[0]), float(box.min[2] - c[2]), float(-(box.max[1] - c[1]))};
+  double extent = std::max({box.max[0] - box.min[0], box.max[1] - box.min[1], box.max[2] - box.min[2]});
+  f.quantRange = float(std::max(extent * (1 + 1e-6), 1e-6)) + 1e-6f;
+  for (std::size_t i = 0; i < 3; ++i) f.quantOrigin[i] = std::nextafter(quantOrigin[i], -std::numeric_limits<float>::infinity());
+  return f;
+}
+
+/// One primitive per texture group: its vertices (first use order) as float positions relative
+/// to `c`, converted to Y-up, with UVs when textured, and local indices.
+std::vector<PrimitiveData> buildPrimitives(const Mesh& mesh, const std::map<std::uint32_t, std::vector<std::uint32_t>>& groups,
+                                           const std::array<double, 3>& c) {
   auto toYUp = [&](std::uint32_t v, float* out) {
     const double* p = &mesh.positions[3 * std::size_t(v)];
     out[0] = float(p[0] - c[0]);
     out[1] = float(p[2] - c[2]);
     out[2] = float(-(p[1] - c[1]));
   };
-  // Quantization box shared by all primitives of the node, so that the primitives' shared
-  // borders quantize to the same grid. Draco needs the values inside [origin, origin + range].
-  const float quantOrigin[3] = {float(box.min[0] - c[0]), float(box.min[2] - c[2]), float(-(box.max[1] - c[1]))};
-  double extent = std::max({box.max[0] - box.min[0], box.max[1] - box.min[1], box.max[2] - box.min[2]});
-  const float quantRange = float(std::max(extent * (1 + 1e-6), 1e-6)) + 1e-6f;
-  float origin[3];
-  for (int i = 0; i < 3; ++i) origin[i] = std::nextafter(quantOrigin[i], -std::numeric_limits<float>::infinity());
-
   std::vector<PrimitiveData> prims;
   for (const auto& [tex, tris] : groups) {
     PrimitiveData p;
@@ -304,7 +292,12 @@ std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& opti
       }
     prims.push_back(std::move(p));
   }
+  return prims;
+}
 
+/// The glTF's asset, extensions (used / required), scene and its one node at the centre `c`
+/// (Y-up).
+ojson gltfHeader(const ExportOptions& options, const std::vector<PrimitiveData>& prims, const std::array<double, 3>& c) {
   ojson gltf;
   gltf["asset"] = {{"version", "2.0"}, {"generator", "citylod"}};
   std::vector<std::string> used, required;
@@ -329,132 +322,185 @@ std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& opti
   gltf["scene"] = 0;
   gltf["scenes"] = ojson::array({{{"nodes", {0}}}});
   gltf["nodes"] = ojson::array({{{"mesh", 0}, {"translation", {c[0], c[2], -c[1]}}}});
+  return gltf;
+}
 
+/// The glTF arrays being filled primitive by primitive, and the BIN chunk.
+struct GltfBody {
   std::vector<std::uint8_t> bin;
   ojson views = ojson::array(), accessors = ojson::array(), primitives = ojson::array();
   ojson materials = ojson::array(), textures = ojson::array(), images = ojson::array();
   std::map<std::uint32_t, int> materialOfTexture;
-  for (auto& p : prims) {
-    ojson prim;
-    prim["mode"] = 4;
-    std::vector<std::uint8_t> stream;
-    int posId = -1, uvId = -1;
-    if (options.draco) {
-      std::string error;
-      if (!dracoEncode(p, options, origin, quantRange, stream, posId, uvId, error)) {
-        diagnostics.error(where, error);
-        return {};
-      }
-    }
-    const std::size_t nv = p.positions.size() / 3;
-    const int indexType = indexComponentType(nv);
-    int posView = -1, uvView = -1, idxView = -1, dracoView = -1;
-    if (options.draco) {
-      const std::size_t off = (bin.size() + 3) & ~std::size_t(3);
-      appendAligned(bin, stream.data(), stream.size());
-      dracoView = addBufferView(views, off, stream.size(), 0);
-    } else {
-      const auto idx = packIndices(p.indices, indexType);
-      std::size_t off = (bin.size() + 3) & ~std::size_t(3);
-      appendAligned(bin, idx.data(), idx.size());
-      idxView = addBufferView(views, off, idx.size(), kElementArrayBuffer);
-      off = (bin.size() + 3) & ~std::size_t(3);
-      appendAligned(bin, p.positions.data(), p.positions.size() * sizeof(float));
-      posView = addBufferView(views, off, p.positions.size() * sizeof(float), kArrayBuffer);
-      if (!p.uvs.empty()) {
-        off = (bin.size() + 3) & ~std::size_t(3);
-        appendAligned(bin, p.uvs.data(), p.uvs.size() * sizeof(float));
-        uvView = addBufferView(views, off, p.uvs.size() * sizeof(float), kArrayBuffer);
-      }
-    }
-    auto accessor = [&](int view, int componentType, std::size_t count, const char* type) {
-      ojson a;
-      if (view >= 0) {
-        a["bufferView"] = view;
-        a["byteOffset"] = 0;
-      }
-      a["componentType"] = componentType;
-      a["count"] = count;
-      a["type"] = type;
-      return a;
-    };
-    ojson pa = accessor(posView, kFloat, nv, "VEC3");
-    auto [lo, hi] = minMax(p.positions, 3);
-    pa["min"] = lo;
-    pa["max"] = hi;
-    accessors.push_back(pa);
-    prim["attributes"]["POSITION"] = int(accessors.size() - 1);
-    if (!p.uvs.empty()) {
-      accessors.push_back(accessor(uvView, kFloat, nv, "VEC2"));
-      prim["attributes"]["TEXCOORD_0"] = int(accessors.size() - 1);
-    }
-    accessors.push_back(accessor(idxView, indexType, p.indices.size(), "SCALAR"));
-    prim["indices"] = int(accessors.size() - 1);
-    if (options.draco) {
-      ojson ext;
-      ext["bufferView"] = dracoView;
-      ext["attributes"]["POSITION"] = posId;
-      if (uvId >= 0) ext["attributes"]["TEXCOORD_0"] = uvId;
-      prim["extensions"]["KHR_draco_mesh_compression"] = ext;
-    }
+};
 
-    // Material: one per texture (plus one plain), unlit.
-    auto it = materialOfTexture.find(p.texture);
-    if (it == materialOfTexture.end()) {
-      ojson mat;
-      ojson pbr;
-      if (p.texture == kNoTexture) {
-        mat["name"] = "untextured";
-        pbr["baseColorFactor"] = {0.8, 0.8, 0.8, 1.0};
-      } else {
-        ImageFormat fmt = ImageFormat::Unknown;
-        std::string error;
-        const auto bytes = exportImage(mesh.textures[p.texture], options, fmt, error);
-        if (bytes.empty()) {
-          diagnostics.error(where, "texture " + std::to_string(p.texture) + ": " + error);
-          return {};
-        }
-        const std::size_t off = (bin.size() + 3) & ~std::size_t(3);
-        appendAligned(bin, bytes.data(), bytes.size());
-        const int view = addBufferView(views, off, bytes.size(), 0);
-        images.push_back({{"bufferView", view}, {"mimeType", mimeType(fmt)}});
-        ojson texture;
-        texture["sampler"] = 0;
-        if (fmt == ImageFormat::Webp)
-          texture["extensions"]["EXT_texture_webp"]["source"] = int(images.size() - 1);
-        else
-          texture["source"] = int(images.size() - 1);
-        textures.push_back(texture);
-        mat["name"] = "texture" + std::to_string(p.texture);
-        pbr["baseColorTexture"] = {{"index", int(textures.size() - 1)}};
-      }
-      pbr["metallicFactor"] = 0.0;
-      pbr["roughnessFactor"] = 1.0;
-      mat["pbrMetallicRoughness"] = pbr;
-      // Both sides as the source's viewer draws them (Mesh::doubleSided); glTF's default is
-      // single-sided, so the key is written only when true.
-      if (mesh.doubleSided) mat["doubleSided"] = true;
-      mat["extensions"]["KHR_materials_unlit"] = ojson::object();
-      materials.push_back(mat);
-      it = materialOfTexture.emplace(p.texture, int(materials.size() - 1)).first;
-    }
-    prim["material"] = it->second;
-    primitives.push_back(prim);
+/// Appends `size` bytes to the BIN chunk (4-aligned) as a new bufferView; returns its index.
+int appendView(GltfBody& body, const void* data, std::size_t size, int target) {
+  const std::size_t off = (body.bin.size() + 3) & ~std::size_t(3);
+  appendAligned(body.bin, data, size);
+  return addBufferView(body.views, off, size, target);
+}
+
+/// One primitive's geometry: a Draco stream (options.draco; `p` then holds the decoded data),
+/// else indices, positions and UVs, as bufferViews and accessors of `body`, and `prim` (mode,
+/// attributes, indices, Draco extension; no material yet). False with `error` when Draco fails.
+bool addGeometry(PrimitiveData& p, const ExportOptions& options, const NodeFrame& frame, GltfBody& body, ojson& prim,
+                 std::string& error) {
+  prim["mode"] = 4;
+  std::vector<std::uint8_t> stream;
+  int posId = -1, uvId = -1;
+  if (options.draco && !dracoEncode(p, options, frame.quantOrigin.data(), frame.quantRange, stream, posId, uvId, error))
+    return false;
+  const std::size_t nv = p.positions.size() / 3;
+  const int indexType = indexComponentType(nv);
+  int posView = -1, uvView = -1, idxView = -1, dracoView = -1;
+  if (options.draco) {
+    dracoView = appendView(body, stream.data(), stream.size(), 0);
+  } else {
+    const auto idx = packIndices(p.indices, indexType);
+    idxView = appendView(body, idx.data(), idx.size(), kElementArrayBuffer);
+    posView = appendView(body, p.positions.data(), p.positions.size() * sizeof(float), kArrayBuffer);
+    if (!p.uvs.empty()) uvView = appendView(body, p.uvs.data(), p.uvs.size() * sizeof(float), kArrayBuffer);
   }
-  gltf["meshes"] = ojson::array({{{"primitives", primitives}}});
-  gltf["accessors"] = accessors;
-  gltf["materials"] = materials;
-  if (!textures.empty()) {
-    gltf["textures"] = textures;
-    gltf["images"] = images;
+  auto accessor = [&](int view, int componentType, std::size_t count, const char* type) {
+    ojson a;
+    if (view >= 0) {
+      a["bufferView"] = view;
+      a["byteOffset"] = 0;
+    }
+    a["componentType"] = componentType;
+    a["count"] = count;
+    a["type"] = type;
+    return a;
+  };
+  ojson& accessors = body.accessors;
+  ojson pa = accessor(posView, kFloat, nv, "VEC3");
+  auto [lo, hi] = minMax(p.positions, 3);
+  pa["min"] = lo;
+  pa["max"] = hi;
+  accessors.push_back(pa);
+  prim["attributes"]["POSITION"] = int(accessors.size() - 1);
+  if (!p.uvs.empty()) {
+    accessors.push_back(accessor(uvView, kFloat, nv, "VEC2"));
+    prim["attributes"]["TEXCOORD_0"] = int(accessors.size() - 1);
+  }
+  accessors.push_back(accessor(idxView, indexType, p.indices.size(), "SCALAR"));
+  prim["indices"] = int(accessors.size() - 1);
+  if (options.draco) {
+    ojson ext;
+    ext["bufferView"] = dracoView;
+    ext["attributes"]["POSITION"] = posId;
+    if (uvId >= 0) ext["attributes"]["TEXCOORD_0"] = uvId;
+    prim["extensions"]["KHR_draco_mesh_compression"] = ext;
+  }
+  return true;
+}
+
+/// The material of `texture` (one per texture plus one plain, unlit), made on first use: plain
+/// grey, or the texture's image embedded in `body`. False with `error` when the image cannot be
+/// exported.
+bool addMaterial(const Mesh& mesh, std::uint32_t texture, const ExportOptions& options, GltfBody& body, int& material,
+                 std::string& error) {
+  auto it = body.materialOfTexture.find(texture);
+  if (it == body.materialOfTexture.end()) {
+    ojson mat;
+    ojson pbr;
+    if (texture == kNoTexture) {
+      mat["name"] = "untextured";
+      pbr["baseColorFactor"] = {0.8, 0.8, 0.8, 1.0};
+    } else {
+      ImageFormat fmt = ImageFormat::Unknown;
+      std::string why;
+      const auto bytes = exportImage(mesh.textures[texture], options, fmt, why);
+      if (bytes.empty()) {
+        error = "texture " + std::to_string(texture) + ": " + why;
+        return false;
+      }
+      const int view = appendView(body, bytes.data(), bytes.size(), 0);
+      body.images.push_back({{"bufferView", view}, {"mimeType", mimeType(fmt)}});
+      ojson tex;
+      tex["sampler"] = 0;
+      if (fmt == ImageFormat::Webp)
+        tex["extensions"]["EXT_texture_webp"]["source"] = int(body.images.size() - 1);
+      else
+        tex["source"] = int(body.images.size() - 1);
+      body.textures.push_back(tex);
+      mat["name"] = "texture" + std::to_string(texture);
+      pbr["baseColorTexture"] = {{"index", int(body.textures.size() - 1)}};
+    }
+    pbr["metallicFactor"] = 0.0;
+    pbr["roughnessFactor"] = 1.0;
+    mat["pbrMetallicRoughness"] = pbr;
+    // Both sides as the source's viewer draws them (Mesh::doubleSided); glTF's default is
+    // single-sided, so the key is written only when true.
+    if (mesh.doubleSided) mat["doubleSided"] = true;
+    mat["extensions"]["KHR_materials_unlit"] = ojson::object();
+    body.materials.push_back(mat);
+    it = body.materialOfTexture.emplace(texture, int(body.materials.size() - 1)).first;
+  }
+  material = it->second;
+  return true;
+}
+
+/// The glTF (header `gltf` plus `body`) as a GLB, wrapped as b3dm when options.b3dm.
+std::vector<std::uint8_t> writeContent(ojson& gltf, GltfBody& body, const ExportOptions& options) {
+  gltf["meshes"] = ojson::array({{{"primitives", body.primitives}}});
+  gltf["accessors"] = body.accessors;
+  gltf["materials"] = body.materials;
+  if (!body.textures.empty()) {
+    gltf["textures"] = body.textures;
+    gltf["images"] = body.images;
     gltf["samplers"] = ojson::array({{{"magFilter", 9729}, {"minFilter", 9987}, {"wrapS", 33071}, {"wrapT", 33071}}});
   }
-  bin.resize((bin.size() + 3) & ~std::size_t(3), 0);
-  gltf["bufferViews"] = views;
-  gltf["buffers"] = ojson::array({{{"byteLength", bin.size()}}});
-
-  std::vector<std::uint8_t> glb = writeGlb(gltf.dump(), bin);
+  body.bin.resize((body.bin.size() + 3) & ~std::size_t(3), 0);
+  gltf["bufferViews"] = body.views;
+  gltf["buffers"] = ojson::array({{{"byteLength", body.bin.size()}}});
+  std::vector<std::uint8_t> glb = writeGlb(gltf.dump(), body.bin);
   return options.b3dm ? wrapB3dm(glb) : glb;
+}
+
+}  // namespace
+
+std::string validateExportOptions(const ExportOptions& o) {
+  if (o.imageFormat != "jpeg" && o.imageFormat != "webp") return "imageFormat must be \"jpeg\" or \"webp\", not \"" + o.imageFormat + "\"";
+  if (o.jpegQuality < 1 || o.jpegQuality > 100) return "jpegQuality must be in 1..100";
+  if (o.webpQuality < 1 || o.webpQuality > 100) return "webpQuality must be in 1..100";
+  if (o.dracoPositionBits < 0 || o.dracoPositionBits > 30) return "dracoPositionBits must be in 0..30";
+  if (o.dracoTexcoordBits < 0 || o.dracoTexcoordBits > 30) return "dracoTexcoordBits must be in 0..30";
+  if (o.dracoSpeed < 0 || o.dracoSpeed > 10) return "dracoSpeed must be in 0..10";
+  return {};
+}
+
+std::array<double, 3> contentCenter(const Mesh& mesh) { return mesh.bounds().center(); }
+
+std::vector<std::uint8_t> encodeNode(const Mesh& mesh, const ExportOptions& options, Diagnostics& diagnostics) {
+  const std::string where = "export";
+  if (const std::string bad = unusableInput(mesh, options); !bad.empty()) {
+    diagnostics.error(where, bad);
+    return {};
+  }
+  bool droppedTextures = false;
+  const auto groups = groupByTexture(mesh, droppedTextures);
+  if (droppedTextures) diagnostics.warning(where, "mesh has textured faces but no UVs; exported untextured");
+  if (groups.empty()) {
+    diagnostics.error(where, "mesh has no (non-degenerate) triangles");
+    return {};
+  }
+  const NodeFrame frame = nodeFrame(mesh);
+  std::vector<PrimitiveData> prims = buildPrimitives(mesh, groups, frame.center);
+  ojson gltf = gltfHeader(options, prims, frame.center);
+  GltfBody body;
+  for (auto& p : prims) {
+    ojson prim;
+    std::string error;
+    int material = -1;
+    if (!addGeometry(p, options, frame, body, prim, error) || !addMaterial(mesh, p.texture, options, body, material, error)) {
+      diagnostics.error(where, error);
+      return {};
+    }
+    prim["material"] = material;
+    body.primitives.push_back(prim);
+  }
+  return writeContent(gltf, body, options);
 }
 
 std::string contentPath(const TileKey& key, const ExportOptions& options) {

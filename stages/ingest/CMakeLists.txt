@@ -21,7 +21,7 @@ target_link_libraries(citylod_ingest_ply PUBLIC ${OpenCV_LIBS})
 target_link_libraries(citylod_ingest_tiles3d PUBLIC citylod_gltf nlohmann_json::nlohmann_json draco::draco ${OpenCV_LIBS})
 target_compile_definitions(citylod_ingest_tiles3d PUBLIC CITYLOD_HAVE_DRACO=1)
 
-add_library(citylod_ingest STATIC ingest.cpp)
+add_library(citylod_ingest STATIC ingest.cpp options.cpp)
 target_link_libraries(citylod_ingest PUBLIC citylod_ingest_osgb citylod_ingest_obj citylod_ingest_ply citylod_ingest_tiles3d
   PRIVATE citylod_retexture)  # retex::fillAtlasPadding (ingest.fill_padding)
 citylod_warnings(citylod_ingest)

@@ -1,9 +1,12 @@
 #include "stages/ingest/ingest.h"
 #include "stages/retexture/padding.h"
 
+#include <cctype>
+#include <cmath>
 #include <filesystem>
 
 #include "stages/ingest/mesh_repair.h"
+#include "stages/ingest/metadata_xml.h"
 #include "stages/ingest/obj/obj_reader.h"
 #include "stages/ingest/osgb/osgb_reader.h"
 #include "stages/ingest/ply/ply_reader.h"
@@ -14,33 +17,80 @@ namespace fs = std::filesystem;
 namespace citylod {
 
 namespace {
+bool isExt(const fs::path& p, const char* lower) {
+  std::string ext = p.extension().string();
+  for (auto& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return ext == lower;
+}
+
 std::string detectFormat(const fs::path& p) {
   std::error_code ec;
   if (fs::is_regular_file(p, ec)) {
-    const auto ext = p.extension().string();
-    if (ext == ".ply" || ext == ".PLY") return "ply";
-    if (ext == ".json") return "3dtiles";
-    if (ext == ".obj" || ext == ".OBJ") return "obj";
-    if (ext == ".osgb") return "osgb";
+    if (isExt(p, ".ply")) return "ply";
+    if (isExt(p, ".json")) return "3dtiles";
+    if (isExt(p, ".obj")) return "obj";
+    if (isExt(p, ".osgb")) return "osgb";
     return {};
   }
   if (!fs::is_directory(p, ec)) return {};
   if (fs::exists(p / "tileset.json")) return "3dtiles";
-  // Look at the tile folders: OSGB or OBJ inside Data/Tile_* (or Tile_* directly).
+  // The tile folders (any name: OSGB; Tile_*: OBJ) inside Data/ or directly in the folder, then
+  // a flat folder of .osgb files.
   for (const auto& base : {p / "Data", p}) {
     if (!fs::is_directory(base, ec)) continue;
     for (const auto& d : fs::directory_iterator(base, ec)) {
-      if (!d.is_directory() || d.path().filename().string().rfind("Tile_", 0) != 0) continue;
+      if (!d.is_directory(ec)) continue;
+      const bool tileName = d.path().filename().string().rfind("Tile_", 0) == 0;
       for (const auto& f : fs::directory_iterator(d.path(), ec)) {
-        const auto ext = f.path().extension().string();
-        if (ext == ".osgb") return "osgb";
-        if (ext == ".obj" || ext == ".OBJ") return "obj";
+        if (isExt(f.path(), ".osgb")) return "osgb";
+        if (tileName && isExt(f.path(), ".obj")) return "obj";
       }
     }
+    for (const auto& f : fs::directory_iterator(base, ec))
+      if (isExt(f.path(), ".osgb")) return "osgb";
   }
   for (const auto& f : fs::directory_iterator(p, ec))
-    if (f.path().extension() == ".ply") return "ply";
+    if (isExt(f.path(), ".ply")) return "ply";
   return {};
+}
+
+/// options.georef on a planned input (rule in ingest.h, planInput).
+void finishGeoreference(IngestPlan& plan, const IngestOptions& options) {
+  const GeorefOptions& go = options.georef;
+  if (plan.georef.valid && plan.georef.source.empty()) plan.georef.source = plan.format == "3dtiles" ? "tileset" : plan.format;
+  const std::string where = plan.metadataFile.empty() ? plan.root : plan.metadataFile;
+  if (go.givesPlacement()) {
+    const bool own = plan.georef.valid;
+    ProductionMetadata md;
+    const bool haveMd = !plan.metadataFile.empty() && parseMetadataXml(plan.metadataFile, md, plan.diagnostics);
+    std::array<double, 3> centre{0, 0, 0};
+    if (!haveMd && !go.origin) {
+      // Coordinates in the SRS itself: the frame's origin is the centre of the quadtree's root
+      // square (to the metre), subtracted from every position by readTile.
+      const double h = plan.frame.rootSize / 2;
+      centre = {std::round(plan.frame.originX + h), std::round(plan.frame.originY + h), 0};
+    }
+    Georeference g = georeferenceFromOptions(go, haveMd ? &md : nullptr, centre, where, plan.diagnostics);
+    if (!g.valid) return;
+    if (own)
+      plan.diagnostics.warning(where, std::string("the input's own georeference (") + plan.georef.source +
+                                          ") is replaced by --srs / --origin (georef.srs / georef.origin)");
+    if (centre[0] != 0 || centre[1] != 0) {
+      plan.datasetShift = centre;
+      plan.frame.originX -= centre[0];
+      plan.frame.originY -= centre[1];
+      plan.diagnostics.info(where, "coordinates in the SRS: the dataset frame's origin is (" +
+                                       std::to_string(centre[0]) + ", " + std::to_string(centre[1]) + ")");
+    }
+    plan.georef = g;
+  } else if (plan.format == "osgb" && !plan.georef.valid) {
+    plan.diagnostics.error(plan.root,
+                           "no metadata.xml: the production has no georeference. Give it with --srs <EPSG:n|WKT file> "
+                           "and/or --origin LAT,LON,H (the input's (0,0,0): WGS84 latitude, longitude, height), or "
+                           "the config keys georef.srs / georef.origin");
+    return;
+  }
+  applyHeightOptions(plan.georef, go, where, plan.diagnostics);
 }
 }  // namespace
 
@@ -59,12 +109,16 @@ IngestPlan planInput(const std::string& inputPath, const IngestOptions& options)
   } else {
     plan.root = inputPath;
     plan.diagnostics.error(inputPath, format.empty()
-                                          ? "cannot tell the input format (expected a ContextCapture OSGB or OBJ "
-                                            "production folder, a .ply file, or a tileset.json)"
+                                          ? "cannot tell the input format; expected one of: " + std::string(kInputLayouts)
                                           : "unknown input format '" + format + "'");
     return plan;
   }
   plan.format = format;
+  if (!plan.diagnostics.hasErrors()) {
+    finishGeoreference(plan, options);
+    // No usable georeference stops the run before any tile is read (the output would be misplaced).
+    if (plan.diagnostics.hasErrors()) plan.sources.clear();
+  }
   return plan;
 }
 
@@ -82,6 +136,8 @@ IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const 
                         std::string("reader failed: ") + e.what());
   }
   const std::string file = source.files.empty() ? source.name : source.files.front();
+  if (plan.datasetShift != std::array<double, 3>{0, 0, 0})
+    for (std::size_t i = 0; i < r.mesh.positions.size(); ++i) r.mesh.positions[i] -= plan.datasetShift[i % 3];
   if (options.doubleSided == "true") r.mesh.doubleSided = true;
   else if (options.doubleSided == "false") r.mesh.doubleSided = false;
   if (!r.diagnostics.hasErrors()) {

@@ -2,7 +2,9 @@
 //
 // Formats (detected from the input path):
 //   osgb     ContextCapture OSGB production: <dir>/metadata.xml + <dir>/Data/Tile_*/ PagedLOD
-//            pyramids; the finest level present of each tile is the input.
+//            pyramids; the finest level present of each tile is the input. Also tile folders of
+//            any name, without Data/, a flat folder of .osgb files, one .osgb file; without
+//            metadata.xml only with options.georef (README.md "Input layouts").
 //   obj      OBJ/MTL/JPG tile folders: <dir>/metadata.xml (optional) + <dir>/Data/Tile_*/*.obj
 //            (or Tile_* folders directly under <dir>).
 //   ply      one PLY file with per-corner texcoord (SUM/ContextCapture style), texture next to it.
@@ -23,7 +25,6 @@ namespace citylod {
 struct IngestOptions {
   std::string format = "auto";  ///< "auto" (detect), "osgb", "obj", "ply", "3dtiles"
   std::uint32_t maxTextureSize = 8192;  ///< textures larger than this (pixels per side) fail the tile
-  double weldTolerance = 0.0;  ///< metres; >0 merges vertices closer than this (0: exact only)
   /// Mesh::doubleSided of the tiles read: "auto" = what the source says (OSGB: both sides unless
   /// a CullFace is on; glTF / 3D Tiles: the materials' doubleSided; OBJ and PLY say nothing:
   /// both sides), "true" / "false" = every tile.
@@ -32,6 +33,10 @@ struct IngestOptions {
   /// re-encoding them at jpegQuality: the viewer's mip levels then keep the charts' colours.
   bool fillPadding = true;
   int jpegQuality = 92;  ///< JPEG quality of textures that ingest re-encodes (fillPadding)
+  /// `georef.*` / `--srs`, `--origin`: the georeference where the input has none (an OSGB
+  /// production without metadata.xml must have one) or replacing its own; heights' datum and
+  /// offset (engine/core/georef.h). Applied by planInput for every format.
+  GeorefOptions georef;
 };
 
 /// The quadtree that the input tiles are leaves of. Node (level, x, y) covers the square
@@ -53,14 +58,27 @@ struct QuadtreeFrame {
 struct IngestPlan {
   std::string format;                 ///< detected format
   std::string root;                   ///< the production's root folder or file
-  Georeference georef;                ///< from metadata.xml (osgb/obj) or the tileset's transform
+  Georeference georef;                ///< from metadata.xml (osgb/obj), the tileset's transform, or options.georef
+  std::string metadataFile;           ///< the metadata.xml read (osgb/obj), "" when there is none
+  /// Input coordinates minus this = dataset frame (readTile subtracts it): non-zero only when
+  /// the input's coordinates are absolute in an SRS given by --srs without metadata.xml.
+  std::array<double, 3> datasetShift{0, 0, 0};
   QuadtreeFrame frame;
   std::vector<SourceRecord> sources;  ///< one per input tile, keys unique, none an ancestor of another
   Diagnostics diagnostics;            ///< errors here mean the input as a whole is unusable
 };
 
+/// The input layouts planInput reads, for messages that must say what was expected.
+inline constexpr const char* kInputLayouts =
+    "a ContextCapture OSGB production (<dir>/metadata.xml + <dir>/Data/<tile>/*.osgb), OSGB tile folders "
+    "(<dir>/<tile>/*.osgb, tile folders named Tile_+XXX_+YYY, Tile_XXX_YYY, tile_X_Y, Tile_N or any name), a flat "
+    "folder of tile .osgb files (<dir>/*.osgb or <dir>/Data/*.osgb: every file no other file names as its "
+    "PagedLOD child is a tile's root), OBJ tile folders (<dir>/Data/Tile_*/*.obj), a .ply file, or a tileset.json";
+
 /// Finds the tiles of the production at `inputPath` and places them in a quadtree.
 /// Reads only what it needs to place tiles (metadata, directory listing, tile bounds).
+/// Then applies options.georef: an OSGB production without metadata.xml and without
+/// georef.srs / georef.origin is an error (no silent ungeoreferenced output).
 IngestPlan planInput(const std::string& inputPath, const IngestOptions& options);
 
 struct IngestResult {

@@ -18,9 +18,11 @@
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <sstream>
+#include <vector>
 
 namespace citylod {
 
@@ -173,6 +175,8 @@ Georeference georeferenceFrom(const ProductionMetadata& metadata, const std::str
                               Diagnostics& diagnostics) {
   Georeference g;
   g.srs = metadata.srs;
+  g.source = "metadata.xml";
+  g.srsOrigin = metadata.srsOrigin;
   const std::string srs = trim(metadata.srs);
   if (srs.empty()) {
     diagnostics.error(file, "no SRS given");
@@ -270,6 +274,157 @@ Georeference georeferenceFrom(const ProductionMetadata& metadata, const std::str
   g.ecefFromLocal = enuToEcef(g.longitudeDeg, g.latitudeDeg, g.height);
   g.valid = true;
   return g;
+}
+
+namespace {
+
+/// The SRS text of a --srs / georef.srs value: a file's content when it names one.
+bool srsText(const std::string& value, std::string& text, const std::string& where, Diagnostics& diagnostics) {
+  std::error_code ec;
+  const std::string v = trim(value);
+  if (v.find('[') == std::string::npos && std::filesystem::is_regular_file(v, ec)) {
+    std::ifstream in(v, std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    text = trim(ss.str());
+    if (!in || text.empty()) {
+      diagnostics.error(v, "cannot read the SRS file (--srs / georef.srs)");
+      return false;
+    }
+    return true;
+  }
+  text = v;
+  if (text.empty()) {
+    diagnostics.error(where, "--srs / georef.srs is empty");
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+Georeference georeferenceFromOptions(const GeorefOptions& options, const ProductionMetadata* metadata,
+                                     const std::array<double, 3>& srsOriginWithout, const std::string& where,
+                                     Diagnostics& diagnostics) {
+  Georeference g;
+  std::string srs;
+  if (!options.srs.empty() && !srsText(options.srs, srs, where, diagnostics)) return g;
+  if (options.origin) {
+    const auto& o = *options.origin;  // lat, lon, h
+    if (!srs.empty()) {
+      // Checked (an SRS that PROJ cannot use is an error) and recorded; the frame is ENU at the origin.
+      ProductionMetadata md;
+      md.srs = srs;
+      md.hasOrigin = true;
+      Diagnostics check;
+      const Georeference at0 = georeferenceFrom(md, where, check);
+      for (auto& it : check.items)
+        if (it.severity == Severity::Error) diagnostics.error(where, "--srs / georef.srs: " + it.message);
+      if (!at0.valid) return g;
+    }
+    g.srs = srs.empty() ? "ENU:" + std::to_string(o[0]) + "," + std::to_string(o[1]) : srs;
+    g.latitudeDeg = o[0];
+    g.longitudeDeg = o[1];
+    g.height = o[2];
+    g.srsOrigin = {0, 0, 0};
+    g.ecefFromLocal = enuToEcef(g.longitudeDeg, g.latitudeDeg, g.height);
+    g.source = "options";
+    g.valid = true;
+    return g;
+  }
+  if (srs.empty()) {
+    diagnostics.error(where, "no georeference options given");
+    return g;
+  }
+  ProductionMetadata md;
+  if (metadata) md = *metadata;
+  md.srs = srs;
+  if (!metadata) {
+    md.srsOrigin = srsOriginWithout;
+    md.hasOrigin = true;
+  }
+  g = georeferenceFrom(md, where, diagnostics);
+  g.source = metadata ? "metadata.xml+options" : "options";
+  return g;
+}
+
+bool egm96Undulation(double latitudeDeg, double longitudeDeg, double& undulation, std::string& error,
+                     std::string* gridUsed) {
+  CtxPtr ctx(proj_context_create());
+  if (!ctx) {
+    error = "cannot create a PROJ context";
+    return false;
+  }
+  proj_log_level(ctx.get(), PJ_LOG_NONE);
+  proj_context_set_enable_network(ctx.get(), 0);
+  std::vector<std::string> grids;
+  std::error_code ec;
+  if (std::filesystem::is_regular_file("/usr/share/proj/egm96_15.gtx", ec)) grids.push_back("/usr/share/proj/egm96_15.gtx");
+  grids.push_back("egm96_15.gtx");
+  grids.push_back("us_nga_egm96_15.tif");
+  std::string why;
+  for (const auto& grid : grids) {
+    // vgridshift: z_out = z_in + multiplier * N; +multiplier=1 takes orthometric 0 to N.
+    const std::string def = "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+                            "+step +proj=vgridshift +grids=" + grid + " +multiplier=1";
+    PjPtr p(proj_create(ctx.get(), def.c_str()));
+    if (!p) {
+      why = projError(ctx.get());
+      continue;
+    }
+    PJ_COORD c = proj_coord(longitudeDeg, latitudeDeg, 0, 0);
+    c = proj_trans(p.get(), PJ_FWD, c);
+    if (!std::isfinite(c.xyz.z) || c.xyz.z == HUGE_VAL || std::abs(c.xyz.z) > 200) {
+      why = projError(ctx.get());
+      continue;
+    }
+    undulation = c.xyz.z;
+    if (gridUsed) *gridUsed = grid;
+    return true;
+  }
+  error = "PROJ cannot use the EGM96 geoid grid (looked for /usr/share/proj/egm96_15.gtx of Debian's proj-data, "
+          "egm96_15.gtx and us_nga_egm96_15.tif on PROJ's search path): " + why;
+  return false;
+}
+
+bool applyHeightOptions(Georeference& g, const GeorefOptions& options, const std::string& where,
+                        Diagnostics& diagnostics) {
+  if (options.vertical != "ellipsoidal" && options.vertical != "egm96") {
+    diagnostics.error(where, "georef.vertical '" + options.vertical + "' is not one of ellipsoidal, egm96");
+    return false;
+  }
+  if (!std::isfinite(options.heightOffset)) {
+    diagnostics.error(where, "georef.height_offset is not finite");
+    return false;
+  }
+  if (!g.valid) {
+    if (options.vertical != "ellipsoidal" || options.heightOffset != 0) {
+      diagnostics.error(where, "georef.vertical / georef.height_offset need a georeferenced input; this one has "
+                               "none: give --srs <EPSG:n|WKT file> and/or --origin LAT,LON,H (georef.srs / "
+                               "georef.origin)");
+      return false;
+    }
+    return true;
+  }
+  double n = 0;
+  if (options.vertical == "egm96") {
+    std::string error, grid;
+    if (!egm96Undulation(g.latitudeDeg, g.longitudeDeg, n, error, &grid)) {
+      diagnostics.error(where, "georef.vertical egm96: " + error);
+      return false;
+    }
+    diagnostics.info(where, "heights are orthometric (EGM96): geoid undulation " + std::to_string(n) +
+                                " m at the origin added (grid " + grid + ")");
+  }
+  const double dh = n + options.heightOffset;
+  g.verticalDatum = options.vertical;
+  g.geoidUndulation = n;
+  g.heightOffset = options.heightOffset;
+  g.height += dh;
+  // Along the frame's up axis (column 2) at the origin: for a frame that is ENU at the origin
+  // this is enuToEcef(lon, lat, height + dh) exactly.
+  for (int i = 0; i < 3; ++i) g.ecefFromLocal[std::size_t(12 + i)] += dh * g.ecefFromLocal[std::size_t(8 + i)];
+  return true;
 }
 
 }  // namespace citylod

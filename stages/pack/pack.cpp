@@ -20,11 +20,15 @@
 //     the smallest key (y + height_t, x, t) wins: lowest bottom edge, then leftmost, then the
 //     lowest rotation ("bottom-left" on the bottom edge, which keeps the filled band low and
 //     lets short charts drop into holes high up). A chart that fits no open page opens one.
-//  4. Overlap tests are bitwise ANDs of packed 64-bit rows. The CPU search per template scans
-//     rows top-down, skips rows whose longest free run is shorter than the template's longest
-//     run, and tries only the x where the template's solid squares (side 4..32) land on free
-//     squares of the page (maps kept per side, 64 columns per word op); the first fit in raster
-//     order is that template's best. Both filters are necessary conditions, so exact. The CUDA path (pack_cuda.cu) runs the
+//  4. Overlap tests are bitwise ANDs of packed 64-bit rows. The CPU search (searchPage) takes
+//     the chart's templates' rows in increasing bottom edge, all templates at each bottom edge
+//     (so no template scans past the winner's bottom), skips rows whose longest free run is
+//     shorter than the template's longest run, and tries only the x where the template's solid
+//     squares (side 4..32: the largest and the probes) land on free squares of the page (maps
+//     kept per side): first per row the maps' row word masks of every square (which 64-column
+//     words can hold a candidate), then per candidate word the maps' bits (64 columns per word
+//     op), then the exact test; the first fit in the row is that template's best there. Every
+//     filter is a necessary condition, so exact. The CUDA path (pack_cuda.cu) runs the
 //     whole loop in one persistent kernel: all candidates in increasing bottom row, exact tests,
 //     atomicMin on the key (same minimum), commit on the device, next chart.
 //  5. A new page's width is sized to the remaining work (sqrt of the remaining footprint area
@@ -38,11 +42,8 @@
 #include <atomic>
 #include <bit>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
-#include <functional>
 #include <memory>
-#include <mutex>
 #include <numeric>
 #include <thread>
 
@@ -329,7 +330,7 @@ PageGrid newPage(int wlimit, int hlimit) {
     for (int y = 0; y < hlimit; ++y) g.occ[std::size_t(y) * g.stride + g.stride - 1] = ~std::uint64_t(0) << (wlimit % 64);
   g.maxRun.assign(std::size_t(hlimit), wlimit);
   for (int l = 0; l < 4; ++l) {
-    g.freeSq[l].assign(g.occ.size(), 0);
+    g.freeSq[l].assign(g.occ.size() + 1, 0);  // + 1: the search reads a row's word stride (RowScan::bits64)
     g.rowSq[l].assign(g.occ.size(), 0);
     g.sqWords[l].assign(std::size_t(hlimit) * std::size_t((g.stride + 63) / 64), 0);
   }
@@ -448,60 +449,136 @@ std::uint64_t exactWord(const PageGrid& g, const Mask& m, int x0, int y, std::ui
   return c;
 }
 
-// First fit of `m` in raster order with y <= yMax; the key for template t, or kNoKey.
-std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) {
-  yMax = std::min(yMax, g.hlimit - m.h);
-  const int xMax = g.wlimit - m.w;
-  if (xMax < 0) return detail::kNoKey;
-  if (m.sq) {
-    // Only where the mask's solid squares land on free squares (a necessary condition), 64
-    // candidate columns at a time.
-    const int lvl = std::countr_zero(unsigned(m.sq)) - 2;
-    auto bits64 = [&](const std::vector<std::uint64_t>& map, int row, int col) {
-      const std::uint64_t* r = &map[std::size_t(row) * g.stride];
-      const int i = col >> 6, sh = col & 63;
-      const std::uint64_t lo = i < g.stride ? r[i] : 0, hi = i + 1 < g.stride ? r[i + 1] : 0;
-      return sh ? (lo >> sh) | (hi << (64 - sh)) : lo;
-    };
-    const int aw = (g.stride + 63) / 64, sw = m.sqX >> 6, lastW = xMax >> 6;
-    auto wordSet = [&](const std::uint64_t* wa, int w) { return w < g.stride && ((wa[w >> 6] >> (w & 63)) & 1u); };
-    for (int y = 0; y <= yMax; ++y) {
-      if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
-      const std::uint64_t* wa = &g.sqWords[lvl][std::size_t(y + m.sqY) * std::size_t(aw)];
-      // Candidate words W of x: the solid square lands in freeSq words W + sw and W + sw + 1.
-      std::uint64_t todo = 0;
-      if (aw == 1) {
-        todo = (wa[0] >> sw) | (sw + 1 < 64 ? wa[0] >> (sw + 1) : 0);
-        if (lastW < 63) todo &= (std::uint64_t(2) << lastW) - 1;
-      }
-      for (int W = aw == 1 ? (todo ? std::countr_zero(todo) : 64) : 0; W <= lastW;) {
-        if (aw != 1 && !wordSet(wa, W + sw) && !wordSet(wa, W + sw + 1)) {
-          ++W;
-          continue;
-        }
-        const int x0 = 64 * W;
-        if (aw == 1) {
-          todo &= todo - 1;
-          W = todo ? std::countr_zero(todo) : 64;
-        } else {
-          ++W;
-        }
-        std::uint64_t c = bits64(g.freeSq[lvl], y + m.sqY, x0 + m.sqX);
-        if (xMax - x0 < 63) c &= (std::uint64_t(1) << (xMax - x0 + 1)) - 1;
-        for (std::size_t k = 0; c && k < m.probes.size(); ++k)
-          c &= bits64(g.freeSq[m.probes[k].level], y + m.probes[k].y, x0 + m.probes[k].x);
-        if (c && (c = exactWord(g, m, x0, y, c))) return detail::makeKey(y + m.h, x0 + std::countr_zero(c), t);
-      }
+// One template's search on one page, row by row: first(y) = the first x (x <= wlimit - w) where
+// `m` fits with its top row on page row y, or -1. Exact: every filter is a necessary condition.
+//  - the key row's longest run against the page row's longest free run (PageGrid::maxRun);
+//  - with a solid square (Mask::sq): the square and the probes must land on free squares of the
+//    page (the free-square maps, side 4..32). Per row, first the maps' row word masks (sqWords) of
+//    every filter: a candidate word W (x in [64 W, 64 W + 63]) needs a set bit in word W + dx/64
+//    or W + dx/64 + 1 of each filter's map row (as on the GPU path); then, per candidate word, the
+//    maps' bits (64 placements at a time), then the exact test (exactWord).
+class RowScan {
+ public:
+  RowScan(const PageGrid& g, const Mask& m) : g_(g), m_(m), xMax_(g.wlimit - m.w) {
+    stride_ = g.stride;
+    aw_ = (stride_ + 63) / 64;
+    lastW_ = xMax_ >> 6;
+    wordsMask_ = lastW_ < 63 ? (std::uint64_t(2) << std::max(0, lastW_)) - 1 : ~std::uint64_t(0);
+    if (m.sq) {
+      const int lvl = std::countr_zero(unsigned(m.sq)) - 2;
+      auto add = [&](int l, int dx, int dy) {
+        f_[nf_++] = {g.freeSq[l].data(), g.sqWords[l].data(), dx, dy, dx >> 6};
+      };
+      add(lvl, m.sqX, m.sqY);
+      for (const Mask::Probe& p : m.probes)
+        if (nf_ < kMaxFilters) add(p.level, p.x, p.y);
     }
-    return detail::kNoKey;
   }
-  for (int y = 0; y <= yMax; ++y) {
-    if (g.maxRun[std::size_t(y + m.keyRow)] < m.keyLen) continue;
-    for (int x0 = 0; x0 <= xMax; x0 += 64) {
-      std::uint64_t c = ~std::uint64_t(0);
-      if (xMax - x0 < 63) c &= (std::uint64_t(1) << (xMax - x0 + 1)) - 1;
-      if ((c = exactWord(g, m, x0, y, c))) return detail::makeKey(y + m.h, x0 + std::countr_zero(c), t);
+  /// False when the template is wider than the page (no x at all).
+  bool fitsWidth() const { return xMax_ >= 0; }
+  int first(int y) const {
+    if (g_.maxRun[std::size_t(y + m_.keyRow)] < m_.keyLen) return -1;
+    if (nf_ == 0) {
+      for (int x0 = 0; x0 <= xMax_; x0 += 64) {
+        std::uint64_t c = ~std::uint64_t(0);
+        if (xMax_ - x0 < 63) c &= (std::uint64_t(1) << (xMax_ - x0 + 1)) - 1;
+        if ((c = exactWord(g_, m_, x0, y, c))) return x0 + std::countr_zero(c);
+      }
+      return -1;
     }
+    if (aw_ == 1) {
+      // Pages up to 4096 texels wide: one word of row word mask per map row.
+      std::uint64_t todo = wordsMask_;
+      for (int k = 0; todo && k < nf_; ++k) {
+        const std::uint64_t wa = f_[k].words[y + f_[k].dy];
+        const int sw = f_[k].sw;
+        todo &= (wa >> sw) | (sw + 1 < 64 ? wa >> (sw + 1) : 0);
+      }
+      for (; todo; todo &= todo - 1)
+        if (const int x = tryWord(y, std::countr_zero(todo)); x >= 0) return x;
+      return -1;
+    }
+    for (int W = 0; W <= lastW_; ++W) {
+      bool cand = true;
+      for (int k = 0; cand && k < nf_; ++k) cand = wordSet(f_[k], y, W + f_[k].sw) || wordSet(f_[k], y, W + f_[k].sw + 1);
+      if (!cand) continue;
+      if (const int x = tryWord(y, W); x >= 0) return x;
+    }
+    return -1;
+  }
+
+ private:
+  static constexpr int kMaxFilters = 8;  // the square and at most 6 probes (findSquare)
+  struct Filter {
+    const std::uint64_t* map;    // freeSq[level], row 0
+    const std::uint64_t* words;  // sqWords[level], row 0
+    int dx, dy, sw;              // where the square lies in the mask; sw = dx / 64
+  };
+  // 64 bits of a free-square map row from column col on. col = x0 + dx <= xMax + w - 1 < wlimit,
+  // so word i is in the row; word i + 1 may be the next row's first (or the map's padding word):
+  // its bits land only at candidates x > xMax, which the first filter has cleared.
+  std::uint64_t bits64(const std::uint64_t* map, int row, int col) const {
+    const std::uint64_t* r = map + std::size_t(row) * std::size_t(stride_);
+    const int i = col >> 6, sh = col & 63;
+    return sh ? (r[i] >> sh) | (r[i + 1] << (64 - sh)) : r[i];
+  }
+  bool wordSet(const Filter& fl, int y, int w) const {
+    const std::uint64_t* wa = fl.words + std::size_t(y + fl.dy) * std::size_t(aw_);
+    return w < stride_ && ((wa[w >> 6] >> (w & 63)) & 1u);
+  }
+  // Candidate x0 = 64 W: every filter's bits at x0 + dx (64 of them) AND'ed, then exact.
+  int tryWord(int y, int W) const {
+    const int x0 = 64 * W;
+    std::uint64_t c = bits64(f_[0].map, y + f_[0].dy, x0 + f_[0].dx);
+    if (xMax_ - x0 < 63) c &= (std::uint64_t(1) << (xMax_ - x0 + 1)) - 1;
+    // All filters' loads at once (independent, so their cache misses overlap), no early exit.
+    for (int k = 1; k < nf_; ++k) c &= bits64(f_[k].map, y + f_[k].dy, x0 + f_[k].dx);
+    if (c && (c = exactWord(g_, m_, x0, y, c))) return x0 + std::countr_zero(c);
+    return -1;
+  }
+  const PageGrid& g_;
+  const Mask& m_;
+  int xMax_ = 0, stride_ = 0, aw_ = 1, lastW_ = 0;
+  std::uint64_t wordsMask_ = 0;
+  Filter f_[kMaxFilters];
+  int nf_ = 0;
+};
+
+// First fit of `m` in raster order with y <= yMax; the key for template t, or kNoKey (one
+// template alone: bench/pack/pack_profile; the placement loop uses searchPage).
+[[maybe_unused]] std::uint64_t searchTemplate(const PageGrid& g, const Mask& m, int t, int yMax) {
+  yMax = std::min(yMax, g.hlimit - m.h);
+  const RowScan s(g, m);
+  if (!s.fitsWidth()) return detail::kNoKey;
+  for (int y = 0; y <= yMax; ++y)
+    if (const int x = s.first(y); x >= 0) return detail::makeKey(y + m.h, x, int(t));
+  return detail::kNoKey;
+}
+
+// The minimum key over all templates of a chart on one page, or kNoKey: the templates' rows in
+// increasing bottom edge b = y + h, all templates at each b (their first x there), so no
+// template scans past the winner's bottom edge. The same minimum as the least of
+// searchTemplate over the templates.
+std::uint64_t searchPage(const PageGrid& g, const std::vector<Mask>& tests) {
+  const int nt = int(tests.size());
+  std::vector<RowScan> scans;
+  scans.reserve(std::size_t(nt));
+  int bmin = g.hlimit + 1, bmax = 0;
+  for (int t = 0; t < nt; ++t) {
+    scans.emplace_back(g, tests[std::size_t(t)]);
+    if (!scans.back().fitsWidth() || tests[std::size_t(t)].h > g.hlimit) continue;
+    bmin = std::min(bmin, tests[std::size_t(t)].h);
+    bmax = g.hlimit;
+  }
+  for (int b = bmin; b <= bmax; ++b) {
+    std::uint64_t best = detail::kNoKey;
+    for (int t = 0; t < nt; ++t) {
+      const Mask& m = tests[std::size_t(t)];
+      const int y = b - m.h;
+      if (y < 0 || !scans[std::size_t(t)].fitsWidth()) continue;
+      if (const int x = scans[std::size_t(t)].first(y); x >= 0) best = std::min(best, detail::makeKey(b, x, t));
+    }
+    if (best != detail::kNoKey) return best;
   }
   return detail::kNoKey;
 }
@@ -522,78 +599,6 @@ void commit(PageGrid& g, const Mask& m, int x, int y) {
   g.usedH = std::max(g.usedH, y + m.h);
   updateSquares(g, y, y + m.h, x, x + m.w);
 }
-
-// A small pool that runs fn(i) for i in [0, n) on its threads and the caller's.
-class Pool {
- public:
-  explicit Pool(unsigned threads) {
-    for (unsigned i = 1; i < threads; ++i) workers_.emplace_back([this] { loop(); });
-  }
-  ~Pool() {
-    {
-      std::lock_guard<std::mutex> l(m_);
-      stop_ = true;
-    }
-    cv_.notify_all();
-    for (auto& w : workers_) w.join();
-  }
-  unsigned size() const { return unsigned(workers_.size()) + 1; }
-  void run(int n, const std::function<void(int)>& fn) {
-    if (workers_.empty() || n <= 1) {
-      for (int i = 0; i < n; ++i) fn(i);
-      return;
-    }
-    std::uint64_t gen = 0;
-    {
-      std::lock_guard<std::mutex> l(m_);
-      fn_ = &fn;
-      n_ = n;
-      next_ = 0;
-      done_ = 0;
-      gen = ++gen_;
-    }
-    cv_.notify_all();
-    work(gen);
-    std::unique_lock<std::mutex> l(m_);
-    doneCv_.wait(l, [&] { return done_ == n_; });
-    fn_ = nullptr;
-  }
-
- private:
-  // Takes tasks of generation `gen` only (a worker still in an earlier run's work() must not
-  // take an index of the next run: that ran a task twice and could leave done_ past n_).
-  void work(std::uint64_t gen) {
-    std::unique_lock<std::mutex> l(m_);
-    while (gen_ == gen && next_ < n_) {
-      const int i = next_++;
-      const std::function<void(int)>* fn = fn_;
-      l.unlock();
-      (*fn)(i);
-      l.lock();
-      if (++done_ == n_) doneCv_.notify_all();
-    }
-  }
-  void loop() {
-    std::uint64_t seen = 0;
-    for (;;) {
-      {
-        std::unique_lock<std::mutex> l(m_);
-        cv_.wait(l, [&] { return stop_ || gen_ != seen; });
-        if (stop_) return;
-        seen = gen_;
-      }
-      work(seen);
-    }
-  }
-  std::vector<std::thread> workers_;
-  std::mutex m_;
-  std::condition_variable cv_, doneCv_;
-  const std::function<void(int)>* fn_ = nullptr;
-  int n_ = 0, done_ = 0;
-  int next_ = 0;
-  std::uint64_t gen_ = 0;
-  bool stop_ = false;
-};
 
 }  // namespace
 
@@ -799,7 +804,7 @@ std::vector<int> pageWidths(const Base& base, const PackOptions& o, int trial) {
 
 // The CPU placement loop: per chart in order, the first page where a template fits, and there
 // the minimum key over all valid candidates.
-std::string placeCpu(const Job& job, const PackOptions& o, Pool& pool, std::vector<Placed>& out,
+std::string placeCpu(const Job& job, const PackOptions& o, std::vector<Placed>& out,
                      std::vector<PageInfo>& info) {
   const auto& prep = job.base->prep;
   const auto& order = job.base->order;
@@ -808,23 +813,12 @@ std::string placeCpu(const Job& job, const PackOptions& o, Pool& pool, std::vect
   for (std::size_t k = 0; k < order.size(); ++k) {
     const std::size_t ci = order[k];
     const Prepared& p = prep[ci];
-    const int nt = int(p.test.size());
     std::uint64_t best = detail::kNoKey;
     std::size_t pi = 0;
     for (; pi <= pages.size(); ++pi) {
       if (pi == pages.size()) pages.push_back(newPage(job.newPageW[k], o.maxPageSize));
       const PageGrid& g = pages[pi];
-      if (pool.size() > 1 && nt > 1) {
-        std::vector<std::uint64_t> keys(std::size_t(nt), detail::kNoKey);
-        pool.run(nt, [&](int t) { keys[std::size_t(t)] = searchTemplate(g, p.test[std::size_t(t)], t, g.hlimit); });
-        best = *std::min_element(keys.begin(), keys.end());
-      } else {
-        for (int t = 0; t < nt; ++t) {
-          const Mask& m = p.test[std::size_t(t)];
-          const int yMax = best == detail::kNoKey ? g.hlimit : detail::keyBottom(best) - m.h;
-          best = std::min(best, searchTemplate(g, m, t, yMax));
-        }
-      }
+      best = searchPage(g, p.test);
       if (best != detail::kNoKey) break;
       if (pi + 1 == pages.size() && g.usedW == 0)
         return "pack: chart " + std::to_string(ci) + " does not fit an empty page (internal error)";
@@ -984,14 +978,12 @@ std::vector<PackResult> packSets(const std::vector<const std::vector<Chart>*>& s
     }
 #endif
   } else if (nj == 1) {
-    Pool pool(std::min(threads, 4u));  // parallel over templates: at most 4
-    errors[0] = placeCpu(jobs[0], o, pool, placed[0], pages[0]);
+    errors[0] = placeCpu(jobs[0], o, placed[0], pages[0]);
   } else {
     // Many jobs (the queue, width trials): one job per thread at a time; results do not depend on the threads.
     std::atomic<std::size_t> next{0};
     auto work = [&] {
-      Pool one(1);
-      for (std::size_t i; (i = next.fetch_add(1)) < nj;) errors[i] = placeCpu(jobs[i], o, one, placed[i], pages[i]);
+      for (std::size_t i; (i = next.fetch_add(1)) < nj;) errors[i] = placeCpu(jobs[i], o, placed[i], pages[i]);
     };
     std::vector<std::thread> ts;
     for (unsigned i = 1; i < std::min<std::size_t>(threads, nj); ++i) ts.emplace_back(work);

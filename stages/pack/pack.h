@@ -28,7 +28,8 @@ struct PackOptions {
   int widthTrials = 1;       ///< pack with this many page widths (x1, x0.94, x1.06, x0.88, ...) and keep the
                              ///< least page area; the trials run concurrently (GPU: one launch)
   bool useCuda = false;      ///< evaluate candidates on the GPU when built with CUDA and one is present
-  unsigned threads = 0;      ///< CPU threads for candidate evaluation, 0 = all (results do not depend on it)
+  unsigned threads = 0;      ///< CPU threads, 0 = all: chart preparation (at most 4) and independent sets / width
+                             ///< trials; one chart set's placement loop runs on one thread (results do not depend on it)
 };
 
 /// Where a chart went. A chart point p (texels, chart frame) lands on page `page` at

@@ -329,8 +329,10 @@ TEST(BadInput, OsgbFromOtherProducersIsReadOrNamed) {
   writeOsgTile(prod / "Data/Tile_+001_+000/block_level3.osgb", 2, "");
   // 3. an empty root (no geometry, no children).
   writeOsgTile(prod / "Data/Tile_+002_+000/Tile_+002_+000.osgb", 0, "");
-  // 4. a folder that is not Tile_<x>_<y> at all.
+  // 4. a folder that is not Tile_<x>_<y> at all: read too, placed by its bounds (issue 21 item 3).
   writeOsgTile(prod / "Data/Block_A/Block_A.osgb", 2, "");
+  // 5. a folder without .osgb files: left out, named.
+  fs::create_directories(prod / "Data/Tile_+003_+000");
 
   const IngestOptions o;
   const IngestPlan plan = planInput(prod.string(), o);
@@ -339,9 +341,9 @@ TEST(BadInput, OsgbFromOtherProducersIsReadOrNamed) {
   EXPECT_TRUE(has(plan.diagnostics, Severity::Warning, prod / "Data/Tile_+001_+000/Tile_+001_+000.osgb",
                   "tile root file missing"))
       << plan.diagnostics.summary();
-  EXPECT_TRUE(has(plan.diagnostics, Severity::Warning, prod / "Data/Block_A", "not Tile_"))
+  EXPECT_TRUE(has(plan.diagnostics, Severity::Warning, prod / "Data/Tile_+003_+000", "no .osgb file"))
       << plan.diagnostics.summary();
-  ASSERT_EQ(plan.sources.size(), 3u);
+  ASSERT_EQ(plan.sources.size(), 4u) << plan.diagnostics.summary();
   for (const auto& s : plan.sources) {
     SCOPED_TRACE(s.name);
     const IngestResult r = readTile(s, plan, o);

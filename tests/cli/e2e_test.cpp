@@ -269,3 +269,36 @@ TEST(CliArgs, ErrorsExit2HelpAndVersionExit0) {
     EXPECT_EQ(r.code, 2) << "citylod" << bad << ":\n" << r.out;
   }
 }
+
+// Issue 22 item 6: a missing input is named before anything is created; an output that cannot
+// be written says so; a complete rerun says there is nothing to do; a key given twice is an error.
+TEST(CliArgs, MissingInputUnwritableOutputNothingToDo) {
+  const fs::path dir = kTmp / "args";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  CmdResult r = run(q(kBin) + " build " + q(dir / "no-such-production") + " " + q(dir / "out"));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("no such file or folder: " + (dir / "no-such-production").string()), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(dir / "out")) << "nothing is created for a missing input";
+
+  r = run(q(kBin) + " synth " + q(dir / "city") + " --tiles-x 2 --tiles-y 1 --seed 2 --texture-size 64");
+  ASSERT_EQ(r.code, 0) << r.out;
+  // An output folder below a regular file cannot be created.
+  std::ofstream(dir / "a-file") << "x";
+  r = run(q(kBin) + " build " + q(dir / "city") + " " + q(dir / "a-file" / "out"));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("cannot create the output folder " + (dir / "a-file" / "out").string()), std::string::npos)
+      << r.out;
+
+  r = run(q(kBin) + " build " + q(dir / "city") + " " + q(dir / "out") + " --threads 2");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(r.out.find("nothing to do"), std::string::npos) << r.out;
+  r = run(q(kBin) + " build " + q(dir / "city") + " " + q(dir / "out") + " --threads 2");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("nothing to do: " + (dir / "out").string() + " is up to date"), std::string::npos) << r.out;
+
+  std::ofstream(dir / "twice.yaml") << "input: city\noutput: out\nlod:\n  jpeg_quality: 70\n  jpeg_quality: 75\n";
+  r = run(q(kBin) + " build -c " + q(dir / "twice.yaml"));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("twice.yaml:5:3: lod.jpeg_quality: key given twice (first on line 4)"), std::string::npos) << r.out;
+}

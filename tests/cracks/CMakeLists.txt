@@ -1,1 +1,1 @@
-citylod_add_test(test_cracks SOURCES cracks_test.cpp LIBS citylod_cracks citylod_export citylod_engine)
+citylod_add_test(test_cracks SOURCES cracks_test.cpp LIBS citylod_cracks citylod_inspect citylod_export citylod_engine)

@@ -11,7 +11,7 @@
 #include "engine/core/mesh.h"
 #include "engine/core/node.h"
 #include "stages/export/export.h"
-#include "engine/inspect.h"
+#include "tools/inspect/inspect.h"
 #include "tools/cracks/cracks.h"
 
 namespace fs = std::filesystem;

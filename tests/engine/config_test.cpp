@@ -2,6 +2,12 @@
 
 #include "engine/config.h"
 
+#include <algorithm>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
 using namespace citylod;
 
 namespace {
@@ -66,4 +72,89 @@ TEST(Config, ResolvedConfigParsesBackToTheSame) {
   c.lod.targetRatio = 0.5;
   EXPECT_NE(stageConfigHash(c, "lod"), stageConfigHash(d, "lod"));
   EXPECT_EQ(stageConfigHash(c, "ingest"), stageConfigHash(d, "ingest")) << "lod options do not invalidate ingest";
+}
+
+TEST(Config, DuplicateKeysAreErrors) {
+  const std::string e = errorOf("input: a\noutput: b\nlod:\n  jpeg_quality: 70\n  jpeg_quality: 90\n");
+  EXPECT_NE(e.find("test.yaml:5:3: lod.jpeg_quality: key given twice (first on line 4)"), std::string::npos) << e;
+  const std::string top = errorOf("input: a\noutput: b\ninput: c\n");
+  EXPECT_NE(top.find("test.yaml:3:1: input: key given twice"), std::string::npos) << top;
+}
+
+TEST(Config, ByteSizesReadBackInBinaryUnits) {
+  const RunConfig c = parseConfig("input: /in\noutput: /out\nbudget: {memory: 1536MiB}\nmerge: {min_bytes: 0}\n", "t", "");
+  const std::string y = resolvedConfigYaml(c);
+  EXPECT_NE(y.find("memory: 1536MiB"), std::string::npos) << y;
+  EXPECT_NE(y.find("min_bytes: 0"), std::string::npos) << y;
+  EXPECT_NE(y.find("target_ratio: [0.8, 0.8, 0.25]"), std::string::npos) << "shortest round-trip numbers: " << y;
+}
+
+// Every key, described once (engine/core/options.h): its example parses, differs from the
+// default, survives the resolved YAML, and changes exactly the hashes of the phase it names and
+// of the phases after it; a key of no phase changes no hash. Every phase is on in the base.
+using Yaml = std::map<std::string, std::map<std::string, std::string>>;  // section ("" = top) -> key -> value
+
+std::string yamlOf(const Yaml& y) {
+  std::string t;
+  for (const auto& [section, keys] : y) {
+    if (!section.empty()) t += section + ":\n";
+    for (const auto& [k, v] : keys) t += (section.empty() ? "" : "  ") + k + ": " + v + "\n";
+  }
+  return t;
+}
+
+const Yaml kAllPhasesOn = {{"", {{"input", "/in"}, {"output", "/out"}, {"pipeline", "[ingest, colour, lod, export]"}}},
+                           {"stitch", {{"enabled", "true"}}}};
+
+/// The value a test sets for a key: its example, or where the example is the all-on base's own
+/// value, the other one.
+std::string changedValue(const ConfigKey& k) {
+  if (k.key == "pipeline") return "[ingest, lod, export]";
+  if (k.key == "stitch.enabled") return "false";
+  return k.info.example;
+}
+
+TEST(Config, EveryKeyEntersExactlyItsPhases) {
+  const RunConfig a = parseConfig(yamlOf(kAllPhasesOn), "t", "");
+  const std::vector<std::string> stages = {"ingest", "stitch", "colour", "lod", "merge", "export"};
+  const std::vector<ConfigKey> keys = configKeys();
+  ASSERT_GT(keys.size(), 50u);
+  std::set<std::string> seen;
+  for (const ConfigKey& k : keys) {
+    SCOPED_TRACE(k.key);
+    EXPECT_TRUE(seen.insert(k.key).second) << "a key described twice";
+    EXPECT_FALSE(k.info.doc.empty());
+    if (k.info.example.empty()) {  // only ingest.format: one format reads a given input
+      EXPECT_EQ(k.key, "ingest.format");
+      continue;
+    }
+    const auto dot = k.key.find('.');
+    const std::string section = dot == std::string::npos ? "" : k.key.substr(0, dot);
+    Yaml y = kAllPhasesOn;
+    y[section][dot == std::string::npos ? k.key : k.key.substr(dot + 1)] = changedValue(k);
+    RunConfig b;
+    ASSERT_NO_THROW(b = parseConfig(yamlOf(y), "t", "")) << yamlOf(y);
+    EXPECT_NE(resolvedConfigYaml(a), resolvedConfigYaml(b)) << "the example must differ from the default";
+    EXPECT_EQ(resolvedConfigYaml(b), resolvedConfigYaml(parseConfig(resolvedConfigYaml(b), "r", "")));
+    const auto first = std::find(stages.begin(), stages.end(), phaseName(k.info.phase));
+    for (auto s = stages.begin(); s != stages.end(); ++s) {
+      if (k.info.phase == Phase::Run || s < first)
+        EXPECT_EQ(stageConfigHash(a, *s), stageConfigHash(b, *s)) << "phase " << *s << " must not depend on it";
+      else
+        EXPECT_NE(stageConfigHash(a, *s), stageConfigHash(b, *s)) << "phase " << *s << " must depend on it";
+    }
+  }
+}
+
+TEST(Config, ReadmeTableIsTheOptionsTable) {
+  std::ifstream in(std::string(CITYLOD_SOURCE_DIR) + "/README.md");
+  std::stringstream s;
+  s << in.rdbuf();
+  const std::string readme = s.str();
+  const std::string begin = "<!-- citylod options --markdown: begin -->\n", end = "<!-- citylod options --markdown: end -->";
+  const auto b = readme.find(begin), e = readme.find(end);
+  ASSERT_NE(b, std::string::npos) << "README.md lacks the marker " << begin;
+  ASSERT_NE(e, std::string::npos);
+  EXPECT_EQ(readme.substr(b + begin.size(), e - b - begin.size()), configKeysMarkdown())
+      << "README.md's config table is not `citylod options --markdown`: paste its output between the markers";
 }

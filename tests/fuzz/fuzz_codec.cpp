@@ -1,6 +1,10 @@
 // libFuzzer: every record codec of the tile store (storage/codec.h). Byte 0 picks the decoder,
 // the rest is the record. A decoder may only return a value or throw StoreError; a value that
-// decodes must encode back to the same bytes (the codecs are canonical).
+// decodes must encode back to the same bytes (the codecs are canonical). Selector 10 is a stored
+// (sealed) value as the store reads it: a database, a 9-byte key, then the value; its checksum
+// must check exactly when sealing the record again gives the same bytes, and a record that
+// checks is decoded as its database's reader does. Selector 11: the format record of an older
+// (unsealed) store.
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -66,13 +70,21 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
   writeSeed(d, "stagekey", 8, codec::stageKey("lod", TileKey{3, 5, 2}));
   const auto tk = TileKey{3, 5, 2}.encode();
   writeSeed(d, "tilekey", 9, Bytes(tk.begin(), tk.end()));
+  {  // a sealed Mesh record under its key in "meshes" (database index 3)
+    Bytes v{3};
+    v.insert(v.end(), tk.begin(), tk.end());
+    const Bytes sealed = codec::seal("meshes", tk, codec::encodeMesh(m));
+    v.insert(v.end(), sealed.begin(), sealed.end());
+    writeSeed(d, "sealed", 10, v);
+  }
+  writeSeed(d, "legacyformat", 11, Bytes{'M', 'E', 'T', 2, 1, 0, 0, 0, '2'});
   std::exit(0);
 }
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size < 1) return 0;
   const ByteView b(data + 1, size - 1);
-  switch (data[0] % 10) {
+  switch (data[0] % 12) {
     case 0: roundTrip(b, codec::decodeNodeInfo, codec::encodeNodeInfo); break;
     case 1:
       try {
@@ -105,6 +117,38 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       try {
         (void)codec::decodeTileKey(b);
       } catch (const StoreError&) {
+      }
+      break;
+    case 10: {
+      static const char* const kDbs[] = {"meta", "sources", "nodes", "meshes", "textures", "done", "failed"};
+      if (b.size() < 1 + codec::kTileKeySize) break;
+      const char* db = kDbs[b[0] % 7];
+      const ByteView key = b.subspan(1, codec::kTileKeySize), stored = b.subspan(1 + codec::kTileKeySize);
+      bool checks = false;
+      try {
+        const ByteView rec = codec::unseal(db, key, stored);
+        checks = true;
+        const Bytes again = codec::seal(db, key, Bytes(rec.begin(), rec.end()));
+        if (again.size() != stored.size() || !std::equal(again.begin(), again.end(), stored.begin())) std::abort();
+        switch (b[0] % 7) {
+          case 0: (void)codec::decodeMeta(rec); break;
+          case 1: (void)codec::decodeSource(rec); break;
+          case 2: (void)codec::decodeNodeInfo(rec); break;
+          case 3: (void)codec::decodeMesh(rec); break;
+          case 4: (void)codec::decodeTexture(rec); break;
+          case 5: (void)codec::decodeDone(rec); break;
+          default: (void)codec::decodeFailure(rec); break;
+        }
+      } catch (const StoreError&) {
+      }
+      if (checks != codec::sealChecks(db, key, stored)) std::abort();
+      break;
+    }
+    case 11:
+      if (const auto f = codec::legacyStoreFormat(b)) {
+        if (f->empty() || b.size() < 8 || b[0] != 'M' || b[1] != 'E' || b[2] != 'T') std::abort();
+        for (char ch : *f)
+          if (ch < '0' || ch > '9') std::abort();
       }
       break;
   }

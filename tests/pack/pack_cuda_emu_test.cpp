@@ -145,6 +145,32 @@ TEST(PackCudaEmu, PageRowsWiderThan2048Texels) {
   expectSame(cpu, onGpu(cs, o, 1, 64));
 }
 
+TEST(PackCudaEmu, PagesWiderThan4096TexelsEqualCpu) {
+  // Rows of more than 64 words: the CPU search's row word masks take more than one word per map
+  // row (its general path); small polygons (solid squares and probes) go right of column 4096.
+  std::vector<Chart> cs;
+  Chart big;
+  big.triangles.push_back({0, 0, 4200, 0, 4200, 4200});
+  big.triangles.push_back({0, 0, 4200, 4200, 0, 4200});
+  cs.push_back(big);
+  for (int i = 0; i < 6; ++i) {
+    Chart c;  // two triangles, not box-like: tested by their shape (solid square and probes)
+    const float s = 12 + float(i % 4) * 3;
+    c.triangles.push_back({0, 0, s, 0, 0, s});
+    c.triangles.push_back({0, s, s / 2, s, 0, 2 * s});
+    cs.push_back(c);
+  }
+  PackOptions o;
+  o.maxPageSize = 4400;
+  const PackResult cpu = packCharts(cs, o);
+  ASSERT_TRUE(cpu.error.empty()) << cpu.error;
+  ASSERT_GT(cpu.pageSizes.at(0)[0], 4096);
+  bool far = false;
+  for (const Placement& p : cpu.placements) far = far || p.x >= 4100;
+  EXPECT_TRUE(far) << "the case must place a chart beyond column 4096";
+  expectSame(cpu, onGpu(cs, o, 1, 64));
+}
+
 TEST(PackCudaEmu, SeveralChartsAPhaseEqualCpu) {
   // Flags 262144 / 524288 (two / three charts a phase: charts k + 1, k + 2 searched on the state
   // before chart k's commit, kept when their boxes miss the earlier ones', else searched again from

@@ -118,11 +118,39 @@ TEST(Progress, TtyBarIsRedrawnInPlaceWithinTheWidth) {
   EXPECT_LE(b.size(), 100u);
   EXPECT_EQ(b.front(), '[');
   EXPECT_NE(b.find(" 76% "), std::string::npos) << b;  // 20 of 26
-  EXPECT_NE(b.find("200k tri/s"), std::string::npos) << b;  // 50k triangles per 0.25 s
+  // The rate shown is the running stage's: ingest is done, export has work left (10 in 2.5 s).
+  EXPECT_NE(b.find("| export 4/s |"), std::string::npos) << b;
   EXPECT_NE(b.find("mem 0/2048 MiB"), std::string::npos) << b;
   EXPECT_LE(p.bar(50).size(), 50u);
   p.finish();
   EXPECT_EQ(f.out.back().first.back(), '\n') << "the final bar ends its line";
+}
+
+TEST(Progress, NeverGoesBackwardsAndShowsTheRunningStagesRate) {
+  Fake f;
+  Progress p(nullptr, {"ingest", "lod", "export"}, 1024ull << 20, nullptr, opts(f, 1));
+  p.setTotal(0, 10);
+  p.setTotal(1, 10);
+  // ingest done, lod running (triangles counted).
+  for (int i = 0; i <= 9; ++i) {
+    f.t = 100 + i;
+    p.observe(sample({{10, 0, 1000, 0}, {std::uint64_t(i), 0, std::uint64_t(i) * 5000, 0}, {0, 0, 0, 0}}));
+  }
+  EXPECT_EQ(p.runningStage(), 1u);
+  EXPECT_NE(p.bar(120).find("| lod 5.00k tri/s |"), std::string::npos) << p.bar(120);
+  EXPECT_NE(p.bar(120).find(" 95% "), std::string::npos) << p.bar(120);  // 19 of 20
+  // Export starts: its 30 items become known; the share shown must not drop to 20 of 50.
+  p.setTotal(2, 30);
+  f.t = 110;
+  p.observe(sample({{10, 0, 1000, 0}, {10, 0, 50000, 0}, {1, 0, 0, 0}}));
+  EXPECT_NE(p.bar(120).find(" 95% "), std::string::npos) << p.bar(120);
+  EXPECT_EQ(p.line().rfind("progress 95%", 0), 0u) << p.line();
+  EXPECT_EQ(p.runningStage(), 2u);
+  for (int i = 2; i <= 30; ++i) {
+    f.t = 110 + i;
+    p.observe(sample({{10, 0, 1000, 0}, {10, 0, 50000, 0}, {std::uint64_t(i), 0, 0, 0}}));
+  }
+  EXPECT_EQ(p.line().rfind("progress 100%", 0), 0u) << p.line();
 }
 
 TEST(Progress, Formats) {

@@ -3,3 +3,8 @@
 # is refused.
 citylod_add_test(test_rerun SOURCES rerun_test.cpp LIBS citylod_storage nlohmann_json::nlohmann_json LABELS e2e)
 add_dependencies(test_rerun citylod)
+
+# Damage between runs (issue 22 item 4): a damaged store is a named error (exit 3) or repaired by
+# --repair into a fresh build's output; a damaged output file is exported again.
+citylod_add_test(test_damage SOURCES damage_test.cpp LIBS nlohmann_json::nlohmann_json citylod::core LABELS e2e)
+add_dependencies(test_damage citylod)

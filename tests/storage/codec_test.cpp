@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <functional>
 
+#include "storage/hash.h"
 #include "test_util.h"
 
 namespace citylod {
@@ -136,10 +137,10 @@ TEST(Codec, TextureSourceDoneFailureMetaRoundTrip) {
 }
 
 TEST(Codec, LayoutIsTagVersionThenLittleEndianPayload) {
-  // storage/README.md, DoneRecord: "DON" 0x02, u32 length, hash bytes, u64 outputBytes,
+  // storage/README.md, DoneRecord: "DON" 0x03, u32 length, hash bytes, u64 outputBytes,
   // u64 inputHash, u64 outputHash, u32 length, stamp bytes.
   const Bytes got = codec::encodeDone({"ab", 0x0102030405060708ull, 0x11, 0x2200000000000000ull, "xy"});
-  const Bytes want = {'D', 'O', 'N', 2, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1, 0x11, 0, 0, 0, 0, 0, 0, 0,
+  const Bytes want = {'D', 'O', 'N', 3, 2, 0, 0, 0, 'a', 'b', 8, 7, 6, 5, 4, 3, 2, 1, 0x11, 0, 0, 0, 0, 0, 0, 0,
                       0,   0,   0,   0, 0, 0, 0, 0x22, 2, 0, 0, 0, 'x', 'y'};
   EXPECT_EQ(got, want);
   for (const Sample& s : samples()) {
@@ -242,6 +243,62 @@ TEST(Codec, SurvivesRandomCorruption) {
     }
   }
   EXPECT_GT(rejected, 0) << "corruption was never detected";
+}
+
+TEST(Seal, RoundTripsAndEndsWithTheLittleEndianChecksum) {
+  const Bytes rec = codec::encodeMeta("value");
+  const auto key = TileKey{4, 3, 2}.encode();
+  const Bytes stored = codec::seal("meshes", key, rec);
+  ASSERT_EQ(stored.size(), rec.size() + codec::kSealSize);
+  EXPECT_TRUE(std::equal(rec.begin(), rec.end(), stored.begin())) << "the record comes first, as encoded";
+  const std::uint64_t c = codec::sealOf("meshes", key, rec);
+  for (std::size_t i = 0; i < 8; ++i) EXPECT_EQ(stored[rec.size() + i], std::uint8_t(c >> (8 * i)));
+  EXPECT_EQ(codec::storedSeal(stored), c);
+  const ByteView back = codec::unseal("meshes", key, stored);
+  EXPECT_EQ(Bytes(back.begin(), back.end()), rec);
+  EXPECT_EQ(codec::decodeMeta(back), "value");
+  // The documented function: Hash64 seeded "recordS3" over str(db), u64 key size, key, u64 size, record.
+  Hash64 h(0x7265636f72647333ull);
+  h.str("meshes").u64(key.size()).bytes(key.data(), key.size()).u64(rec.size()).bytes(rec.data(), rec.size());
+  EXPECT_EQ(c, h.digest());
+}
+
+TEST(Seal, EveryFlippedBitTruncationAndMoveIsCaught) {
+  std::mt19937_64 rng(8);
+  const Mesh mesh = makeMesh(rng, 30, 1, 50);
+  const auto key = TileKey{6, 10, 20}.encode();
+  const Bytes stored = codec::seal("meshes", key, codec::encodeMesh(mesh));
+  for (std::size_t i = 0; i < stored.size(); ++i)
+    for (int bit = 0; bit < 8; bit += 3) {
+      Bytes b = stored;
+      b[i] ^= std::uint8_t(1u << bit);
+      EXPECT_FALSE(codec::sealChecks("meshes", key, b)) << "byte " << i << " bit " << bit;
+      EXPECT_THROW(codec::unseal("meshes", key, b), StoreError);
+    }
+  for (std::size_t n = 0; n < stored.size(); ++n) {
+    const Bytes cut(stored.begin(), stored.begin() + std::ptrdiff_t(n));
+    EXPECT_FALSE(codec::sealChecks("meshes", key, cut)) << "cut to " << n;
+  }
+  const auto other = TileKey{6, 10, 21}.encode();
+  EXPECT_FALSE(codec::sealChecks("meshes", other, stored)) << "a value under another key";
+  EXPECT_FALSE(codec::sealChecks("nodes", key, stored)) << "a value in another database";
+  try {
+    codec::unseal("meshes", other, stored);
+    FAIL();
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("checksum mismatch"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Seal, LegacyFormatRecordIsRecognizedAndNothingElse) {
+  const Bytes v2 = {'M', 'E', 'T', 2, 1, 0, 0, 0, '2'};
+  EXPECT_EQ(codec::legacyStoreFormat(v2), "2");
+  const Bytes v1 = {'M', 'E', 'T', 1, 2, 0, 0, 0, '1', '0'};
+  EXPECT_EQ(codec::legacyStoreFormat(v1), "10");
+  EXPECT_FALSE(codec::legacyStoreFormat(codec::seal("meta", ByteView(), codec::encodeMeta("3")))) << "a sealed record";
+  EXPECT_FALSE(codec::legacyStoreFormat(Bytes{'M', 'E', 'T', 2, 1, 0, 0, 0, 'x'})) << "not a number";
+  EXPECT_FALSE(codec::legacyStoreFormat(Bytes{'M', 'E', 'T', 2, 2, 0, 0, 0, '2'})) << "truncated";
+  EXPECT_FALSE(codec::legacyStoreFormat(Bytes{'N', 'O', 'D', 2, 1, 0, 0, 0, '2'}));
 }
 
 TEST(Codec, TextureKeyIsTileKeyThenBigEndianIndex) {

@@ -180,6 +180,128 @@ bool isNumberArray(const json& j, std::size_t n) {
   return true;
 }
 
+/// A GLB being decoded: its glTF JSON and its BIN chunk (which `data` of decodeGltf holds).
+struct GltfDoc {
+  GlbView glb;
+  ojson gltf;
+
+  /// gltf[name] when it is an array, else an empty array.
+  const ojson& arr(const char* name) const {
+    static const ojson empty = ojson::array();
+    return gltf.contains(name) && gltf[name].is_array() ? gltf[name] : empty;
+  }
+
+  /// The bytes of bufferView `v`, which must lie inside buffer 0 (the BIN chunk).
+  bool viewBytes(std::size_t v, const std::uint8_t*& p, std::size_t& n) const {
+    const ojson& views = arr("bufferViews");
+    const ojson& buffers = arr("buffers");
+    if (v >= views.size() || !views[v].is_object()) return false;
+    const auto& bv = views[v];
+    const std::size_t buf = bv.value("buffer", std::size_t(~0ull));
+    const std::size_t off = bv.value("byteOffset", std::size_t(0));
+    const std::size_t len = bv.value("byteLength", std::size_t(0));
+    if (buf != 0 || buffers.empty() || off + len > buffers[0]["byteLength"].get<std::size_t>() || off + len < off) return false;
+    p = glb.bin + off;
+    n = len;
+    return true;
+  }
+
+  /// Reads an accessor as doubles (normalized integers dequantized), or fails.
+  bool readAccessor(std::size_t a, std::vector<double>& out, int& comps) const {
+    const ojson& accessors = arr("accessors");
+    const ojson& views = arr("bufferViews");
+    if (a >= accessors.size() || !accessors[a].is_object()) return false;
+    const auto& acc = accessors[a];
+    static const std::map<std::string, int> kComps{{"SCALAR", 1}, {"VEC2", 2}, {"VEC3", 3}, {"VEC4", 4}};
+    const std::string type = acc.value("type", "");
+    if (!kComps.count(type)) return false;
+    comps = kComps.at(type);
+    const int ct = acc.value("componentType", 0);
+    const std::size_t csize = ct == 5126 || ct == 5125 ? 4 : ct == 5122 || ct == 5123 ? 2 : ct == 5120 || ct == 5121 ? 1 : 0;
+    if (!csize) return false;
+    const std::size_t count = acc.value("count", std::size_t(0));
+    const bool normalized = acc.value("normalized", false);
+    out.assign(count * std::size_t(comps), 0.0);
+    if (acc.contains("sparse")) return false;
+    if (!acc.contains("bufferView")) return true;  // all zeros
+    const std::uint8_t* p = nullptr;
+    std::size_t n = 0;
+    if (!viewBytes(acc["bufferView"].get<std::size_t>(), p, n)) return false;
+    const std::size_t off = acc.value("byteOffset", std::size_t(0));
+    const std::size_t stride = views[acc["bufferView"].get<std::size_t>()].value("byteStride", csize * std::size_t(comps));
+    if (count && off + stride * (count - 1) + csize * std::size_t(comps) > n) return false;
+    for (std::size_t i = 0; i < count; ++i)
+      for (std::size_t c = 0; c < std::size_t(comps); ++c) {
+        const std::uint8_t* q = p + off + stride * i + csize * c;
+        double v = 0;
+        switch (ct) {
+          case 5126: { float f; std::memcpy(&f, q, 4); v = f; break; }
+          case 5125: { std::uint32_t u; std::memcpy(&u, q, 4); v = u; break; }
+          case 5123: { std::uint16_t u; std::memcpy(&u, q, 2); v = normalized ? u / 65535.0 : u; break; }
+          case 5122: { std::int16_t s; std::memcpy(&s, q, 2); v = normalized ? std::max(s / 32767.0, -1.0) : s; break; }
+          case 5121: v = normalized ? q[0] / 255.0 : q[0]; break;
+          case 5120: { const auto s = std::int8_t(q[0]); v = normalized ? std::max(s / 127.0, -1.0) : s; break; }
+        }
+        out[i * std::size_t(comps) + c] = v;
+      }
+    return true;
+  }
+};
+
+/// The Draco-decoded twin of a GLB being built: its glTF JSON (a copy of the source's, Draco
+/// primitives rewritten), a new BIN and its bufferViews.
+struct TwinGlb {
+  ojson json;
+  std::vector<std::uint8_t> bin;
+  ojson views = ojson::array();
+
+  /// Appends `n` bytes (4-aligned) as a new bufferView; returns its index.
+  std::size_t appendView(const void* src, std::size_t n, int target) {
+    bin.resize((bin.size() + 3) & ~std::size_t(3), 0);
+    ojson v{{"buffer", 0}, {"byteOffset", bin.size()}, {"byteLength", n}};
+    if (target) v["target"] = target;
+    const auto* s = static_cast<const std::uint8_t*>(src);
+    bin.insert(bin.end(), s, s + n);
+    views.push_back(v);
+    return views.size() - 1;
+  }
+};
+
+/// A glTF node's local matrix: `matrix`, else translation * rotation * scale.
+Mat4 nodeMatrix(const ojson& node) {
+  Mat4 local = kIdentity;
+  if (node.contains("matrix") && isNumberArray(node["matrix"], 16)) {
+    for (std::size_t i = 0; i < 16; ++i) local[i] = node["matrix"][i].get<double>();
+    return local;
+  }
+  Vec3 t{0, 0, 0}, s{1, 1, 1};
+  std::array<double, 4> q{0, 0, 0, 1};
+  if (node.contains("translation") && isNumberArray(node["translation"], 3))
+    for (std::size_t i = 0; i < 3; ++i) t[i] = node["translation"][i].get<double>();
+  if (node.contains("scale") && isNumberArray(node["scale"], 3))
+    for (std::size_t i = 0; i < 3; ++i) s[i] = node["scale"][i].get<double>();
+  if (node.contains("rotation") && isNumberArray(node["rotation"], 4))
+    for (std::size_t i = 0; i < 4; ++i) q[i] = node["rotation"][i].get<double>();
+  const double x = q[0], y = q[1], z = q[2], w = q[3];
+  return {(1 - 2 * (y * y + z * z)) * s[0], 2 * (x * y + z * w) * s[0], 2 * (x * z - y * w) * s[0], 0,
+          2 * (x * y - z * w) * s[1], (1 - 2 * (x * x + z * z)) * s[1], 2 * (y * z + x * w) * s[1], 0,
+          2 * (x * z + y * w) * s[2], 2 * (y * z - x * w) * s[2], (1 - 2 * (x * x + y * y)) * s[2], 0,
+          t[0], t[1], t[2], 1};
+}
+
+/// The state of one decodeGltf scene walk.
+struct SceneWalk {
+  const GltfDoc& doc;
+  const Mat4& contentToTile;
+  const std::string& file;
+  std::vector<Vec3>& points;
+  std::size_t& triangles;
+  TwinGlb* twin;                      ///< null: no twin is built
+  std::set<std::size_t>& dracoViews;  ///< bufferViews holding Draco streams
+  std::map<std::size_t, bool> meshDone{};  ///< twin: each mesh's primitives rewritten once
+  bool ok = true;
+};
+
 struct Checker {
   const TilesetCheckOptions& options;
   TilesetCheckReport& report;
@@ -287,37 +409,49 @@ struct Checker {
   /// receives an uncompressed copy of the GLB.
   bool decodeGltf(const std::uint8_t* data, std::size_t size, const Mat4& contentToTile, const std::string& file,
                   std::vector<Vec3>& points, std::size_t& triangles, std::vector<std::uint8_t>* twin) {
-    GlbView glb;
+    GltfDoc doc;
+    if (!parseGltf(data, size, file, doc)) return false;
+    TwinGlb tw;
+    if (twin) tw.json = doc.gltf;
+    std::set<std::size_t> dracoViews;
+    const bool ok = decodeScene(doc, contentToTile, file, points, triangles, twin ? &tw : nullptr, dracoViews);
+    if (!ok || !twin) return ok;
+    return finishTwin(doc, file, dracoViews, tw, *twin);
+  }
+
+  /// Parses a GLB and checks what decoding needs of its glTF: asset.version "2.0",
+  /// extensionsRequired within extensionsUsed (reported, not fatal), buffers. False (diagnosed)
+  /// when the content cannot be decoded.
+  bool parseGltf(const std::uint8_t* data, std::size_t size, const std::string& file, GltfDoc& doc) {
     std::string err;
-    if (!parseGlb(data, size, glb, err)) {
+    if (!parseGlb(data, size, doc.glb, err)) {
       error(file, err);
       return false;
     }
-    ojson gltf;
     try {
-      gltf = ojson::parse(glb.json);
+      doc.gltf = ojson::parse(doc.glb.json);
     } catch (const std::exception& e) {
       error(file, std::string("glTF JSON does not parse: ") + e.what());
       return false;
     }
+    ojson& gltf = doc.gltf;
     if (!gltf.is_object() || !gltf.contains("asset") || !gltf["asset"].is_object() ||
         !gltf["asset"].contains("version") || gltf["asset"]["version"] != "2.0") {
       error(file, "glTF asset.version must be \"2.0\"");
       return false;
     }
-    auto arr = [&](const char* name) -> const ojson& {
-      static const ojson empty = ojson::array();
-      return gltf.contains(name) && gltf[name].is_array() ? gltf[name] : empty;
-    };
     std::set<std::string> used;
-    for (const auto& e : arr("extensionsUsed"))
+    for (const auto& e : doc.arr("extensionsUsed"))
       if (e.is_string()) used.insert(e.get<std::string>());
-    for (const auto& e : arr("extensionsRequired"))
+    for (const auto& e : doc.arr("extensionsRequired"))
       if (!e.is_string() || !used.count(e.get<std::string>()))
         error(file, "glTF extensionsRequired entry " + e.dump() + " is not in extensionsUsed");
+    return checkBuffers(doc, file);
+  }
 
-    // Buffers: only the GLB BIN chunk (buffer 0 without uri) is supported here.
-    const ojson& buffers = arr("buffers");
+  /// Buffers: only the GLB BIN chunk (buffer 0 without uri) is supported here.
+  bool checkBuffers(const GltfDoc& doc, const std::string& file) {
+    const ojson& buffers = doc.arr("buffers");
     for (std::size_t i = 0; i < buffers.size(); ++i) {
       const auto& b = buffers[i];
       if (!b.is_object() || !b.contains("byteLength") || !b["byteLength"].is_number_unsigned()) {
@@ -326,161 +460,96 @@ struct Checker {
       }
       if (i == 0 && !b.contains("uri")) {
         const std::size_t len = b["byteLength"].get<std::size_t>();
-        if (!glb.bin || len > glb.binSize) {
+        if (!doc.glb.bin || len > doc.glb.binSize) {
           error(file, "glTF buffers[0].byteLength " + std::to_string(len) + " exceeds the GLB BIN chunk (" +
-                          std::to_string(glb.binSize) + " bytes)");
+                          std::to_string(doc.glb.binSize) + " bytes)");
           return false;
         }
-        if (glb.binSize - len > 3) warning(file, "GLB BIN chunk has more than 3 bytes of padding");
+        if (doc.glb.binSize - len > 3) warning(file, "GLB BIN chunk has more than 3 bytes of padding");
       } else {
         error(file, "glTF buffers[" + std::to_string(i) + "]: external or data-URI buffers are not supported by the checker");
         return false;
       }
     }
-    const ojson& views = arr("bufferViews");
-    auto viewBytes = [&](std::size_t v, const std::uint8_t*& p, std::size_t& n) -> bool {
-      if (v >= views.size() || !views[v].is_object()) return false;
-      const auto& bv = views[v];
-      const std::size_t buf = bv.value("buffer", std::size_t(~0ull));
-      const std::size_t off = bv.value("byteOffset", std::size_t(0));
-      const std::size_t len = bv.value("byteLength", std::size_t(0));
-      if (buf != 0 || buffers.empty() || off + len > buffers[0]["byteLength"].get<std::size_t>() || off + len < off) return false;
-      p = glb.bin + off;
-      n = len;
-      return true;
-    };
-    const ojson& accessors = arr("accessors");
+    return true;
+  }
 
-    // Reads an accessor as doubles (normalized integers dequantized), or fails.
-    auto readAccessor = [&](std::size_t a, std::vector<double>& out, int& comps) -> bool {
-      if (a >= accessors.size() || !accessors[a].is_object()) return false;
-      const auto& acc = accessors[a];
-      static const std::map<std::string, int> kComps{{"SCALAR", 1}, {"VEC2", 2}, {"VEC3", 3}, {"VEC4", 4}};
-      const std::string type = acc.value("type", "");
-      if (!kComps.count(type)) return false;
-      comps = kComps.at(type);
-      const int ct = acc.value("componentType", 0);
-      const std::size_t csize = ct == 5126 || ct == 5125 ? 4 : ct == 5122 || ct == 5123 ? 2 : ct == 5120 || ct == 5121 ? 1 : 0;
-      if (!csize) return false;
-      const std::size_t count = acc.value("count", std::size_t(0));
-      const bool normalized = acc.value("normalized", false);
-      out.assign(count * std::size_t(comps), 0.0);
-      if (acc.contains("sparse")) return false;
-      if (!acc.contains("bufferView")) return true;  // all zeros
-      const std::uint8_t* p = nullptr;
-      std::size_t n = 0;
-      if (!viewBytes(acc["bufferView"].get<std::size_t>(), p, n)) return false;
-      const std::size_t off = acc.value("byteOffset", std::size_t(0));
-      const std::size_t stride = views[acc["bufferView"].get<std::size_t>()].value("byteStride", csize * std::size_t(comps));
-      if (count && off + stride * (count - 1) + csize * std::size_t(comps) > n) return false;
-      for (std::size_t i = 0; i < count; ++i)
-        for (std::size_t c = 0; c < std::size_t(comps); ++c) {
-          const std::uint8_t* q = p + off + stride * i + csize * c;
-          double v = 0;
-          switch (ct) {
-            case 5126: { float f; std::memcpy(&f, q, 4); v = f; break; }
-            case 5125: { std::uint32_t u; std::memcpy(&u, q, 4); v = u; break; }
-            case 5123: { std::uint16_t u; std::memcpy(&u, q, 2); v = normalized ? u / 65535.0 : u; break; }
-            case 5122: { std::int16_t s; std::memcpy(&s, q, 2); v = normalized ? std::max(s / 32767.0, -1.0) : s; break; }
-            case 5121: v = normalized ? q[0] / 255.0 : q[0]; break;
-            case 5120: { const auto s = std::int8_t(q[0]); v = normalized ? std::max(s / 127.0, -1.0) : s; break; }
-          }
-          out[i * std::size_t(comps) + c] = v;
-        }
-      return true;
-    };
-
-    // Decoded twin: new BIN with every non-Draco bufferView copied and decoded data appended.
-    ojson twinJson = gltf;
-    std::vector<std::uint8_t> twinBin;
-    ojson twinViews = ojson::array();
-    std::map<std::size_t, std::size_t> viewRemap;
-    std::set<std::size_t> dracoViews;
-    auto appendView = [&](const void* src, std::size_t n, int target) {
-      twinBin.resize((twinBin.size() + 3) & ~std::size_t(3), 0);
-      ojson v{{"buffer", 0}, {"byteOffset", twinBin.size()}, {"byteLength", n}};
-      if (target) v["target"] = target;
-      const auto* s = static_cast<const std::uint8_t*>(src);
-      twinBin.insert(twinBin.end(), s, s + n);
-      twinViews.push_back(v);
-      return twinViews.size() - 1;
-    };
-
-    // Scene traversal.
-    const ojson& nodes = arr("nodes");
-    const ojson& meshes = arr("meshes");
+  /// Walks the default scene's node tree and decodes every mesh's primitives (node transforms,
+  /// then `contentToTile`) into `points` and `triangles`; with a twin, rewrites each mesh's
+  /// Draco primitives into it once. `dracoViews` receives the bufferViews of Draco streams.
+  /// False when a node, mesh or primitive is unusable (diagnosed).
+  bool decodeScene(const GltfDoc& doc, const Mat4& contentToTile, const std::string& file, std::vector<Vec3>& points,
+                   std::size_t& triangles, TwinGlb* twin, std::set<std::size_t>& dracoViews) {
     std::vector<std::size_t> rootNodes;
-    const ojson& scenes = arr("scenes");
-    const std::size_t sceneIndex = gltf.value("scene", std::size_t(0));
+    const ojson& scenes = doc.arr("scenes");
+    const std::size_t sceneIndex = doc.gltf.value("scene", std::size_t(0));
     if (sceneIndex < scenes.size() && scenes[sceneIndex].contains("nodes"))
       for (const auto& n : scenes[sceneIndex]["nodes"]) rootNodes.push_back(n.get<std::size_t>());
     else if (!scenes.empty())
       error(file, "glTF scene index out of range");
+    SceneWalk walk{doc, contentToTile, file, points, triangles, twin, dracoViews};
+    for (auto n : rootNodes) visitNode(walk, n, kIdentity, 0);
+    return walk.ok;
+  }
 
-    std::map<std::size_t, bool> meshDone;  // twin: each mesh's primitives rewritten once
-    bool ok = true;
-    std::function<void(std::size_t, const Mat4&, int)> visit = [&](std::size_t ni, const Mat4& parent, int depth) {
-      if (ni >= nodes.size() || depth > 64) {
-        error(file, "glTF node index " + std::to_string(ni) + " out of range (or a node cycle)");
-        ok = false;
-        return;
-      }
-      const auto& node = nodes[ni];
-      Mat4 local = kIdentity;
-      if (node.contains("matrix") && isNumberArray(node["matrix"], 16)) {
-        for (std::size_t i = 0; i < 16; ++i) local[i] = node["matrix"][i].get<double>();
+  /// One node of decodeScene's walk, then its children.
+  void visitNode(SceneWalk& w, std::size_t ni, const Mat4& parent, int depth) {
+    const ojson& nodes = w.doc.arr("nodes");
+    const ojson& meshes = w.doc.arr("meshes");
+    if (ni >= nodes.size() || depth > 64) {
+      error(w.file, "glTF node index " + std::to_string(ni) + " out of range (or a node cycle)");
+      w.ok = false;
+      return;
+    }
+    const auto& node = nodes[ni];
+    const Mat4 world = mul(parent, nodeMatrix(node));
+    if (node.contains("mesh")) {
+      const std::size_t mi = node["mesh"].get<std::size_t>();
+      if (mi >= meshes.size() || !meshes[mi].contains("primitives")) {
+        error(w.file, "glTF mesh index " + std::to_string(mi) + " out of range");
+        w.ok = false;
       } else {
-        Vec3 t{0, 0, 0}, s{1, 1, 1};
-        std::array<double, 4> q{0, 0, 0, 1};
-        if (node.contains("translation") && isNumberArray(node["translation"], 3))
-          for (std::size_t i = 0; i < 3; ++i) t[i] = node["translation"][i].get<double>();
-        if (node.contains("scale") && isNumberArray(node["scale"], 3))
-          for (std::size_t i = 0; i < 3; ++i) s[i] = node["scale"][i].get<double>();
-        if (node.contains("rotation") && isNumberArray(node["rotation"], 4))
-          for (std::size_t i = 0; i < 4; ++i) q[i] = node["rotation"][i].get<double>();
-        const double x = q[0], y = q[1], z = q[2], w = q[3];
-        local = {(1 - 2 * (y * y + z * z)) * s[0], 2 * (x * y + z * w) * s[0], 2 * (x * z - y * w) * s[0], 0,
-                 2 * (x * y - z * w) * s[1], (1 - 2 * (x * x + z * z)) * s[1], 2 * (y * z + x * w) * s[1], 0,
-                 2 * (x * z + y * w) * s[2], 2 * (y * z - x * w) * s[2], (1 - 2 * (x * x + y * y)) * s[2], 0,
-                 t[0], t[1], t[2], 1};
+        const Mat4 toTile = mul(w.contentToTile, world);
+        const auto& prims = meshes[mi]["primitives"];
+        auto viewBytes = [&](std::size_t v, const std::uint8_t*& p, std::size_t& n) { return w.doc.viewBytes(v, p, n); };
+        auto readAccessor = [&](std::size_t a, std::vector<double>& out, int& comps) {
+          return w.doc.readAccessor(a, out, comps);
+        };
+        auto appendView = [&](const void* src, std::size_t n, int target) { return w.twin->appendView(src, n, target); };
+        for (std::size_t pi = 0; pi < prims.size(); ++pi)
+          if (!decodePrimitive(prims[pi], mi, pi, toTile, w.file, w.doc.arr("accessors"), viewBytes, readAccessor, w.points,
+                               w.triangles, w.twin && !w.meshDone[mi] ? &w.twin->json : nullptr, appendView,
+                               w.dracoViews))
+            w.ok = false;
+        w.meshDone[mi] = true;
       }
-      const Mat4 world = mul(parent, local);
-      if (node.contains("mesh")) {
-        const std::size_t mi = node["mesh"].get<std::size_t>();
-        if (mi >= meshes.size() || !meshes[mi].contains("primitives")) {
-          error(file, "glTF mesh index " + std::to_string(mi) + " out of range");
-          ok = false;
-        } else {
-          const Mat4 toTile = mul(contentToTile, world);
-          const auto& prims = meshes[mi]["primitives"];
-          for (std::size_t pi = 0; pi < prims.size(); ++pi)
-            if (!decodePrimitive(prims[pi], mi, pi, toTile, file, accessors, viewBytes, readAccessor, points,
-                                 triangles, twin && !meshDone[mi] ? &twinJson : nullptr, appendView, dracoViews))
-              ok = false;
-          meshDone[mi] = true;
-        }
-      }
-      if (node.contains("children"))
-        for (const auto& c : node["children"]) visit(c.get<std::size_t>(), world, depth + 1);
-    };
-    for (auto n : rootNodes) visit(n, kIdentity, 0);
-    if (!ok || !twin) return ok;
+    }
+    if (node.contains("children"))
+      for (const auto& c : node["children"]) visitNode(w, c.get<std::size_t>(), world, depth + 1);
+  }
 
-    // Finish the twin: copy the other bufferViews, remap references, drop the extension.
+  /// Finishes the twin: copies the bufferViews that are not Draco streams, remaps references to
+  /// them, drops the Draco extension, and writes the GLB to `out`. False (diagnosed) when a
+  /// bufferView lies outside its buffer.
+  bool finishTwin(const GltfDoc& doc, const std::string& file, const std::set<std::size_t>& dracoViews, TwinGlb& tw,
+                  std::vector<std::uint8_t>& out) {
+    const ojson& views = doc.arr("bufferViews");
+    std::map<std::size_t, std::size_t> viewRemap;
     for (std::size_t v = 0; v < views.size(); ++v) {
       if (dracoViews.count(v)) continue;
       const std::uint8_t* p = nullptr;
       std::size_t n = 0;
-      if (!viewBytes(v, p, n)) {
+      if (!doc.viewBytes(v, p, n)) {
         error(file, "glTF bufferViews[" + std::to_string(v) + "] lies outside its buffer");
         return false;
       }
       // Keep the original view's stride/target.
-      const std::size_t nv = appendView(p, n, 0);
+      const std::size_t nv = tw.appendView(p, n, 0);
       for (const char* k : {"byteStride", "target", "name"})
-        if (views[v].contains(k)) twinViews[nv][k] = views[v][k];
+        if (views[v].contains(k)) tw.views[nv][k] = views[v][k];
       viewRemap[v] = nv;
     }
+    ojson& twinJson = tw.json;
     auto remap = [&](ojson& obj) {
       if (obj.contains("bufferView") && !obj.contains("__decoded")) {
         const std::size_t v = obj["bufferView"].get<std::size_t>();
@@ -502,10 +571,10 @@ struct Checker {
       else
         twinJson[key] = kept;
     }
-    twinBin.resize((twinBin.size() + 3) & ~std::size_t(3), 0);
-    twinJson["bufferViews"] = twinViews;
-    twinJson["buffers"] = ojson::array({{{"byteLength", twinBin.size()}}});
-    *twin = writeGlb(twinJson.dump(), twinBin);
+    tw.bin.resize((tw.bin.size() + 3) & ~std::size_t(3), 0);
+    twinJson["bufferViews"] = tw.views;
+    twinJson["buffers"] = ojson::array({{{"byteLength", tw.bin.size()}}});
+    out = writeGlb(twinJson.dump(), tw.bin);
     return true;
   }
 

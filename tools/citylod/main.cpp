@@ -7,11 +7,12 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 
 #include "engine/config.h"
 #include "tools/citylod/commands.h"
-#include "engine/inspect.h"
-#include "engine/convert.h"
+#include "tools/convert/convert.h"
+#include "tools/inspect/inspect.h"
 #include "engine/pipeline.h"
 #include "storage/tile_store.h"
 #include "tools/check/check.h"
@@ -27,8 +28,43 @@ namespace {
 
 std::shared_ptr<spdlog::logger> makeLogger(bool verbose) { return citylod::cli::logger(verbose); }
 
+/// --srs, --origin, --height-offset, --vertical (build, convert): replace georef.* of the config.
+struct GeorefFlags {
+  std::string srs, origin, vertical;
+  std::optional<double> heightOffset;
+  void add(CLI::App* sub) {
+    sub->add_option("--srs", srs, "the input's SRS: EPSG:n, or a file holding a WKT (overrides georef.srs; "
+                                  "needed, or --origin, where there is no metadata.xml)");
+    sub->add_option("--origin", origin, "LAT,LON,H: WGS84 degrees and height of the input's (0,0,0), the frame "
+                                        "being ENU there (overrides georef.origin)");
+    sub->add_option("--height-offset", heightOffset, "metres added to every height (overrides georef.height_offset)");
+    sub->add_option("--vertical", vertical, "datum of the input's heights: ellipsoidal or egm96 (overrides "
+                                            "georef.vertical)")->check(CLI::IsMember({"ellipsoidal", "egm96"}));
+  }
+  /// False with `error` when --origin does not parse.
+  bool apply(GeorefOptions& g, std::string& error) const {
+    if (!srs.empty()) {
+      std::error_code ec;
+      g.srs = fs::is_regular_file(srs, ec) ? fs::absolute(srs).string() : srs;
+    }
+    if (!origin.empty()) {
+      std::array<double, 3> o{};
+      if (!parseOriginLatLonH(origin, o)) {
+        error = "--origin '" + origin + "': expected LAT,LON,H (WGS84 degrees, metres)";
+        return false;
+      }
+      g.origin = o;
+    }
+    if (heightOffset) g.heightOffset = *heightOffset;
+    if (!vertical.empty()) g.vertical = vertical;
+    return true;
+  }
+};
+GeorefFlags buildGeoref, convertGeoref;
+
 int cmdBuild(const std::string& configPath, const std::string& input, const std::string& output,
-             const std::string& memory, unsigned threads, const std::string& trace, bool verbose, bool force) {
+             const std::string& memory, unsigned threads, const std::string& trace, bool verbose, bool force,
+             bool repair) {
   auto log = makeLogger(verbose);
   RunConfig cfg;
   try {
@@ -51,6 +87,7 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
     if (!memory.empty()) cfg.budget.memoryBytes = parseByteSize(memory);
     if (threads) cfg.budget.threads = threads;
     if (!trace.empty()) cfg.trace = fs::absolute(trace).string();
+    if (std::string why; !buildGeoref.apply(cfg.ingest.georef, why)) throw ConfigError(why);
   } catch (const ConfigError& e) {
     log->error("{}", e.what());
     return 2;
@@ -58,7 +95,11 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
   try {
     BuildScope scope;
     scope.force = force;
+    scope.repair = repair;
     const BuildSummary s = runBuild(cfg, log, scope);
+    if (s.workItems == 0 && s.ok)
+      log->info("nothing to do: {} is up to date (every phase's records match the config and the inputs)",
+                fs::path(s.tilesetPath).parent_path().string());
     log->info("{} tiles, {} failed; {} nodes in {} levels", s.tiles, s.failedTiles, s.nodes, s.levels);
     std::cout << "tileset: " << s.tilesetPath << "\nreport:  " << s.reportPath << "\n";
     std::cout << "view it: citylod serve " << fs::path(s.tilesetPath).parent_path().string()
@@ -67,6 +108,9 @@ int cmdBuild(const std::string& configPath, const std::string& input, const std:
   } catch (const ConfigError& e) {
     log->error("{}", e.what());  // the input as a whole is unusable (unreadable, bad metadata.xml / SRS)
     return 2;
+  } catch (const StoreDamaged& e) {
+    log->error("{}", e.what());  // "store damaged at <database>/<key> (<what>) in '<store>': rerun with --repair"
+    return 3;
   } catch (const StoreError& e) {
     log->error("store: {} (the run can be resumed once this is fixed)", e.what());
     return 3;
@@ -98,11 +142,16 @@ int main(int argc, char** argv) {
   build->add_flag("--force", buildForce,
                   "start the output folder fresh: remove its store, tiles, tileset.json and report first (also when "
                   "it holds another input's build)");
+  bool buildRepair = false;
+  build->add_flag("--repair", buildRepair,
+                  "check every record of the store first; drop damaged ones with the nodes they belong to, which are "
+                  "then built again (after \"store damaged at ...\", exit 3)");
   std::string buildManifest;
   int buildJobId = -1;
   build->add_option("--manifest", buildManifest, "a planned build's manifest.json (citylod plan): build one part of it, as build-job does")
       ->check(CLI::ExistingFile);
   build->add_option("--job", buildJobId, "with --manifest: the part 0..N-1 (default: $SLURM_ARRAY_TASK_ID)");
+  buildGeoref.add(build);
 
   std::string convIn, convOut;
   bool convB3dm = false;
@@ -110,6 +159,7 @@ int main(int argc, char** argv) {
   convert->add_option("input", convIn, "ContextCapture OSGB production folder")->required();
   convert->add_option("output", convOut, "output folder")->required();
   convert->add_flag("--b3dm", convB3dm, "write 3D Tiles 1.0 .b3dm contents");
+  convertGeoref.add(convert);
 
   SynthOptions synth;
   std::string synthOut;
@@ -208,8 +258,8 @@ int main(int argc, char** argv) {
 
   if (*build) {
     if (!buildManifest.empty()) {  // citylod build [-c CONFIG] --manifest M --job K: one part
-      if (!input.empty() || !output.empty() || !trace.empty() || buildForce) {
-        std::cerr << "citylod build --manifest: input, output and --trace come from the manifest (and --force is for a whole build)\n";
+      if (!input.empty() || !output.empty() || !trace.empty() || buildForce || buildRepair) {
+        std::cerr << "citylod build --manifest: input, output and --trace come from the manifest (and --force and --repair are for a whole build)\n";
         return 2;
       }
       return citylod::cli::buildJob({config, buildManifest, memory, buildJobId, threads, verbose});
@@ -218,16 +268,23 @@ int main(int argc, char** argv) {
       std::cerr << "citylod build --job needs --manifest (the plan's manifest.json)\n";
       return 2;
     }
-    return cmdBuild(config, input, output, memory, threads, trace, verbose, buildForce);
+    return cmdBuild(config, input, output, memory, threads, trace, verbose, buildForce, buildRepair);
   }
   if (*convert) {
     auto log = makeLogger(verbose);
     try {
       ConvertOptions co;
       co.exportOptions.b3dm = convB3dm;
+      if (std::string why; !convertGeoref.apply(co.georef, why)) {
+        log->error("{}", why);
+        return 2;
+      }
       const auto s = convertAsIs(convIn, convOut, co, log);
       std::cout << "tileset: " << s.tilesetPath << "\n";
       return s.ok ? 0 : 1;
+    } catch (const std::invalid_argument& e) {
+      log->error("{}", e.what());  // the input as a whole is unusable (no georeference, bad metadata.xml)
+      return 2;
     } catch (const std::exception& e) {
       log->error("{}", e.what());
       return 3;

@@ -313,119 +313,139 @@ std::vector<Camera> viewpoints(const Scene& ref, double distance, const CompareO
   return cams;
 }
 
-CompareReport runCompare(const std::string& reference, const std::string& candidate, const CompareOptions& o) {
-  CompareReport rep;
-  Diagnostics& diags = rep.diagnostics;
+namespace {
 
-  // ---- reference ----
-  Scene refScene;
+// ---- reference -------------------------------------------------------------------------------
+
+/// The reference scene, in its own frame, and where that frame lies in ECEF.
+struct Reference {
+  Scene scene;
   Mat4 ecefFromFrame = kIdentity;
-  bool refGeo = false;
-  if (o.bytesOnly) {
-    // Bytes only: the reference is not read (its frame is not needed to count bytes).
-  } else if (isTilesetPath(reference)) {
-    TsTree rt;
-    if (!loadTree(reference, rt, diags)) {
-      rep.exitCode = 2;
-      return rep;
-    }
-    ecefFromFrame = rt.nodes[0].world;
-    refGeo = isGeoreferenced(ecefFromFrame);
-    const Mat4 frameFromTop = rigidInverse(ecefFromFrame);
-    std::vector<std::pair<std::size_t, std::string>> leaves;
-    for (std::size_t i = 0; i < rt.nodes.size(); ++i)
-      if (rt.nodes[i].contentLeaf)
-        for (const auto& c : rt.nodes[i].contents) leaves.emplace_back(i, c);
-    std::vector<Mesh> meshes(leaves.size());
-    std::vector<Diagnostics> ld(leaves.size());
-    tbb::parallel_for(std::size_t(0), leaves.size(), [&](std::size_t i) {
-      const TsNode& n = rt.nodes[leaves[i].first];
-      tiles3d::ContentPlacement pl{mul(frameFromTop, n.world), n.gltfUpFix};
-      if (!tiles3d::readContentFile(leaves[i].second, pl, IngestOptions{}, meshes[i], ld[i])) meshes[i] = Mesh{};
-    });
-    for (std::size_t i = 0; i < leaves.size(); ++i) {
-      diags.merge(ld[i]);
-      if (i == 0 && !meshes[i].positions.empty()) refScene.origin = {meshes[i].positions[0], meshes[i].positions[1], 0};
-      addMesh(refScene, meshes[i], kIdentity);
-      meshes[i] = Mesh{};
-    }
-  } else {
-    IngestOptions io;
-    const IngestPlan plan = planInput(reference, io);
-    diags.merge(plan.diagnostics);
-    if (plan.diagnostics.hasErrors() || plan.sources.empty()) {
-      diags.error(reference, "reference input has no readable tiles");
-      rep.exitCode = 2;
-      return rep;
-    }
-    refGeo = plan.georef.valid;
-    ecefFromFrame = plan.georef.ecefFromLocal;
-    bool first = true;
-    for (const auto& src : plan.sources) {
-      IngestResult r = readTile(src, plan, io);
-      diags.merge(r.diagnostics);
-      if (r.mesh.positions.empty()) continue;
-      if (first) refScene.origin = {r.mesh.positions[0], r.mesh.positions[1], 0};
-      first = false;
-      addMesh(refScene, r.mesh, kIdentity);
-    }
-  }
-  rep.referenceTriangles = refScene.triangles();
-  if (rep.referenceTriangles == 0 && !o.bytesOnly) {
-    diags.error(reference, "reference has no triangles");
-    rep.exitCode = 2;
-    return rep;
-  }
+  bool georeferenced = false;
+};
 
-  // ---- candidate ----
-  TsTree ct;
-  if (!loadTree(candidate, ct, diags)) {
-    rep.exitCode = 2;
-    return rep;
+/// A reference tileset: its content leaves, in the frame of its root tile. False (diagnosed)
+/// when the tileset does not load.
+bool loadReferenceTileset(const std::string& reference, Reference& ref, Diagnostics& diags) {
+  TsTree rt;
+  if (!loadTree(reference, rt, diags)) return false;
+  ref.ecefFromFrame = rt.nodes[0].world;
+  ref.georeferenced = isGeoreferenced(ref.ecefFromFrame);
+  const Mat4 frameFromTop = rigidInverse(ref.ecefFromFrame);
+  std::vector<std::pair<std::size_t, std::string>> leaves;
+  for (std::size_t i = 0; i < rt.nodes.size(); ++i)
+    if (rt.nodes[i].contentLeaf)
+      for (const auto& c : rt.nodes[i].contents) leaves.emplace_back(i, c);
+  std::vector<Mesh> meshes(leaves.size());
+  std::vector<Diagnostics> ld(leaves.size());
+  tbb::parallel_for(std::size_t(0), leaves.size(), [&](std::size_t i) {
+    const TsNode& n = rt.nodes[leaves[i].first];
+    tiles3d::ContentPlacement pl{mul(frameFromTop, n.world), n.gltfUpFix};
+    if (!tiles3d::readContentFile(leaves[i].second, pl, IngestOptions{}, meshes[i], ld[i])) meshes[i] = Mesh{};
+  });
+  for (std::size_t i = 0; i < leaves.size(); ++i) {
+    diags.merge(ld[i]);
+    if (i == 0 && !meshes[i].positions.empty()) ref.scene.origin = {meshes[i].positions[0], meshes[i].positions[1], 0};
+    addMesh(ref.scene, meshes[i], kIdentity);
+    meshes[i] = Mesh{};
   }
-  const bool candGeo = isGeoreferenced(ct.nodes[0].world);
-  // frame <- candidate's top frame: via ECEF when both are georeferenced, else its root frame.
-  const Mat4 frameFromCandTop = (refGeo && candGeo) ? rigidInverse(ecefFromFrame) : rigidInverse(ct.nodes[0].world);
-  // Every content, one chunk each, in visiting order.
-  struct Content {
-    std::size_t node;
-    std::string path;
-    ContentBytes bytes;
-    std::size_t triangles = 0;
-    std::size_t chunk = 0;
-    Box3 bounds;
-  };
-  std::vector<Content> contents;
+  return true;
+}
+
+/// A reference input production, read by stages/ingest, in its dataset frame. False (diagnosed)
+/// when it has no readable tiles.
+bool loadReferenceInput(const std::string& reference, Reference& ref, Diagnostics& diags) {
+  IngestOptions io;
+  const IngestPlan plan = planInput(reference, io);
+  diags.merge(plan.diagnostics);
+  if (plan.diagnostics.hasErrors() || plan.sources.empty()) {
+    diags.error(reference, "reference input has no readable tiles");
+    return false;
+  }
+  ref.georeferenced = plan.georef.valid;
+  ref.ecefFromFrame = plan.georef.ecefFromLocal;
+  bool first = true;
+  for (const auto& src : plan.sources) {
+    IngestResult r = readTile(src, plan, io);
+    diags.merge(r.diagnostics);
+    if (r.mesh.positions.empty()) continue;
+    if (first) ref.scene.origin = {r.mesh.positions[0], r.mesh.positions[1], 0};
+    first = false;
+    addMesh(ref.scene, r.mesh, kIdentity);
+  }
+  return true;
+}
+
+// ---- candidate -------------------------------------------------------------------------------
+
+/// One content of the candidate: its file, bytes and (once loaded) its chunk of the scene.
+struct Content {
+  std::size_t node;
+  std::string path;
+  ContentBytes bytes;
+  std::size_t triangles = 0;
+  std::size_t chunk = 0;
+  Box3 bounds;
+};
+
+struct Candidate {
+  TsTree tree;
+  bool georeferenced = false;
+  Mat4 frameFromTop = kIdentity;  ///< reference frame <- the candidate's top frame
+  std::vector<Content> contents;  ///< every content, one chunk each, in visiting order
+  int maxDepth = -1;              ///< deepest content depth
+  Scene scene;                    ///< the contents, in the reference frame
+  std::size_t loadFailed = 0;     ///< contents (or their textures) that did not load
+};
+
+/// Loads the candidate's tree and counts its contents' bytes. The reference frame is reached via
+/// ECEF when both sides are georeferenced, else through the candidate's root frame. False
+/// (diagnosed) when the tileset does not load or has no content.
+bool loadCandidateTree(const std::string& candidate, const Reference& ref, Candidate& cand, Diagnostics& diags) {
+  if (!loadTree(candidate, cand.tree, diags)) return false;
+  const TsTree& ct = cand.tree;
+  cand.georeferenced = isGeoreferenced(ct.nodes[0].world);
+  cand.frameFromTop = (ref.georeferenced && cand.georeferenced) ? rigidInverse(ref.ecefFromFrame) : rigidInverse(ct.nodes[0].world);
+  std::vector<Content>& contents = cand.contents;
   for (std::size_t i = 0; i < ct.nodes.size(); ++i)
     for (const auto& c : ct.nodes[i].contents) contents.push_back({i, c, {}, 0, 0, {}});
   tbb::parallel_for(std::size_t(0), contents.size(), [&](std::size_t i) { contents[i].bytes = contentBytes(contents[i].path); });
-  int maxDepth = -1;
   for (const auto& n : ct.nodes)
-    if (!n.contents.empty()) maxDepth = std::max(maxDepth, n.contentDepth);
-  if (maxDepth < 0) {
+    if (!n.contents.empty()) cand.maxDepth = std::max(cand.maxDepth, n.contentDepth);
+  if (cand.maxDepth < 0) {
     diags.error(candidate, "candidate tileset has no content");
-    rep.exitCode = 2;
-    return rep;
+    return false;
   }
-  // Levels: content depth d = the tiles with content at depth d, plus content leaves above it.
-  std::vector<int> levels = o.levels;
+  return true;
+}
+
+/// The levels to score: options.levels, or every level of the candidate. False (diagnosed) when
+/// a level does not exist or --view-errors does not give one error per level.
+bool scoredLevels(const std::string& candidate, int maxDepth, const CompareOptions& o, std::vector<int>& levels,
+                  Diagnostics& diags) {
+  levels = o.levels;
   if (levels.empty())
     for (int d = 0; d <= maxDepth; ++d) levels.push_back(d);
   for (int d : levels)
     if (d < 0 || d > maxDepth) {
       diags.error(candidate, "no level " + std::to_string(d) + " (levels 0.." + std::to_string(maxDepth) + ")");
-      rep.exitCode = 2;
-      return rep;
+      return false;
     }
   if (!o.viewErrors.empty() && o.viewErrors.size() != levels.size()) {
     diags.error(candidate, "--view-errors needs one error per scored level (" + std::to_string(levels.size()) + ")");
-    rep.exitCode = 2;
-    return rep;
+    return false;
   }
-  const auto inLevel = [&](const TsNode& n, int d) {
-    return !n.contents.empty() && (n.contentDepth == d || (n.contentLeaf && n.contentDepth < d));
-  };
-  // The error of level 0 tiles is clamped to half the smallest non-zero level error.
+  return true;
+}
+
+/// Level d: the tiles with content at content depth d, plus the content leaves above it.
+bool inLevel(const TsNode& n, int d) {
+  return !n.contents.empty() && (n.contentDepth == d || (n.contentLeaf && n.contentDepth < d));
+}
+
+/// The error a level of error 0 is viewed at: half the smallest non-zero level error (tiles' or
+/// --view-errors'), else a thousandth of the reference's diagonal (at least 5 cm).
+double zeroErrorClamp(const TsTree& ct, const CompareOptions& o, const Scene& refScene) {
   double smallestError = std::numeric_limits<double>::infinity();
   for (const auto& n : ct.nodes)
     if (!n.contents.empty() && n.geometricError > 0) smallestError = std::min(smallestError, n.geometricError);
@@ -433,72 +453,87 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
     if (e > 0) smallestError = std::min(smallestError, e);
   const Box3 rb = refScene.bounds();
   const double diag = std::hypot(rb.max[0] - rb.min[0], rb.max[1] - rb.min[1], rb.max[2] - rb.min[2]);
-  const double zeroError = std::isfinite(smallestError) ? smallestError / 2 : std::max(0.05, diag / 1000);
+  return std::isfinite(smallestError) ? smallestError / 2 : std::max(0.05, diag / 1000);
+}
 
-  Scene candScene;
-  candScene.origin = refScene.origin;
-  std::size_t loadFailed = 0;
-  if (!o.bytesOnly) {
-    std::vector<Mesh> meshes(contents.size());
-    std::vector<Diagnostics> ld(contents.size());
-    std::vector<char> ok(contents.size(), 0);
-    tbb::parallel_for(std::size_t(0), contents.size(), [&](std::size_t i) {
-      const TsNode& n = ct.nodes[contents[i].node];
-      tiles3d::ContentPlacement pl{mul(frameFromCandTop, n.world), n.gltfUpFix};
-      ok[i] = tiles3d::readContentFile(contents[i].path, pl, IngestOptions{}, meshes[i], ld[i]) ? 1 : 0;
-    });
-    for (std::size_t i = 0; i < contents.size(); ++i) {
-      diags.merge(ld[i]);
-      if (!ok[i]) {
-        ++loadFailed;
-        meshes[i] = Mesh{};
-      }
-      contents[i].triangles = meshes[i].triangleCount();
-      contents[i].bounds = meshes[i].bounds();
-      contents[i].chunk = candScene.chunks.size();
-      loadFailed += addMesh(candScene, meshes[i], kIdentity) ? 1 : 0;
+/// Reads every content into the candidate's scene (one chunk each, in the reference frame) and
+/// sets each content's triangles, bounds and chunk; counts what did not load.
+void loadCandidateContents(Candidate& cand, Diagnostics& diags) {
+  std::vector<Content>& contents = cand.contents;
+  std::vector<Mesh> meshes(contents.size());
+  std::vector<Diagnostics> ld(contents.size());
+  std::vector<char> ok(contents.size(), 0);
+  tbb::parallel_for(std::size_t(0), contents.size(), [&](std::size_t i) {
+    const TsNode& n = cand.tree.nodes[contents[i].node];
+    tiles3d::ContentPlacement pl{mul(cand.frameFromTop, n.world), n.gltfUpFix};
+    ok[i] = tiles3d::readContentFile(contents[i].path, pl, IngestOptions{}, meshes[i], ld[i]) ? 1 : 0;
+  });
+  for (std::size_t i = 0; i < contents.size(); ++i) {
+    diags.merge(ld[i]);
+    if (!ok[i]) {
+      ++cand.loadFailed;
       meshes[i] = Mesh{};
     }
+    contents[i].triangles = meshes[i].triangleCount();
+    contents[i].bounds = meshes[i].bounds();
+    contents[i].chunk = cand.scene.chunks.size();
+    cand.loadFailed += addMesh(cand.scene, meshes[i], kIdentity) ? 1 : 0;
+    meshes[i] = Mesh{};
   }
+}
 
-  const auto score = [&](LevelScore& row, const std::vector<Camera>& cams, const std::function<std::vector<std::uint8_t>(const Camera&)>& mask,
-                         json& viewsJson) {
-    row.views = cams.size();
-    row.minViewPsnr = std::numeric_limits<double>::infinity();
-    for (std::size_t v = 0; v < cams.size(); ++v) {
-      const Render a = renderSupersampled(refScene, cams[v], o.supersample);
-      const std::vector<std::uint8_t> m = mask(cams[v]);
-      const Render b = renderSupersampled(candScene, cams[v], o.supersample, &m);
-      const PairStats s = scorePair(a, b);
-      row.stats.add(s);
-      if (s.bothCovered) row.minViewPsnr = std::min(row.minViewPsnr, s.psnr());
-      viewsJson.push_back({{"eye", cams[v].eye}, {"target", cams[v].target}, {"psnr", num(s.psnr())}, {"ssim", num(s.ssim())},
-                           {"coverage", s.coverage()}, {"extra", s.extra()}});
-      if (!o.dumpImages.empty()) {
-        fs::create_directories(o.dumpImages);
-        std::string tag = row.label;
-        std::replace(tag.begin(), tag.end(), ' ', '_');
-        std::replace(tag.begin(), tag.end(), '@', 'v');
-        writePng((fs::path(o.dumpImages) / ("level" + tag + "_view" + std::to_string(v) + "_ref.png")).string(), a);
-        writePng((fs::path(o.dumpImages) / ("level" + tag + "_view" + std::to_string(v) + "_cand.png")).string(), b);
-      }
+// ---- scoring ---------------------------------------------------------------------------------
+
+/// The candidate chunks drawn from a camera.
+using ChunkMask = std::function<std::vector<std::uint8_t>(const Camera&)>;
+
+/// Renders the reference and the candidate (its chunks per `mask`) from every camera, pools the
+/// pairs' statistics into `row` and appends one JSON object per view to `viewsJson`; writes the
+/// renders as PNG under options.dumpImages when set.
+void scoreViews(const Scene& refScene, const Scene& candScene, const CompareOptions& o, LevelScore& row,
+                const std::vector<Camera>& cams, const ChunkMask& mask, json& viewsJson) {
+  row.views = cams.size();
+  row.minViewPsnr = std::numeric_limits<double>::infinity();
+  for (std::size_t v = 0; v < cams.size(); ++v) {
+    const Render a = renderSupersampled(refScene, cams[v], o.supersample);
+    const std::vector<std::uint8_t> m = mask(cams[v]);
+    const Render b = renderSupersampled(candScene, cams[v], o.supersample, &m);
+    const PairStats s = scorePair(a, b);
+    row.stats.add(s);
+    if (s.bothCovered) row.minViewPsnr = std::min(row.minViewPsnr, s.psnr());
+    viewsJson.push_back({{"eye", cams[v].eye}, {"target", cams[v].target}, {"psnr", num(s.psnr())}, {"ssim", num(s.ssim())},
+                         {"coverage", s.coverage()}, {"extra", s.extra()}});
+    if (!o.dumpImages.empty()) {
+      fs::create_directories(o.dumpImages);
+      std::string tag = row.label;
+      std::replace(tag.begin(), tag.end(), ' ', '_');
+      std::replace(tag.begin(), tag.end(), '@', 'v');
+      writePng((fs::path(o.dumpImages) / ("level" + tag + "_view" + std::to_string(v) + "_ref.png")).string(), a);
+      writePng((fs::path(o.dumpImages) / ("level" + tag + "_view" + std::to_string(v) + "_cand.png")).string(), b);
     }
-  };
+  }
+}
 
-  json rowsJson = json::array();
-  struct ViewClass {
-    int level;
-    double error, distance;
-  };
+/// A scored level's viewing error and distance, for the whole-tileset rows.
+struct ViewClass {
+  int level;
+  double error, distance;
+};
+
+/// One row per scored level: its contents' nodes, triangles and bytes, the distance its error
+/// sets and (unless bytes only) its scores, into rep.rows and `rowsJson`; returns each level's
+/// view class.
+std::vector<ViewClass> scoreLevels(const Scene& refScene, const Candidate& cand, const std::vector<int>& levels,
+                                   double zeroError, const CompareOptions& o, CompareReport& rep, json& rowsJson) {
   std::vector<ViewClass> classes;
   for (std::size_t li = 0; li < levels.size(); ++li) {
     const int d = levels[li];
     LevelScore row;
     row.level = d;
     row.label = std::to_string(d);
-    std::vector<std::uint8_t> mask(candScene.chunks.size(), 0);
-    for (const auto& c : contents) {
-      const TsNode& n = ct.nodes[c.node];
+    std::vector<std::uint8_t> mask(cand.scene.chunks.size(), 0);
+    for (const auto& c : cand.contents) {
+      const TsNode& n = cand.tree.nodes[c.node];
       if (!inLevel(n, d)) continue;
       ++row.nodes;
       row.triangles += c.triangles;
@@ -512,7 +547,9 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
     row.distance = viewDistance(row.viewError, o);
     classes.push_back({d, row.viewError, row.distance});
     json views = json::array();
-    if (!o.bytesOnly) score(row, viewpoints(refScene, row.distance, o), [&](const Camera&) { return mask; }, views);
+    if (!o.bytesOnly)
+      scoreViews(refScene, cand.scene, o, row, viewpoints(refScene, row.distance, o), [&](const Camera&) { return mask; },
+                 views);
     rowsJson.push_back({{"label", row.label}, {"level", d}, {"nodes", row.nodes}, {"triangles", row.triangles},
                         {"geometryBytes", row.geometryBytes}, {"textureBytes", row.textureBytes},
                         {"bytes", row.geometryBytes + row.textureBytes}, {"geometricError", row.geometricError},
@@ -522,96 +559,105 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
                         {"minViewPsnr", num(row.views ? row.minViewPsnr : std::nan(""))}, {"views", views}});
     rep.rows.push_back(std::move(row));
   }
+  return classes;
+}
 
-  // Whole tileset at an SSE: per camera, the 3D Tiles refinement rule from the root.
-  if (o.tilesetSse > 0 && !o.bytesOnly) {
-    // Node bounds in the frame: declared box (or sphere), else the union of the subtree's contents.
-    std::vector<Box3> nb(ct.nodes.size());
-    for (const auto& c : contents) nb[c.node].extend(c.bounds);
-    for (std::size_t i = ct.nodes.size(); i-- > 0;) {
-      const TsNode& n = ct.nodes[i];
-      const Mat4 f = mul(frameFromCandTop, n.world);
-      if (n.hasBox) {
-        Box3 b;
-        for (int k = 0; k < 8; ++k) {
-          std::array<double, 3> p{n.box[0], n.box[1], n.box[2]};
-          for (std::size_t a = 0; a < 3; ++a) {
-            const double s = (k >> a) & 1 ? 1.0 : -1.0;
-            for (std::size_t j = 0; j < 3; ++j) p[j] += s * n.box[3 + 3 * a + j];
-          }
-          const auto q = transformPoint(f, p.data());
-          b.extend(q.data());
+/// Every candidate node's bounds in the reference frame: its declared box (or sphere), else the
+/// union of its subtree's contents.
+std::vector<Box3> nodeBounds(const Candidate& cand) {
+  const TsTree& ct = cand.tree;
+  std::vector<Box3> nb(ct.nodes.size());
+  for (const auto& c : cand.contents) nb[c.node].extend(c.bounds);
+  for (std::size_t i = ct.nodes.size(); i-- > 0;) {
+    const TsNode& n = ct.nodes[i];
+    const Mat4 f = mul(cand.frameFromTop, n.world);
+    if (n.hasBox) {
+      Box3 b;
+      for (int k = 0; k < 8; ++k) {
+        std::array<double, 3> p{n.box[0], n.box[1], n.box[2]};
+        for (std::size_t a = 0; a < 3; ++a) {
+          const double s = (k >> a) & 1 ? 1.0 : -1.0;
+          for (std::size_t j = 0; j < 3; ++j) p[j] += s * n.box[3 + 3 * a + j];
         }
-        nb[i] = b;
-      } else if (n.hasSphere) {
-        const auto q = transformPoint(f, n.sphere.data());
-        Box3 b;
-        const double lo[3] = {q[0] - n.sphere[3], q[1] - n.sphere[3], q[2] - n.sphere[3]};
-        const double hi[3] = {q[0] + n.sphere[3], q[1] + n.sphere[3], q[2] + n.sphere[3]};
-        b.extend(lo);
-        b.extend(hi);
-        nb[i] = b;
+        const auto q = transformPoint(f, p.data());
+        b.extend(q.data());
       }
-      if (n.parent >= 0 && !n.hasBox && !n.hasSphere) nb[std::size_t(n.parent)].extend(nb[i]);
+      nb[i] = b;
+    } else if (n.hasSphere) {
+      const auto q = transformPoint(f, n.sphere.data());
+      Box3 b;
+      const double lo[3] = {q[0] - n.sphere[3], q[1] - n.sphere[3], q[2] - n.sphere[3]};
+      const double hi[3] = {q[0] + n.sphere[3], q[1] + n.sphere[3], q[2] + n.sphere[3]};
+      b.extend(lo);
+      b.extend(hi);
+      nb[i] = b;
     }
-    std::vector<std::vector<std::size_t>> nodeChunks(ct.nodes.size());
-    for (const auto& c : contents) nodeChunks[c.node].push_back(&c - contents.data());
-    const double k = o.height / (2 * std::tan(o.fovYDeg * kPi / 360));
-    for (const auto& vc : classes) {
-      LevelScore row;
-      row.level = vc.level;
-      row.label = "sse " + fmt(o.tilesetSse, 0) + " @ " + std::to_string(vc.level);
-      row.viewError = vc.error;
-      row.distance = vc.distance;
-      std::set<std::size_t> used;
-      const auto select = [&](const Camera& cam) {
-        std::vector<std::uint8_t> m(candScene.chunks.size(), 0);
-        std::vector<std::size_t> stack{0};
-        while (!stack.empty()) {
-          const std::size_t i = stack.back();
-          stack.pop_back();
-          const TsNode& n = ct.nodes[i];
-          const double dist = std::max(1e-6, boxDistance(nb[i], cam.eye));
-          const bool refine = !n.children.empty() && n.geometricError * k / dist > o.tilesetSse;
-          if (!refine || n.additive)
-            for (std::size_t ci : nodeChunks[i]) {
-              m[contents[ci].chunk] = 1;
-              used.insert(ci);
-            }
-          if (refine)
-            for (auto it = n.children.rbegin(); it != n.children.rend(); ++it) stack.push_back(*it);
-        }
-        return m;
-      };
-      json views = json::array();
-      score(row, viewpoints(refScene, row.distance, o), select, views);
-      for (std::size_t ci : used) {
-        ++row.nodes;
-        row.triangles += contents[ci].triangles;
-        row.textureBytes += contents[ci].bytes.texture;
-        row.geometryBytes += contents[ci].bytes.total - contents[ci].bytes.texture;
-      }
-      rowsJson.push_back({{"label", row.label}, {"level", row.level}, {"sse", o.tilesetSse}, {"nodes", row.nodes},
-                          {"triangles", row.triangles}, {"geometryBytes", row.geometryBytes},
-                          {"textureBytes", row.textureBytes}, {"bytes", row.geometryBytes + row.textureBytes},
-                          {"viewError", row.viewError}, {"distance", row.distance}, {"viewCount", row.views},
-                          {"psnr", num(row.stats.psnr())}, {"ssim", num(row.stats.ssim())},
-                          {"coverage", row.stats.coverage()}, {"extra", row.stats.extra()},
-                          {"minViewPsnr", num(row.views ? row.minViewPsnr : std::nan(""))}, {"views", views}});
-      rep.rows.push_back(std::move(row));
-    }
+    if (n.parent >= 0 && !n.hasBox && !n.hasSphere) nb[std::size_t(n.parent)].extend(nb[i]);
   }
+  return nb;
+}
 
-  rep.json = {{"reference", reference},
-              {"candidate", candidate},
-              {"referenceTriangles", rep.referenceTriangles},
-              {"frame", refGeo && candGeo ? "reference local frame via ECEF" : "each tileset's root frame"},
-              {"options",
-               {{"width", o.width}, {"height", o.height}, {"fovYDeg", o.fovYDeg}, {"sse", o.sse},
-                {"maxTargets", o.maxTargets}, {"azimuths", o.azimuths}, {"elevationDeg", o.elevationDeg},
-                {"nadir", o.nadir}, {"zeroErrorClamp", zeroError}, {"supersample", o.supersample}}},
-              {"levels", rowsJson},
-              {"contentsFailed", loadFailed}};
+/// The whole tileset refined at options.tilesetSse, seen from the viewpoints of each scored
+/// level (`classes`): per camera the 3D Tiles refinement rule from the root picks the contents.
+/// One row per level into rep.rows and `rowsJson`, counting the distinct contents drawn.
+void scoreTilesetSse(const Scene& refScene, const Candidate& cand, const std::vector<ViewClass>& classes,
+                     const CompareOptions& o, CompareReport& rep, json& rowsJson) {
+  const TsTree& ct = cand.tree;
+  const std::vector<Content>& contents = cand.contents;
+  const std::vector<Box3> nb = nodeBounds(cand);
+  std::vector<std::vector<std::size_t>> nodeChunks(ct.nodes.size());
+  for (const auto& c : contents) nodeChunks[c.node].push_back(&c - contents.data());
+  const double k = o.height / (2 * std::tan(o.fovYDeg * kPi / 360));
+  for (const auto& vc : classes) {
+    LevelScore row;
+    row.level = vc.level;
+    row.label = "sse " + fmt(o.tilesetSse, 0) + " @ " + std::to_string(vc.level);
+    row.viewError = vc.error;
+    row.distance = vc.distance;
+    std::set<std::size_t> used;
+    const auto select = [&](const Camera& cam) {
+      std::vector<std::uint8_t> m(cand.scene.chunks.size(), 0);
+      std::vector<std::size_t> stack{0};
+      while (!stack.empty()) {
+        const std::size_t i = stack.back();
+        stack.pop_back();
+        const TsNode& n = ct.nodes[i];
+        const double dist = std::max(1e-6, boxDistance(nb[i], cam.eye));
+        const bool refine = !n.children.empty() && n.geometricError * k / dist > o.tilesetSse;
+        if (!refine || n.additive)
+          for (std::size_t ci : nodeChunks[i]) {
+            m[contents[ci].chunk] = 1;
+            used.insert(ci);
+          }
+        if (refine)
+          for (auto it = n.children.rbegin(); it != n.children.rend(); ++it) stack.push_back(*it);
+      }
+      return m;
+    };
+    json views = json::array();
+    scoreViews(refScene, cand.scene, o, row, viewpoints(refScene, row.distance, o), select, views);
+    for (std::size_t ci : used) {
+      ++row.nodes;
+      row.triangles += contents[ci].triangles;
+      row.textureBytes += contents[ci].bytes.texture;
+      row.geometryBytes += contents[ci].bytes.total - contents[ci].bytes.texture;
+    }
+    rowsJson.push_back({{"label", row.label}, {"level", row.level}, {"sse", o.tilesetSse}, {"nodes", row.nodes},
+                        {"triangles", row.triangles}, {"geometryBytes", row.geometryBytes},
+                        {"textureBytes", row.textureBytes}, {"bytes", row.geometryBytes + row.textureBytes},
+                        {"viewError", row.viewError}, {"distance", row.distance}, {"viewCount", row.views},
+                        {"psnr", num(row.stats.psnr())}, {"ssim", num(row.stats.ssim())},
+                        {"coverage", row.stats.coverage()}, {"extra", row.stats.extra()},
+                        {"minViewPsnr", num(row.views ? row.minViewPsnr : std::nan(""))}, {"views", views}});
+    rep.rows.push_back(std::move(row));
+  }
+}
+
+// ---- report ----------------------------------------------------------------------------------
+
+/// The report's text: inputs, view setup and one line per row.
+std::string reportText(const std::string& reference, const std::string& candidate, const CompareReport& rep,
+                       const CompareOptions& o, std::size_t loadFailed) {
   std::ostringstream t;
   t << "reference: " << reference << " (" << rep.referenceTriangles << " triangles)\n";
   t << "candidate: " << candidate << "\n";
@@ -633,8 +679,55 @@ CompareReport runCompare(const std::string& reference, const std::string& candid
       << (r.views ? fmt(r.stats.extra(), 4) : "-") << "\n";
   }
   if (loadFailed) t << loadFailed << " content file(s) or texture(s) did not load (see diagnostics)\n";
-  rep.text = t.str();
-  rep.exitCode = loadFailed || diags.hasErrors() ? 1 : 0;
+  return t.str();
+}
+
+}  // namespace
+
+CompareReport runCompare(const std::string& reference, const std::string& candidate, const CompareOptions& o) {
+  CompareReport rep;
+  Diagnostics& diags = rep.diagnostics;
+
+  Reference ref;
+  // Bytes only: the reference is not read (its frame is not needed to count bytes).
+  if (!o.bytesOnly &&
+      !(isTilesetPath(reference) ? loadReferenceTileset(reference, ref, diags) : loadReferenceInput(reference, ref, diags))) {
+    rep.exitCode = 2;
+    return rep;
+  }
+  rep.referenceTriangles = ref.scene.triangles();
+  if (rep.referenceTriangles == 0 && !o.bytesOnly) {
+    diags.error(reference, "reference has no triangles");
+    rep.exitCode = 2;
+    return rep;
+  }
+
+  Candidate cand;
+  std::vector<int> levels;
+  if (!loadCandidateTree(candidate, ref, cand, diags) || !scoredLevels(candidate, cand.maxDepth, o, levels, diags)) {
+    rep.exitCode = 2;
+    return rep;
+  }
+  const double zeroError = zeroErrorClamp(cand.tree, o, ref.scene);
+  cand.scene.origin = ref.scene.origin;
+  if (!o.bytesOnly) loadCandidateContents(cand, diags);
+
+  json rowsJson = json::array();
+  const std::vector<ViewClass> classes = scoreLevels(ref.scene, cand, levels, zeroError, o, rep, rowsJson);
+  if (o.tilesetSse > 0 && !o.bytesOnly) scoreTilesetSse(ref.scene, cand, classes, o, rep, rowsJson);
+
+  rep.json = {{"reference", reference},
+              {"candidate", candidate},
+              {"referenceTriangles", rep.referenceTriangles},
+              {"frame", ref.georeferenced && cand.georeferenced ? "reference local frame via ECEF" : "each tileset's root frame"},
+              {"options",
+               {{"width", o.width}, {"height", o.height}, {"fovYDeg", o.fovYDeg}, {"sse", o.sse},
+                {"maxTargets", o.maxTargets}, {"azimuths", o.azimuths}, {"elevationDeg", o.elevationDeg},
+                {"nadir", o.nadir}, {"zeroErrorClamp", zeroError}, {"supersample", o.supersample}}},
+              {"levels", rowsJson},
+              {"contentsFailed", cand.loadFailed}};
+  rep.text = reportText(reference, candidate, rep, o, cand.loadFailed);
+  rep.exitCode = cand.loadFailed || diags.hasErrors() ? 1 : 0;
   return rep;
 }
 

@@ -1,9 +1,10 @@
-#include "engine/convert.h"
+#include "tools/convert/convert.h"
 
 #include <filesystem>
 #include <fstream>
 #include <mutex>
 #include <optional>
+#include <stdexcept>
 
 #include <nlohmann/json.hpp>
 #include <tbb/global_control.h>
@@ -89,9 +90,12 @@ ConvertSummary convertAsIs(const std::string& input, const std::string& output, 
   ConvertSummary s;
   IngestOptions io;
   io.format = "osgb";
+  io.georef = opt.georef;
   const IngestPlan plan = planInput(input, io);
   for (const auto& d : plan.diagnostics.items)
-    if (d.severity != Severity::Info) log->warn("{}: {}", d.file, d.message);
+    if (d.severity == Severity::Warning) log->warn("{}: {}", d.file, d.message);
+  if (plan.diagnostics.hasErrors())
+    throw std::invalid_argument(input + ": cannot convert\n" + plan.diagnostics.summary());  // exit 2: unusable input
   if (plan.sources.empty()) throw std::runtime_error(input + ": no ContextCapture OSGB tiles found\n" + plan.diagnostics.summary());
   const fs::path out(output);
   fs::create_directories(out);
@@ -102,7 +106,13 @@ ConvertSummary convertAsIs(const std::string& input, const std::string& output, 
     const SourceRecord& src = plan.sources[i];
     const fs::path tileDir = src.files.empty() ? fs::path(input) / "Data" / src.name : fs::path(src.files[0]).parent_path();
     Diagnostics d;
-    const auto nodes = readOsgbPyramid(src, tileDir.string(), d);
+    auto nodes = readOsgbPyramid(src, tileDir.string(), d);
+    if (plan.datasetShift != std::array<double, 3>{0, 0, 0})  // coordinates in the SRS (--srs, no metadata.xml)
+      for (auto& n : nodes) {
+        for (std::size_t k = 0; k < n.mesh.positions.size(); ++k) n.mesh.positions[k] -= plan.datasetShift[k % 3];
+        for (int k = 0; k < 3; ++k) n.boundingCenter[std::size_t(k)] -= plan.datasetShift[std::size_t(k)];
+        n.bounds = n.mesh.bounds();
+      }
     for (const auto& item : d.items)
       if (item.severity == Severity::Error) log->error("{}: {}", item.file, item.message);
     TileOut& t = tiles[i];

@@ -18,6 +18,8 @@ struct ConvertOptions {
   /// switched at its PagedLOD pixel range; default 16 (the 3D Tiles viewers' default).
   double maxScreenSpaceError = 16;
   unsigned threads = 0;  ///< tiles converted in parallel; 0 = all cores
+  /// `--srs`, `--origin`, heights: as for build (a production without metadata.xml needs one).
+  GeorefOptions georef;
 };
 
 struct ConvertSummary {

@@ -293,10 +293,9 @@ std::string fmt(double v) {
   return b;
 }
 
-}  // namespace
-
-CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& options) {
-  CracksReport report;
+/// Loads the tileset's tiles and their decoded contents (one mesh per tile, contents appended);
+/// sets report.diagnostics, report.tiles and report.contents.
+std::vector<Tile> loadTiles(const std::string& tilesetPath, CracksReport& report) {
   std::vector<Tile> tiles;
   const auto check = loadTileMeshes(
       tilesetPath,
@@ -316,14 +315,12 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
       });
   report.diagnostics = check.diagnostics;
   report.tiles = tiles.size();
-  if (check.diagnostics.hasErrors() && tiles.empty()) {
-    report.exitCode = 2;
-    report.text = check.diagnostics.summary() + tilesetPath + ": does not load\n";
-    report.json = {{"tileset", tilesetPath}, {"ok", false}, {"error", "does not load"}};
-    return report;
-  }
+  return tiles;
+}
 
-  // Boxes (axis-aligned hull of the tile box; mesh bounds where the tile has no box), border vertices.
+/// Each tile's box (axis-aligned hull of the tile box; mesh bounds where the tile has no box) and,
+/// for tiles with content, its border vertices and search grid.
+void prepareTiles(std::vector<Tile>& tiles) {
   for (auto& t : tiles) {
     if (t.visit.hasBox) {
       for (std::size_t i = 0; i < 3; ++i) {
@@ -339,68 +336,87 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
     t.border = borderVertices(t.mesh);
     t.grid = gridOf(t.mesh);
   }
+}
 
-  // ---- cracks ----------------------------------------------------------------------------------
+/// The border vertices of `a` inside `b`'s box and those of `b` inside `a`'s, each tested for a
+/// twin in the other tile.
+PairStat measurePair(const Tile& a, const Tile& b, const CracksOptions& options) {
+  const double tol = options.boxTolerance;
+  PairStat p;
+  p.a = a.visit.where;
+  p.b = b.visit.where;
+  p.leafPair = a.leaf || b.leaf;
+  const double quant = options.quantizationAllowance ? std::sqrt(3.0) / 2 * (a.step + b.step) : 0.0;
+  const double allowed = options.matchTolerance + quant;
+  auto test = [&](const Tile& from, const Tile& to) {
+    for (const auto& v : from.border) {
+      if (!to.box.contains(v, tol)) continue;
+      ++p.checked;
+      const double d = to.grid->nearestVertex(v);
+      p.maxTwinDistance = std::max(p.maxTwinDistance, d);
+      if (d > options.matchTolerance) ++p.beyondMatchTolerance;
+      if (d > allowed) {
+        const double gap = to.grid->closest(v);
+        if (options.holeDistance > 0 && gap > options.holeDistance) {
+          ++p.facingHole;
+          p.maxHoleGap = std::max(p.maxHoleGap, gap);
+        } else {
+          ++p.withoutTwin;
+          p.maxGap = std::max(p.maxGap, gap);
+        }
+      }
+    }
+  };
+  test(a, b);
+  test(b, a);
+  return p;
+}
+
+/// The cracks of one depth: every pair of its tiles (`ids`) whose boxes touch, totals by kind
+/// and the worst pairs.
+DepthStat measureDepth(const std::vector<Tile>& tiles, int depth, const std::vector<std::size_t>& ids,
+                       const CracksOptions& options) {
+  DepthStat ds;
+  ds.depth = depth;
+  ds.tiles = ids.size();
+  std::vector<PairStat> pairs;
+  for (auto i : ids) {
+    ds.leaves += tiles[i].leaf ? 1 : 0;
+    ds.positionStep = std::max(ds.positionStep, tiles[i].step);
+  }
+  for (std::size_t x = 0; x < ids.size(); ++x)
+    for (std::size_t y = x + 1; y < ids.size(); ++y) {
+      const Tile& a = tiles[ids[x]];
+      const Tile& b = tiles[ids[y]];
+      if (!a.box.overlaps(b.box, options.boxTolerance)) continue;
+      PairStat p = measurePair(a, b, options);
+      if (!p.checked) continue;
+      addPair(p.leafPair ? ds.leaf : ds.rebuilt, p);
+      pairs.push_back(std::move(p));
+    }
+  std::sort(pairs.begin(), pairs.end(), [](const PairStat& l, const PairStat& r) {
+    return l.withoutTwin != r.withoutTwin ? l.withoutTwin > r.withoutTwin : l.maxGap > r.maxGap;
+  });
+  if (pairs.size() > options.worstPairs) pairs.resize(options.worstPairs);
+  ds.worst = std::move(pairs);
+  return ds;
+}
+
+/// The crack check, depth by depth, into report.depths and report.cracksOk.
+void measureCracks(const std::vector<Tile>& tiles, const CracksOptions& options, CracksReport& report) {
   std::map<int, std::vector<std::size_t>> byDepth;
   for (std::size_t i = 0; i < tiles.size(); ++i)
     if (tiles[i].hasContent && tiles[i].mesh.triangleCount()) byDepth[tiles[i].visit.depth].push_back(i);
-  const double tol = options.boxTolerance;
   for (const auto& [depth, ids] : byDepth) {
     if (!options.checkCracks) break;
-    DepthStat ds;
-    ds.depth = depth;
-    ds.tiles = ids.size();
-    std::vector<PairStat> pairs;
-    for (auto i : ids) {
-      ds.leaves += tiles[i].leaf ? 1 : 0;
-      ds.positionStep = std::max(ds.positionStep, tiles[i].step);
-    }
-    for (std::size_t x = 0; x < ids.size(); ++x)
-      for (std::size_t y = x + 1; y < ids.size(); ++y) {
-        const Tile& a = tiles[ids[x]];
-        const Tile& b = tiles[ids[y]];
-        if (!a.box.overlaps(b.box, tol)) continue;
-        PairStat p;
-        p.a = a.visit.where;
-        p.b = b.visit.where;
-        p.leafPair = a.leaf || b.leaf;
-        const double quant = options.quantizationAllowance ? std::sqrt(3.0) / 2 * (a.step + b.step) : 0.0;
-        const double allowed = options.matchTolerance + quant;
-        auto test = [&](const Tile& from, const Tile& to) {
-          for (const auto& v : from.border) {
-            if (!to.box.contains(v, tol)) continue;
-            ++p.checked;
-            const double d = to.grid->nearestVertex(v);
-            p.maxTwinDistance = std::max(p.maxTwinDistance, d);
-            if (d > options.matchTolerance) ++p.beyondMatchTolerance;
-            if (d > allowed) {
-              const double gap = to.grid->closest(v);
-              if (options.holeDistance > 0 && gap > options.holeDistance) {
-                ++p.facingHole;
-                p.maxHoleGap = std::max(p.maxHoleGap, gap);
-              } else {
-                ++p.withoutTwin;
-                p.maxGap = std::max(p.maxGap, gap);
-              }
-            }
-          }
-        };
-        test(a, b);
-        test(b, a);
-        if (!p.checked) continue;
-        addPair(p.leafPair ? ds.leaf : ds.rebuilt, p);
-        pairs.push_back(std::move(p));
-      }
-    std::sort(pairs.begin(), pairs.end(), [](const PairStat& l, const PairStat& r) {
-      return l.withoutTwin != r.withoutTwin ? l.withoutTwin > r.withoutTwin : l.maxGap > r.maxGap;
-    });
-    if (pairs.size() > options.worstPairs) pairs.resize(options.worstPairs);
-    ds.worst = std::move(pairs);
+    DepthStat ds = measureDepth(tiles, depth, ids, options);
     if (ds.rebuilt.withoutTwin) report.cracksOk = false;
     report.depths.push_back(std::move(ds));
   }
+}
 
-  // ---- geometric error ---------------------------------------------------------------------------
+/// Parent -> child geometricError increases, into report.errorIncreases and report.increases.
+void findErrorIncreases(const std::vector<Tile>& tiles, const CracksOptions& options, CracksReport& report) {
   for (const auto& t : tiles) {
     if (t.visit.parent < 0) continue;
     const Tile& parent = tiles[std::size_t(t.visit.parent)];
@@ -410,73 +426,68 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
         report.increases.push_back({parent.visit.where, t.visit.where, parent.visit.geometricError, t.visit.geometricError});
     }
   }
-  if (options.checkError) {
-    // The finest input over a tile's footprint: the leaves below it (their overlaps and skirts
-    // included, the neighbours' not).
-    std::vector<std::vector<std::size_t>> below(tiles.size());
-    for (std::size_t i = 0; i < tiles.size(); ++i) {
-      if (!tiles[i].leaf || !tiles[i].hasContent || !tiles[i].mesh.triangleCount()) continue;
-      for (std::ptrdiff_t a = tiles[i].visit.parent; a >= 0; a = tiles[std::size_t(a)].visit.parent) below[std::size_t(a)].push_back(i);
-    }
-    std::mt19937_64 rng(options.seed);
-    // A mesh's vertices (at most 2 x errorSamples, strided) and errorSamples area samples.
-    auto pointsOf = [&](const std::vector<Vec3>& tri) {
-      std::vector<Vec3> pts;
-      const std::size_t cap = std::max<std::size_t>(1, 2 * options.errorSamples);
-      const std::size_t stride = std::max<std::size_t>(1, (tri.size() + cap - 1) / cap);
-      for (std::size_t v = 0; v < tri.size(); v += stride) pts.push_back(tri[v]);
-      const auto more = samplePoints(tri, options.errorSamples, rng, [](const Vec3&) { return true; });
-      pts.insert(pts.end(), more.begin(), more.end());
-      return pts;
-    };
-    for (std::size_t i = 0; i < tiles.size(); ++i) {
-      const Tile& t = tiles[i];
-      if (t.leaf || !t.hasContent || !t.mesh.triangleCount()) continue;
-      Grid fine;
-      for (auto li : below[i]) {
-        const Tile& l = tiles[li];
-        for (auto vi : l.mesh.indices) fine.tri.push_back(vtx(l.mesh, vi));
-      }
-      fine.build();
-      ErrorStat e;
-      e.tile = t.visit.where;
-      e.depth = t.visit.depth;
-      e.declared = t.visit.geometricError;
-      e.leaves = below[i].size();
-      // Tile -> leaves.
-      const auto pts = pointsOf(t.grid->tri);
-      for (const auto& p : pts) e.tileToLeaves = std::max(e.tileToLeaves, fine.empty() ? 0.0 : fine.closest(p));
-      e.samples = pts.size();
-      // Leaves -> tile.
-      const auto back = pointsOf(fine.tri);
-      for (const auto& p : back) e.leavesToTile = std::max(e.leavesToTile, t.grid->closest(p));
-      e.backSamples = back.size();
-      const double measured = e.measured();
-      e.flagged = e.declared < measured;
-      if (e.flagged) ++report.errorFlagged;
-      if (e.declared > 0)
-        report.worstErrorRatio = std::max(report.worstErrorRatio, measured / e.declared);
-      else if (measured > 0)
-        report.worstErrorRatio = kInf;
-      report.errors.push_back(std::move(e));
-    }
-  }
-  report.errorOk = report.errorFlagged == 0 && report.errorIncreases == 0;
+}
 
-  // ---- report --------------------------------------------------------------------------------------
-  nlohmann::json j;
-  j["tileset"] = tilesetPath;
-  j["tiles"] = report.tiles;
-  j["contents"] = report.contents;
-  j["options"] = {{"matchTolerance", options.matchTolerance}, {"quantizationAllowance", options.quantizationAllowance},
-                  {"boxTolerance", options.boxTolerance}, {"holeDistance", options.holeDistance}, {"errorSamples", options.errorSamples}};
+/// The geometric-error honesty check: for each non-leaf tile with content, the sampled Hausdorff
+/// distances to the finest input over its footprint (the leaves below it, their overlaps and
+/// skirts included, the neighbours' not), into report.errors, errorFlagged and worstErrorRatio.
+void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options, CracksReport& report) {
+  std::vector<std::vector<std::size_t>> below(tiles.size());
+  for (std::size_t i = 0; i < tiles.size(); ++i) {
+    if (!tiles[i].leaf || !tiles[i].hasContent || !tiles[i].mesh.triangleCount()) continue;
+    for (std::ptrdiff_t a = tiles[i].visit.parent; a >= 0; a = tiles[std::size_t(a)].visit.parent) below[std::size_t(a)].push_back(i);
+  }
+  std::mt19937_64 rng(options.seed);
+  // A mesh's vertices (at most 2 x errorSamples, strided) and errorSamples area samples.
+  auto pointsOf = [&](const std::vector<Vec3>& tri) {
+    std::vector<Vec3> pts;
+    const std::size_t cap = std::max<std::size_t>(1, 2 * options.errorSamples);
+    const std::size_t stride = std::max<std::size_t>(1, (tri.size() + cap - 1) / cap);
+    for (std::size_t v = 0; v < tri.size(); v += stride) pts.push_back(tri[v]);
+    const auto more = samplePoints(tri, options.errorSamples, rng, [](const Vec3&) { return true; });
+    pts.insert(pts.end(), more.begin(), more.end());
+    return pts;
+  };
+  for (std::size_t i = 0; i < tiles.size(); ++i) {
+    const Tile& t = tiles[i];
+    if (t.leaf || !t.hasContent || !t.mesh.triangleCount()) continue;
+    Grid fine;
+    for (auto li : below[i]) {
+      const Tile& l = tiles[li];
+      for (auto vi : l.mesh.indices) fine.tri.push_back(vtx(l.mesh, vi));
+    }
+    fine.build();
+    ErrorStat e;
+    e.tile = t.visit.where;
+    e.depth = t.visit.depth;
+    e.declared = t.visit.geometricError;
+    e.leaves = below[i].size();
+    // Tile -> leaves.
+    const auto pts = pointsOf(t.grid->tri);
+    for (const auto& p : pts) e.tileToLeaves = std::max(e.tileToLeaves, fine.empty() ? 0.0 : fine.closest(p));
+    e.samples = pts.size();
+    // Leaves -> tile.
+    const auto back = pointsOf(fine.tri);
+    for (const auto& p : back) e.leavesToTile = std::max(e.leavesToTile, t.grid->closest(p));
+    e.backSamples = back.size();
+    const double measured = e.measured();
+    e.flagged = e.declared < measured;
+    if (e.flagged) ++report.errorFlagged;
+    if (e.declared > 0)
+      report.worstErrorRatio = std::max(report.worstErrorRatio, measured / e.declared);
+    else if (measured > 0)
+      report.worstErrorRatio = kInf;
+    report.errors.push_back(std::move(e));
+  }
+}
+
+/// The crack part of the report: j["depths"] and its text lines.
+void reportCracks(const CracksReport& report, const CracksOptions& options, nlohmann::json& j, std::ostringstream& text) {
   j["depths"] = nlohmann::json::array();
-  std::ostringstream text;
-  text << tilesetPath << ": " << report.tiles << " tiles, " << report.contents << " contents\n";
   if (options.checkCracks)
     text << "cracks (twin within " << fmt(options.matchTolerance) << " m"
          << (options.quantizationAllowance ? " + Draco quantization" : "") << "; boundary = neighbour box + "
-         << fmt(tol) << " m):\n";
+         << fmt(options.boxTolerance) << " m):\n";
   for (const auto& d : report.depths) {
     nlohmann::json dj{{"depth", d.depth}, {"tiles", d.tiles}, {"leaves", d.leaves}, {"positionStep", d.positionStep},
                       {"rebuilt", totalsJson(d.rebuilt)}, {"leaf", totalsJson(d.leaf)}};
@@ -503,51 +514,68 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
         text << "      " << p.withoutTwin << "/" << p.checked << " gap " << fmt(p.maxGap) << " m: " << p.a << " | " << p.b
              << "\n";
   }
-  j["cracksOk"] = report.cracksOk;
-  if (options.checkError) {
-    j["geometricError"] = nlohmann::json::array();
-    text << "geometric error (declared vs sampled Hausdorff to the leaves below):\n";
-    double worstAbove = 0;
-    for (const auto& e : report.errors) {
-      j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
-                                     {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
-                                     {"measured", e.measured()}, {"samples", e.samples}, {"backSamples", e.backSamples},
-                                     {"leaves", e.leaves}, {"flagged", e.flagged}});
-      if (e.flagged) {
-        worstAbove = std::max(worstAbove, e.measured() - e.declared);
-        text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.measured())
-             << " m (tile->leaves " << fmt(e.tileToLeaves) << " m, leaves->tile " << fmt(e.leavesToTile) << " m): " << e.tile
-             << "\n";
-      }
+}
+
+/// The geometric-error part of the report (with options.checkError): j["geometricError"],
+/// j["perDepth"], the flagged tiles, per-depth summaries and increases as text.
+void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstream& text) {
+  j["geometricError"] = nlohmann::json::array();
+  text << "geometric error (declared vs sampled Hausdorff to the leaves below):\n";
+  double worstAbove = 0;
+  for (const auto& e : report.errors) {
+    j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
+                                   {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
+                                   {"measured", e.measured()}, {"samples", e.samples}, {"backSamples", e.backSamples},
+                                   {"leaves", e.leaves}, {"flagged", e.flagged}});
+    if (e.flagged) {
+      worstAbove = std::max(worstAbove, e.measured() - e.declared);
+      text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.measured())
+           << " m (tile->leaves " << fmt(e.tileToLeaves) << " m, leaves->tile " << fmt(e.leavesToTile) << " m): " << e.tile
+           << "\n";
     }
-    // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min declared/measured.
-    std::map<int, std::array<double, 7>> perDepth;
-    for (const auto& e : report.errors) {
-      auto it = perDepth.find(e.depth);
-      if (it == perDepth.end()) it = perDepth.emplace(e.depth, std::array<double, 7>{kInf, 0, 0, 0, 0, 0, kInf}).first;
-      auto& a = it->second;
-      a[0] = std::min(a[0], e.declared), a[1] = std::max(a[1], e.declared);
-      a[2] = std::max(a[2], e.tileToLeaves), a[3] = std::max(a[3], e.leavesToTile);
-      a[4] += 1, a[5] += e.flagged ? 1 : 0;
-      if (e.measured() > 0) a[6] = std::min(a[6], e.declared / e.measured());
-    }
-    j["perDepth"] = nlohmann::json::array();
-    for (const auto& [d, a] : perDepth) {
-      text << "  depth " << d << ": " << a[4] << " tiles, declared " << fmt(a[0]) << " .. " << fmt(a[1])
-           << " m, tile->leaves max " << fmt(a[2]) << " m, leaves->tile max " << fmt(a[3]) << " m, " << a[5]
-           << " flagged, smallest declared/measured " << (std::isfinite(a[6]) ? fmt(a[6]) : std::string("-")) << "\n";
-      j["perDepth"].push_back({{"depth", d}, {"tiles", a[4]}, {"declaredMin", a[0]}, {"declaredMax", a[1]},
-                               {"tileToLeavesMax", a[2]}, {"leavesToTileMax", a[3]}, {"flagged", a[5]},
-                               {"minDeclaredOverMeasured", std::isfinite(a[6]) ? nlohmann::json(a[6]) : nlohmann::json(nullptr)}});
-    }
-    text << "  " << report.errors.size() << " tiles measured, " << report.errorFlagged
-         << " flagged, worst measured/declared " << fmt(report.worstErrorRatio) << ", "
-         << report.errorIncreases << " parent->child increases\n";
-    for (const auto& inc : report.increases)
-      text << "  INCREASE parent " << fmt(inc.parentError) << " m < child " << fmt(inc.childError) << " m: " << inc.child << "\n";
-    j["errorFlagged"] = report.errorFlagged;
-    j["worstErrorRatio"] = std::isfinite(report.worstErrorRatio) ? nlohmann::json(report.worstErrorRatio) : nlohmann::json(nullptr);
   }
+  // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min declared/measured.
+  std::map<int, std::array<double, 7>> perDepth;
+  for (const auto& e : report.errors) {
+    auto it = perDepth.find(e.depth);
+    if (it == perDepth.end()) it = perDepth.emplace(e.depth, std::array<double, 7>{kInf, 0, 0, 0, 0, 0, kInf}).first;
+    auto& a = it->second;
+    a[0] = std::min(a[0], e.declared), a[1] = std::max(a[1], e.declared);
+    a[2] = std::max(a[2], e.tileToLeaves), a[3] = std::max(a[3], e.leavesToTile);
+    a[4] += 1, a[5] += e.flagged ? 1 : 0;
+    if (e.measured() > 0) a[6] = std::min(a[6], e.declared / e.measured());
+  }
+  j["perDepth"] = nlohmann::json::array();
+  for (const auto& [d, a] : perDepth) {
+    text << "  depth " << d << ": " << a[4] << " tiles, declared " << fmt(a[0]) << " .. " << fmt(a[1])
+         << " m, tile->leaves max " << fmt(a[2]) << " m, leaves->tile max " << fmt(a[3]) << " m, " << a[5]
+         << " flagged, smallest declared/measured " << (std::isfinite(a[6]) ? fmt(a[6]) : std::string("-")) << "\n";
+    j["perDepth"].push_back({{"depth", d}, {"tiles", a[4]}, {"declaredMin", a[0]}, {"declaredMax", a[1]},
+                             {"tileToLeavesMax", a[2]}, {"leavesToTileMax", a[3]}, {"flagged", a[5]},
+                             {"minDeclaredOverMeasured", std::isfinite(a[6]) ? nlohmann::json(a[6]) : nlohmann::json(nullptr)}});
+  }
+  text << "  " << report.errors.size() << " tiles measured, " << report.errorFlagged
+       << " flagged, worst measured/declared " << fmt(report.worstErrorRatio) << ", "
+       << report.errorIncreases << " parent->child increases\n";
+  for (const auto& inc : report.increases)
+    text << "  INCREASE parent " << fmt(inc.parentError) << " m < child " << fmt(inc.childError) << " m: " << inc.child << "\n";
+  j["errorFlagged"] = report.errorFlagged;
+  j["worstErrorRatio"] = std::isfinite(report.worstErrorRatio) ? nlohmann::json(report.worstErrorRatio) : nlohmann::json(nullptr);
+}
+
+/// report.json, report.text and report.exitCode from the measurements.
+void writeReport(const std::string& tilesetPath, const CracksOptions& options, CracksReport& report) {
+  nlohmann::json j;
+  j["tileset"] = tilesetPath;
+  j["tiles"] = report.tiles;
+  j["contents"] = report.contents;
+  j["options"] = {{"matchTolerance", options.matchTolerance}, {"quantizationAllowance", options.quantizationAllowance},
+                  {"boxTolerance", options.boxTolerance}, {"holeDistance", options.holeDistance}, {"errorSamples", options.errorSamples}};
+  std::ostringstream text;
+  text << tilesetPath << ": " << report.tiles << " tiles, " << report.contents << " contents\n";
+  reportCracks(report, options, j, text);
+  j["cracksOk"] = report.cracksOk;
+  if (options.checkError) reportErrors(report, j, text);
   j["errorIncreases"] = report.errorIncreases;
   j["errorOk"] = report.errorOk;
   const bool ok = report.cracksOk && (report.errorOk || (!options.checkError && report.errorIncreases == 0));
@@ -559,6 +587,25 @@ CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& opti
   report.json = std::move(j);
   report.text = report.diagnostics.summary() + text.str();
   report.exitCode = ok ? 0 : 1;
+}
+
+}  // namespace
+
+CracksReport runCracks(const std::string& tilesetPath, const CracksOptions& options) {
+  CracksReport report;
+  std::vector<Tile> tiles = loadTiles(tilesetPath, report);
+  if (report.diagnostics.hasErrors() && tiles.empty()) {
+    report.exitCode = 2;
+    report.text = report.diagnostics.summary() + tilesetPath + ": does not load\n";
+    report.json = {{"tileset", tilesetPath}, {"ok", false}, {"error", "does not load"}};
+    return report;
+  }
+  prepareTiles(tiles);
+  measureCracks(tiles, options, report);
+  findErrorIncreases(tiles, options, report);
+  if (options.checkError) measureErrors(tiles, options, report);
+  report.errorOk = report.errorFlagged == 0 && report.errorIncreases == 0;
+  writeReport(tilesetPath, options, report);
   return report;
 }
 

@@ -1,8 +1,9 @@
-#include "engine/inspect.h"
+#include "tools/inspect/inspect.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cctype>
 #include <cstring>
 #include <limits>
 #include <filesystem>
@@ -13,6 +14,7 @@
 #include "engine/core/mesh.h"
 #include "stages/ingest/ingest.h"
 #include "stages/ingest/osgb/osgb_reader.h"
+#include "stages/ingest/tiles3d/content.h"
 #include "tools/cracks/cracks.h"
 
 namespace fs = std::filesystem;
@@ -24,80 +26,125 @@ namespace {
 
 struct LevelStats {
   std::uint64_t nodes = 0, triangles = 0, texels = 0, bytes = 0;
+  std::uint64_t failed = 0;   ///< contents / tiles the readers reject (no triangles counted)
+  std::uint64_t skipped = 0;  ///< tileset contents that are not mesh input (.pnts, .i3dm, .cmpt)
 };
 
-std::vector<std::uint8_t> readAll(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::vector<std::uint8_t>((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+/// The options inspect reads with: build's defaults, but no padding fill (it re-encodes
+/// textures and changes no triangle).
+IngestOptions readOptions() {
+  IngestOptions o;
+  o.fillPadding = false;
+  return o;
 }
 
-std::uint32_t le32(const std::uint8_t* p) { return p[0] | (p[1] << 8) | (p[2] << 16) | (std::uint32_t(p[3]) << 24); }
-
-/// Width x height from a JPEG's SOF or a PNG's IHDR (0 if neither).
-std::uint64_t imageTexels(const std::uint8_t* d, std::size_t n) {
-  if (n > 24 && std::memcmp(d, "\x89PNG", 4) == 0)
-    return std::uint64_t((d[16] << 24) | (d[17] << 16) | (d[18] << 8) | d[19]) *
-           std::uint64_t((d[20] << 24) | (d[21] << 16) | (d[22] << 8) | d[23]);
-  if (n < 4 || d[0] != 0xFF || d[1] != 0xD8) return 0;
-  std::size_t i = 2;
-  while (i + 9 < n) {
-    if (d[i] != 0xFF) return 0;
-    const std::uint8_t marker = d[i + 1];
-    const std::size_t len = (d[i + 2] << 8) | d[i + 3];
-    if ((marker >= 0xC0 && marker <= 0xCF) && marker != 0xC4 && marker != 0xC8 && marker != 0xCC)
-      return std::uint64_t((d[i + 5] << 8) | d[i + 6]) * std::uint64_t((d[i + 7] << 8) | d[i + 8]);
-    i += 2 + len;
-  }
-  return 0;
+void addMesh(const Mesh& m, LevelStats& s) {
+  s.triangles += m.triangleCount();
+  for (const auto& t : m.textures) s.texels += std::uint64_t(t.width) * t.height;
 }
 
-/// Triangles and texels of a glb or b3dm, from its JSON chunk and image bytes.
-void glbStats(const std::vector<std::uint8_t>& file, LevelStats& s) {
-  std::size_t off = 0;
-  if (file.size() >= 28 && std::memcmp(file.data(), "b3dm", 4) == 0)
-    off = 28 + le32(&file[12]) + le32(&file[16]) + le32(&file[20]) + le32(&file[24]);
-  if (file.size() < off + 20 || std::memcmp(&file[off], "glTF", 4) != 0) return;
-  const std::uint32_t jsonLen = le32(&file[off + 12]);
-  if (off + 20 + jsonLen > file.size()) return;
-  const json j = json::parse(file.begin() + std::ptrdiff_t(off + 20), file.begin() + std::ptrdiff_t(off + 20 + jsonLen),
-                             nullptr, false);
-  if (j.is_discarded()) return;
-  const std::size_t binOff = off + 20 + jsonLen + 8;
-  for (const auto& mesh : j.value("meshes", json::array()))
-    for (const auto& prim : mesh.value("primitives", json::array())) {
-      if (prim.contains("indices")) {
-        const auto idx = prim["indices"].get<std::size_t>();
-        s.triangles += j["accessors"][idx].value("count", 0ull) / 3;
-      } else if (prim.contains("attributes") && prim["attributes"].contains("POSITION")) {
-        s.triangles += j["accessors"][prim["attributes"]["POSITION"].get<std::size_t>()].value("count", 0ull) / 3;
-      }
-    }
-  for (const auto& img : j.value("images", json::array())) {
-    if (!img.contains("bufferView")) continue;
-    const auto& bv = j["bufferViews"][img["bufferView"].get<std::size_t>()];
-    const std::size_t o = binOff + bv.value("byteOffset", 0ull), len = bv.value("byteLength", 0ull);
-    if (o + len <= file.size()) s.texels += imageTexels(&file[o], len);
-  }
+bool isMeshContent(const fs::path& p) {
+  std::string ext = p.extension().string();
+  for (auto& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return ext == ".b3dm" || ext == ".glb";
 }
 
-void walkTileset(const json& tile, const fs::path& base, int depth, std::map<int, LevelStats>& levels) {
+/// Every tile of a tileset per depth; contents read with the 3D Tiles reader of build
+/// (tiles3d::readContentFile): a content it rejects counts as failed, with no triangles.
+void walkTileset(const json& tile, const fs::path& base, int depth, std::map<int, LevelStats>& levels,
+                 Diagnostics& diags) {
   LevelStats& s = levels[depth];
   ++s.nodes;
   std::string uri;
-  if (tile.contains("content")) uri = tile["content"].value("uri", tile["content"].value("url", ""));
+  if (tile.contains("content") && tile["content"].is_object()) {
+    const json& c = tile["content"];
+    uri = c.contains("uri") && c["uri"].is_string() ? c["uri"].get<std::string>()
+          : c.contains("url") && c["url"].is_string() ? c["url"].get<std::string>()
+                                                      : std::string();
+  }
   if (!uri.empty()) {
-    const fs::path p = base / uri;
+    const fs::path p = base / tiles3d::percentDecode(uri);
+    std::error_code ec;
     if (p.extension() == ".json") {
       std::ifstream in(p);
       const json sub = json::parse(in, nullptr, false);
-      if (!sub.is_discarded() && sub.contains("root")) walkTileset(sub["root"], p.parent_path(), depth, levels);
+      if (!sub.is_discarded() && sub.contains("root")) walkTileset(sub["root"], p.parent_path(), depth, levels, diags);
+      else {
+        ++s.failed;
+        diags.error(p.string(), "external tileset cannot be read");
+      }
+    } else if (!isMeshContent(p)) {
+      ++s.skipped;  // .pnts, .i3dm, .cmpt: not mesh input (build skips them too)
     } else {
-      const auto bytes = readAll(p);
-      s.bytes += bytes.size();
-      glbStats(bytes, s);
+      s.bytes += fs::is_regular_file(p, ec) ? fs::file_size(p, ec) : 0;
+      Mesh m;
+      Diagnostics d;
+      if (tiles3d::readContentFile(p.string(), tiles3d::ContentPlacement{}, readOptions(), m, d)) {
+        addMesh(m, s);
+      } else {
+        ++s.failed;
+        for (const auto& it : d.items)
+          if (it.severity == Severity::Error) diags.error(it.file, it.message);
+      }
     }
   }
-  for (const auto& c : tile.value("children", json::array())) walkTileset(c, base, depth + 1, levels);
+  if (tile.contains("children") && tile["children"].is_array())
+    for (const auto& c : tile["children"]) walkTileset(c, base, depth + 1, levels, diags);
+}
+
+/// What `citylod build` ingests from `path`: planInput and readTile of every input tile, as the
+/// ingest stage does (repairs included; padding fill left out: it changes no triangle).
+json ingestSummary(const std::string& path, std::map<int, LevelStats>* perLevel, std::string& text) {
+  IngestOptions opt = readOptions();
+  IngestPlan plan = planInput(path, opt);
+  Diagnostics planDiags = plan.diagnostics;
+  if (plan.sources.empty() && plan.format == "osgb" && plan.metadataFile.empty()) {
+    // No georeference (build stops and asks for --srs / --origin): count the tiles all the same.
+    opt.georef.origin = std::array<double, 3>{0, 0, 0};
+    plan = planInput(path, opt);
+  }
+  json j = {{"format", plan.format}, {"tiles", plan.sources.size()}, {"read", 0}, {"failed", 0}, {"triangles", 0},
+            {"texels", 0}, {"failures", json::array()}, {"planErrors", json::array()},
+            {"georeferenced", plan.georef.valid}};
+  for (const auto& d : planDiags.items)
+    if (d.severity == Severity::Error) j["planErrors"].push_back(d.file + ": " + d.message);
+  std::uint64_t tris = 0, texels = 0, read = 0, failed = 0;
+  for (const auto& src : plan.sources) {
+    const IngestResult res = readTile(src, plan, opt);
+    if (res.diagnostics.hasErrors()) {
+      ++failed;
+      for (const auto& d : res.diagnostics.items)
+        if (d.severity == Severity::Error && j["failures"].size() < 20)
+          j["failures"].push_back({{"tile", src.name}, {"file", d.file}, {"message", d.message}});
+    } else {
+      ++read;
+    }
+    LevelStats one;
+    addMesh(res.mesh, one);
+    tris += one.triangles;
+    texels += one.texels;
+    if (perLevel) {
+      LevelStats& s = (*perLevel)[src.key.level];
+      ++s.nodes;
+      s.triangles += one.triangles;
+      s.texels += one.texels;
+      s.bytes += src.inputBytes;
+      if (res.diagnostics.hasErrors()) ++s.failed;
+    }
+  }
+  j["read"] = read;
+  j["failed"] = failed;
+  j["triangles"] = tris;
+  j["texels"] = texels;
+  std::ostringstream o;
+  o << "as build reads it: " << plan.sources.size() << " input tiles (" << plan.format << "), " << read << " read, "
+    << failed << " failed, " << tris << " triangles, " << texels << " texels\n";
+  for (const auto& f : j["failures"])
+    o << "  failed " << f["tile"].get<std::string>() << ": " << f["file"].get<std::string>() << ": "
+      << f["message"].get<std::string>() << "\n";
+  for (const auto& e : j["planErrors"]) o << "  build would stop: " << e.get<std::string>() << "\n";
+  text = o.str();
+  return j;
 }
 
 InspectReport render(const std::string& kind, const std::string& path, const std::map<int, LevelStats>& levels,
@@ -115,7 +162,12 @@ InspectReport render(const std::string& kind, const std::string& path, const std
                   (unsigned long long)s.triangles, (unsigned long long)s.texels, (unsigned long long)s.bytes);
     o << line;
     r.json["levels"].push_back({{"level", l}, {"nodes", s.nodes}, {"triangles", s.triangles}, {"texels", s.texels},
-                                {"bytes", s.bytes}});
+                                {"bytes", s.bytes}, {"failed", s.failed}, {"skipped", s.skipped}});
+    if (s.failed || s.skipped) {
+      std::snprintf(line, sizeof line, "         (%llu contents failed to read, %llu not mesh content)\n",
+                    (unsigned long long)s.failed, (unsigned long long)s.skipped);
+      o << line;
+    }
     total.nodes += s.nodes;
     total.triangles += s.triangles;
     total.texels += s.texels;
@@ -191,46 +243,52 @@ void checkError(const std::string& tileset, const InspectOptions& options, Inspe
 InspectReport inspectAny(const std::string& pathIn, const InspectOptions& options) {
   fs::path path(pathIn);
   if (fs::is_directory(path) && fs::exists(path / "tileset.json")) path /= "tileset.json";
+  std::string ingestText;
   if (path.extension() == ".json") {
     std::ifstream in(path);
     if (!in) throw std::runtime_error(path.string() + ": cannot open");
     const json ts = json::parse(in, nullptr, false);
     if (ts.is_discarded() || !ts.contains("root")) throw std::runtime_error(path.string() + ": not a tileset.json");
     std::map<int, LevelStats> levels;
-    walkTileset(ts["root"], path.parent_path(), 0, levels);
+    Diagnostics diags;
+    walkTileset(ts["root"], path.parent_path(), 0, levels, diags);
     InspectReport r = render("tileset", path.string(), levels, "depth");
+    r.json["ingest"] = ingestSummary(path.string(), nullptr, ingestText);
+    r.text += ingestText;
+    if (!diags.items.empty()) r.text += diags.summary();
     if (options.checkError) checkError(path.string(), options, r);
     return r;
   }
   if (options.checkError) throw std::runtime_error(path.string() + ": --check-error needs a tileset");
-  IngestOptions opt;
-  IngestPlan plan = planInput(path.string(), opt);
-  if (plan.sources.empty()) throw std::runtime_error(plan.diagnostics.summary());
   std::map<int, LevelStats> levels;
-  for (const auto& src : plan.sources) {
-    if (plan.format == "osgb") {
+  const json ingest = ingestSummary(path.string(), &levels, ingestText);
+  if (ingest["tiles"].get<std::size_t>() == 0) {
+    Diagnostics d = planInput(path.string(), readOptions()).diagnostics;
+    throw std::runtime_error(d.summary());
+  }
+  const std::string format = ingest["format"].get<std::string>();
+  if (format == "osgb") {
+    // The production's own pyramid, per LOD level (the finest level present is what build reads).
+    IngestOptions o = readOptions();
+    o.georef.origin = std::array<double, 3>{0, 0, 0};  // placement only: the georeference does not matter here
+    const IngestPlan plan = planInput(path.string(), o);
+    levels.clear();
+    for (const auto& src : plan.sources) {
       Diagnostics d;
-      const fs::path tileDir = src.files.empty() ? path / "Data" / src.name : fs::path(src.files[0]).parent_path();
-      const auto nodes = readOsgbPyramid(src, tileDir.string(), d);
-      for (const auto& n : nodes) {
+      const fs::path tileDir = fs::path(src.files.front()).parent_path();
+      for (const auto& n : readOsgbPyramid(src, tileDir.string(), d)) {
+        if (n.file.empty()) continue;  // the empty root over a folder without <tile>.osgb
         LevelStats& s = levels[n.lodLevel];
         ++s.nodes;
-        s.triangles += n.mesh.triangleCount();
-        for (const auto& t : n.mesh.textures) {
-          s.texels += std::uint64_t(t.width) * t.height;
-        }
+        addMesh(n.mesh, s);
         s.bytes += n.mesh.storedBytes();
       }
-    } else {
-      const IngestResult res = readTile(src, plan, opt);
-      LevelStats& s = levels[src.key.level];
-      ++s.nodes;
-      s.triangles += res.mesh.triangleCount();
-      for (const auto& t : res.mesh.textures) s.texels += std::uint64_t(t.width) * t.height;
-      s.bytes += src.inputBytes;
     }
   }
-  return render("input (" + plan.format + ")", path.string(), levels, plan.format == "osgb" ? "LOD" : "level");
+  InspectReport r = render("input (" + format + ")", path.string(), levels, format == "osgb" ? "LOD" : "level");
+  r.json["ingest"] = ingest;
+  r.text += ingestText;
+  return r;
 }
 
 }  // namespace citylod

@@ -1,5 +1,7 @@
 // `citylod inspect`: levels, nodes, triangles, texels and bytes per level of an input
-// production or an output tileset.
+// production or an output tileset, read with the readers `citylod build` uses (stages/ingest),
+// and what build ingests from it (`ingest`: planInput + readTile of every input tile), so that
+// inspect and build agree on every input.
 #pragma once
 
 #include <cstddef>
@@ -19,8 +21,13 @@ struct InspectOptions {
 
 struct InspectReport {
   std::string text;     ///< a table for people
-  nlohmann::json json;  ///< {"kind": "tileset"|"input", "levels": [{level, nodes, triangles, texels, bytes}],
-                        ///<  "checkError": {...} with options.checkError}
+  /// {"kind": "tileset"|"input (<format>)", "levels": [{level, nodes, triangles, texels, bytes,
+  /// failed, skipped}], "ingest": {format, tiles, read, failed, triangles, texels, failures,
+  /// planErrors, georeferenced}, "checkError": {...} with options.checkError}. Tilesets: per depth,
+  /// every content read with the 3D Tiles reader (a content it rejects is `failed`, .pnts/.i3dm/.cmpt
+  /// `skipped`); inputs: per level of the quadtree (OSGB: per LOD level of the production's own
+  /// pyramid). `ingest.triangles` is what build's ingest stage stores.
+  nlohmann::json json;
   int exitCode = 0;     ///< 1 when checkError finds a dishonest node or a parent -> child increase
 };
 

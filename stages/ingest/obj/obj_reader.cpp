@@ -211,6 +211,7 @@ IngestPlan planObj(const std::string& rootArg, const IngestOptions& /*options*/)
     if (parseMetadataXml(meta.string(), md, d)) plan.georef = georeferenceFrom(md, meta.string(), d);
     plan.diagnostics.merge(d);
     if (d.hasErrors()) return plan;
+    plan.metadataFile = meta.string();
   } else {
     plan.diagnostics.info(rootArg, "no metadata.xml: local coordinates, no georeference");
   }

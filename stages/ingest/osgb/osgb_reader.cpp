@@ -98,6 +98,78 @@ FinestResult finestFiles(const fs::path& rootFile, const std::vector<fs::path>& 
 
 }  // namespace
 
+namespace {
+
+/// One tile found by the layout scan: its name, the folder its files are in, its root file (may
+/// be empty) and the .osgb files that belong to it.
+struct FoundTile {
+  std::string name;
+  fs::path dir;
+  fs::path rootFile;
+  std::vector<fs::path> files;
+};
+
+std::vector<fs::path> osgbFilesIn(const fs::path& dir) {
+  std::vector<fs::path> out;
+  std::error_code ec;
+  for (const auto& f : fs::directory_iterator(dir, ec))
+    if (f.is_regular_file(ec) && isOsgb(f.path())) out.push_back(f.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+/// A flat folder of .osgb files: every file that no other file of the folder names as a PagedLOD
+/// child is a tile's root; the tile is what its root reaches. Files no root reaches (cycles) are
+/// left out with a warning.
+std::vector<FoundTile> groupFlatFiles(const fs::path& dir, const std::vector<fs::path>& files, Diagnostics& diag) {
+  std::map<std::string, std::vector<std::string>> kids;
+  std::set<std::string> present, named;
+  for (const auto& f : files) present.insert(canonicalOr(f));
+  for (const auto& f : files) {
+    const std::string cf = canonicalOr(f);
+    std::string bytes;
+    Diagnostics local;
+    auto& k = kids[cf];
+    if (!osgb::readBytes(cf, bytes, local)) continue;  // a root then; readTile reports it
+    for (const auto& c : osgb::scanChildNames(bytes)) {
+      const std::string cp = canonicalOr(fs::path(cf).parent_path() / c);
+      if (present.count(cp) && cp != cf) {
+        k.push_back(cp);
+        named.insert(cp);
+      }
+    }
+  }
+  std::vector<FoundTile> tiles;
+  std::set<std::string> taken;
+  for (const auto& f : files) {
+    const std::string cf = canonicalOr(f);
+    if (named.count(cf)) continue;
+    FoundTile t;
+    t.name = fs::path(cf).stem().string();
+    t.dir = dir;
+    t.rootFile = cf;
+    std::deque<std::string> q{cf};
+    std::set<std::string> seen{cf};
+    while (!q.empty()) {
+      const std::string x = q.front();
+      q.pop_front();
+      if (!taken.insert(x).second) continue;  // already another root's
+      t.files.push_back(x);
+      for (const auto& c : kids[x])
+        if (seen.insert(c).second) q.push_back(c);
+    }
+    tiles.push_back(std::move(t));
+  }
+  std::size_t left = 0;
+  for (const auto& f : files) left += taken.count(canonicalOr(f)) ? 0 : 1;
+  if (left)
+    diag.warning(dir.string(), std::to_string(left) + " .osgb files are reached from no tile root file (they name "
+                                                        "each other as children); left out");
+  return tiles;
+}
+
+}  // namespace
+
 IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
   (void)options;
   IngestPlan plan;
@@ -105,12 +177,14 @@ IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
   plan.root = root;
   const fs::path rootPath(root);
   std::error_code ec;
-  if (!fs::is_directory(rootPath, ec)) {
-    plan.diagnostics.error(root, "not a folder (expected a ContextCapture OSGB production)");
+  const bool singleFile = fs::is_regular_file(rootPath, ec) && isOsgb(rootPath);
+  if (!singleFile && !fs::is_directory(rootPath, ec)) {
+    plan.diagnostics.error(root, std::string("no such folder; expected one of: ") + kInputLayouts);
     return plan;
   }
+  const fs::path prodDir = singleFile ? rootPath.parent_path() : rootPath;
 
-  const fs::path meta = rootPath / "metadata.xml";
+  const fs::path meta = prodDir / "metadata.xml";
   if (fs::is_regular_file(meta, ec)) {
     // The rule of every reader with metadata.xml (OBJ too): optional, but a broken one or an
     // unknown / unsupported SRS stops the run: the output would be misplaced, silently.
@@ -118,58 +192,74 @@ IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
     if (parseMetadataXml(meta.string(), md, plan.diagnostics))
       plan.georef = georeferenceFrom(md, meta.string(), plan.diagnostics);
     if (plan.diagnostics.hasErrors()) return plan;
+    plan.metadataFile = meta.string();
+  }  // else: planInput asks for --srs / --origin (options.georef)
+
+  // The layouts (README "Input layouts"): tile folders of any name under Data/ or the folder
+  // itself; else a flat folder of .osgb files (Data/*.osgb or *.osgb); a single .osgb file is
+  // the tile it roots.
+  std::vector<FoundTile> found;
+  fs::path data = fs::is_directory(prodDir / "Data", ec) ? prodDir / "Data" : prodDir;
+  if (singleFile) {
+    data = prodDir;
+    const auto flat = groupFlatFiles(prodDir, osgbFilesIn(prodDir), plan.diagnostics);
+    for (const auto& t : flat)
+      if (canonicalOr(t.rootFile) == canonicalOr(rootPath)) found.push_back(t);
   } else {
-    plan.diagnostics.warning(meta.string(), "no metadata.xml: the output is not georeferenced");
+    std::vector<fs::path> dirs;
+    for (const auto& e : fs::directory_iterator(data, ec))
+      if (e.is_directory(ec)) dirs.push_back(e.path());
+    std::sort(dirs.begin(), dirs.end());
+    for (const auto& d : dirs) {
+      const std::string name = d.filename().string();
+      FoundTile t;
+      t.name = name;
+      t.dir = d;
+      t.files = osgbFilesIn(d);
+      if (t.files.empty()) {
+        plan.diagnostics.warning(d.string(), "folder has no .osgb file; skipped");
+        continue;
+      }
+      t.rootFile = d / (name + ".osgb");
+      if (!fs::is_regular_file(t.rootFile, ec)) {
+        plan.diagnostics.warning(t.rootFile.string(),
+                                 "tile root file missing: every .osgb of the folder without a present child is input");
+        t.rootFile.clear();
+      }
+      found.push_back(std::move(t));
+    }
+    const auto loose = osgbFilesIn(data);
+    if (!found.empty() && !loose.empty())
+      plan.diagnostics.warning(data.string(), std::to_string(loose.size()) +
+                                                  " .osgb files lie next to the tile folders; left out (a flat folder "
+                                                  "of .osgb files is read only where there are no tile folders)");
+    else if (found.empty() && !loose.empty())
+      found = groupFlatFiles(data, loose, plan.diagnostics);
   }
 
-  const fs::path data = fs::is_directory(rootPath / "Data", ec) ? rootPath / "Data" : rootPath;
-  std::vector<fs::path> dirs;
-  for (const auto& e : fs::directory_iterator(data, ec))
-    if (e.is_directory(ec)) dirs.push_back(e.path());
-  std::sort(dirs.begin(), dirs.end());
-
   std::vector<GridTile> grid;
+  std::vector<bool> named;
   std::vector<SourceRecord> sources;
-  for (const auto& d : dirs) {
-    const std::string name = d.filename().string();
-    if (name.rfind("Tile_", 0) != 0) {
-      plan.diagnostics.warning(d.string(), "folder name is not Tile_<+x>_<+y>; skipped");
-      continue;
-    }
+  for (auto& t : found) {
     GridTile gt;
-    if (!parseTileGridName(name, gt.ix, gt.iy)) {
-      plan.diagnostics.warning(d.string(), "tile folder name is not Tile_<+x>_<+y>; skipped");
-      continue;
-    }
-    std::vector<fs::path> all;
-    for (const auto& f : fs::directory_iterator(d, ec))
-      if (f.is_regular_file(ec) && isOsgb(f.path())) all.push_back(f.path());
-    if (all.empty()) {
-      plan.diagnostics.warning(d.string(), "tile folder has no .osgb file; skipped");
-      continue;
-    }
-    fs::path rootFile = d / (name + ".osgb");
-    if (!fs::is_regular_file(rootFile, ec)) {
-      plan.diagnostics.warning(rootFile.string(),
-                               "tile root file missing: every .osgb of the folder without a present child is input");
-      rootFile.clear();
-    }
+    const bool hasName = parseAnyTileGridName(t.name, gt.ix, gt.iy);
     Diagnostics scanDiag;
-    FinestResult fr = finestFiles(rootFile, all, scanDiag);
+    FinestResult fr = finestFiles(t.rootFile, t.files, scanDiag);
     for (auto& it : scanDiag.items) it.severity = Severity::Warning;
     plan.diagnostics.merge(scanDiag);
     if (fr.files.empty()) {
-      plan.diagnostics.warning(d.string(), "no readable finest-level .osgb; skipped");
+      plan.diagnostics.warning(t.rootFile.empty() ? t.dir.string() : t.rootFile.string(),
+                               "no readable finest-level .osgb; skipped");
       continue;
     }
     SourceRecord s;
-    s.name = name;
+    s.name = t.name;
     s.format = "osgb";
     s.files = fr.files;
     for (const auto& f : s.files) s.inputBytes += fs::file_size(f, ec);
 
     // Bounds from the root file's geometry (small), else its bounding sphere, else a finest file.
-    const std::string boundsFile = rootFile.empty() ? s.files.front() : rootFile.string();
+    const std::string boundsFile = t.rootFile.empty() ? s.files.front() : t.rootFile.string();
     osgb::FileContent fc;
     Diagnostics bd;
     osgb::ReadOptions ro;
@@ -185,17 +275,42 @@ IngestPlan planOsgb(const std::string& root, const IngestOptions& options) {
     } else {
       for (auto& it : bd.items) it.severity = Severity::Warning;
       plan.diagnostics.merge(bd);
-      plan.diagnostics.warning(boundsFile, "cannot read tile bounds; the tile is placed by its name only");
+      plan.diagnostics.warning(boundsFile, hasName ? "cannot read tile bounds; the tile is placed by its name only"
+                                                   : "cannot read tile bounds");
     }
     grid.push_back(gt);
+    named.push_back(hasName);
     sources.push_back(std::move(s));
   }
   if (sources.empty()) {
-    plan.diagnostics.error(data.string(), "no readable Tile_* folders with .osgb files");
+    plan.diagnostics.error(data.string(), std::string("no readable OSGB tiles here; expected one of: ") + kInputLayouts);
     return plan;
   }
+  // Two spellings of one grid cell ("Tile_+1_+0", "Tile_001_000"): the later one is left out.
+  {
+    std::map<std::pair<int, int>, std::size_t> cells;
+    std::size_t w = 0;
+    for (std::size_t i = 0; i < sources.size(); ++i) {
+      if (named[i] && !cells.try_emplace({grid[i].ix, grid[i].iy}, i).second) {
+        plan.diagnostics.warning(sources[i].name, "same grid cell as another tile folder; skipped");
+        continue;
+      }
+      if (w != i) {
+        grid[w] = grid[i];
+        named[w] = named[i];
+        sources[w] = std::move(sources[i]);
+      }
+      ++w;
+    }
+    grid.resize(w);
+    named.resize(w);
+    sources.resize(w);
+  }
   std::vector<TileKey> keys;
-  plan.frame = placeGridTiles(grid, keys);
+  std::string how;
+  plan.frame = placeTiles(grid, named, keys, how);
+  if (how != "names")
+    plan.diagnostics.info(data.string(), "tiles placed by " + how);
   std::set<TileKey> used;
   for (std::size_t i = 0; i < sources.size(); ++i) {
     sources[i].key = keys[i];
@@ -242,14 +357,31 @@ std::vector<OsgbPyramidNode> readOsgbPyramid(const SourceRecord& tile, const std
   std::map<std::string, std::size_t> index;
   std::deque<std::size_t> queue;
   std::error_code ec;
-  if (!fs::is_regular_file(rootFile, ec)) {
-    diagnostics.error(rootFile, "tile root file missing");
-    return nodes;
-  }
   nodes.push_back({});
-  nodes[0].file = rootFile;
-  index[rootFile] = 0;
-  queue.push_back(0);
+  if (fs::is_regular_file(rootFile, ec)) {
+    nodes[0].file = rootFile;
+    index[rootFile] = 0;
+    queue.push_back(0);
+  } else {
+    // No <tile>.osgb (other producers): node 0 is an empty root over the folder's files that no
+    // other file of the folder names as a child.
+    Diagnostics scan;
+    const auto groups = groupFlatFiles(tileDir, osgbFilesIn(tileDir), scan);
+    if (groups.empty()) {
+      diagnostics.error(rootFile, "tile root file missing and no .osgb file in the folder");
+      nodes.clear();
+      return nodes;
+    }
+    for (const auto& g : groups) {
+      const std::string f = canonicalOr(g.rootFile);
+      index[f] = nodes.size();
+      nodes[0].children.push_back(nodes.size());
+      OsgbPyramidNode n;
+      n.file = f;
+      nodes.push_back(std::move(n));
+      queue.push_back(nodes.size() - 1);
+    }
+  }
   std::vector<bool> failed;
   while (!queue.empty()) {
     const std::size_t i = queue.front();

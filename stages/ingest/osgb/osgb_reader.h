@@ -2,7 +2,12 @@
 // stages/ingest/ingest.h for the contract.
 //
 // Layout: <root>/metadata.xml + <root>/Data/Tile_+XXX_+YYY/Tile_+XXX_+YYY.osgb (the tile's root
-// file) and its PagedLOD pyramid Tile_+XXX_+YYY_L<n>_<path>.osgb. Each file is an osg::PagedLOD
+// file) and its PagedLOD pyramid Tile_+XXX_+YYY_L<n>_<path>.osgb. Also read (stages/ingest/README.md
+// "Input layouts"): tile folders of any name (Tile_11, Tile_011_005, tile_11_5, Block_A) under Data/
+// or the folder itself, a flat folder of .osgb files (every file no other one names as a child is a
+// tile's root), a single .osgb file, and no metadata.xml (then planInput wants --srs / --origin).
+// Tiles whose names give no grid position are placed by their bounds (tile_grid.h, placeTiles).
+// Each file is an osg::PagedLOD
 // tree whose inline children (empty RangeDataList entry, child 0 in ContextCapture files) hold the
 // geometry of that level and whose file children name the next level's files.
 //
@@ -46,7 +51,8 @@ struct OsgbPyramidNode {
   std::array<double, 3> boundingCenter{0, 0, 0};  ///< centre of that sphere
 };
 
-/// Reads a tile's whole pyramid, node 0 = the root file `<tileDir>/<tile.name>.osgb`, then
+/// Reads a tile's whole pyramid, node 0 = the root file `<tileDir>/<tile.name>.osgb` (without
+/// one: an empty node, file "", over the folder's files that no other file names as a child), then
 /// breadth first (parents before children). Child file names that do not exist are dropped
 /// silently (normal truncation); unreadable files are errors in `diagnostics` and dropped with
 /// their subtrees. Memory: the whole pyramid of one tile (about twice its finest level).

@@ -298,7 +298,7 @@ TEST(OsgbPlan, ToleratesBadFolders) {
   ASSERT_EQ(p.sources.size(), 2u) << p.diagnostics.summary();
   std::size_t warnings = 0;
   for (const auto& d : p.diagnostics.items) warnings += d.severity == Severity::Warning;
-  EXPECT_GE(warnings, 3u) << p.diagnostics.summary();  // metadata, bad name, empty folder
+  EXPECT_GE(warnings, 2u) << p.diagnostics.summary();  // two folders without .osgb (no metadata.xml: planInput's error)
   EXPECT_EQ(p.sources[0].files.size(), 4u);
   const auto& f13 = p.sources[1].files;
   ASSERT_EQ(f13.size(), 1u);
