@@ -12,7 +12,7 @@ add_library(citylod_engine STATIC ${_engine_srcs})
 target_include_directories(citylod_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(citylod_engine PUBLIC citylod_executor citylod_storage citylod_ingest citylod_simplify
   citylod_lod citylod_export yaml-cpp nlohmann_json::nlohmann_json spdlog::spdlog)
-foreach(_optional citylod_colour citylod_stitch citylod_merge citylod_pack)
+foreach(_optional citylod_colour citylod_stitch citylod_recut citylod_merge citylod_pack)
   if(TARGET ${_optional})
     target_link_libraries(citylod_engine PUBLIC ${_optional})
   endif()

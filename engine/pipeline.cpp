@@ -48,6 +48,7 @@
 #include "engine/colour_phase.h"
 #include "engine/pack_queue.h"
 #include "engine/stitch_phase.h"
+#include "engine/recut_phase.h"
 #include "engine/profile.h"
 #include "engine/progress.h"
 #include "engine/scheduler.h"
@@ -71,6 +72,8 @@ enum StageId : std::uint32_t { kIngest = 0, kLod = 1, kExport = 2, kStageCount =
 constexpr std::size_t kColourProfile = 3;
 /// Profiler index of the stitch phase's jobs (engine/stitch_phase).
 constexpr std::size_t kStitchProfile = 4;
+/// Profiler index of the re-cut phase's jobs (engine/recut_phase).
+constexpr std::size_t kRecutProfile = 5;
 
 struct BuildContext {
   const RunConfig& cfg;
@@ -105,13 +108,16 @@ struct BuildContext {
 
   nlohmann::json colourReport;  ///< the colour phase's report (null when it did not run)
   nlohmann::json stitchReport;  ///< the stitch phase's report (null when it did not run)
+  nlohmann::json recutReport;   ///< the re-cut phase's report (null when it did not run)
+  std::set<TileKey> recutKeep;  ///< nodes of an earlier run's re-cut tree (not stale)
+  std::vector<TileKey> recutLeaves;  ///< this run's re-cut leaves (empty: the input tiles are the leaves)
   std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
   /// The pack queue (lod.pack_queue; null when off) and the lod options that use it.
   std::unique_ptr<PackQueue> packQueue;
   LodOptions lod;
 
   BuildContext(const RunConfig& c, TileStore& s, bool trace)
-      : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour", "stitch"}, trace), lod(c.lod) {
+      : cfg(c), store(s), profiler({"ingest", "lod", "export", "colour", "stitch", "recut"}, trace), lod(c.lod) {
     // The pack queue batches the rebuilt atlases of the lod jobs running at once into one
     // packChartSets call (one GPU launch); results equal packing each alone.
     const bool queue = c.lod.packQueue == "on" || (c.lod.packQueue == "auto" && pack::cudaAvailable());
@@ -237,7 +243,8 @@ bool ingestDone(BuildContext& c, const TileKey& k, const SourceRecord& src, std:
   stamp = sourceStamp(src);
   auto r = c.store.read().getDone("ingest", k);
   if (!r || r->configHash != c.hash[kIngest]) return false;
-  if (!c.store.read().getNode(k)) return false;
+  // A re-cut run moved the ingested mesh out of its node (engine/recut_phase).
+  if (!c.store.read().getNode(k) && !recutHoldsSource(c.store.read(), k, r->outputHash)) return false;
   if (r->inputHash != 0 && r->inputStamp == stamp) return true;
   identity = sourceContentHash(src);
   if (identity != r->inputHash) {
@@ -572,7 +579,7 @@ void invalidateChanged(BuildContext& c) {
 /// keys): their nodes, meshes and textures, source records, completion and failure records, so
 /// the store, the merge pass and the output equal a fresh build's.
 void dropStale(BuildContext& c) {
-  auto inTree = [&](const TileKey& k) { return c.sources.count(k) || c.internal.count(k); };
+  auto inTree = [&](const TileKey& k) { return c.sources.count(k) || c.internal.count(k) || c.recutKeep.count(k); };
   auto txn = c.store.read();
   std::vector<TileKey> nodes, sources;
   std::vector<std::pair<std::string, TileKey>> done, failed;
@@ -790,6 +797,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       }
     }
   }
+  c.recutKeep = recutTreeNodes(store->read());  // the re-cut phase sorts them out
   dropStale(c);
   c.store.write([&](WriteTxn& t) {
     json manifest = {{"format_version", 1}, {"input", cfg.input}, {"format", c.plan.format},
@@ -808,7 +816,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   c.totalCount[kLod] = c.internal.size();
   c.totalCount[kExport] = 0;
 
-  Progress progress(&c.profiler, {"ingest", "lod", "export", "colour", "stitch"}, cfg.budget.memoryBytes, log);
+  Progress progress(&c.profiler, {"ingest", "lod", "export", "colour", "stitch", "recut"}, cfg.budget.memoryBytes, log);
   progress.setTotal(kIngest, c.totalCount[kIngest]);
   progress.setTotal(kLod, c.totalCount[kLod]);
   std::mutex pendMu;
@@ -887,7 +895,11 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   if (cfg.stitch.enabled && part && !scope.stitch)
     throw ConfigError("stitch: a part of a planned build needs the plan's stitch records (stitch.plan): plan again");
   const bool stitchRuns = cfg.stitch.enabled || stitchBefore;
-  const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan || stitchRuns;
+  // The re-cut phase (ingest.recut) likewise; subtree jobs do not re-cut yet.
+  if (cfg.ingest.recut == "on" && (part || colourPlan))
+    throw ConfigError("ingest.recut: on is not supported for subtree jobs yet: set ingest.recut: off (or auto) to plan");
+  const bool recutRuns = !part && !colourPlan && (cfg.ingest.recut != "off" || recutBefore(store->read()));
+  const bool leafBarrier = cfg.runs("colour") || balancedBefore || colourPlan || stitchRuns || recutRuns;
   c.holdLod = leafBarrier;
   {
     std::vector<Job> initial;
@@ -901,6 +913,26 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
       auto txn = store->read();
       for (const auto& [k, src] : c.sources)
         if (txn.getNode(k)) leaves.push_back(k);  // tiles that failed ingest have no node
+    }
+    if (recutRuns) {  // before stitch and colour: they work on the re-cut leaves
+      std::vector<TileKey> sourceKeys;
+      for (const auto& [k, src] : c.sources) sourceKeys.push_back(k);
+      recut::RecutOptions ro;
+      ro.mode = cfg.ingest.recut;
+      ro.tolerance = cfg.lod.borderTolerance;
+      RecutPhaseResult rr = runRecutPhase(*store, sourceKeys, c.plan.frame, ro, cfg.budget, c.profiler, kRecutProfile,
+                                          *log, [&](const TileKey& k) { runIngest(c, k); });
+      stats.peakInFlightBytes = std::max(stats.peakInFlightBytes, rr.peakInFlightBytes);
+      c.recutReport = std::move(rr.report);
+      if (rr.active) {  // the tree above the re-cut leaves replaces the input tiles' tree
+        leaves = c.recutLeaves = rr.leaves;
+        std::vector<TileKey> ready;
+        recutTree(leaves, c.internal, c.pendingChildren, ready);
+        c.heldLod.clear();
+        for (const auto& k : ready) c.heldLod.push_back(Job{kLod, k, estimateLod(c, k)});
+        c.totalCount[kLod] = c.internal.size();
+        progress.setTotal(kLod, c.totalCount[kLod]);
+      }
     }
     if (stitchRuns) {  // before colour: balancing samples the stitched borders
       progress.setTotal(kStitchProfile, 2 * leaves.size());  // a side job and an apply job per tile
@@ -955,7 +987,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   bool noTileRead = false;
   if (!subset) {
     auto txn = store->read();
-    noTileRead = std::none_of(c.sources.begin(), c.sources.end(), [&](const auto& s) { return txn.getNode(s.first).has_value(); });
+    noTileRead = c.recutLeaves.empty() && std::none_of(c.sources.begin(), c.sources.end(), [&](const auto& s) { return txn.getNode(s.first).has_value(); });
   }
   if (!subset && !noTileRead) planOutput(c);
 
@@ -1091,6 +1123,7 @@ BuildSummary runBuild(const RunConfig& cfg, std::shared_ptr<spdlog::logger> log,
   report["tolerated"] = c.tolerated;  // producer quirks read as meant: kind -> files, this run
   if (!c.colourReport.is_null()) report["colour"] = c.colourReport;
   if (!c.stitchReport.is_null()) report["stitch"] = c.stitchReport;
+  if (!c.recutReport.is_null()) report["recut"] = c.recutReport;
   {
     // Which chart placement rebuilt the atlases (parents built in this run): stages/pack on the
     // GPU when CUDA is built in and a device is present, else its CPU path (same placements).

@@ -8,7 +8,11 @@
 // best of N, once per source-UV reuse setting (--reuse on,ray,off: RetextureOptions::reuseSourceUv;
 // "on" bakes reused charts from the source texture where it can (bakeReusedFromSource), "ray"
 // keeps the ray bake for them); --taps N: RetextureOptions::bakeFootprintTaps (default 4, 1 = one
-// bilinear lookup per texel).
+// bilinear lookup per texel); --charts grow with --cone, --raw-cone, --rings, --compactness, --seam,
+// --seg-merge, --max-cone, --max-curv,
+// --max-border, --vmerge, --vrounds: retex::SegmentOptions (stages/retexture/segment.h). The comment line after each run
+// gives charts, faces per chart, utilization and the exact UV coverage (output triangles' UV area
+// in texels over the page texels).
 // Reported per run: bake texels/s per core (baked texels / bake wall / threads), the
 // whole retexture() per input (finer) triangle, speedup against 1 thread, charts that reused
 // their source UVs / all charts, the surface fidelity PSNR against the finer mesh
@@ -122,6 +126,7 @@ int main(int argc, char** argv) {
   double budget = 0;
   int taps = RetextureOptions{}.bakeFootprintTaps;
   std::string charts = RetextureOptions{}.charts;  // --charts source|grow
+  retex::SegmentOptions seg;                         // --cone --raw-cone --rings --compactness --seam --seg-merge
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -138,6 +143,17 @@ int main(int argc, char** argv) {
     else if (a == "--budget") budget = std::atof(next().c_str());
     else if (a == "--taps") taps = std::clamp(std::atoi(next().c_str()), 1, 8);
     else if (a == "--charts") charts = next();
+    else if (a == "--cone") seg.coneDegrees = std::atof(next().c_str());
+    else if (a == "--raw-cone") seg.rawConeDegrees = std::atof(next().c_str());
+    else if (a == "--max-cone") seg.maxConeDegrees = std::atof(next().c_str());
+    else if (a == "--max-curv") seg.maxCurvatureDegrees = std::atof(next().c_str());
+    else if (a == "--max-border") seg.maxBorderAngleDegrees = std::atof(next().c_str());
+    else if (a == "--vmerge") seg.verifiedMergeBelowFaces = std::uint32_t(std::atoi(next().c_str()));
+    else if (a == "--vrounds") seg.verifiedMergeRounds = std::atoi(next().c_str());
+    else if (a == "--rings") seg.smoothRings = std::atoi(next().c_str());
+    else if (a == "--compactness") seg.compactness = std::atof(next().c_str());
+    else if (a == "--seam") seg.seamWeight = std::atof(next().c_str());
+    else if (a == "--seg-merge") seg.mergeBelowFaces = std::uint32_t(std::atoi(next().c_str()));
     else if (a == "--samples") samples = std::uint32_t(std::max(0, std::atoi(next().c_str())));
     else if (a == "--reuse") {
       reuse.clear();
@@ -164,7 +180,9 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: bench_retexture [--production DIR] [--tile NAME]... [--ratio R] [--repeat N] [--threads 1,2] "
-                   "[--reuse on,off] [--samples N] [--budget F] [--taps N]\n");
+                   "[--reuse on,off] [--samples N] [--budget F] [--taps N] [--charts source|grow] [--cone D] "
+                   "[--raw-cone D] [--rings N] [--compactness W] [--seam W] [--seg-merge N] [--max-cone D] "
+                   "[--max-curv D] [--max-border D] [--vmerge N] [--vrounds N]\n");
       return 2;
     }
   }
@@ -220,6 +238,7 @@ int main(int argc, char** argv) {
           ro.bakeReusedFromSource = ru == 1;
           ro.bakeFootprintTaps = taps;
           ro.charts = charts;
+          ro.segment = seg;
           if (budget > 0) ro.maxTexels = std::max<std::uint64_t>(std::uint64_t(budget * double(finerTexels)), 64 * 64);
           RetextureResult rr = retexture(simplified, finer, ro);
           const double wall = secondsSince(t0);
@@ -256,10 +275,22 @@ int main(int argc, char** argv) {
                         s.finerTexelsPerMetre, s.texelsPerMetre, d.charts, d.p5, d.p50, d.p95, d.minChart, d.maxChart,
                         d.maxChart / d.minChart);
           densityLines.push_back(line);
-          std::printf("<!-- %s charts %s: %llu charts, %.1f faces/chart, utilization %.3f, %llu page texels -->\n",
+          // Exact UV coverage: the output triangles' UV area in texels over the page texels.
+          double uvTexels = 0;
+          const Mesh& om = best.mesh;
+          for (std::size_t f = 0; f < om.triangleCount(); ++f) {
+            const std::uint32_t t = om.faceTexture.empty() ? kNoTexture : om.faceTexture[f];
+            if (t == kNoTexture || t >= om.textures.size() || !om.hasUvs()) continue;
+            const float* a = &om.uvs[2 * std::size_t(om.indices[3 * f])];
+            const float* b = &om.uvs[2 * std::size_t(om.indices[3 * f + 1])];
+            const float* c = &om.uvs[2 * std::size_t(om.indices[3 * f + 2])];
+            uvTexels += 0.5 * std::abs(double(b[0] - a[0]) * double(c[1] - a[1]) - double(c[0] - a[0]) * double(b[1] - a[1])) *
+                        double(om.textures[t].width) * double(om.textures[t].height);
+          }
+          std::printf("<!-- %s charts %s: %llu charts, %.1f faces/chart, utilization %.3f, coverage %.3f, %llu page texels -->\n",
                       name.c_str(), charts.c_str(), (unsigned long long)s.charts,
                       double(simplified.triangleCount()) / double(std::max<std::uint64_t>(1, s.charts)), s.utilization,
-                      (unsigned long long)s.texels);
+                      s.texels ? uvTexels / double(s.texels) : 0.0, (unsigned long long)s.texels);
           std::printf("<!-- split %llu source charts %llu -->\n", (unsigned long long)s.splitCharts, (unsigned long long)s.sourceCharts);
         }
       }

@@ -33,6 +33,9 @@ struct IngestOptions {
   /// re-encoding them at jpegQuality: the viewer's mip levels then keep the charts' colours.
   bool fillPadding = true;
   int jpegQuality = 92;  ///< JPEG quality of textures that ingest re-encodes (fillPadding)
+  /// `ingest.recut`: re-cut the leaves into the quadtree's cells before the LOD build
+  /// (stages/recut, engine/recut_phase): "auto" = when they do not line up with the cells, "on", "off".
+  std::string recut = "auto";
   /// `georef.*` / `--srs`, `--origin`: the georeference where the input has none (an OSGB
   /// production without metadata.xml must have one) or replacing its own; heights' datum and
   /// offset (engine/core/georef.h). Applied by planInput for every format.

@@ -25,6 +25,12 @@ OptionTable<I> makeTable() {
          "atlases are ~¾ padding). UVs and geometry unchanged");
   t.range<int>("jpeg_quality", [](I& o) -> int& { return o.jpegQuality; }, 1, 100, "", "85",
                "JPEG quality of the textures ingest re-encodes (`fill_padding`)");
+  t.choice("recut", [](I& o) -> std::string& { return o.recut; }, {"auto", "on", "off"}, "on",
+           "re-cut the leaves into the quadtree's cells before the LOD build (`stages/recut/README.md`): every leaf "
+           "cut at the cell sides, each cell's pieces of every leaf merged into one leaf, so the locked borders are "
+           "the cells' sides; `auto` = when the leaves do not line up with the cells (a leaf off the leaf level, "
+           "crossing its cell's sides or overlapping another by more than `lod.border_tolerance`: rotated, offset or "
+           "irregular tilings, other tilers' 3D Tiles; ContextCapture's grids overrun by ~0.17 m and are not re-cut)");
   return t;
 }
 

@@ -19,8 +19,9 @@ namespace citylod {
 /// Bumped when buildParent's output changes for the same options (2: geometricError from the
 /// sampled Hausdorff distance; 4: the rebuild bake's area filter, lod.bake_taps). Meant for
 /// the lod stage's config hash, so that stores built by an older version redo their parents
-/// on resume. 5: small connected pieces kept (lod.keep_pieces_below).
-inline constexpr int kLodAlgorithmVersion = 5;
+/// on resume. 5: small connected pieces kept (lod.keep_pieces_below). 6: lod.charts grow
+/// rewritten (smoothed cones, curvature budget, verified merges) and the default.
+inline constexpr int kLodAlgorithmVersion = 6;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -57,9 +58,10 @@ struct LodOptions {
   /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map
   /// is clean (RetextureOptions::reuseSourceUv), else LSCM. Off by default (measured no better).
   bool reuseSourceUv = false;
-  /// Rebuilt atlases: "source" charts (from the finer mesh's charts) or "grow" (grown on the
-  /// simplified mesh, RetextureOptions::charts).
-  std::string charts = "source";
+  /// Rebuilt atlases: "grow" (charts grown on the simplified mesh, RetextureOptions::charts; the
+  /// default since 2026-12-24: 20-24% fewer bytes per view at higher PSNR in the viewer benchmark)
+  /// or "source" (from the finer mesh's charts).
+  std::string charts = "grow";
   /// Rebuilt atlases: the bake's area filter, up to bakeTaps x bakeTaps bilinear lookups over a
   /// texel's footprint in the finer texture (RetextureOptions::bakeFootprintTaps); 1 = one.
   int bakeTaps = 4;

@@ -71,11 +71,13 @@ OptionTable<L> makeTable() {
          "overlap), else LSCM. Off: on production5 it measured equal to LSCM within 0.06 dB rendered "
          "(ContextCapture's single-source charts average ~2 faces, where LSCM is already exact); "
          "`stages/retexture/README.md` \"Source-UV reuse\"");
-  t.choice("charts", [](L& o) -> std::string& { return o.charts; }, {"source", "grow"}, "grow",
-           "rebuilt atlases: `source` = charts from the finer mesh's charts (each face votes for the one it covers); "
-           "`grow` = charts grown on the simplified mesh by normal cone and compactness, discs only "
-           "(`stages/retexture/segment.h`; on production5 no larger than the source charts yet: "
-           "`stages/retexture/README.md`)");
+  t.choice("charts", [](L& o) -> std::string& { return o.charts; }, {"source", "grow"}, "source",
+           "rebuilt atlases: `grow` = charts grown on the simplified mesh (smoothed-normal cones, a curvature budget, "
+           "discs only, split only where LSCM fails, small charts merged where the union still maps cleanly: "
+           "`stages/retexture/segment.h`); on production5 2–3x the faces per chart of `source` and 20–24% fewer "
+           "bytes per view at higher PSNR at every distance in the viewer benchmark "
+           "(`bench/quality/RESULTS-viewer.md`); `source` = charts from the finer mesh's charts (each face votes for "
+           "the one it covers; ContextCapture's chart soup leaves 4–6 faces a chart)");
   t.range<int>("bake_taps", [](L& o) -> int& { return o.bakeTaps; }, 1, 8, "", "1",
                "rebuilt atlases: a texel takes the mean of up to N x N bilinear lookups spread over its footprint in "
                "the finer texture (2 x 2 at the usual half density); 1 = one lookup at its centre, which aliases. On "

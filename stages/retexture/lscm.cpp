@@ -151,15 +151,17 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
 
 ParamQuality paramQuality(const std::vector<std::array<double, 3>>& positions,
                           const std::vector<std::array<std::uint32_t, 3>>& triangles,
-                          const std::vector<std::array<double, 2>>& uv) {
+                          const std::vector<std::array<double, 2>>& uv, double bound) {
   ParamQuality q;
-  for (const auto& t : triangles) {
+  for (std::size_t ti = 0; ti < triangles.size(); ++ti) {
+    const auto& t = triangles[ti];
     const Local L = localFrame(positions[t[0]], positions[t[1]], positions[t[2]]);
     if (!(L.area > 1e-12)) continue;
     const auto &a = uv[t[0]], &b = uv[t[1]], &c = uv[t[2]];
     const double ua = uvArea(a, b, c);
     if (!(ua > 0)) {
       ++q.flipped;
+      if (bound > 0) q.bad.push_back(std::uint32_t(ti));
       continue;
     }
     // J = [b-a, c-a] * inverse([q1-q0, q2-q0]); q0 = 0.
@@ -175,6 +177,7 @@ ParamQuality paramQuality(const std::vector<std::array<double, 3>>& positions,
     const double s1 = qq + r, s2 = std::abs(qq - r);
     const double stretch = s2 > 1e-12 ? std::max(s1, 1 / s2) : 1e12;
     q.maxStretch = std::max(q.maxStretch, stretch);
+    if (bound > 0 && !(stretch <= bound)) q.bad.push_back(std::uint32_t(ti));
   }
   return q;
 }

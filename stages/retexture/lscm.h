@@ -21,9 +21,11 @@ bool lscm(const std::vector<std::array<double, 3>>& positions,
 struct ParamQuality {
   std::size_t flipped = 0;   ///< triangles of non-positive UV area (zero-area 3D triangles ignored)
   double maxStretch = 1;     ///< max over triangles of max(sigma_max, 1/sigma_min)
+  /// With a bound > 0: the triangles (indices into `triangles`) flipped or stretched above it.
+  std::vector<std::uint32_t> bad;
 };
 ParamQuality paramQuality(const std::vector<std::array<double, 3>>& positions,
                           const std::vector<std::array<std::uint32_t, 3>>& triangles,
-                          const std::vector<std::array<double, 2>>& uv);
+                          const std::vector<std::array<double, 2>>& uv, double bound = 0);
 
 }  // namespace citylod::retex

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <deque>
 #include <map>
+#include <numeric>
 #include <unordered_map>
 
 #include <tbb/parallel_for.h>
@@ -150,8 +151,12 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
   buildLocal(S, cr.weld, c, P);
   // The checks every parameterization must pass (c.uv in metres, area-normalized).
   auto clean = [&] {
-    const auto q = retex::paramQuality(P, c.tris, c.uv);
-    if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) return false;
+    const auto q = retex::paramQuality(P, c.tris, c.uv, maxStretch);
+    if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) {
+      c.failedFaces.clear();
+      for (std::uint32_t t : q.bad) c.failedFaces.push_back(c.faces[t]);
+      return false;
+    }
     if (c.faces.size() == 1) return true;
     std::vector<V2> metres = c.uv;
     for (auto& p : c.uv) p = {p[0] * density, p[1] * density};
@@ -161,6 +166,7 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
   };
   bool ok = false;
   c.reused = false;
+  c.failedFaces.clear();
   if (options.reuseSourceUv) {
     const std::uint32_t src = vote[c.faces[0]];
     bool single = src != kNoTexture;
@@ -172,6 +178,7 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
   }
   if (!ok) {
     c.sourceUv.clear();
+    c.failedFaces.clear();  // the reuse attempt's, if any
     ok = retex::lscm(P, c.tris, c.uv) && clean();
   }
   if (!ok && c.faces.size() == 1) {  // a degenerate single triangle: keep it, zero area
@@ -239,6 +246,208 @@ void splitChart(const Mesh& S, const ChartsResult& cr, const Chart& c, std::dequ
   }
 }
 
+/// Splits a grown chart that failed (lod.charts: grow) where its map failed: a chart that is not
+/// edge-connected falls apart into its pieces; one or two failed faces (flipped or stretched
+/// over the bound, Chart::failedFaces) are peeled off as charts of their own when the rest stays
+/// one edge-connected disc; otherwise the chart is cut in the two graph Voronoi cells
+/// (breadth-first over face adjacency) of its first failed face (or, when it failed on overlap,
+/// an end of its diameter) and the face farthest from it, both edge-connected. Both parts keep
+/// most of the chart's faces together, where halves along an axis cut a folded chart into crumbs.
+void bisectChart(const Mesh& S, const ChartsResult& cr, const Chart& c, std::deque<Chart>& queue) {
+  const auto& adj = cr.adjacency;
+  const std::size_t n = c.faces.size();
+  std::unordered_map<std::uint32_t, std::uint32_t> in;
+  for (std::size_t k = 0; k < n; ++k) in[c.faces[k]] = std::uint32_t(k);
+  auto neighbours = [&](std::uint32_t k, auto&& fn) {
+    for (int e = 0; e < 3; ++e) {
+      const std::uint32_t o = adj[3 * std::size_t(c.faces[k]) + std::size_t(e)];
+      auto it = o == kNoTexture ? in.end() : in.find(o);
+      if (it != in.end()) fn(it->second);
+    }
+  };
+  // Breadth-first labels from `seeds` (label = index in seeds); returns the last face reached.
+  auto bfs = [&](const std::vector<std::uint32_t>& seeds, std::vector<std::uint32_t>& label) {
+    label.assign(n, kNoTexture);
+    std::deque<std::uint32_t> q;
+    for (std::size_t i = 0; i < seeds.size(); ++i) {
+      label[seeds[i]] = std::uint32_t(i);
+      q.push_back(seeds[i]);
+    }
+    std::uint32_t last = seeds.back();
+    while (!q.empty()) {
+      const std::uint32_t k = q.front();
+      q.pop_front();
+      last = k;
+      neighbours(k, [&](std::uint32_t j) {
+        if (label[j] == kNoTexture) {
+          label[j] = label[k];
+          q.push_back(j);
+        }
+      });
+    }
+    return last;
+  };
+  std::vector<std::uint32_t> label;
+  const std::uint32_t a0 = bfs({0}, label);
+  bool connected = true;
+  for (std::uint32_t l : label) connected = connected && l != kNoTexture;
+  if (!connected) {  // pieces: components in order of their first face
+    std::vector<std::uint32_t> comp(n, kNoTexture);
+    std::uint32_t count = 0;
+    for (std::uint32_t k = 0; k < n; ++k) {
+      if (comp[k] != kNoTexture) continue;
+      std::vector<std::uint32_t> l;
+      bfs({k}, l);
+      for (std::uint32_t j = 0; j < n; ++j)
+        if (l[j] != kNoTexture) comp[j] = count;
+      ++count;
+    }
+    std::vector<Chart> parts(count);
+    for (std::uint32_t k = 0; k < n; ++k) parts[comp[k]].faces.push_back(c.faces[k]);
+    for (auto& p : parts) queue.push_back(std::move(p));
+    return;
+  }
+  // A few faces where the map failed: peel them off when the rest stays one disc (V - E + F =
+  // 1, edge-connected), they become charts of their own.
+  if (!c.failedFaces.empty() && c.failedFaces.size() <= 2 && n > 4 * c.failedFaces.size()) {
+    std::unordered_map<std::uint32_t, std::uint32_t> rest;
+    std::vector<std::uint32_t> keep;
+    for (std::uint32_t f : c.faces)
+      if (std::find(c.failedFaces.begin(), c.failedFaces.end(), f) == c.failedFaces.end()) {
+        rest[f] = std::uint32_t(keep.size());
+        keep.push_back(f);
+      }
+    std::vector<std::uint32_t> vs;
+    long edges2 = 0;
+    DSU d(keep.size());
+    for (std::size_t k = 0; k < keep.size(); ++k)
+      for (int e = 0; e < 3; ++e) {
+        vs.push_back(cr.weld[S.indices[3 * std::size_t(keep[k]) + std::size_t(e)]]);
+        const std::uint32_t o = adj[3 * std::size_t(keep[k]) + std::size_t(e)];
+        auto it = o == kNoTexture ? rest.end() : rest.find(o);
+        edges2 += it != rest.end() ? 1 : 2;
+        if (it != rest.end()) d.unite(std::uint32_t(k), it->second);
+      }
+    std::sort(vs.begin(), vs.end());
+    const long V = long(std::unique(vs.begin(), vs.end()) - vs.begin());
+    bool one = true;
+    for (std::size_t k = 0; k < keep.size(); ++k) one = one && d.find(std::uint32_t(k)) == 0;
+    if (one && V - edges2 / 2 + long(keep.size()) == 1) {
+      Chart r;
+      r.faces = std::move(keep);
+      queue.push_back(std::move(r));
+      for (std::uint32_t f : c.failedFaces) {
+        Chart p;
+        p.faces = {f};
+        queue.push_back(std::move(p));
+      }
+      return;
+    }
+  }
+  // Otherwise in two: around the first failed face (else an end of the diameter) and the face
+  // farthest from it.
+  std::uint32_t a = a0;
+  if (!c.failedFaces.empty()) a = in[c.failedFaces[0]];
+  const std::uint32_t b = bfs({a}, label);
+  bfs({a, b}, label);
+  Chart parts[2];
+  for (std::uint32_t k = 0; k < n; ++k) parts[label[k]].faces.push_back(c.faces[k]);
+  if (parts[0].faces.empty() || parts[1].faces.empty()) {  // a single face cannot fail twice; guard anyway
+    parts[0].faces.assign(c.faces.begin(), c.faces.begin() + std::ptrdiff_t(n / 2));
+    parts[1].faces.assign(c.faces.begin() + std::ptrdiff_t(n / 2), c.faces.end());
+  }
+  for (auto& p : parts) queue.push_back(std::move(p));
+}
+
+/// Whether `faces` (sorted) form one edge-connected disc over welded vertices (V - E + F = 1).
+bool isDisc(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32_t>& faces) {
+  const auto& adj = cr.adjacency;
+  std::vector<std::uint32_t> vs;
+  long edges2 = 0;
+  DSU d(faces.size());
+  auto local = [&](std::uint32_t f) -> std::ptrdiff_t {
+    auto it = std::lower_bound(faces.begin(), faces.end(), f);
+    return it != faces.end() && *it == f ? it - faces.begin() : -1;
+  };
+  for (std::size_t k = 0; k < faces.size(); ++k)
+    for (int e = 0; e < 3; ++e) {
+      vs.push_back(cr.weld[S.indices[3 * std::size_t(faces[k]) + std::size_t(e)]]);
+      const std::uint32_t o = adj[3 * std::size_t(faces[k]) + std::size_t(e)];
+      const std::ptrdiff_t j = o == kNoTexture ? -1 : local(o);
+      edges2 += j >= 0 ? 1 : 2;
+      if (j >= 0) d.unite(std::uint32_t(k), std::uint32_t(j));
+    }
+  for (std::size_t k = 0; k < faces.size(); ++k)
+    if (d.find(std::uint32_t(k)) != 0) return false;
+  std::sort(vs.begin(), vs.end());
+  const long V = long(std::unique(vs.begin(), vs.end()) - vs.begin());
+  return V - edges2 / 2 + long(faces.size()) == 1;
+}
+
+/// lod.charts grow, after every chart passed: charts under segment.verifiedMergeBelowFaces faces
+/// merge into the edge neighbour they share the most edges with where the union is a disc and
+/// its map passes the same checks (xatlas' verified merge). In rounds (at most
+/// segment.verifiedMergeRounds): smallest first, each chart in at most one pair a round, the
+/// pairs parameterized in parallel and applied in order; deterministic.
+void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, std::vector<Chart>& charts,
+                   double density, double maxStretch, const RetextureOptions& options) {
+  const std::uint32_t below = options.segment.verifiedMergeBelowFaces;
+  if (below == 0) return;
+  const auto& adj = cr.adjacency;
+  std::vector<std::uint32_t> owner(S.triangleCount(), kNoTexture);
+  for (int round = 0; round < options.segment.verifiedMergeRounds; ++round) {
+    for (std::size_t i = 0; i < charts.size(); ++i)
+      for (std::uint32_t f : charts[i].faces) owner[f] = std::uint32_t(i);
+    std::vector<std::uint32_t> order(charts.size());
+    std::iota(order.begin(), order.end(), 0u);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::uint32_t a, std::uint32_t b) { return charts[a].faces.size() < charts[b].faces.size(); });
+    std::vector<std::uint8_t> claimed(charts.size(), 0);
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;  // small, neighbour
+    for (std::uint32_t i : order) {
+      if (charts[i].faces.size() >= below) break;
+      if (claimed[i]) continue;
+      std::vector<std::pair<std::uint32_t, std::uint32_t>> nbrs;  // chart, shared edges
+      for (std::uint32_t f : charts[i].faces)
+        for (int e = 0; e < 3; ++e) {
+          const std::uint32_t o = adj[3 * std::size_t(f) + std::size_t(e)];
+          if (o == kNoTexture || owner[o] == i || claimed[owner[o]]) continue;
+          auto it = std::find_if(nbrs.begin(), nbrs.end(), [&](const auto& p) { return p.first == owner[o]; });
+          if (it == nbrs.end()) nbrs.push_back({owner[o], 1});
+          else ++it->second;
+        }
+      if (nbrs.empty()) continue;
+      const auto best = *std::min_element(nbrs.begin(), nbrs.end(), [](const auto& a, const auto& b) {
+        return a.second != b.second ? a.second > b.second : a.first < b.first;
+      });
+      claimed[i] = claimed[best.first] = 1;
+      pairs.push_back({i, best.first});
+    }
+    if (pairs.empty()) break;
+    std::vector<Chart> unions(pairs.size());
+    std::vector<std::uint8_t> good(pairs.size(), 0);
+    tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t k) {
+      Chart& u = unions[k];
+      const auto& a = charts[pairs[k].first].faces;
+      const auto& b = charts[pairs[k].second].faces;
+      u.faces.reserve(a.size() + b.size());
+      std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));
+      if (!isDisc(S, cr, u.faces)) return;
+      bool rej = false;
+      good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
+    });
+    bool any = false;
+    for (std::size_t k = 0; k < pairs.size(); ++k) {
+      if (!good[k]) continue;
+      charts[pairs[k].second] = std::move(unions[k]);
+      charts[pairs[k].first].faces.clear();
+      any = true;
+    }
+    charts.erase(std::remove_if(charts.begin(), charts.end(), [](const Chart& c) { return c.faces.empty(); }), charts.end());
+    if (!any) break;
+  }
+}
+
 }  // namespace
 
 ParamResult parameterizeCharts(const Mesh& simplified, const Finer& finer, const ChartsResult& cr,
@@ -266,11 +475,17 @@ ParamResult parameterizeCharts(const Mesh& simplified, const Finer& finer, const
         continue;
       }
       ++r.splitCharts;
-      splitChart(simplified, cr, c, queue);
+      if (options.charts == "grow" && !c.merged) bisectChart(simplified, cr, c, queue);
+      else splitChart(simplified, cr, c, queue);
     }
   }
   // Deterministic chart order: by first face.
-  std::sort(charts.begin(), charts.end(), [](const Chart& a, const Chart& b) { return a.faces[0] < b.faces[0]; });
+  auto byFirstFace = [](const Chart& a, const Chart& b) { return a.faces[0] < b.faces[0]; };
+  std::sort(charts.begin(), charts.end(), byFirstFace);
+  if (options.charts == "grow") {
+    mergeVerified(simplified, finer, cr, charts, density, maxStretch, options);
+    std::sort(charts.begin(), charts.end(), byFirstFace);
+  }
   return r;
 }
 

@@ -72,8 +72,10 @@ struct RetextureOptions {
   std::uint32_t mergeBelowFaces = 64;
   /// Where charts come from: "source" = each face votes for the finer chart it covers and
   /// edge-connected faces of one vote form a chart (then the small ones merge, see above);
-  /// "grow" = charts grown on the simplified mesh itself by normal cone and compactness
-  /// (retex::growCharts, stages/retexture/segment.h), the source charts ignored.
+  /// "grow" = charts grown on the simplified mesh itself (retex::growCharts,
+  /// stages/retexture/segment.h: smoothed-normal cone, curvature budget, compactness and seam
+  /// length, discs only), the source charts ignored; a grown chart that fails the checks is
+  /// split where its map fails (the failed faces peeled off, else two breadth-first halves).
   std::string charts = "source";
   retex::SegmentOptions segment;  ///< charts: grow
   double mergeNormalDegrees = 50;     ///< degrees, normal cone half angle for merged charts

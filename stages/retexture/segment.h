@@ -3,21 +3,40 @@
 // ContextCapture's chart soup (~5 faces a chart) makes every atlas rebuilt from its charts half
 // to three quarters gutter and fill. The bake reads the finer mesh by ray and closest point, so
 // a rebuilt chart need not follow any source chart: here charts are grown over the simplified
-// mesh's own faces, greedily, in the manner of xatlas' chart growing and D-Charts' planarity
-// term (Julius, Kraevoy, Sheffer 2005):
-//   - seeds in order of decreasing face area (ties: lower face id), each grown while a face
-//     is adjacent across an edge and within `coneDegrees` of the chart's area-weighted mean
-//     normal (so seams fall on creases: walls, roofs and ground part where they meet);
-//   - candidates taken best-first, by normal deviation plus a compactness term (distance of the
-//     face's centroid from the chart's, over the square root of the chart's area), so charts
-//     grow round rather than as strips;
+// mesh's own faces in the manner of D-Charts (Julius, Kraevoy, Sheffer 2005) and xatlas' chart
+// growing, made for photogrammetry noise (a third of a simplified ContextCapture city's edges
+// fold more than 45 degrees, at the scale of its faces):
+//   - planarity on smoothed normals: per face, the area-weighted normal of the faces within
+//     `smoothRings` vertex rings (face -> welded vertex -> face, repeated); a face may join a
+//     chart when its smoothed normal *or* its own normal is within `coneDegrees` of the chart's
+//     proxy normal (the area-weighted mean smoothed normal of its faces): charts cross the folds
+//     of single faces, and the faces beside a clean crease, whose smoothed normals are blended,
+//     still go with their own side; optionally (`rawConeDegrees` < 180) a face's own normal must
+//     also stay within that cone (seams on every crease sharper than it);
+//   - a curvature budget, since LSCM's stretch grows with the cone points it has to flatten:
+//     a vertex becomes interior to a chart only when its angle deficit (2 pi - the angles of
+//     its faces) is at most `maxConeDegrees`, and the deficits of a chart's interior vertices
+//     add up to at most `maxCurvatureDegrees` in magnitude; sharper vertices stay on seams; and
+//     a vertex on a chart's border keeps the chart's angles there under `maxBorderAngleDegrees`
+//     (a conformal map keeps them: a border vertex with more than 2 pi covers itself);
+//   - seeds in order of decreasing flatness of their vertex ring (|sum a n| / sum a, in steps
+//     of 1/256), then area, then face id; each chart grown best-first by a cost of planarity
+//     (smoothed-normal deviation from the proxy over the cone's), compactness (centroid distance
+//     over the chart's equivalent radius, `compactness`) and seam length (`seamWeight` x (1 - 2 x
+//     the fraction of the face's perimeter it shares with the chart): notches fill first);
 //   - a face joins only where the chart stays a topological disc (it shares one edge with the
-//     chart and its third vertex is not yet in it, or it shares two edges and fills a notch):
-//     every chart can be flattened without a cut;
-//   - at most `maxFaces` faces per chart (0: no limit).
-// Deterministic for a given mesh. The caller parameterizes (LSCM) and splits what fails.
+//     chart and its third vertex is not yet in it, or it shares two edges and fills a notch);
+//   - then charts under `mergeBelowFaces` faces merge into the edge neighbour they share the
+//     longest border with, while the union is a disc (V - E + F = 1), the small chart's faces
+//     pass the cone test against the union's proxy and the union keeps the curvature budget,
+//     smallest first, until nothing merges (at most 4 passes).
+// Deterministic for a given mesh (serial, every tie broken by face id). The caller
+// parameterizes (LSCM), checks (flips, overlap, stretch) and splits only what fails
+// (parameterization.cpp: the failed faces peeled off where the rest stays a disc, else two
+// breadth-first halves around the first failed face).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -26,9 +45,25 @@
 namespace citylod::retex {
 
 struct SegmentOptions {
-  double coneDegrees = 40;        ///< half angle of the normal cone around a chart's mean normal
-  double compactness = 0.25;      ///< weight of the centroid-distance term against normal deviation
-  std::uint32_t maxFaces = 4096;  ///< faces per chart at most (0 = no limit)
+  double coneDegrees = 45;         ///< half angle: a face's smoothed normal vs the chart's proxy normal
+  double rawConeDegrees = 180;     ///< half angle: a face's own normal vs the chart's proxy normal (180 = any)
+  /// Largest angle deficit (2 pi - the angles of its faces) of a vertex inside a chart: sharper
+  /// cone points stay on a seam (the flattening's stretch grows with them).
+  double maxConeDegrees = 60;
+  double maxCurvatureDegrees = 180;
+  /// Largest sum of a chart's face angles at a vertex on its border (a conformal map keeps it:
+  /// over 360 the chart covers itself there).
+  double maxBorderAngleDegrees = 350; ///< |sum of the deficits of a chart's interior vertices| at most
+  int smoothRings = 2;             ///< vertex rings the smoothed normals average over (0 = the face's own)
+  double compactness = 0.5;        ///< growth order: weight of the centroid distance / equivalent radius
+  double seamWeight = 0.5;         ///< growth order: weight of (1 - 2 x the perimeter fraction shared with the chart)
+  std::uint32_t maxFaces = 0;      ///< faces per chart at most (0 = no limit)
+  std::uint32_t mergeBelowFaces = 64;  ///< charts under this many faces merge into a neighbour (0 = none)
+  /// After the parameterization (parameterization.cpp): accepted charts under this many faces
+  /// merge into a neighbour where the union's map passes the checks (0 = none), in at most
+  /// `verifiedMergeRounds` rounds.
+  std::uint32_t verifiedMergeBelowFaces = 16;
+  int verifiedMergeRounds = 3;
 };
 
 /// Chart id per face (0 .. count-1), faces connected across edges of `adjacency` (per face f

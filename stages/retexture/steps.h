@@ -86,6 +86,9 @@ struct Chart {
   std::vector<std::array<std::uint32_t, 3>> tris;  ///< chart-local corners per face
   std::vector<V2> uv;                   ///< per chart-local vertex, metres then texels
   double area3 = 0;
+  /// A chart that failed the checks: its faces where the map failed (flipped or stretched above
+  /// the bound; empty when it failed on overlap or the solve), for lod.charts grow's split.
+  std::vector<std::uint32_t> failedFaces;
 };
 
 // --- 1. charts (charts.cpp) ---------------------------------------------------------------------

@@ -1,9 +1,18 @@
 // Charts grown on the simplified mesh (stages/retexture/segment.h, issue 20): deterministic,
 // every face in exactly one chart, charts are edge-connected discs, a box building splits into
-// one chart per wall (or fewer), a plane stays one chart.
+// one chart per wall (or fewer), a plane stays one chart, a noisy plane (per-vertex jitter that
+// folds a third of its edges by more than 45 degrees) stays a few charts; and through
+// retexture() (lod.charts: grow): no flipped triangle, the stretch bound held, every face in
+// one disc chart, the same atlas twice (on all threads and on one).
 #include "stages/retexture/segment.h"
 
 #include <gtest/gtest.h>
+
+#include <opencv2/imgcodecs.hpp>
+#include <tbb/global_control.h>
+
+#include "stages/retexture/lscm.h"
+#include "stages/retexture/retexture.h"
 
 #include <algorithm>
 #include <cmath>
@@ -121,6 +130,20 @@ TEST(Segment, ABoxBuildingIsOneChartPerWallOrFewerAndDeterministic) {
   const auto chartOf = retex::growCharts(m, t.weld, t.adj, {}, n);
   EXPECT_LE(n, 5u) << "four walls and a roof";
   expectPartitionOfDiscs(m, t, chartOf, n);
+  std::uint32_t n2 = 0;
+  EXPECT_EQ(retex::growCharts(m, t.weld, t.adj, {}, n2), chartOf);
+  EXPECT_EQ(n2, n);
+}
+
+TEST(Segment, ABoxBuildingWithARawConeHasSeamsOnItsCreases) {
+  const Mesh m = box(20, 12, 30);
+  const Topology t = topology(m);
+  retex::SegmentOptions o;
+  o.rawConeDegrees = 80;  // a face's own normal within 80 degrees of its chart's
+  std::uint32_t n = 0;
+  const auto chartOf = retex::growCharts(m, t.weld, t.adj, o, n);
+  EXPECT_LE(n, 5u) << "four walls and a roof";
+  expectPartitionOfDiscs(m, t, chartOf, n);
   // No chart crosses a crease of 90 degrees: each chart's faces share one normal.
   for (std::uint32_t c = 0; c < n; ++c) {
     std::set<int> sides;
@@ -128,9 +151,6 @@ TEST(Segment, ABoxBuildingIsOneChartPerWallOrFewerAndDeterministic) {
       if (chartOf[f] == c) sides.insert(int(f / (2 * 36)));
     EXPECT_EQ(sides.size(), 1u) << "chart " << c << " spans " << sides.size() << " sides of the box";
   }
-  std::uint32_t n2 = 0;
-  EXPECT_EQ(retex::growCharts(m, t.weld, t.adj, {}, n2), chartOf);
-  EXPECT_EQ(n2, n);
 }
 
 TEST(Segment, ACylinderIsCutIntoDiscs) {
@@ -155,4 +175,192 @@ TEST(Segment, ACylinderIsCutIntoDiscs) {
   const auto chartOf = retex::growCharts(m, t.weld, t.adj, o, n);
   EXPECT_GE(n, 1u);
   expectPartitionOfDiscs(m, t, chartOf, n);
+}
+
+namespace {
+
+// A 24 x 24 quad grid of 1 m quads on z = 0 with every vertex moved up or down by up to
+// `jitter` metres (a fixed hash of its grid position: the same mesh on every platform).
+Mesh noisyPlane(double jitter, int n = 24) {
+  Mesh m;
+  for (int j = 0; j <= n; ++j)
+    for (int i = 0; i <= n; ++i) {
+      std::uint32_t h = std::uint32_t(i) * 73856093u ^ std::uint32_t(j) * 19349663u;
+      h ^= h >> 13;
+      h *= 0x5bd1e995u;
+      h ^= h >> 15;
+      const double r = double(h % 10007u) / 10006.0 * 2 - 1;  // -1 .. 1
+      m.positions.insert(m.positions.end(), {double(i), double(j), jitter * r});
+    }
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const auto a = std::uint32_t(j * (n + 1) + i), b = a + 1, c = a + std::uint32_t(n + 1), d = c + 1;
+      m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
+    }
+  m.faceTexture.assign(m.triangleCount(), kNoTexture);
+  return m;
+}
+
+// Fraction of interior edges whose two faces' normals differ by more than `degrees`.
+double foldedFraction(const Mesh& m, const Topology& t, double degrees) {
+  auto normal = [&](std::size_t f) {
+    std::array<double, 3> p[3];
+    for (int k = 0; k < 3; ++k)
+      for (int d = 0; d < 3; ++d) p[k][std::size_t(d)] = m.positions[3 * m.indices[3 * f + std::size_t(k)] + std::size_t(d)];
+    const double u[3] = {p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]};
+    const double v[3] = {p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]};
+    std::array<double, 3> n{u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    const double l = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (auto& x : n) x /= l;
+    return n;
+  };
+  std::size_t edges = 0, folded = 0;
+  for (std::size_t f = 0; f < m.triangleCount(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      const std::uint32_t g = t.adj[3 * f + std::size_t(c)];
+      if (g == kNoTexture || g < f) continue;
+      const auto a = normal(f), b = normal(g);
+      ++edges;
+      if (a[0] * b[0] + a[1] * b[1] + a[2] * b[2] < std::cos(degrees * M_PI / 180)) ++folded;
+    }
+  return double(folded) / double(edges);
+}
+
+}  // namespace
+
+TEST(Segment, ANoisyPlaneIsFewCharts) {
+  const Mesh m = noisyPlane(0.7);
+  const Topology t = topology(m);
+  const double folded = foldedFraction(m, t, 45);
+  ASSERT_GT(folded, 0.25) << "the jitter must fold the plane as photogrammetry does";
+  std::uint32_t n = 0;
+  const auto chartOf = retex::growCharts(m, t.weld, t.adj, {}, n);
+  expectPartitionOfDiscs(m, t, chartOf, n);
+  EXPECT_LE(n, 24u) << m.triangleCount() << " faces, " << folded * 100 << "% of the edges folded > 45 degrees";
+  // The same options on the faces' own normals (no smoothing, no curvature budget: a normal
+  // cone on single faces, the first slice of issue 20) fall apart into many more.
+  retex::SegmentOptions raw;
+  raw.smoothRings = 0;
+  raw.coneDegrees = 40;
+  raw.maxConeDegrees = raw.maxCurvatureDegrees = 1e9;
+  raw.mergeBelowFaces = 0;
+  std::uint32_t nRaw = 0;
+  retex::growCharts(m, t.weld, t.adj, raw, nRaw);
+  EXPECT_GT(nRaw, 4 * n);
+  std::uint32_t n2 = 0;
+  EXPECT_EQ(retex::growCharts(m, t.weld, t.adj, {}, n2), chartOf);
+}
+
+namespace {
+
+// The mesh with planar UVs (x, y over its extent) on one grey-gradient PNG page.
+Mesh textured(Mesh m) {
+  double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+  for (std::size_t v = 0; v < m.vertexCount(); ++v)
+    for (int k = 0; k < 2; ++k) {
+      lo[k] = std::min(lo[k], m.positions[3 * v + std::size_t(k)]);
+      hi[k] = std::max(hi[k], m.positions[3 * v + std::size_t(k)]);
+    }
+  m.uvs.clear();
+  for (std::size_t v = 0; v < m.vertexCount(); ++v)
+    for (int k = 0; k < 2; ++k)
+      m.uvs.push_back(float(0.02 + 0.96 * (m.positions[3 * v + std::size_t(k)] - lo[k]) / (hi[k] - lo[k])));
+  const int side = 256;
+  cv::Mat img(side, side, CV_8UC3);
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x) img.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(x), uchar(y), uchar((x * y) % 251));
+  std::vector<unsigned char> buf;
+  cv::imencode(".png", img, buf);
+  Texture tex;
+  tex.format = ImageFormat::Png;
+  tex.width = tex.height = side;
+  tex.channels = 3;
+  tex.bytes.assign(buf.begin(), buf.end());
+  m.textures = {std::move(tex)};
+  m.faceTexture.assign(m.triangleCount(), 0);
+  return m;
+}
+
+// Per output chart (faceChart): no flipped triangle (one sign of UV area in the chart), stretch
+// within `bound` after the chart's own area normalization, an edge-connected disc over the
+// output positions (welded by value); every face in exactly one chart.
+void expectCleanCharts(const Mesh& out, double bound) {
+  ASSERT_EQ(out.faceChart.size(), out.triangleCount());
+  std::map<std::uint32_t, std::vector<std::uint32_t>> charts;
+  for (std::size_t f = 0; f < out.triangleCount(); ++f) charts[out.faceChart[f]].push_back(std::uint32_t(f));
+  std::size_t faces = 0;
+  for (const auto& [id, fs] : charts) {
+    faces += fs.size();
+    const std::uint32_t page = out.faceTexture[fs[0]];
+    const double W = out.textures[page].width, H = out.textures[page].height;
+    std::vector<std::array<double, 3>> P;
+    std::vector<std::array<std::uint32_t, 3>> tris;
+    std::vector<std::array<double, 2>> uv;
+    std::map<std::array<double, 3>, std::uint32_t> local;
+    double signedArea = 0;
+    for (std::uint32_t f : fs) {
+      std::array<std::uint32_t, 3> tri{};
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t v = out.indices[3 * std::size_t(f) + std::size_t(k)];
+        const std::array<double, 3> p{out.positions[3 * v], out.positions[3 * v + 1], out.positions[3 * v + 2]};
+        auto [it, inserted] = local.emplace(p, std::uint32_t(P.size()));
+        if (inserted) {
+          P.push_back(p);
+          uv.push_back({double(out.uvs[2 * v]) * W, double(out.uvs[2 * v + 1]) * H});
+        }
+        tri[std::size_t(k)] = it->second;
+      }
+      tris.push_back(tri);
+      const auto &a = uv[tri[0]], &b = uv[tri[1]], &c = uv[tri[2]];
+      signedArea += (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+    }
+    if (signedArea < 0)
+      for (auto& p : uv) p[1] = -p[1];  // glTF's v runs down: the whole chart mirrored
+    // Area-normalize as the parameterization does (UV area = surface area).
+    double a3 = 0, au = 0;
+    for (const auto& t : tris) {
+      const double e1[3] = {P[t[1]][0] - P[t[0]][0], P[t[1]][1] - P[t[0]][1], P[t[1]][2] - P[t[0]][2]};
+      const double e2[3] = {P[t[2]][0] - P[t[0]][0], P[t[2]][1] - P[t[0]][1], P[t[2]][2] - P[t[0]][2]};
+      const double n[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]};
+      a3 += 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+      au += 0.5 * std::abs((uv[t[1]][0] - uv[t[0]][0]) * (uv[t[2]][1] - uv[t[0]][1]) -
+                           (uv[t[2]][0] - uv[t[0]][0]) * (uv[t[1]][1] - uv[t[0]][1]));
+    }
+    ASSERT_GT(au, 0);
+    const double s = std::sqrt(a3 / au);
+    for (auto& p : uv) p = {p[0] * s, p[1] * s};
+    const auto q = retex::paramQuality(P, tris, uv);
+    EXPECT_EQ(q.flipped, 0u) << "chart " << id << " (" << fs.size() << " faces)";
+    EXPECT_LE(q.maxStretch, bound * 1.01) << "chart " << id << " (" << fs.size() << " faces)";
+    // A disc: V - E + F = 1 over the chart's own vertices.
+    std::set<std::pair<std::uint32_t, std::uint32_t>> edges;
+    for (const auto& t : tris)
+      for (int k = 0; k < 3; ++k)
+        edges.insert({std::min(t[std::size_t(k)], t[std::size_t((k + 1) % 3)]), std::max(t[std::size_t(k)], t[std::size_t((k + 1) % 3)])});
+    EXPECT_EQ(long(P.size()) - long(edges.size()) + long(tris.size()), 1) << "chart " << id << " is not a disc";
+  }
+  EXPECT_EQ(faces, out.triangleCount());
+}
+
+}  // namespace
+
+TEST(Segment, GrownChartsThroughRetextureAreCleanDiscsAndDeterministic) {
+  for (const Mesh& shape : {noisyPlane(0.7), box(20, 12, 30)}) {
+    const Mesh finer = textured(shape);
+    Mesh simplified = shape;  // retexture() ignores its UVs
+    RetextureOptions o;
+    o.charts = "grow";
+    o.texelsPerMetre = 8;
+    const RetextureResult r = retexture(simplified, finer, o);
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    expectCleanCharts(r.mesh, o.maxChartDistortion);
+    EXPECT_LE(r.stats.charts, shape.triangleCount() / 25) << "charts of 25 faces or more on average";
+    RetextureResult again;
+    {
+      tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);  // and on one thread
+      again = retexture(simplified, finer, o);
+    }
+    EXPECT_EQ(again.mesh.uvs, r.mesh.uvs);
+    EXPECT_EQ(again.mesh.faceChart, r.mesh.faceChart);
+  }
 }

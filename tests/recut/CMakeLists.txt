@@ -1,0 +1,1 @@
+citylod_add_test(test_recut SOURCES recut_test.cpp LIBS citylod_recut citylod_cracks citylod_engine)
