@@ -250,11 +250,12 @@ TEST(GeorefCli, HeightOffsetShiftsTheRootTransformAndEgm96IsReported) {
   ASSERT_EQ(t0.size(), 16u);
   ASSERT_EQ(t1.size(), 16u);
   const double up[3] = {t0[8].get<double>(), t0[9].get<double>(), t0[10].get<double>()};
+  const json plain = t0;  // a copy: clang before 16 cannot capture a structured binding
   auto along = [&](const json& t) {
     double a = 0, rest = 0;
-    for (int i = 0; i < 3; ++i) a += (t[12 + i].get<double>() - t0[12 + i].get<double>()) * up[i];
+    for (int i = 0; i < 3; ++i) a += (t[12 + i].get<double>() - plain[12 + i].get<double>()) * up[i];
     for (int i = 0; i < 3; ++i) {
-      const double r = t[12 + i].get<double>() - t0[12 + i].get<double>() - a * up[i];
+      const double r = t[12 + i].get<double>() - plain[12 + i].get<double>() - a * up[i];
       rest += r * r;
     }
     EXPECT_LT(std::sqrt(rest), 1e-6) << "the move is along the origin's up axis";
