@@ -22,6 +22,7 @@ class Hash64 {
   explicit Hash64(std::uint64_t seed = 0) : h_(seed + kP5) {}
 
   Hash64& bytes(const void* data, std::size_t n) {
+    if (n == 0) return *this;  // an empty span may carry a null pointer (memcpy's is nonnull)
     const auto* p = static_cast<const unsigned char*>(data);
     total_ += n;
     if (fill_) {  // complete a pending word
