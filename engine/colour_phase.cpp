@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "engine/core/record_io.h"
+#include "engine/leaf_phase.h"
 #include "engine/scheduler.h"
 
 namespace citylod {
@@ -173,16 +174,35 @@ std::string borderOptionsText(const colour::BorderOptions& o) {
   return s.str();
 }
 
-struct TileState {
-  TileKey key;
-  bool present = false;        ///< the store has the node and its mesh
+/// The colour phase's payload: a leaf's textures (encoded bytes as stored).
+class TexturePayload : public LeafPayload {
+ public:
+  const char* name() const override { return "colour"; }
+  bool hashesTextures() const override { return true; }
+  std::uint64_t hash(const Mesh& m) const override { return texturesHash(m.textures); }
+  std::string encodeBackup(const Mesh& original, std::uint64_t originalHash, std::uint64_t written) const override {
+    return citylod::encodeBackup(Backup{originalHash, written, original.textures});
+  }
+  bool decodeBackup(const std::string& raw, std::uint64_t& written, std::uint64_t& originalHash, Mesh* into) const override {
+    auto b = citylod::decodeBackup(raw, into != nullptr);
+    if (!b || (into && b->textures.size() != into->textures.size())) return false;
+    written = b->writtenHash;
+    originalHash = b->originalHash;
+    if (into) into->textures = std::move(b->textures);
+    return true;
+  }
+  Mesh payloadOf(const Mesh& m) const override {
+    Mesh t;
+    t.textures = m.textures;
+    return t;
+  }
+};
+
+/// What the phase knows of each leaf beside LeafTiles' state.
+struct ColourTile {
   Box3 bounds;
-  std::uint64_t currentHash = 0;   ///< textures in the store now
-  std::uint64_t originalHash = 0;  ///< the original textures (= currentHash unless fromBackup)
   std::uint64_t geometryHash = 0;  ///< positions, UVs, triangles and their textures (samples point into them)
-  bool fromBackup = false;         ///< the store holds our output; the originals are in colour/orig
   std::size_t sampleBytes = 0, applyBytes = 0;
-  std::size_t textures = 0;
   std::size_t encodedBytes = 0;  ///< the original textures' encoded bytes
 };
 
@@ -310,367 +330,319 @@ std::vector<std::pair<std::string, std::string>> colourLeafRecords(const ReadTxn
   return out;
 }
 
+namespace {
+
+/// One run of the phase: its leaves (a part's: the plan's, ours marked local), options and what
+/// the passes found.
+struct ColourRun {
+  ColourRun(TileStore& st, const std::vector<TileKey>& keys, const colour::ColourOptions& o, const BudgetOptions& b,
+            Profiler& profiler, std::size_t profilerStage, spdlog::logger& lg)
+      : store(st), options(o), budget(b), log(lg), tiles(st, payload, keys, profiler, profilerStage, lg) {
+    extra.resize(tiles.size());
+    unreadable.resize(tiles.size());
+  }
+  TileStore& store;
+  const colour::ColourOptions& options;
+  const BudgetOptions& budget;
+  spdlog::logger& log;
+  TexturePayload payload;
+  LeafTiles tiles;
+  std::vector<ColourTile> extra;
+  std::vector<char> local;  ///< balanced here (a part: its own tiles of the plan's)
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
+  std::vector<std::uint64_t> pairHash;
+  std::vector<std::vector<std::size_t>> pairsOf;   ///< pair indices where the tile is the first
+  std::vector<std::vector<std::size_t>> touching;  ///< pair indices touching the tile
+  std::vector<colour::LinkMoments> moments;
+  std::vector<std::size_t> sampleCount;
+  std::vector<char> pairDone;
+  std::vector<std::string> unreadable;  ///< first texture problem seen per tile
+  std::mutex mu;
+  std::uint64_t graphHash = 0;
+  std::vector<colour::GainOffset> graph;
+  bool graphReused = false;
+  std::size_t reusedBorders = 0, sampledBorders = 0, largestJob = 0;
+  ExecutorStats stats1;
+
+  std::uint32_t size() const { return std::uint32_t(tiles.size()); }
+  const TileKey& key(std::size_t i) const { return tiles.keys()[i]; }
+  bool present(std::size_t i) const { return tiles[i].present; }
+};
+
+/// The run's tile list: `leaves`, or a part's plan's tiles with `leaves` among them.
+std::vector<TileKey> runKeys(const std::vector<TileKey>& leaves, const ColourPhaseScope& part) {
+  if (!part.global) return leaves;
+  std::vector<TileKey> all;
+  for (const auto& t : part.global->tiles) all.push_back(t.key);
+  if (!std::is_sorted(all.begin(), all.end(), depthFirstLess) || std::adjacent_find(all.begin(), all.end()) != all.end())
+    throw ConfigError("colour: the colour plan's tiles are not in depth-first order (a damaged plan): plan again");
+  for (const auto& k : leaves)
+    if (!std::binary_search(all.begin(), all.end(), k, depthFirstLess))
+      throw ConfigError("colour: tile " + k.name() + " is not in the colour plan (the input changed since plan): plan again");
+  return all;
+}
+
+/// Which textures are the originals, fingerprints, estimates (one tile at a time); another
+/// part's tiles as the plan saw them, ours checked against it.
+void scanTiles(ColourRun& r, const std::vector<TileKey>& localKeys, const ColourPhaseScope& part) {
+  const std::uint32_t n = r.size();
+  r.local.assign(n, 1);
+  if (part.global)
+    for (std::uint32_t i = 0; i < n; ++i)
+      r.local[i] = std::binary_search(localKeys.begin(), localKeys.end(), r.key(i), depthFirstLess) ? 1 : 0;
+  r.tiles.scan([&](std::size_t i, const Mesh& mesh) {
+    LeafTiles::Tile& t = r.tiles[i];
+    if (mesh.triangleCount() == 0) {  // nothing to balance
+      t.present = t.fromBackup = false;
+      return;
+    }
+    ColourTile& e = r.extra[i];
+    e.bounds = mesh.bounds();
+    e.geometryHash = geometryHash(mesh);
+    for (const auto& tex : mesh.textures) e.encodedBytes += tex.bytes.size();
+    if (t.fromBackup) e.encodedBytes = std::max(e.encodedBytes, t.backupBytes);
+    e.sampleBytes = estimateColourSampleBytes(mesh, 0);
+    e.applyBytes = estimateColourApplyBytes(mesh, e.encodedBytes);
+  }, r.local);
+  if (!part.global) return;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    const auto& g = part.global->tiles[i];
+    LeafTiles::Tile& t = r.tiles[i];
+    if (!r.local[i]) {  // another part's tile: what the plan saw
+      t.present = g.present;
+      t.currentHash = t.originalHash = g.originalHash;
+      r.extra[i].bounds = g.bounds;
+      r.extra[i].geometryHash = g.geometryHash;
+    } else if (t.present != g.present || t.originalHash != g.originalHash || r.extra[i].geometryHash != g.geometryHash) {
+      throw ConfigError("colour: tile " + r.key(i).name() +
+                        " differs from the colour plan's (its mesh or original textures changed since plan): plan again");
+    }
+  }
+}
+
+/// The candidate borders and their sampling hashes; the graph's hash.
+void computeHashes(ColourRun& r, const std::string& configHash) {
+  const std::uint32_t n = r.size();
+  const std::string borderText = borderOptionsText(r.options.border);
+  r.graphHash = fnv(configHash);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    r.graphHash = fnv(keyHex(r.key(i)), r.graphHash);
+    const std::uint64_t v[3] = {r.tiles[i].originalHash, std::uint64_t(r.present(i)), r.extra[i].geometryHash};
+    r.graphHash = fnv(v, sizeof v, r.graphHash);
+  }
+  std::vector<Box3> bounds(n);
+  for (std::uint32_t i = 0; i < n; ++i)
+    if (r.present(i)) bounds[i] = r.extra[i].bounds;
+  r.pairs = colour::candidatePairs(bounds, r.options.border.tolerance);
+  r.pairHash.resize(r.pairs.size());
+  r.pairsOf.assign(n, {});
+  r.touching.assign(n, {});
+  for (std::size_t p = 0; p < r.pairs.size(); ++p) {
+    const auto a = r.pairs[p].first, b = r.pairs[p].second;
+    const std::uint64_t v[4] = {r.tiles[a].originalHash, r.tiles[b].originalHash, r.extra[a].geometryHash, r.extra[b].geometryHash};
+    r.pairHash[p] = fnv(v, sizeof v, fnv(borderText));
+    r.pairsOf[a].push_back(p);
+    r.touching[a].push_back(p);
+    r.touching[b].push_back(p);
+  }
+  r.moments.assign(r.pairs.size(), {});
+  r.sampleCount.assign(r.pairs.size(), 0);
+  r.pairDone.assign(r.pairs.size(), 0);
+}
+
+std::string borderKeyOf(const ColourRun& r, std::size_t p) { return borderKey(r.key(r.pairs[p].first), r.key(r.pairs[p].second)); }
+
+/// Pass 1: every border's samples, reused where the record's hash matches, else sampled: a job per
+/// tile a holds a decoded and one neighbour b at a time.
+void borderPass(ColourRun& r, bool part) {
+  const std::uint32_t n = r.size();
+  {
+    ReadTxn txn = r.store.read();
+    for (std::size_t p = 0; p < r.pairs.size(); ++p)
+      if (auto raw = txn.getMeta(borderKeyOf(r, p)))
+        if (auto bs = decodeBorder(*raw, r.pairHash[p])) {
+          colour::BorderLink l{r.pairs[p].first, r.pairs[p].second, std::move(*bs)};
+          r.moments[p] = colour::momentsOf(l);
+          r.sampleCount[p] = l.samples.samples.size();
+          r.pairDone[p] = 1;
+          ++r.reusedBorders;
+        }
+  }
+  if (part) {  // a part samples nothing: the plan has every border touching its tiles
+    for (std::size_t p = 0; p < r.pairs.size(); ++p)
+      if (!r.pairDone[p] && (r.local[r.pairs[p].first] || r.local[r.pairs[p].second]))
+        throw ConfigError("colour: the colour plan has no border samples of " + r.key(r.pairs[p].first).name() + " | " +
+                          r.key(r.pairs[p].second).name() + " (plan again)");
+    return;
+  }
+  std::vector<Job> jobs;
+  for (std::uint32_t a = 0; a < n; ++a) {
+    std::size_t largestB = 0;
+    bool any = false;
+    for (std::size_t p : r.pairsOf[a])
+      if (!r.pairDone[p]) {
+        any = true;
+        const ColourTile& b = r.extra[r.pairs[p].second];
+        largestB = std::max(largestB, b.sampleBytes + b.encodedBytes);
+      }
+    const ColourTile& ea = r.extra[a];
+    if (any) jobs.push_back(Job{0, r.key(a), std::max(ea.sampleBytes + ea.encodedBytes, ea.sampleBytes + largestB), 0});
+  }
+  for (const Job& j : jobs) r.largestJob = std::max(r.largestJob, j.bytes);
+  r.stats1 = r.tiles.runJobs("border", std::move(jobs), r.budget, [&](const Job&, std::size_t ai, Profiler::Scope& scope) {
+    const std::uint32_t a = std::uint32_t(ai);
+    ReadTxn txn = r.store.read();
+    Mesh ma = r.tiles.loadOriginal(txn, a, true);
+    std::size_t bytesIn = ma.storedBytes(), bytesOut = 0;
+    const colour::TileSampler sa(ma);
+    for (auto& t : ma.textures) std::vector<std::uint8_t>().swap(t.bytes);  // decoded now
+    std::vector<std::pair<std::string, std::string>> records;  // one commit per job
+    for (std::size_t p : r.pairsOf[a]) {
+      if (r.pairDone[p]) continue;
+      const std::uint32_t b = r.pairs[p].second;
+      Mesh mb = r.tiles.loadOriginal(txn, b, true);
+      bytesIn += mb.storedBytes();
+      const colour::TileSampler sb(mb);
+      for (auto& t : mb.textures) std::vector<std::uint8_t>().swap(t.bytes);
+      colour::BorderLink l{a, b, colour::sampleBorder(sa, sb, r.options.border)};
+      const std::string rec = encodeBorder(r.pairHash[p], l.samples);
+      bytesOut += rec.size();
+      records.emplace_back(borderKeyOf(r, p), rec);
+      std::lock_guard lk(r.mu);
+      r.moments[p] = colour::momentsOf(l);
+      r.sampleCount[p] = l.samples.samples.size();
+      ++r.sampledBorders;
+      if (!sb.diagnostics().items.empty() && r.unreadable[b].empty()) r.unreadable[b] = sb.diagnostics().summary();
+    }
+    r.store.write([&](WriteTxn& w) {
+      for (const auto& [k, v] : records) w.putMeta(k, v);
+    });
+    if (!sa.diagnostics().items.empty()) {
+      std::lock_guard lk(r.mu);
+      if (r.unreadable[a].empty()) r.unreadable[a] = sa.diagnostics().summary();
+    }
+    scope.finish(bytesIn, bytesOut, false, false);
+  });
+}
+
+/// Pass 2: the graph solve (reused where its hash matches; a part must reuse the plan's).
+void graphPass(ColourRun& r, bool part) {
+  {
+    ReadTxn txn = r.store.read();
+    if (auto raw = txn.getMeta("colour/graph"))
+      if (auto g = decodeGraph(*raw, r.graphHash, r.size())) r.graph = std::move(*g), r.graphReused = true;
+  }
+  if (r.graphReused) return;
+  if (part) throw ConfigError("colour: the colour plan's graph solution is not for these tiles and options (plan again)");
+  std::vector<colour::LinkMoments> live;
+  for (std::size_t p = 0; p < r.pairs.size(); ++p)
+    if (r.sampleCount[p] > 0) live.push_back(r.moments[p]);
+  r.graph = colour::solveGraph(r.size(), live, r.options.graph);
+  const std::string rec = encodeGraph(r.graphHash, r.graph);
+  r.store.write([&](WriteTxn& w) { w.putMeta("colour/graph", rec); });
+}
+
+/// The plan: the global share of passes 1-2, no tile balanced.
+nlohmann::json fillPlan(ColourRun& r, ColourGlobal& g) {
+  g = {};
+  for (std::uint32_t i = 0; i < r.size(); ++i)
+    g.tiles.push_back({r.key(i), r.present(i), r.extra[i].bounds, r.tiles[i].originalHash, r.extra[i].geometryHash});
+  ReadTxn txn = r.store.read();
+  for (std::size_t p = 0; p < r.pairs.size(); ++p)
+    if (auto raw = txn.getMeta(borderKeyOf(r, p))) g.borders.push_back({r.pairs[p].first, r.pairs[p].second, std::move(*raw)});
+  g.graph = encodeGraph(r.graphHash, r.graph);
+  std::size_t samples = 0;
+  for (std::size_t p = 0; p < r.pairs.size(); ++p) samples += r.sampleCount[p];
+  r.log.info("colour plan: {} tiles, {} borders ({} sampled, {} reused), {} samples, graph solved", r.size(), g.borders.size(),
+             r.sampledBorders, r.reusedBorders, samples);
+  return {{"enabled", true}, {"plan", true}, {"tiles", r.size()}, {"borders", g.borders.size()}, {"samples", samples},
+          {"bordersSampled", r.sampledBorders}, {"bordersReused", r.reusedBorders}, {"graphReused", r.graphReused}};
+}
+
+/// Pass 3: the field solve and texture rewrite, one tile per job (LeafTiles::apply).
+LeafTiles::ApplyStats applyPass(ColourRun& r, const std::string& doneHash) {
+  LeafTiles::ApplyPass pass;
+  pass.leftAsIs = "texture unreadable, tile left as is";
+  pass.doneHash = [&](std::size_t) { return doneHash; };
+  pass.bytes = [&](std::size_t i) {
+    std::size_t samples = 0;
+    for (std::size_t p : r.touching[i]) samples += r.sampleCount[p];
+    // Per border sample its record (~200 B). The border band solve runs after the field is freed
+    // and fits in the field's term of applyBytes on the data measured (production5's largest band
+    // ~10.5 MB against ~42 MB; stages/colour/README.md "Memory").
+    return r.extra[i].applyBytes + samples * 200;
+  };
+  pass.transform = [&](std::size_t i, Mesh& mesh) -> std::string {
+    std::vector<colour::BorderLink> links;
+    {
+      ReadTxn rtx = r.store.read();
+      for (std::size_t p : r.touching[i]) {
+        if (r.sampleCount[p] == 0) continue;
+        auto raw = rtx.getMeta(borderKeyOf(r, p));
+        auto bs = raw ? decodeBorder(*raw, r.pairHash[p]) : std::nullopt;
+        if (!bs) throw StoreError("colour: border samples of " + r.key(r.pairs[p].first).name() + " | " +
+                                  r.key(r.pairs[p].second).name() + " missing");
+        links.push_back({r.pairs[p].first, r.pairs[p].second, std::move(*bs)});
+      }
+    }
+    Diagnostics diag;
+    colour::balanceTile(mesh, std::uint32_t(i), r.graph, links, r.options, &diag);
+    {
+      std::lock_guard lk(r.mu);
+      if (!r.unreadable[i].empty()) return r.unreadable[i];
+    }
+    return diag.items.empty() ? std::string() : diag.items.front().message;
+  };
+  return r.tiles.apply(pass, r.budget);
+}
+
+}  // namespace
+
 ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& leafKeys,
                                  const colour::ColourOptions& options, const BudgetOptions& budget,
                                  const std::string& configHash, Profiler& profiler, std::size_t profilerStage,
                                  spdlog::logger& log, const ColourPhaseScope& part) {
   ColourPhaseResult result;
   const auto tStart = Clock::now();
-  std::vector<TileKey> leaves = leafKeys;
-  std::sort(leaves.begin(), leaves.end(), depthFirstLess);
-  leaves.erase(std::unique(leaves.begin(), leaves.end()), leaves.end());
-  const std::vector<TileKey> localKeys = leaves;
-  // A part of a planned build: the index space is the plan's tiles; only ours are balanced.
-  std::vector<char> local;
-  if (part.global) {
-    std::vector<TileKey> all;
-    for (const auto& t : part.global->tiles) all.push_back(t.key);
-    for (const auto& k : leaves)
-      if (!std::binary_search(all.begin(), all.end(), k, depthFirstLess))
-        throw ConfigError("colour: tile " + k.name() + " is not in the colour plan (the input changed since plan): plan again");
-    local.assign(all.size(), 0);
-    for (std::size_t i = 0; i < all.size(); ++i)
-      local[i] = std::binary_search(leaves.begin(), leaves.end(), all[i], depthFirstLess) ? 1 : 0;
-    leaves = std::move(all);
-  }
-  const std::uint32_t n = std::uint32_t(leaves.size());
-  if (!part.global) local.assign(n, 1);
-  std::map<TileKey, std::uint32_t> indexOf;
-  for (std::uint32_t i = 0; i < n; ++i) indexOf[leaves[i]] = i;
-
-  // ---- prepare: which textures are the originals, fingerprints, estimates (one tile at a time) ----
-  std::vector<TileState> tiles(n);
-  {
-    ReadTxn txn = store.read();
-    for (std::uint32_t i = 0; i < n; ++i) {
-      TileState& s = tiles[i];
-      s.key = leaves[i];
-      if (!local[i]) {  // another part's tile: what the plan saw
-        const auto& g = part.global->tiles[i];
-        s.present = g.present;
-        s.bounds = g.bounds;
-        s.currentHash = s.originalHash = g.originalHash;
-        s.geometryHash = g.geometryHash;
-        continue;
-      }
-      auto mesh = txn.getMesh(s.key, false);
-      if (!mesh || mesh->triangleCount() == 0) continue;
-      s.present = true;
-      s.bounds = mesh->bounds();
-      s.textures = mesh->textures.size();
-      s.geometryHash = geometryHash(*mesh);
-      std::vector<Texture> cur;
-      std::size_t encoded = 0;
-      for (std::uint16_t t = 0; t < mesh->textures.size(); ++t) {
-        auto tex = txn.getTexture(s.key, t);
-        if (!tex) throw StoreError("colour: texture " + std::to_string(t) + " of " + s.key.name() + " missing");
-        encoded += tex->bytes.size();
-        cur.push_back(std::move(*tex));
-      }
-      s.currentHash = texturesHash(cur);
-      s.originalHash = s.currentHash;
-      if (auto raw = txn.getMeta(origKey(s.key))) {
-        auto b = decodeBackup(*raw, false);
-        if (b && b->writtenHash == s.currentHash) {
-          s.fromBackup = true;
-          s.originalHash = b->originalHash;
-          encoded = std::max(encoded, raw->size());
-        }
-      }
-      s.encodedBytes = encoded;
-      s.sampleBytes = estimateColourSampleBytes(*mesh, 0);
-      s.applyBytes = estimateColourApplyBytes(*mesh, encoded);
-    }
-  }
-  if (part.global)
-    for (std::uint32_t i = 0; i < n; ++i) {
-      const auto& g = part.global->tiles[i];
-      if (local[i] && (tiles[i].present != g.present || tiles[i].originalHash != g.originalHash ||
-                       tiles[i].geometryHash != g.geometryHash))
-        throw ConfigError("colour: tile " + leaves[i].name() +
-                          " differs from the colour plan's (its mesh or original textures changed since plan): plan again");
-    }
-  std::size_t restoredTiles = 0, balancedBefore = 0;
-  for (const auto& s : tiles) balancedBefore += s.fromBackup;
-
-  // The mesh of tile i with its original textures.
-  auto loadOriginal = [&](const ReadTxn& txn, std::uint32_t i, std::vector<Texture>* current) -> Mesh {
-    const TileState& s = tiles[i];
-    auto mesh = txn.getMesh(s.key, true);
-    if (!mesh) throw StoreError("colour: mesh of " + s.key.name() + " disappeared");
-    if (current) *current = mesh->textures;
-    if (s.fromBackup) {
-      auto raw = txn.getMeta(origKey(s.key));
-      auto b = raw ? decodeBackup(*raw, true) : std::nullopt;
-      if (!b || b->textures.size() != mesh->textures.size())
-        throw StoreError("colour: backup of the original textures of " + s.key.name() + " is unreadable");
-      mesh->textures = std::move(b->textures);
-    }
-    return std::move(*mesh);
-  };
-
-  // Common to both writers: put the tile's textures (and backup) so that the store shows `textures`.
-  auto commitTile = [&](WriteTxn& w, std::uint32_t i, const Mesh& mesh, const std::vector<Texture>& originals,
-                        std::uint64_t newHash, const std::string& doneHash) {
-    const TileState& s = tiles[i];
-    if (newHash != s.currentHash) {
-      auto info = w.getNode(s.key);
-      if (!info) throw StoreError("colour: node " + s.key.name() + " disappeared");
-      w.putNode(*info, mesh);
-      Backup b;
-      b.originalHash = s.originalHash;
-      b.writtenHash = newHash;
-      b.textures = originals;
-      if (newHash != s.originalHash || s.fromBackup) w.putMeta(origKey(s.key), encodeBackup(b));
-    }
-    w.eraseFailure("colour", s.key);
-    // outputHash: the textures left in the store, so a tile ingested again since is balanced
-    // again even where the graph came out the same.
-    if (!doneHash.empty()) w.putDone("colour", s.key, DoneRecord{doneHash, mesh.storedBytes(), 0, newHash});
-  };
-
-  if (!options.enabled) {
-    // Off: give balanced tiles their originals back.
-    for (std::uint32_t i = 0; i < n; ++i) {
-      if (!tiles[i].fromBackup) continue;
-      ReadTxn txn = store.read();
-      Mesh m = loadOriginal(txn, i, nullptr);
-      const std::vector<Texture> orig = m.textures;
-      store.write([&](WriteTxn& w) { commitTile(w, i, m, orig, tiles[i].originalHash, ""); });
-      ++restoredTiles;
-    }
-    result.report = {{"enabled", false}, {"tiles", n}, {"restoredTiles", restoredTiles}};
+  std::vector<TileKey> localKeys = leafKeys;
+  std::sort(localKeys.begin(), localKeys.end(), depthFirstLess);
+  localKeys.erase(std::unique(localKeys.begin(), localKeys.end()), localKeys.end());
+  ColourRun r(store, runKeys(localKeys, part), options, budget, profiler, profilerStage, log);
+  const std::uint32_t n = r.size();
+  scanTiles(r, localKeys, part);
+  const std::size_t balancedBefore = r.tiles.fromBackupCount();
+  if (!options.enabled) {  // off: balanced tiles get their originals back
+    const std::size_t restored = r.tiles.restoreAll();
+    result.report = {{"enabled", false}, {"tiles", n}, {"restoredTiles", restored}};
     return result;
   }
-
-  // ---- hashes ----
-  const std::string borderText = borderOptionsText(options.border);
-  std::uint64_t graphHash = fnv(configHash);
-  for (const auto& s : tiles) {
-    graphHash = fnv(keyHex(s.key), graphHash);
-    const std::uint64_t v[3] = {s.originalHash, std::uint64_t(s.present), s.geometryHash};
-    graphHash = fnv(v, sizeof v, graphHash);
-  }
-  const std::string doneHash = configHash + "/" + hex(graphHash);
+  computeHashes(r, configHash);
+  const std::string doneHash = configHash + "/" + hex(r.graphHash);
   if (part.global) importColourGlobal(store, *part.global, localKeys);
 
-  // ---- 1. border samples ----
-  std::vector<Box3> bounds(n);
-  for (std::uint32_t i = 0; i < n; ++i)
-    if (tiles[i].present) bounds[i] = tiles[i].bounds;
-  const auto pairs = colour::candidatePairs(bounds, options.border.tolerance);
-  std::vector<std::uint64_t> pairHash(pairs.size());
-  std::vector<std::vector<std::size_t>> pairsOf(n);   // pair indices where the tile is the first
-  std::vector<std::vector<std::size_t>> touching(n);  // pair indices touching the tile
-  for (std::size_t p = 0; p < pairs.size(); ++p) {
-    const auto [a, b] = pairs[p];
-    const std::uint64_t v[4] = {tiles[a].originalHash, tiles[b].originalHash, tiles[a].geometryHash, tiles[b].geometryHash};
-    pairHash[p] = fnv(v, sizeof v, fnv(borderText));
-    pairsOf[a].push_back(p);
-    touching[a].push_back(p);
-    touching[b].push_back(p);
-  }
-  std::vector<colour::LinkMoments> moments(pairs.size());
-  std::vector<std::size_t> sampleCount(pairs.size(), 0);
-  std::vector<char> pairDone(pairs.size(), 0);
-  std::size_t reusedBorders = 0, sampledBorders = 0;
-  {
-    ReadTxn txn = store.read();
-    for (std::size_t p = 0; p < pairs.size(); ++p)
-      if (auto raw = txn.getMeta(borderKey(leaves[pairs[p].first], leaves[pairs[p].second])))
-        if (auto bs = decodeBorder(*raw, pairHash[p])) {
-          colour::BorderLink l{pairs[p].first, pairs[p].second, std::move(*bs)};
-          moments[p] = colour::momentsOf(l);
-          sampleCount[p] = l.samples.samples.size();
-          pairDone[p] = 1;
-          ++reusedBorders;
-        }
-  }
-  std::mutex mu;
-  std::vector<std::string> unreadable(n);  // first texture problem seen per tile
-  ExecutorStats stats1, stats2;
-  std::size_t largestJob = 0;  // a job larger than the budget runs alone
   const auto t1 = Clock::now();
-  {
-    std::vector<Job> jobs;
-    if (part.global)  // a part samples nothing: the plan has every border touching its tiles
-      for (std::size_t p = 0; p < pairs.size(); ++p)
-        if (!pairDone[p] && (local[pairs[p].first] || local[pairs[p].second]))
-          throw ConfigError("colour: the colour plan has no border samples of " + leaves[pairs[p].first].name() + " | " +
-                            leaves[pairs[p].second].name() + " (plan again)");
-    for (std::uint32_t a = 0; a < n && !part.global; ++a) {
-      // a decoded (its encoded bytes dropped once decoded), and one b at a time while it is decoded.
-      std::size_t largestB = 0;
-      bool any = false;
-      for (std::size_t p : pairsOf[a])
-        if (!pairDone[p]) {
-          any = true;
-          const TileState& b = tiles[pairs[p].second];
-          largestB = std::max(largestB, b.sampleBytes + b.encodedBytes);
-        }
-      if (any) jobs.push_back(Job{0, leaves[a], std::max(tiles[a].sampleBytes + tiles[a].encodedBytes, tiles[a].sampleBytes + largestB), 0});
-    }
-    StageSpec spec{"colour-border", 0, [&](const Job& job) {
-                     const std::uint32_t a = indexOf.at(job.key);
-                     Profiler::Scope scope(profiler, profilerStage, "colour border " + job.key.name());
-                     ReadTxn txn = store.read();
-                     Mesh ma = loadOriginal(txn, a, nullptr);
-                     const std::size_t bytesInA = ma.storedBytes();
-                     const colour::TileSampler sa(ma);
-                     for (auto& t : ma.textures) std::vector<std::uint8_t>().swap(t.bytes);  // decoded now
-                     std::size_t bytesIn = bytesInA, bytesOut = 0;
-                     std::vector<std::pair<std::string, std::string>> records;  // one commit per job
-                     for (std::size_t p : pairsOf[a]) {
-                       if (pairDone[p]) continue;
-                       const std::uint32_t b = pairs[p].second;
-                       Mesh mb = loadOriginal(txn, b, nullptr);
-                       bytesIn += mb.storedBytes();
-                       const colour::TileSampler sb(mb);
-                       for (auto& t : mb.textures) std::vector<std::uint8_t>().swap(t.bytes);
-                       colour::BorderLink l{a, b, colour::sampleBorder(sa, sb, options.border)};
-                       const std::string rec = encodeBorder(pairHash[p], l.samples);
-                       bytesOut += rec.size();
-                       records.emplace_back(borderKey(leaves[a], leaves[b]), rec);
-                       std::lock_guard lk(mu);
-                       moments[p] = colour::momentsOf(l);
-                       sampleCount[p] = l.samples.samples.size();
-                       ++sampledBorders;
-                       if (!sb.diagnostics().items.empty() && unreadable[b].empty()) unreadable[b] = sb.diagnostics().summary();
-                     }
-                     store.write([&](WriteTxn& w) {
-                       for (const auto& [k, v] : records) w.putMeta(k, v);
-                     });
-                     if (!sa.diagnostics().items.empty()) {
-                       std::lock_guard lk(mu);
-                       if (unreadable[a].empty()) unreadable[a] = sa.diagnostics().summary();
-                     }
-                     scope.finish(bytesIn, bytesOut, false, false);
-                   }};
-    for (const Job& j : jobs) largestJob = std::max(largestJob, j.bytes);
-    if (!jobs.empty()) {
-      StreamingExecutor exec({spec}, budget.memoryBytes, budget.threads);
-      stats1 = exec.run(std::move(jobs));
-    }
-  }
+  borderPass(r, part.global != nullptr);
   const double borderSeconds = since(t1);
-
-  // ---- 2. graph solve ----
   const auto t2 = Clock::now();
-  std::vector<colour::GainOffset> graph;
-  bool graphReused = false;
-  {
-    ReadTxn txn = store.read();
-    if (auto raw = txn.getMeta("colour/graph"))
-      if (auto g = decodeGraph(*raw, graphHash, n)) graph = std::move(*g), graphReused = true;
-  }
-  if (!graphReused && part.global)
-    throw ConfigError("colour: the colour plan's graph solution is not for these tiles and options (plan again)");
-  if (!graphReused) {
-    std::vector<colour::LinkMoments> live;
-    for (std::size_t p = 0; p < pairs.size(); ++p)
-      if (sampleCount[p] > 0) live.push_back(moments[p]);
-    graph = colour::solveGraph(n, live, options.graph);
-    const std::string rec = encodeGraph(graphHash, graph);
-    store.write([&](WriteTxn& w) { w.putMeta("colour/graph", rec); });
-  }
+  graphPass(r, part.global != nullptr);
   const double graphSeconds = since(t2);
-
-  if (part.planOut) {  // the plan: the global share, no tile is balanced here
-    ColourGlobal& g = *part.planOut;
-    g = {};
-    for (const auto& s : tiles) g.tiles.push_back({s.key, s.present, s.bounds, s.originalHash, s.geometryHash});
-    ReadTxn txn = store.read();
-    for (std::size_t p = 0; p < pairs.size(); ++p)
-      if (auto raw = txn.getMeta(borderKey(leaves[pairs[p].first], leaves[pairs[p].second])))
-        g.borders.push_back({pairs[p].first, pairs[p].second, std::move(*raw)});
-    g.graph = encodeGraph(graphHash, graph);
-    std::size_t samples = 0;
-    for (std::size_t p = 0; p < pairs.size(); ++p) samples += sampleCount[p];
-    result.peakInFlightBytes = stats1.peakInFlightBytes;
-    result.report = {{"enabled", true}, {"plan", true}, {"tiles", n}, {"borders", g.borders.size()}, {"samples", samples},
-                     {"bordersSampled", sampledBorders}, {"bordersReused", reusedBorders}, {"graphReused", graphReused},
-                     {"seconds", {{"border", borderSeconds}, {"graph", graphSeconds}, {"total", since(tStart)}}}};
-    log.info("colour plan: {} tiles, {} borders ({} sampled, {} reused), {} samples, graph solved", n, g.borders.size(),
-             sampledBorders, reusedBorders, samples);
+  if (part.planOut) {
+    result.peakInFlightBytes = r.stats1.peakInFlightBytes;
+    result.report = fillPlan(r, *part.planOut);
+    result.report["seconds"] = {{"border", borderSeconds}, {"graph", graphSeconds}, {"total", since(tStart)}};
     return result;
   }
-
-  // ---- 3. field solve + apply, one tile per job ----
   const auto t3 = Clock::now();
-  std::size_t skipped = 0, changed = 0, unchanged = 0, failed = 0;
-  {
-    std::vector<Job> jobs;
-    ReadTxn txn = store.read();
-    for (std::uint32_t i = 0; i < n; ++i) {
-      if (!tiles[i].present || !local[i]) continue;
-      auto d = txn.getDone("colour", leaves[i]);
-      if (d && d->configHash == doneHash && d->outputHash == tiles[i].currentHash) {
-        ++skipped;
-        continue;
-      }
-      std::size_t samples = 0;
-      for (std::size_t p : touching[i]) samples += sampleCount[p];
-      // Per border sample its record (~200 B). The border band solve runs after the field is
-      // freed and fits in the field's term of applyBytes on the data measured (production5's
-      // largest band ~10.5 MB against ~42 MB; stages/colour/README.md "Memory").
-      jobs.push_back(Job{0, leaves[i], tiles[i].applyBytes + samples * 200, 0});
-    }
-    StageSpec spec{"colour-apply", 0, [&](const Job& job) {
-                     const std::uint32_t i = indexOf.at(job.key);
-                     Profiler::Scope scope(profiler, profilerStage, "colour apply " + job.key.name());
-                     ReadTxn rtx = store.read();
-                     std::vector<colour::BorderLink> links;
-                     for (std::size_t p : touching[i]) {
-                       if (sampleCount[p] == 0) continue;
-                       auto raw = rtx.getMeta(borderKey(leaves[pairs[p].first], leaves[pairs[p].second]));
-                       auto bs = raw ? decodeBorder(*raw, pairHash[p]) : std::nullopt;
-                       if (!bs) throw StoreError("colour: border samples of " + leaves[pairs[p].first].name() + " | " +
-                                                 leaves[pairs[p].second].name() + " missing");
-                       links.push_back({pairs[p].first, pairs[p].second, std::move(*bs)});
-                     }
-                     std::vector<Texture> current;
-                     Mesh mesh = loadOriginal(rtx, i, &current);
-                     const std::vector<Texture> originals = mesh.textures;
-                     const std::size_t bytesIn = mesh.storedBytes();
-                     Diagnostics diag;
-                     colour::balanceTile(mesh, i, graph, links, options, &diag);
-                     std::string problem;
-                     {
-                       std::lock_guard lk(mu);
-                       problem = unreadable[i];
-                     }
-                     for (const auto& d : diag.items)
-                       if (problem.empty()) problem = d.message;
-                     if (!problem.empty()) {
-                       // Left as it is (the current textures stay): a failure record names it.
-                       store.write([&](WriteTxn& w) { w.putFailure("colour", leaves[i], problem); });
-                       log.warn("colour {}: texture unreadable, tile left as is: {}", job.key.name(), problem);
-                       std::lock_guard lk(mu);
-                       ++failed;
-                       scope.finish(bytesIn, 0, true, false);
-                       return;
-                     }
-                     const std::uint64_t newHash = texturesHash(mesh.textures);
-                     store.write([&](WriteTxn& w) { commitTile(w, i, mesh, originals, newHash, doneHash); });
-                     std::lock_guard lk(mu);
-                     ++(newHash == tiles[i].originalHash ? unchanged : changed);
-                     scope.finish(bytesIn, mesh.storedBytes(), false, false);
-                   }};
-    for (const Job& j : jobs) largestJob = std::max(largestJob, j.bytes);
-    if (!jobs.empty()) {
-      StreamingExecutor exec({spec}, budget.memoryBytes, budget.threads);
-      stats2 = exec.run(std::move(jobs));
-    }
-  }
+  const LeafTiles::ApplyStats st = applyPass(r, doneHash);
   const double applySeconds = since(t3);
 
   // ---- report ----
   std::size_t links = 0, samples = 0;
   double gainMin = 1, gainMax = 1, offMin = 0, offMax = 0;
-  for (std::size_t p = 0; p < pairs.size(); ++p)
-    if (sampleCount[p] > 0) ++links, samples += sampleCount[p];
+  for (std::size_t p = 0; p < r.pairs.size(); ++p)
+    if (r.sampleCount[p] > 0) ++links, samples += r.sampleCount[p];
   double gammaMin = 1, gammaMax = 1, logGainMin = 0, logGainMax = 0;
-  for (const auto& g : graph) {
+  for (const auto& g : r.graph) {
     for (std::size_t c = 0; c < 3; ++c) {
       gammaMin = std::min(gammaMin, g.rgbGamma[c]), gammaMax = std::max(gammaMax, g.rgbGamma[c]);
       logGainMin = std::min(logGainMin, g.rgbLogGain[c]), logGainMax = std::max(logGainMax, g.rgbLogGain[c]);
@@ -678,22 +650,22 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
     gainMin = std::min(gainMin, g.gain[0]), gainMax = std::max(gainMax, g.gain[0]);
     offMin = std::min(offMin, g.offset[0]), offMax = std::max(offMax, g.offset[0]);
   }
-  result.failedTiles = failed;
-  result.peakInFlightBytes = std::max(stats1.peakInFlightBytes, stats2.peakInFlightBytes);
+  result.failedTiles = st.failed;
+  result.peakInFlightBytes = std::max(r.stats1.peakInFlightBytes, st.exec.peakInFlightBytes);
   result.report = {
       {"enabled", true},
       {"tiles", localKeys.size()},
       {"tilesInPlan", part.global ? nlohmann::json(n) : nlohmann::json()},
-      {"candidatePairs", pairs.size()},
+      {"candidatePairs", r.pairs.size()},
       {"borders", links},
       {"samples", samples},
-      {"bordersSampled", sampledBorders},
-      {"bordersReused", reusedBorders},
-      {"graphReused", graphReused},
-      {"tilesChanged", changed},
-      {"tilesUnchanged", unchanged},
-      {"tilesSkipped", skipped},
-      {"tilesFailed", failed},
+      {"bordersSampled", r.sampledBorders},
+      {"bordersReused", r.reusedBorders},
+      {"graphReused", r.graphReused},
+      {"tilesChanged", st.changed},
+      {"tilesUnchanged", st.unchanged},
+      {"tilesSkipped", st.skipped},
+      {"tilesFailed", st.failed},
       {"tilesBalancedBefore", balancedBefore},
       {"gainL", {gainMin, gainMax}},
       {"offsetL", {offMin, offMax}},
@@ -701,11 +673,11 @@ ColourPhaseResult runColourPhase(TileStore& store, const std::vector<TileKey>& l
       {"logGainRgb", {logGainMin, logGainMax}},
       {"peakInFlightBytes", result.peakInFlightBytes},
       {"budgetBytes", budget.memoryBytes},
-      {"largestJobBytes", largestJob},
-      {"budgetWaitSeconds", stats1.budgetWaitSeconds + stats2.budgetWaitSeconds},
+      {"largestJobBytes", std::max(r.largestJob, st.largestJob)},
+      {"budgetWaitSeconds", r.stats1.budgetWaitSeconds + st.exec.budgetWaitSeconds},
       {"seconds", {{"border", borderSeconds}, {"graph", graphSeconds}, {"apply", applySeconds}, {"total", since(tStart)}}}};
   log.info("colour: {} tiles, {} borders ({} sampled, {} reused), {} samples; {} tiles changed, {} unchanged, {} skipped, {} failed",
-           n, links, sampledBorders, reusedBorders, samples, changed, unchanged, skipped, failed);
+           n, links, r.sampledBorders, r.reusedBorders, samples, st.changed, st.unchanged, st.skipped, st.failed);
   return result;
 }
 

@@ -179,7 +179,7 @@ std::set<TileKey> withAncestors(const std::vector<TileKey>& keys) {
 /// Erases a node and every record of it (it is no node of this run's tree).
 bool hasMeta(const ReadTxn& txn, const std::string& key) {
   const auto v = txn.getMeta(key);
-  return v && !v->empty();  // an emptied record (the store erases no meta record) is absent
+  return v && !v->empty();  // an emptied record (as stores before WriteTxn::eraseMeta wrote) is absent
 }
 
 void dropNode(WriteTxn& w, const TileKey& k) {
@@ -255,15 +255,13 @@ std::size_t restoreSources(TileStore& store, const std::vector<SourceState>& src
           for (const auto& p : c->pieces) w.putMeta(pieceKey(p.cell, k), "");
     }
   });
-  // Meta records cannot be erased through the store's API: emptied records read as absent
-  // (no decoder accepts an empty value).
   store.write([&](WriteTxn& w) {
     for (const auto& k : cuts) {
       for (const auto& m : {srcKey(k), srchKey(k), cutKey(k)})
-        if (hasMeta(w, m)) w.putMeta(m, "");
+        if (w.getMeta(m)) w.eraseMeta(m);
     }
   });
-  store.write([&](WriteTxn& w) { w.putMeta(kLeavesKey, ""); });
+  store.write([&](WriteTxn& w) { w.eraseMeta(kLeavesKey); });
   log.info("recut: off ({}): {} source tiles put back, {} re-cut nodes dropped", options.mode, restored, dropped);
   
   return restored;
@@ -411,7 +409,7 @@ CellPass buildCells(TileStore& store, const std::vector<SourceState>& src, const
                          auto m = raw && fnv(*raw) == r.piece.hash ? recut::decodeMeshBlob(*raw) : std::nullopt;
                          if (!m) {
                            // Lost: the source is cut again next run.
-                           store.write([&](WriteTxn& w) { w.putMeta(cutKey(sk), ""); });
+                           store.write([&](WriteTxn& w) { w.eraseMeta(cutKey(sk)); });
                            throw StoreError("recut: piece " + r.piece.cell.name() + " of " + sk.name() +
                                             " is missing from the store: run again");
                          }

@@ -10,6 +10,7 @@
 #include <optional>
 
 #include "engine/core/record_io.h"
+#include "engine/leaf_phase.h"
 #include "engine/scheduler.h"
 
 namespace citylod {
@@ -111,17 +112,50 @@ void takeGeometry(Mesh& into, Mesh&& from) {
   into.faceChart = std::move(from.faceChart);
 }
 
-struct TileState {
-  TileKey key;
-  bool present = false;
-  bool remote = false;              ///< another part's tile: only its (imported) side record is here
-  bool fromBackup = false;          ///< the stored geometry is ours: the original is the backup
-  std::uint64_t currentHash = 0;    ///< geometry in the node now
-  std::uint64_t originalHash = 0;   ///< the ingested geometry
+/// The stitch phase's payload: a leaf's geometry (positions, UVs, triangles, face arrays).
+class GeometryPayload : public LeafPayload {
+ public:
+  const char* name() const override { return "stitch"; }
+  bool hashesTextures() const override { return false; }
+  std::uint64_t hash(const Mesh& m) const override { return geometryHash(m); }
+  std::string encodeBackup(const Mesh& original, std::uint64_t, std::uint64_t written) const override {
+    Backup b;
+    b.writtenHash = written;
+    b.geometry = payloadOf(original);
+    return citylod::encodeBackup(b);
+  }
+  bool decodeBackup(const std::string& raw, std::uint64_t& written, std::uint64_t& originalHash, Mesh* into) const override {
+    auto b = citylod::decodeBackup(raw);
+    if (!b) return false;
+    written = b->writtenHash;
+    originalHash = geometryHash(b->geometry);
+    if (into) takeGeometry(*into, std::move(b->geometry));
+    return true;
+  }
+  Mesh payloadOf(const Mesh& m) const override {
+    Mesh g;
+    g.positions = m.positions;
+    g.uvs = m.uvs;
+    g.indices = m.indices;
+    g.faceTexture = m.faceTexture;
+    g.faceChart = m.faceChart;
+    return g;
+  }
+  void updateInfo(NodeInfo& info, const Mesh& mesh) const override {
+    info.contentBounds = mesh.bounds();
+    info.subtreeBounds = info.contentBounds;
+    info.triangles = mesh.triangleCount();
+    info.sourceTriangles = info.triangles;
+  }
+  const char* stateKey() const override { return kStateKey; }
+};
+
+/// What the phase knows of each leaf beside LeafTiles' state.
+struct StitchTile {
+  bool remote = false;           ///< another part's tile: only its (imported) side record is here
   std::size_t geometryBytes = 0;
   std::size_t storedBytes = 0;
-  std::uint64_t sideHash = 0;       ///< original geometry + options
-  std::string doneHash;
+  std::uint64_t sideHash = 0;    ///< original geometry + options
 };
 
 void addJoin(stitch::JoinStats& into, const stitch::JoinStats& j) {
@@ -194,417 +228,319 @@ void importStitchGlobal(TileStore& store, const StitchGlobal& global) {
   });
 }
 
+namespace {
+
+/// One run of the phase: its leaves, options and what the passes found.
+struct StitchRun {
+  StitchRun(TileStore& st, const std::vector<TileKey>& leafKeys, const QuadtreeFrame& fr, const stitch::StitchOptions& o,
+            const BudgetOptions& b, Profiler& profiler, std::size_t profilerStage, spdlog::logger& lg)
+      : store(st), frame(fr), options(o), budget(b), log(lg), tiles(st, payload, leafKeys, profiler, profilerStage, lg) {
+    const std::size_t n = tiles.size();
+    extra.resize(n), clip.assign(n, 0), failure.resize(n), sides.resize(n), edits.resize(n);
+  }
+  TileStore& store;
+  const QuadtreeFrame& frame;
+  const stitch::StitchOptions& options;
+  const BudgetOptions& budget;
+  spdlog::logger& log;
+  GeometryPayload payload;
+  LeafTiles tiles;
+  std::vector<StitchTile> extra;
+  std::vector<std::uint8_t> clip;  ///< the sides each tile is clipped to (facing another present leaf)
+  std::uint64_t optHash = 0;
+  std::mutex mu;
+  std::vector<std::string> failure;  ///< pass 1's problem per tile (the tile is left as it is)
+  std::vector<std::optional<stitch::TileSides>> sides;
+  std::vector<stitch::TileEdits> edits;
+  std::size_t sidesReused = 0, sidesComputed = 0, pairs = 0, corners = 0, joinsReused = 0, largestJob = 0;
+  stitch::PrepareStats prep;
+  stitch::JoinStats join;
+  std::vector<std::pair<std::string, std::string>> records;  ///< join records written and reused
+  ExecutorStats stats1;
+
+  const TileKey& key(std::size_t i) const { return tiles.keys()[i]; }
+  bool present(std::size_t i) const { return tiles[i].present; }
+};
+
+/// Which geometry is the original, the sizes, and the leaves only a plan's side record stands for.
+void scanTiles(StitchRun& r) {
+  r.tiles.scan([&](std::size_t i, const Mesh& mesh) {
+    StitchTile& e = r.extra[i];
+    e.geometryBytes = std::max(mesh.positions.size() * 8 + mesh.uvs.size() * 4 + mesh.indices.size() * 4 +
+                                   mesh.faceTexture.size() * 4 + mesh.faceChart.size() * 4,
+                               r.tiles[i].backupBytes);
+    e.storedBytes = mesh.storedBytes();
+    for (const auto& t : mesh.textures) e.storedBytes += std::size_t(t.width) * t.height / 4;  // encoded, roughly
+  });
+  // Leaves without a mesh here but with a side record (imported from a plan, importStitchGlobal):
+  // another part's tiles, joined with ours, never applied here. Their hash is the record's.
+  ReadTxn txn = r.store.read();
+  for (std::size_t i = 0; i < r.tiles.size(); ++i) {
+    if (r.present(i)) continue;
+    if (auto raw = txn.getMeta(sideKey(r.key(i)))) {
+      std::uint64_t h = 0;
+      if (auto parts = decodeHashed(*raw, 0, &h); parts && parts->size() == 1)
+        if (stitch::decodeSides((*parts)[0])) {
+          r.tiles[i].present = true, r.tiles[i].local = false;
+          r.extra[i].remote = true, r.extra[i].sideHash = h;
+        }
+    }
+  }
+}
+
+/// The options' hash, each tile's clipped sides and side hash.
+void computeHashes(StitchRun& r) {
+  char optText[160];
+  std::snprintf(optText, sizeof optText, "stitch v%d tol %.17g snap %.17g frame %.17g %.17g %.17g %d",
+                stitch::kStitchAlgorithmVersion, r.options.tolerance, r.options.snap, r.frame.originX, r.frame.originY,
+                r.frame.rootSize, r.frame.leafLevel);
+  r.optHash = fnv(std::string(optText));
+  std::vector<std::array<double, 4>> cells;
+  std::vector<std::size_t> at;
+  for (std::size_t i = 0; i < r.tiles.size(); ++i)
+    if (r.present(i)) cells.push_back(stitch::cellOf(r.key(i), r.frame)), at.push_back(i);
+  const auto m = stitch::neighbourSides(cells);
+  for (std::size_t k = 0; k < at.size(); ++k) r.clip[at[k]] = m[k];
+  for (std::size_t i = 0; i < r.tiles.size(); ++i)
+    if (!r.extra[i].remote)
+      r.extra[i].sideHash = fnvU64(r.tiles[i].originalHash, fnv(keyHex(r.key(i)), fnvU64(r.clip[i], r.optHash)));
+}
+
+/// Pass 1: every present tile's side record, reused where its hash matches, else computed (one tile
+/// in memory per job) and committed.
+void sidePass(StitchRun& r) {
+  const std::size_t n = r.tiles.size();
+  {
+    ReadTxn txn = r.store.read();
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!r.present(i)) continue;
+      if (auto raw = txn.getMeta(sideKey(r.key(i))))
+        if (auto parts = decodeHashed(*raw, r.extra[i].sideHash); parts && parts->size() == 1)
+          if (auto sd = stitch::decodeSides((*parts)[0])) r.sides[i] = std::move(*sd), ++r.sidesReused;
+    }
+  }
+  std::vector<Job> jobs;
+  for (std::size_t i = 0; i < n; ++i)
+    if (r.present(i) && !r.extra[i].remote && !r.sides[i]) {
+      jobs.push_back(Job{0, r.key(i), 16 * r.extra[i].geometryBytes + (1u << 20), 0});
+      r.largestJob = std::max(r.largestJob, jobs.back().bytes);
+    }
+  r.stats1 = r.tiles.runJobs("sides", std::move(jobs), r.budget, [&](const Job& job, std::size_t i, Profiler::Scope& scope) {
+    Mesh m = r.tiles.loadOriginal(r.store.read(), i, false);
+    const auto cell = stitch::cellOf(job.key, r.frame);
+    stitch::PrepareStats ps;
+    stitch::TileSides sd;
+    try {
+      ps = stitch::prepareTile(m, cell, r.options, r.clip[i]);
+      sd = stitch::extractSides(m, job.key, cell, r.clip[i]);
+    } catch (const std::bad_alloc&) {
+      throw;
+    } catch (const std::exception& e) {
+      std::lock_guard lk(r.mu);
+      r.failure[i] = e.what();
+      scope.finish(r.extra[i].geometryBytes, 0, true, false);
+      return;
+    }
+    const std::string rec = encodeHashed(r.extra[i].sideHash, {stitch::encodeSides(sd)});
+    r.store.write([&](WriteTxn& w) { w.putMeta(sideKey(job.key), rec); });
+    std::lock_guard lk(r.mu);
+    r.prep.clippedTriangles += ps.clippedTriangles;
+    r.prep.snappedVertices += ps.snappedVertices;
+    r.sides[i] = std::move(sd);
+    ++r.sidesComputed;
+    scope.finish(r.extra[i].geometryBytes, rec.size(), false, false);
+  });
+}
+
+// Join statistics are stored with the record so that a reused record reports the same.
+std::string statsText(const stitch::JoinStats& j) {
+  Writer w;
+  w.put(std::uint64_t(j.matched)), w.put(std::uint64_t(j.inserted)), w.put(std::uint64_t(j.unmatched)), w.put(j.maxMove);
+  return w.s;
+}
+stitch::JoinStats statsOf(const std::string& s) {
+  Reader r{s};
+  stitch::JoinStats j;
+  j.matched = std::size_t(r.get<std::uint64_t>());
+  j.inserted = std::size_t(r.get<std::uint64_t>());
+  j.unmatched = std::size_t(r.get<std::uint64_t>());
+  j.maxMove = r.get<double>();
+  return j;
+}
+void appendEdits(stitch::TileEdits& into, const std::string& record) {
+  auto e = stitch::decodeEdits(record);
+  if (!e) throw StoreError("stitch: unreadable edits record");
+  into.moves.insert(into.moves.end(), e->moves.begin(), e->moves.end());
+  into.splits.insert(into.splits.end(), e->splits.begin(), e->splits.end());
+}
+
+/// A join record (pair or corner) with `parts` payload strings: the stored one where its hash is
+/// `h`, else `make()`'s, added to `fresh`.
+std::vector<std::string> joinRecord(StitchRun& r, const ReadTxn& txn, const std::string& key, std::uint64_t h,
+                                    std::size_t parts, const std::function<std::vector<std::string>()>& make,
+                                    std::vector<std::pair<std::string, std::string>>& fresh) {
+  if (auto raw = txn.getMeta(key))
+    if (auto p = decodeHashed(*raw, h); p && p->size() == parts) {
+      ++r.joinsReused;
+      r.records.emplace_back(key, *raw);
+      return std::move(*p);
+    }
+  std::vector<std::string> p = make();
+  fresh.emplace_back(key, encodeHashed(h, p));
+  r.records.push_back(fresh.back());
+  return p;
+}
+
+/// Pass 2: one record per neighbour pair and per grid corner where 2-4 cells meet, from the side
+/// records only; each tile's edits collected.
+void joinPass(StitchRun& r) {
+  const std::size_t n = r.tiles.size();
+  std::vector<std::pair<std::string, std::string>> fresh;
+  {
+    ReadTxn txn = r.store.read();
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!r.sides[i]) continue;
+      for (std::size_t j = i + 1; j < n; ++j) {
+        if (!r.sides[j] || !stitch::sharedSide(*r.sides[i], *r.sides[j])) continue;
+        ++r.pairs;
+        const std::uint64_t h = fnvU64(r.extra[j].sideHash, fnvU64(r.extra[i].sideHash, r.optHash));
+        const auto parts = joinRecord(r, txn, pairKey(r.key(i), r.key(j)), h, 3, [&] {
+          stitch::TileEdits ea, eb;
+          const auto js = stitch::joinPair(*r.sides[i], *r.sides[j], r.options, ea, eb);
+          return std::vector<std::string>{statsText(js), stitch::encodeEdits(ea), stitch::encodeEdits(eb)};
+        }, fresh);
+        addJoin(r.join, statsOf(parts[0]));
+        appendEdits(r.edits[i], parts[1]);
+        appendEdits(r.edits[j], parts[2]);
+      }
+    }
+    std::map<std::array<double, 2>, std::vector<std::size_t>> cornerTiles;
+    for (std::size_t i = 0; i < n; ++i)
+      if (r.sides[i])
+        for (const auto& c : stitch::cornersOf(*r.sides[i])) cornerTiles[c].push_back(i);
+    for (const auto& [c, members] : cornerTiles) {
+      if (members.size() < 2) continue;
+      ++r.corners;
+      std::uint64_t h = fnv(&c, sizeof c, r.optHash);
+      for (auto i : members) h = fnvU64(r.extra[i].sideHash, h);
+      const std::array<double, 2> at = c;
+      const std::vector<std::size_t>& mem = members;
+      const auto parts = joinRecord(r, txn, cornerKey(at[0], at[1]), h, mem.size() + 1, [&] {
+        std::vector<const stitch::TileSides*> ts;
+        std::vector<stitch::TileEdits> es(mem.size());
+        std::vector<stitch::TileEdits*> ep;
+        for (std::size_t k = 0; k < mem.size(); ++k) ts.push_back(&*r.sides[mem[k]]), ep.push_back(&es[k]);
+        const auto js = stitch::joinCorner(ts, at[0], at[1], r.options, ep);
+        std::vector<std::string> p{statsText(js)};
+        for (const auto& e : es) p.push_back(stitch::encodeEdits(e));
+        return p;
+      }, fresh);
+      addJoin(r.join, statsOf(parts[0]));
+      for (std::size_t k = 0; k < mem.size(); ++k) appendEdits(r.edits[mem[k]], parts[k + 1]);
+    }
+  }
+  if (!fresh.empty())
+    r.store.write([&](WriteTxn& w) {
+      for (const auto& [k, v] : fresh) w.putMeta(k, v);
+    });
+}
+
+}  // namespace
+
 StitchPhaseResult runStitchPhase(TileStore& store, const std::vector<TileKey>& leafKeys, const QuadtreeFrame& frame,
                                  const stitch::StitchOptions& options, const BudgetOptions& budget,
                                  const std::string& configHash, Profiler& profiler, std::size_t profilerStage,
                                  spdlog::logger& log, StitchGlobal* recordsOut) {
   StitchPhaseResult result;
   const auto tStart = Clock::now();
-  std::vector<TileKey> leaves = leafKeys;
-  std::sort(leaves.begin(), leaves.end(), depthFirstLess);
-  leaves.erase(std::unique(leaves.begin(), leaves.end()), leaves.end());
-  const std::size_t n = leaves.size();
-  std::map<TileKey, std::size_t> indexOf;
-  for (std::size_t i = 0; i < n; ++i) indexOf[leaves[i]] = i;
-
-  // ---- which geometry is the original (one tile at a time) ----
-  std::vector<TileState> tiles(n);
-  std::size_t stitchedEarlier = 0;
-  {
-    ReadTxn txn = store.read();
-    for (std::size_t i = 0; i < n; ++i) {
-      TileState& s = tiles[i];
-      s.key = leaves[i];
-      auto mesh = txn.getMesh(s.key, false);
-      if (!mesh) continue;
-      s.currentHash = geometryHash(*mesh);
-      s.originalHash = s.currentHash;
-      s.geometryBytes = mesh->positions.size() * 8 + mesh->uvs.size() * 4 + mesh->indices.size() * 4 +
-                        mesh->faceTexture.size() * 4 + mesh->faceChart.size() * 4;
-      s.storedBytes = mesh->storedBytes();
-      for (const auto& t : mesh->textures) s.storedBytes += std::size_t(t.width) * t.height / 4;  // encoded, roughly
-      if (auto raw = txn.getMeta(origKey(s.key)))
-        if (auto b = decodeBackup(*raw); b && b->writtenHash == s.currentHash) {
-          s.fromBackup = true;
-          s.originalHash = geometryHash(b->geometry);
-          s.geometryBytes = std::max(s.geometryBytes, raw->size());
-          ++stitchedEarlier;
-        }
-      s.present = true;  // an empty mesh too: it has no sides, its neighbours keep theirs
-    }
-  }
-
-  // The original geometry of tile i (textures as stored, with bytes if `withTextures`).
-  auto loadOriginal = [&](const ReadTxn& txn, std::size_t i, bool withTextures) -> Mesh {
-    const TileState& s = tiles[i];
-    auto mesh = txn.getMesh(s.key, withTextures);
-    if (!mesh) throw StoreError("stitch: mesh of " + s.key.name() + " disappeared");
-    if (s.fromBackup) {
-      auto raw = txn.getMeta(origKey(s.key));
-      auto b = raw ? decodeBackup(*raw) : std::nullopt;
-      if (!b) throw StoreError("stitch: backup of the original geometry of " + s.key.name() + " is unreadable");
-      takeGeometry(*mesh, std::move(b->geometry));
-    }
-    return std::move(*mesh);
-  };
-  // Writes `mesh` (geometry `newHash`) as tile i's node, keeping the original geometry once.
-  auto commitTile = [&](WriteTxn& w, std::size_t i, const Mesh& mesh, const Mesh* original, std::uint64_t newHash,
-                        const std::string& doneHash) {
-    const TileState& s = tiles[i];
-    if (newHash != s.currentHash) {
-      auto info = w.getNode(s.key);
-      if (!info) throw StoreError("stitch: node " + s.key.name() + " disappeared");
-      info->contentBounds = mesh.bounds();
-      info->subtreeBounds = info->contentBounds;
-      info->triangles = mesh.triangleCount();
-      info->sourceTriangles = info->triangles;
-      w.putNode(*info, mesh);
-      if (original && newHash != s.originalHash) {
-        Backup b;
-        b.writtenHash = newHash;
-        b.geometry.positions = original->positions;
-        b.geometry.uvs = original->uvs;
-        b.geometry.indices = original->indices;
-        b.geometry.faceTexture = original->faceTexture;
-        b.geometry.faceChart = original->faceChart;
-        w.putMeta(origKey(s.key), encodeBackup(b));
-        if (!w.getMeta(kStateKey)) w.putMeta(kStateKey, "1");
-      }
-    }
-    w.eraseFailure("stitch", s.key);
-    // outputHash: the geometry left in the store, so a tile ingested again since (changed, or
-    // repaired) is applied again even where its edits and original hash came out the same.
-    if (!doneHash.empty()) w.putDone("stitch", s.key, DoneRecord{doneHash, mesh.storedBytes(), 0, newHash});
-  };
-
+  StitchRun r(store, leafKeys, frame, options, budget, profiler, profilerStage, log);
+  const std::size_t n = r.tiles.size();
+  scanTiles(r);
+  const std::size_t stitchedEarlier = r.tiles.fromBackupCount();
   if (!options.enabled) {
-    std::size_t restored = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!tiles[i].fromBackup) continue;
-      ReadTxn txn = store.read();
-      Mesh m = loadOriginal(txn, i, true);
-      store.write([&](WriteTxn& w) {
-        commitTile(w, i, m, nullptr, tiles[i].originalHash, "");
-        w.eraseDone("stitch", tiles[i].key);
-      });
-      ++restored;
-    }
+    const std::size_t restored = r.tiles.restoreAll();
     result.report = {{"enabled", false}, {"tiles", n}, {"restoredTiles", restored}};
     return result;
   }
-
-  // ---- hashes ----
-  char optText[160];
-  std::snprintf(optText, sizeof optText, "stitch v%d tol %.17g snap %.17g frame %.17g %.17g %.17g %d",
-                stitch::kStitchAlgorithmVersion, options.tolerance, options.snap, frame.originX, frame.originY,
-                frame.rootSize, frame.leafLevel);
-  const std::uint64_t optHash = fnv(std::string(optText));
-  // Leaves without a mesh here but with a side record (imported from a plan, importStitchGlobal):
-  // another part's tiles, joined with ours, never applied here. Their hash is the record's.
-  {
-    ReadTxn txn = store.read();
-    for (std::size_t i = 0; i < n; ++i) {
-      if (tiles[i].present) continue;
-      if (auto raw = txn.getMeta(sideKey(leaves[i]))) {
-        std::uint64_t h = 0;
-        if (auto parts = decodeHashed(*raw, 0, &h); parts && parts->size() == 1)
-          if (stitch::decodeSides((*parts)[0])) tiles[i].present = tiles[i].remote = true, tiles[i].sideHash = h;
-      }
-    }
-  }
-  // The sides each tile is clipped to: those facing another present leaf (stitch::neighbourSides).
-  std::vector<std::uint8_t> clip(n, 0);
-  {
-    std::vector<std::array<double, 4>> cells;
-    std::vector<std::size_t> at;
-    for (std::size_t i = 0; i < n; ++i)
-      if (tiles[i].present) cells.push_back(stitch::cellOf(leaves[i], frame)), at.push_back(i);
-    const auto m = stitch::neighbourSides(cells);
-    for (std::size_t k = 0; k < at.size(); ++k) clip[at[k]] = m[k];
-  }
-  for (std::size_t i = 0; i < n; ++i)
-    if (!tiles[i].remote) tiles[i].sideHash = fnvU64(tiles[i].originalHash, fnv(keyHex(tiles[i].key), fnvU64(clip[i], optHash)));
-
-  std::mutex mu;
-  std::vector<std::string> failure(n);
-  ExecutorStats stats1, stats3;
-  std::size_t largestJob = 0;
-
-  // ---- 1. side records ----
+  computeHashes(r);
   const auto t1 = Clock::now();
-  std::vector<std::optional<stitch::TileSides>> sides(n);
-  std::size_t sidesReused = 0, sidesComputed = 0;
-  stitch::PrepareStats prep;
-  {
-    ReadTxn txn = store.read();
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!tiles[i].present) continue;
-      if (auto raw = txn.getMeta(sideKey(leaves[i])))
-        if (auto parts = decodeHashed(*raw, tiles[i].sideHash); parts && parts->size() == 1)
-          if (auto sd = stitch::decodeSides((*parts)[0])) sides[i] = std::move(*sd), ++sidesReused;
-    }
-  }
-  {
-    std::vector<Job> jobs;
-    for (std::size_t i = 0; i < n; ++i)
-      if (tiles[i].present && !tiles[i].remote && !sides[i]) jobs.push_back(Job{0, leaves[i], 16 * tiles[i].geometryBytes + (1u << 20), 0});
-    for (const Job& j : jobs) largestJob = std::max(largestJob, j.bytes);
-    StageSpec spec{"stitch-sides", 0, [&](const Job& job) {
-                     const std::size_t i = indexOf.at(job.key);
-                     Profiler::Scope scope(profiler, profilerStage, "stitch sides " + job.key.name());
-                     ReadTxn txn = store.read();
-                     Mesh m = loadOriginal(txn, i, false);
-                     const auto cell = stitch::cellOf(job.key, frame);
-                     stitch::PrepareStats ps;
-                     stitch::TileSides sd;
-                     try {
-                       ps = stitch::prepareTile(m, cell, options, clip[i]);
-                       sd = stitch::extractSides(m, job.key, cell, clip[i]);
-                     } catch (const std::bad_alloc&) {
-                       throw;
-                     } catch (const std::exception& e) {
-                       std::lock_guard lk(mu);
-                       failure[i] = e.what();
-                       scope.finish(tiles[i].geometryBytes, 0, true, false);
-                       return;
-                     }
-                     const std::string rec = encodeHashed(tiles[i].sideHash, {stitch::encodeSides(sd)});
-                     store.write([&](WriteTxn& w) { w.putMeta(sideKey(job.key), rec); });
-                     std::lock_guard lk(mu);
-                     prep.clippedTriangles += ps.clippedTriangles;
-                     prep.snappedVertices += ps.snappedVertices;
-                     sides[i] = std::move(sd);
-                     ++sidesComputed;
-                     scope.finish(tiles[i].geometryBytes, rec.size(), false, false);
-                   }};
-    if (!jobs.empty()) {
-      StreamingExecutor exec({spec}, budget.memoryBytes, budget.threads);
-      stats1 = exec.run(std::move(jobs));
-    }
-  }
+  sidePass(r);
   const double sideSeconds = since(t1);
-
-  // ---- 2. joins: pair and corner records (from the side records only) ----
   const auto t2 = Clock::now();
-  std::vector<stitch::TileEdits> edits(n);
-  stitch::JoinStats join;
-  std::size_t pairs = 0, corners = 0, joinsReused = 0;
-  std::vector<std::pair<std::string, std::string>> records;  // written ones and reused ones
-  std::vector<std::pair<std::string, std::string>> fresh;    // written ones
-  {
-    ReadTxn txn = store.read();
-    auto editsOf = [](const std::string& s) {
-      auto e = stitch::decodeEdits(s);
-      if (!e) throw StoreError("stitch: unreadable edits record");
-      return std::move(*e);
-    };
-    auto append = [](stitch::TileEdits& into, const stitch::TileEdits& e) {
-      into.moves.insert(into.moves.end(), e.moves.begin(), e.moves.end());
-      into.splits.insert(into.splits.end(), e.splits.begin(), e.splits.end());
-    };
-    // Join statistics are stored with the record so that a reused record reports the same.
-    auto statsText = [](const stitch::JoinStats& j) {
-      Writer w;
-      w.put(std::uint64_t(j.matched)), w.put(std::uint64_t(j.inserted)), w.put(std::uint64_t(j.unmatched)), w.put(j.maxMove);
-      return w.s;
-    };
-    auto statsOf = [](const std::string& s) {
-      Reader r{s};
-      stitch::JoinStats j;
-      j.matched = std::size_t(r.get<std::uint64_t>());
-      j.inserted = std::size_t(r.get<std::uint64_t>());
-      j.unmatched = std::size_t(r.get<std::uint64_t>());
-      j.maxMove = r.get<double>();
-      return j;
-    };
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!sides[i]) continue;
-      for (std::size_t j = i + 1; j < n; ++j) {
-        if (!sides[j] || !stitch::sharedSide(*sides[i], *sides[j])) continue;
-        ++pairs;
-        const std::uint64_t h = fnvU64(tiles[j].sideHash, fnvU64(tiles[i].sideHash, optHash));
-        const std::string key = pairKey(leaves[i], leaves[j]);
-        std::optional<std::vector<std::string>> parts;
-        if (auto raw = txn.getMeta(key)) {
-          parts = decodeHashed(*raw, h);
-          if (parts && parts->size() == 3) {
-            ++joinsReused;
-            records.emplace_back(key, *raw);
-          } else {
-            parts.reset();
-          }
-        }
-        if (!parts) {
-          stitch::TileEdits ea, eb;
-          const auto js = stitch::joinPair(*sides[i], *sides[j], options, ea, eb);
-          parts = std::vector<std::string>{statsText(js), stitch::encodeEdits(ea), stitch::encodeEdits(eb)};
-          fresh.emplace_back(key, encodeHashed(h, *parts));
-          records.push_back(fresh.back());
-        }
-        addJoin(join, statsOf((*parts)[0]));
-        append(edits[i], editsOf((*parts)[1]));
-        append(edits[j], editsOf((*parts)[2]));
-      }
-    }
-    std::map<std::array<double, 2>, std::vector<std::size_t>> cornerTiles;
-    for (std::size_t i = 0; i < n; ++i)
-      if (sides[i])
-        for (const auto& c : stitch::cornersOf(*sides[i])) cornerTiles[c].push_back(i);
-    for (const auto& [c, members] : cornerTiles) {
-      if (members.size() < 2) continue;
-      ++corners;
-      std::uint64_t h = fnv(&c, sizeof c, optHash);
-      for (auto i : members) h = fnvU64(tiles[i].sideHash, h);
-      const std::string key = cornerKey(c[0], c[1]);
-      std::optional<std::vector<std::string>> parts;
-      if (auto raw = txn.getMeta(key)) {
-        parts = decodeHashed(*raw, h);
-        if (parts && parts->size() == members.size() + 1) {
-          ++joinsReused;
-          records.emplace_back(key, *raw);
-        } else {
-          parts.reset();
-        }
-      }
-      if (!parts) {
-        std::vector<const stitch::TileSides*> ts;
-        std::vector<stitch::TileEdits> es(members.size());
-        std::vector<stitch::TileEdits*> ep;
-        for (std::size_t k = 0; k < members.size(); ++k) ts.push_back(&*sides[members[k]]), ep.push_back(&es[k]);
-        const auto js = stitch::joinCorner(ts, c[0], c[1], options, ep);
-        parts = std::vector<std::string>{statsText(js)};
-        for (const auto& e : es) parts->push_back(stitch::encodeEdits(e));
-        fresh.emplace_back(key, encodeHashed(h, *parts));
-        records.push_back(fresh.back());
-      }
-      addJoin(join, statsOf((*parts)[0]));
-      for (std::size_t k = 0; k < members.size(); ++k) append(edits[members[k]], editsOf((*parts)[k + 1]));
-    }
-  }
-  if (!fresh.empty())
-    store.write([&](WriteTxn& w) {
-      for (const auto& [k, v] : fresh) w.putMeta(k, v);
-    });
+  joinPass(r);
   const double joinSeconds = since(t2);
-
   if (recordsOut) {
     recordsOut->records.clear();
     ReadTxn txn = store.read();
     for (std::size_t i = 0; i < n; ++i)
-      if (auto raw = txn.getMeta(sideKey(leaves[i]))) recordsOut->records.emplace_back(sideKey(leaves[i]), *raw);
-    recordsOut->records.insert(recordsOut->records.end(), records.begin(), records.end());
-    result.report = {{"enabled", true}, {"plan", true}, {"tiles", n}, {"pairs", pairs}, {"corners", corners}};
+      if (auto raw = txn.getMeta(sideKey(r.key(i)))) recordsOut->records.emplace_back(sideKey(r.key(i)), *raw);
+    recordsOut->records.insert(recordsOut->records.end(), r.records.begin(), r.records.end());
+    result.report = {{"enabled", true}, {"plan", true}, {"tiles", n}, {"pairs", r.pairs}, {"corners", r.corners}};
     return result;
   }
 
   // ---- 3. apply, one tile per job ----
   const auto t3 = Clock::now();
-  std::size_t skipped = 0, changed = 0, unchanged = 0, failed = 0, missing = 0;
+  std::size_t missing = 0;
   stitch::ApplyStats applied;
-  {
-    std::vector<Job> jobs;
-    ReadTxn txn = store.read();
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!tiles[i].present || tiles[i].remote) continue;
-      tiles[i].doneHash =
-          configHash + "/" + hex(fnv(stitch::encodeEdits(edits[i]), fnvU64(tiles[i].originalHash, fnvU64(clip[i], optHash))));
-      auto d = txn.getDone("stitch", leaves[i]);
-      if (d && d->configHash == tiles[i].doneHash && d->outputHash == tiles[i].currentHash && !failure[i].size()) {
-        ++skipped;
-        continue;
-      }
-      jobs.push_back(Job{0, leaves[i], 16 * tiles[i].geometryBytes + 2 * tiles[i].storedBytes + (1u << 20), 0});
+  LeafTiles::ApplyPass pass;
+  pass.doneHash = [&](std::size_t i) -> std::string {
+    if (!r.failure[i].empty()) return "!";  // pass 1 failed on it: never done, its apply records the failure
+    return configHash + "/" +
+           hex(fnv(stitch::encodeEdits(r.edits[i]), fnvU64(r.tiles[i].originalHash, fnvU64(r.clip[i], r.optHash))));
+  };
+  pass.bytes = [&](std::size_t i) { return 16 * r.extra[i].geometryBytes + 2 * r.extra[i].storedBytes + (1u << 20); };
+  pass.transform = [&](std::size_t i, Mesh& mesh) -> std::string {
+    {
+      std::lock_guard lk(r.mu);
+      if (!r.failure[i].empty()) return r.failure[i];
     }
-    for (const Job& j : jobs) largestJob = std::max(largestJob, j.bytes);
-    StageSpec spec{"stitch-apply", 0, [&](const Job& job) {
-                     const std::size_t i = indexOf.at(job.key);
-                     Profiler::Scope scope(profiler, profilerStage, "stitch apply " + job.key.name());
-                     std::string problem;
-                     {
-                       std::lock_guard lk(mu);
-                       problem = failure[i];
-                     }
-                     ReadTxn rtx = store.read();
-                     Mesh mesh = loadOriginal(rtx, i, true);
-                     const std::size_t bytesIn = mesh.storedBytes();
-                     Mesh original;
-                     stitch::ApplyStats as;
-                     if (problem.empty()) {
-                       try {
-                         original.positions = mesh.positions;
-                         original.uvs = mesh.uvs;
-                         original.indices = mesh.indices;
-                         original.faceTexture = mesh.faceTexture;
-                         original.faceChart = mesh.faceChart;
-                         stitch::prepareTile(mesh, stitch::cellOf(job.key, frame), options, clip[i]);
-                         as = stitch::applyEdits(mesh, edits[i]);
-                         if (const std::string v = mesh.validate(); !v.empty()) problem = "stitched mesh invalid: " + v;
-                       } catch (const std::bad_alloc&) {
-                         throw;
-                       } catch (const std::exception& e) {
-                         problem = e.what();
-                       }
-                     }
-                     if (!problem.empty()) {
-                       // Left as it is (its current geometry stays): a failure record names it.
-                       store.write([&](WriteTxn& w) { w.putFailure("stitch", leaves[i], problem); });
-                       log.warn("stitch {}: tile left as is: {}", job.key.name(), problem);
-                       std::lock_guard lk(mu);
-                       ++failed;
-                       scope.finish(bytesIn, 0, true, false);
-                       return;
-                     }
-                     if (as.missing)
-                       log.warn("stitch {}: {} edits found no vertex or border edge", job.key.name(), as.missing);
-                     const std::uint64_t newHash = geometryHash(mesh);
-                     store.write([&](WriteTxn& w) { commitTile(w, i, mesh, &original, newHash, tiles[i].doneHash); });
-                     std::lock_guard lk(mu);
-                     ++(newHash == tiles[i].originalHash ? unchanged : changed);
-                     applied.moved += as.moved, applied.inserted += as.inserted, applied.dropped += as.dropped;
-                     applied.maxMove = std::max(applied.maxMove, as.maxMove);
-                     missing += as.missing;
-                     scope.finish(bytesIn, mesh.storedBytes(), false, false);
-                   }};
-    if (!jobs.empty()) {
-      StreamingExecutor exec({spec}, budget.memoryBytes, budget.threads);
-      stats3 = exec.run(std::move(jobs));
-    }
-  }
+    stitch::prepareTile(mesh, stitch::cellOf(r.key(i), frame), options, r.clip[i]);
+    const stitch::ApplyStats as = stitch::applyEdits(mesh, r.edits[i]);
+    if (const std::string v = mesh.validate(); !v.empty()) return "stitched mesh invalid: " + v;
+    if (as.missing) log.warn("stitch {}: {} edits found no vertex or border edge", r.key(i).name(), as.missing);
+    std::lock_guard lk(r.mu);
+    applied.moved += as.moved, applied.inserted += as.inserted, applied.dropped += as.dropped;
+    applied.maxMove = std::max(applied.maxMove, as.maxMove);
+    missing += as.missing;
+    return "";
+  };
+  const LeafTiles::ApplyStats st = r.tiles.apply(pass, budget);
   const double applySeconds = since(t3);
 
-  result.failedTiles = failed;
-  result.peakInFlightBytes = std::max(stats1.peakInFlightBytes, stats3.peakInFlightBytes);
+  result.failedTiles = st.failed;
+  result.peakInFlightBytes = std::max(r.stats1.peakInFlightBytes, st.exec.peakInFlightBytes);
   result.report = {{"enabled", true},
                    {"tolerance", options.tolerance},
                    {"snap", options.snap},
                    {"tiles", n},
-                   {"pairs", pairs},
-                   {"corners", corners},
-                   {"sidesComputed", sidesComputed},
-                   {"sidesReused", sidesReused},
-                   {"joinsReused", joinsReused},
-                   {"clippedTriangles", prep.clippedTriangles},
-                   {"snappedVertices", prep.snappedVertices},
-                   {"verticesJoined", join.matched},
-                   {"verticesInserted", join.inserted},
-                   {"verticesUnmatched", join.unmatched},
-                   {"maxMoveMetres", join.maxMove},
+                   {"pairs", r.pairs},
+                   {"corners", r.corners},
+                   {"sidesComputed", r.sidesComputed},
+                   {"sidesReused", r.sidesReused},
+                   {"joinsReused", r.joinsReused},
+                   {"clippedTriangles", r.prep.clippedTriangles},
+                   {"snappedVertices", r.prep.snappedVertices},
+                   {"verticesJoined", r.join.matched},
+                   {"verticesInserted", r.join.inserted},
+                   {"verticesUnmatched", r.join.unmatched},
+                   {"maxMoveMetres", r.join.maxMove},
                    {"verticesMoved", applied.moved},
                    {"verticesAdded", applied.inserted},
                    {"trianglesDropped", applied.dropped},
                    {"editsMissing", missing},
-                   {"tilesChanged", changed},
-                   {"tilesUnchanged", unchanged},
-                   {"tilesSkipped", skipped},
-                   {"tilesFailed", failed},
+                   {"tilesChanged", st.changed},
+                   {"tilesUnchanged", st.unchanged},
+                   {"tilesSkipped", st.skipped},
+                   {"tilesFailed", st.failed},
                    {"tilesStitchedBefore", stitchedEarlier},
                    {"peakInFlightBytes", result.peakInFlightBytes},
-                   {"largestJobBytes", largestJob},
+                   {"largestJobBytes", std::max(r.largestJob, st.largestJob)},
                    {"seconds", {{"sides", sideSeconds}, {"joins", joinSeconds}, {"apply", applySeconds}, {"total", since(tStart)}}}};
   log.info("stitch: {} tiles, {} pairs, {} corners; {} joined, {} inserted, {} unmatched, max move {:.3f} m; {} tiles changed, "
            "{} skipped, {} failed ({:.1f} s)",
-           n, pairs, corners, join.matched, join.inserted, join.unmatched, join.maxMove, changed, skipped, failed,
-           since(tStart));
+           n, r.pairs, r.corners, r.join.matched, r.join.inserted, r.join.unmatched, r.join.maxMove, st.changed, st.skipped,
+           st.failed, since(tStart));
   return result;
 }
 

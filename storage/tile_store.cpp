@@ -634,6 +634,11 @@ void WriteTxn::putMeta(std::string_view key, std::string_view value) {
   s.put(t, s.meta, val(key), codec::encodeMeta(value), "meta", std::string(key));
 }
 
+void WriteTxn::eraseMeta(std::string_view key) {
+  CITYLOD_TXN;
+  s.del(t, s.meta, val(key), "meta", std::string(key));
+}
+
 void WriteTxn::putSource(const SourceRecord& rec) {
   CITYLOD_TXN;
   const auto k = rec.key.encode();

@@ -128,6 +128,7 @@ class ReadTxn {
 class WriteTxn : public ReadTxn {
  public:
   void putMeta(std::string_view key, std::string_view value);
+  void eraseMeta(std::string_view key);  ///< no-op when absent
   void putSource(const SourceRecord& rec);
   void eraseSource(const TileKey& key);
   /// Stores the node, its mesh and its textures (replacing any previous ones, including
