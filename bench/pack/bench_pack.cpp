@@ -1,10 +1,15 @@
-// bench_pack [CHARTS] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
+// bench_pack [CHARTS | --sets F...] [--gutter N] [--shared-gutter] [--max-page N] [--per-atlas] [--no-threads2]
 // [--no-all] [--trials N] [--gpu-only] [--variants F:B,F:B,... [--repeat R]]: packs a chart set (chart_file.h) with the CPU path on 1
 // and 2 threads and the GPU path when present (--gpu-only: the GPU alone, for tuning runs), in one run, and reports net utilization (chart texels without gutter / page
 // texels), gross (with gutter), pages, time and an FNV hash of the placements and page sizes (equal
 // hashes from two builds = equal placements); checks that all runs gave the same placements.
 // --per-atlas: also each source atlas alone (a markdown table) and all atlases as one queue
 // (packChartSets) on CPU x1, CPU x2 and GPU.
+// --sets F1 F2 ... (after the other options): each file is one atlas's chart set (e.g. the nodes of a
+// build, pack_dump_charts --built); per set, all charts together with the options: charts,
+// triangles, net utilization, its bound, gross, pages, CPU x1 / CPU x2 / GPU times (best of
+// --repeat, default 3), the GPU's speed-up over CPU x2 and whether the placements are equal (a
+// markdown table), then the overall figures.
 // --variants: GPU tuning variants in one process (CITYLOD_PACK_CUDA_FLAGS=F, CITYLOD_PACK_CUDA_BLOCKS=B,
 // B 0 = default grid; F d = the build's default flags), each run R times (default 3) on all charts together and compared bit for bit
 // with one CPU x2 run of the same set; prints the CPU x2 time, per variant the times and the ratio.
@@ -61,6 +66,84 @@ void print(const char* label, const PackResult& r, double s) {
   if (r.stats.scaledCharts) std::printf("  (%zu charts scaled down)", r.stats.scaledCharts);
   std::printf("  placements %016llx\n", (unsigned long long)placementHash(r));
 }
+// --sets: one row per chart-set file (one atlas each), CPU x1, CPU x2 and GPU best of `repeat`.
+int benchSets(const std::vector<std::string>& files, PackOptions o, int repeat) {
+  const bool gpu = cudaAvailable();
+  std::printf("bench_pack --sets: %zu sets; gutter %d%s, max page %d, rotations %d, width trials %d; best of %d%s\n\n",
+              files.size(), o.gutter, o.sharedGutter ? " (shared)" : " (owned)", o.maxPageSize, o.rotations,
+              o.widthTrials, repeat, gpu ? "" : "; no GPU in this build or machine");
+  std::printf("| set | charts | triangles | net | bound | gross | pages | CPU x1 | CPU x2 | GPU | x2 / GPU | placements |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  if (gpu) {
+    PackOptions w = o;
+    w.useCuda = true;
+    double s = 0;
+    timed({Chart{}}, w, s);  // context creation, not timed below
+  }
+  int rc = 0;
+  double chart = 0, page = 0, own = 0, gross = 0, t1 = 0, t2 = 0, tg = 0;
+  for (const std::string& f : files) {
+    std::vector<Chart> all;
+    std::string err;
+    if (!bench::readAllCharts(f, all, err)) {
+      std::fprintf(stderr, "bench_pack: %s\n", err.c_str());
+      return 1;
+    }
+    std::size_t tris = 0;
+    for (const auto& c : all) tris += c.triangles.size();
+    auto best = [&](bool cuda, unsigned threads, PackResult& out) {
+      PackOptions p = o;
+      p.useCuda = cuda;
+      p.threads = threads;
+      double m = 1e300;
+      for (int r = 0; r < repeat; ++r) {
+        double s = 0;
+        PackResult res = timed(all, p, s);
+        m = std::min(m, s);
+        if (r == 0) out = std::move(res);
+      }
+      return m;
+    };
+    PackResult r1, r2, rg;
+    const double s1 = best(false, 1, r1), s2 = best(false, 2, r2);
+    double sg = 0;
+    if (gpu) {
+      PackOptions w = o;  // one chart first: the GPU sat idle through the CPU runs
+      w.useCuda = true;
+      timed({all.empty() ? Chart{} : all[0]}, w, sg);
+      sg = best(true, 2, rg);
+    }
+    if (!r1.error.empty() || !r2.error.empty() || (gpu && !rg.error.empty())) {
+      std::fprintf(stderr, "bench_pack: %s: %s%s%s\n", f.c_str(), r1.error.c_str(), r2.error.c_str(), rg.error.c_str());
+      return 1;
+    }
+    const bool eq = same(r1, r2) && (!gpu || same(r1, rg));
+    if (!eq) rc = 1;
+    std::string name = f.substr(f.find_last_of('/') + 1), pages;
+    if (name.size() > 7 && name.compare(name.size() - 7, 7, ".charts") == 0) name.resize(name.size() - 7);
+    for (const auto& p : r1.pageSizes) pages += (pages.empty() ? "" : " ") + std::to_string(p[0]) + "x" + std::to_string(p[1]);
+    char g[32] = "-", x[32] = "-";
+    if (gpu) {
+      std::snprintf(g, sizeof g, "%.3f s", sg);
+      std::snprintf(x, sizeof x, "%.2fx", s2 / sg);
+    }
+    std::printf("| %s | %zu | %zu | %.2f%% | %.2f%% | %.2f%% | %s | %.3f s | %.3f s | %s | %s | %s %016llx |\n", name.c_str(),
+                all.size(), tris, 100 * r1.stats.netUtilization, 100 * r1.stats.netBound,
+                100 * r1.stats.grossUtilization, pages.c_str(), s1, s2, g, x,
+                eq ? (gpu ? "EQUAL" : "x1 = x2") : "DIFFER", (unsigned long long)placementHash(r1));
+    std::fflush(stdout);
+    chart += double(r1.stats.chartTexels);
+    gross += double(r1.stats.grossTexels);
+    page += double(r1.stats.pageTexels);
+    if (r1.stats.netBound > 0) own += double(r1.stats.chartTexels) / r1.stats.netBound;
+    t1 += s1, t2 += s2, tg += sg;
+  }
+  std::printf("\nall sets: net %.2f%% (bound %.2f%%), gross %.2f%%; sum of times CPU x1 %.3f s, CPU x2 %.3f s", 100 * chart / page,
+              100 * chart / own, 100 * gross / page, t1, t2);
+  if (gpu) std::printf(", GPU %.3f s (%.2fx)", tg, t2 / tg);
+  std::printf("; placements %s\n", rc ? "DIFFER somewhere" : gpu ? "EQUAL on every set" : "x1 = x2 on every set");
+  return rc;
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -68,6 +151,7 @@ int main(int argc, char** argv) {
   PackOptions o;
   bool perAtlas = false, skip2 = false, skipAll = false, gpuOnly = false;
   std::string variants;
+  std::vector<std::string> setFiles;
   int repeat = 3;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--gutter") && i + 1 < argc) o.gutter = std::atoi(argv[++i]);
@@ -80,8 +164,11 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--trials") && i + 1 < argc) o.widthTrials = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--variants") && i + 1 < argc) variants = argv[++i];
     else if (!std::strcmp(argv[i], "--repeat") && i + 1 < argc) repeat = std::max(1, std::atoi(argv[++i]));
-    else path = argv[i];
+    else if (!std::strcmp(argv[i], "--sets")) {
+      while (i + 1 < argc) setFiles.push_back(argv[++i]);
+    } else path = argv[i];
   }
+  if (!setFiles.empty()) return benchSets(setFiles, o, repeat);
   std::vector<bench::ChartAtlas> atlases;
   std::string err;
   if (!bench::readChartFile(path, atlases, err)) {

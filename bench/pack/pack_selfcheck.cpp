@@ -1,9 +1,13 @@
-// pack_selfcheck [CHARTS]: for the GPU machine (no GoogleTest there). Packs the benchmark chart
-// set and synthetic sets with the CPU path and the CUDA path and compares placements bit for bit.
+// pack_selfcheck [CHARTS [MORE...]]: for the GPU machine (no GoogleTest there). Packs the benchmark
+// chart set (CHARTS, default data/tile012_L19: all its charts together, owned and shared gutter, and
+// each of its atlases as a set of the queue), further chart sets (MORE, default the default build's
+// grown-chart sets data/p5grow_*: each owned and shared gutter, and as a set of the queue) and
+// synthetic sets with the CPU path and the CUDA path and compares placements bit for bit.
 // Exit 0: all equal; 1: a difference or an error; 3: no usable GPU in this build or machine.
 #include <chrono>
 #include <cstdio>
 #include <random>
+#include <string>
 
 #include "bench/pack/chart_file.h"
 
@@ -89,10 +93,29 @@ int main(int argc, char** argv) {
   PackOptions sh;
   sh.sharedGutter = true;
   rc |= compare("production, shared gutter 2", all, sh);
-  // The queue: every atlas's charts as its own set, all in one packChartSets call (one GPU
-  // launch, sets on concurrent block groups), against each set packed alone on the CPU.
+  // The further sets (default: the grown charts of the default build's nodes, one atlas each).
+  std::vector<std::string> more;
+  for (int i = 2; i < argc; ++i) more.push_back(argv[i]);
+  if (argc <= 2)
+    more = {CITYLOD_PACK_DATA_DIR "/p5grow_L1_largest.charts", CITYLOD_PACK_DATA_DIR "/p5grow_L0_root.charts"};
+  std::vector<std::vector<Chart>> moreSets;
+  for (const std::string& f : more) {
+    std::vector<Chart> cs;
+    if (!bench::readAllCharts(f, cs, err)) {
+      std::printf("pack_selfcheck: %s\n", err.c_str());
+      return 1;
+    }
+    std::string name = f.substr(f.find_last_of('/') + 1);
+    name = name.substr(0, name.find('.'));
+    rc |= compare((name + ", gutter 2").c_str(), cs, PackOptions{});
+    rc |= compare((name + ", shared 2").c_str(), cs, sh);
+    moreSets.push_back(std::move(cs));
+  }
+  // The queue: every atlas's charts as its own set, the further sets, all in one packChartSets
+  // call (one GPU launch, sets on concurrent block groups), against each set packed alone on the CPU.
   std::vector<std::vector<Chart>> sets;
   for (const auto& a : atlases) sets.push_back(a.charts);
+  for (auto& m : moreSets) sets.push_back(std::move(m));
   sets.push_back(randomCharts(3, 300));
   sets.push_back({});
   PackOptions q;
@@ -117,7 +140,7 @@ int main(int argc, char** argv) {
       ++diff;
     }
   }
-  std::printf("%-28s %6zu sets    %s  cpu x1 %.3f s  gpu %.3f s  (%zu sets differ)\n", "queue: atlases + random",
+  std::printf("%-28s %6zu sets    %s  cpu x1 %.3f s  gpu %.3f s  (%zu sets differ)\n", "queue: atlases, sets, random",
               sets.size(), diff ? "DIFFER" : "EQUAL", std::chrono::duration<double>(t1 - t0).count(),
               std::chrono::duration<double>(t2 - t1).count(), diff);
   rc |= diff ? 1 : 0;

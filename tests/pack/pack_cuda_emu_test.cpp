@@ -215,3 +215,35 @@ TEST(PackCudaEmu, PipelinedItemHeadsEqualCpu) {
   EXPECT_GE(cpu.pageSizes.size(), 2u);
   expectSame(cpu, onGpu(cs, o, 1, 64));
 }
+
+TEST(PackCudaEmu, GrownChartsOfTheDefaultBuildEqualCpu) {
+  // The chart sets the default build packs (lod.charts: grow; bench/pack/data/p5grow_*, from
+  // pack_dump_charts --built): every 580th chart of the largest node's with the default flags on
+  // one page, every 400th of the root's (its charts are the smallest, median 3 triangles) with a
+  // shared gutter on small pages; each compared with the CPU path. Kept small: the emulation costs
+  // ~0.3 s a chart (~10 s for this test on the 2-core development box). The whole sets:
+  // pack_selfcheck on a GPU.
+  std::string err;
+  {
+    std::vector<Chart> all, cs;
+    ASSERT_TRUE(citylod::pack::bench::readAllCharts(CITYLOD_SOURCE_DIR "/bench/pack/data/p5grow_L1_largest.charts", all, err)) << err;
+    ASSERT_EQ(all.size(), 8118u);
+    for (std::size_t i = 0; i < all.size(); i += 580) cs.push_back(all[i]);
+    const PackOptions o;
+    const PackResult cpu = packCharts(cs, o);
+    EXPECT_EQ(cpu.pageSizes.size(), 1u);
+    expectSame(cpu, onGpu(cs, o, 1, 32));
+  }
+  {
+    std::vector<Chart> all, cs;
+    ASSERT_TRUE(citylod::pack::bench::readAllCharts(CITYLOD_SOURCE_DIR "/bench/pack/data/p5grow_L0_root.charts", all, err)) << err;
+    ASSERT_EQ(all.size(), 5121u);
+    for (std::size_t i = 0; i < all.size(); i += 400) cs.push_back(all[i]);
+    PackOptions o;
+    o.sharedGutter = true;
+    o.maxPageSize = 32;
+    const PackResult cpu = packCharts(cs, o);
+    EXPECT_GE(cpu.pageSizes.size(), 2u);
+    expectSame(cpu, onGpu(cs, o, 1, 32));
+  }
+}

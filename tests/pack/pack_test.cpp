@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "bench/pack/chart_file.h"
 #include "stages/pack/pack.h"
 
 using namespace citylod::pack;
@@ -403,5 +404,38 @@ TEST(Pack, WidthTrialsPackValidlyAndNeverUseMoreArea) {
   if (cudaAvailable()) {
     o.useCuda = true;
     EXPECT_TRUE(samePlacements(five, packCharts(cs, o))) << "GPU trials equal the CPU's";
+  }
+}
+
+TEST(Pack, GrownChartsOfTheDefaultBuildPackValidly) {
+  // The root node's chart set of the default production5 build (lod.charts: grow;
+  // bench/pack/data/p5grow_L0_root.charts, 5,121 charts of median 3 triangles), whole, owned and
+  // shared 2-texel gutter: valid (re-rasterized), net within its bound, at the utilization measured
+  // when the set was dumped (2026-12-24: owned net 37.62% bound 42.41%, one 924x828 page; figures
+  // in bench/pack/RESULTS.md) less a margin.
+  std::vector<Chart> cs;
+  std::string err;
+  ASSERT_TRUE(citylod::pack::bench::readAllCharts(CITYLOD_SOURCE_DIR "/bench/pack/data/p5grow_L0_root.charts", cs, err)) << err;
+  ASSERT_EQ(cs.size(), 5121u);
+  for (bool shared : {false, true}) {
+    SCOPED_TRACE(shared ? "shared gutter" : "owned gutter");
+    PackOptions o;
+    o.sharedGutter = shared;
+    const PackResult r = packCharts(cs, o);
+    ASSERT_EQ(r.error, "");
+    ASSERT_EQ(r.pageSizes.size(), 1u);
+    // As expectValid, but the checker's raster of the float page points (mapPoint) may differ from
+    // the packer's (chart frame, double) by a texel a vertex grazes: on this set 1 of 287,823 with
+    // the shared gutter. Such a texel lies in the chart's own gutter (nothing claimed twice).
+    const Check c = verify(cs, r, o.gutter, shared);
+    EXPECT_EQ(c.claimedTwice, 0u);
+    EXPECT_EQ(c.outside, 0u);
+    EXPECT_EQ(c.pointsOutside, 0u);
+    EXPECT_LE(std::abs(double(c.chartTexels) - double(r.stats.chartTexels)), 1e-4 * double(r.stats.chartTexels));
+    EXPECT_LE(r.stats.netUtilization, r.stats.netBound);
+    EXPECT_GT(r.stats.netUtilization, shared ? 0.40 : 0.35);
+    std::printf("[pack] grown root set, %s gutter: net %.2f%% bound %.2f%% gross %.2f%% page %dx%d\n",
+                shared ? "shared" : "owned", 100 * r.stats.netUtilization, 100 * r.stats.netBound,
+                100 * r.stats.grossUtilization, r.pageSizes[0][0], r.pageSizes[0][1]);
   }
 }
