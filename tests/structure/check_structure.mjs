@@ -395,6 +395,7 @@ export function check(root, maxLines) {
       }
     violations.push({rule: 'no-cycle', key: `cycle ${comp.join(' ')}`, detail: `include cycle: ${inside.join('; ')}`});
   }
+  for (const v of checkLayoutTable(root)) violations.push(v);
   // One entry per key (a file may include one header twice, or break two rules with one include).
   const byKey = new Map();
   for (const v of violations) {
@@ -404,6 +405,49 @@ export function check(root, maxLines) {
     if (!e.details.includes(v.detail)) e.details.push(v.detail);
   }
   return {files: files.length, libraries: libs.size, violations: [...byKey.values()], functions, edges};
+}
+
+/// README.md's layout table against the tree: every folder it names exists; every top-level folder
+/// of the house and every stage has its row; in the `engine/` and `tools/` rows every backticked
+/// file stem (`tree_phase`) or folder (`serve/`) exists there.
+export function checkLayoutTable(root) {
+  const out = [];
+  const readme = path.join(root, 'README.md');
+  if (!fs.existsSync(readme)) return out;
+  const text = fs.readFileSync(readme, 'utf8');
+  const at = text.indexOf('\n## Layout');
+  if (at < 0) return [{rule: 'layout', key: 'layout README.md has no "## Layout" section', detail: 'README.md: no layout table'}];
+  const rows = new Map();  // folder -> row text
+  for (const line of text.slice(at + 1).split('\n').slice(1)) {
+    if (line.startsWith('## ')) break;
+    const m = /^\|\s*`([^`]+)`\s*\|(.*)\|\s*$/.exec(line);
+    if (m) rows.set(m[1].replace(/\/$/, ''), m[2]);
+  }
+  const isDir = (rel) => fs.existsSync(path.join(root, rel)) && fs.statSync(path.join(root, rel)).isDirectory();
+  for (const folder of rows.keys())
+    if (!isDir(folder))
+      out.push({rule: 'layout', key: `layout row ${folder}`, detail: `README.md layout table: ${folder}/ is not in the tree`});
+  const wanted = ['engine', 'engine/core', 'storage', 'tools', 'tests', 'bench', 'configs'];
+  if (isDir('stages'))
+    for (const d of fs.readdirSync(path.join(root, 'stages')).sort())
+      if (isDir(`stages/${d}`)) wanted.push(`stages/${d}`);
+  for (const w of wanted)
+    if (isDir(w) && !rows.has(w))
+      out.push({rule: 'layout', key: `layout missing ${w}`, detail: `README.md layout table: no row for ${w}/`});
+  for (const base of ['engine', 'tools']) {
+    const row = rows.get(base);
+    if (!row) continue;
+    for (const m of row.matchAll(/`([a-z_0-9]+)(\/)?`/g)) {
+      const name = m[1];
+      const ok = m[2]
+        ? isDir(`${base}/${name}`)
+        : ['.h', '.cpp'].some((e) => fs.existsSync(path.join(root, base, name + e))) || isDir(`${base}/${name}`);
+      if (!ok)
+        out.push({rule: 'layout', key: `layout ${base} names ${name}`,
+                  detail: `README.md layout table, row ${base}/: \`${name}${m[2] ?? ''}\` is not in ${base}/`});
+    }
+  }
+  return out;
 }
 
 /// allow-list lines: "<key> | <issue item>"; '#' comments and blank lines ignored.
