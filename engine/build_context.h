@@ -92,6 +92,7 @@ struct BuildContext {
   std::set<TileKey> recutKeep;  ///< nodes of an earlier run's re-cut tree (not stale)
   std::vector<TileKey> recutLeaves;  ///< this run's re-cut leaves (empty: the input tiles are the leaves)
   std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
+  std::map<TileKey, LodResult::Atlas> atlases;    ///< the atlases rebuilt in this run (guarded by failMu)
   /// The pack queue (lod.pack_queue; null when off) and the lod options that use it.
   std::unique_ptr<PackQueue> packQueue;
   LodOptions lod;

@@ -78,6 +78,19 @@ void writeReport(BuildContext& c, double wallSeconds) {
     json paths = json::object();
     for (const auto& [path, n] : c.packPaths) paths[path] = n;
     pk["atlases_by_path"] = paths;
+    // Per atlas rebuilt in this run: net utilization (rasterized chart texels without gutter / page
+    // texels) and its bound whatever the packing (stages/pack PackStats), overall texel-weighted.
+    json atlases = json::array();
+    double net = 0, bound = 0, texels = 0;
+    for (const auto& [key, a] : c.atlases) {
+      atlases.push_back({{"node", key.name()}, {"level", key.level}, {"charts", a.charts}, {"pages", a.pages},
+                         {"texels", a.texels}, {"net_utilization", a.net}, {"net_bound", a.netBound},
+                         {"coverage", a.coverage}});
+      net += a.net * double(a.texels), bound += a.netBound * double(a.texels), texels += double(a.texels);
+    }
+    pk["atlases"] = atlases;
+    pk["net_utilization"] = texels > 0 ? json(net / texels) : json();
+    pk["net_bound"] = texels > 0 ? json(bound / texels) : json();
     report["pack"] = pk;
   }
   report["budget_bytes"] = c.cfg.budget.memoryBytes;

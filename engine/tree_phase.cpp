@@ -218,6 +218,7 @@ void runLod(BuildContext& c, const TileKey& k) {
     if (!r.packPath.empty()) {
       std::lock_guard lk(c.failMu);
       ++c.packPaths[r.packPath];
+      c.atlases[k] = r.atlas;
     }
   } else {
     // No rebuilt levels: an empty node that only groups its children.

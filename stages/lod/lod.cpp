@@ -154,6 +154,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     ro.pack = options.pack;
     RetextureResult rr = retexture(m, finer, ro);
     r.packPath = rr.stats.packPath;
+    r.atlas = {rr.stats.charts, rr.stats.pages, rr.stats.texels, rr.stats.packNet, rr.stats.packNetBound, rr.stats.utilization};
     r.diagnostics.merge(rr.diagnostics);
     if (rr.diagnostics.hasErrors() || rr.mesh.triangleCount() == 0) {
       if (!r.diagnostics.hasErrors()) r.diagnostics.error(r.info.source, "texture reconstruction produced no mesh");

@@ -83,6 +83,12 @@ struct LodResult {
   HausdorffResult hausdorff;  ///< sampled: parent -> merged children (forward), children -> parent
   double hausdorffSeconds = 0;  ///< wall time of that measurement
   std::string packPath;         ///< rebuilt atlas: the chart placement that ran (RetextureStats::packPath)
+  /// Rebuilt atlas (texture: rebuild): its charts, page texels and the placement's net utilization
+  /// with its bound (RetextureStats); zero otherwise.
+  struct Atlas {
+    std::uint64_t charts = 0, pages = 0, texels = 0;
+    double net = 0, netBound = 0, coverage = 0;
+  } atlas;
   Diagnostics diagnostics;
 };
 

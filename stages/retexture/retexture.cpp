@@ -137,6 +137,8 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   r.stats.texelsPerMetre = layout.density;
   r.stats.pages = layout.packed.pageSizes.size();
   r.stats.packPath = layout.packPath;
+  r.stats.packNet = layout.packed.stats.netUtilization;
+  r.stats.packNetBound = layout.packed.stats.netBound;
 
   // --- 4. bake -----------------------------------------------------------------------------
   const auto tb = std::chrono::steady_clock::now();

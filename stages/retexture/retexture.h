@@ -115,6 +115,8 @@ struct RetextureStats {
   std::uint64_t closestPointFallbacks = 0;  ///< baked texels where no ray hit was accepted
   std::uint64_t directTexels = 0;     ///< baked texels of reused charts taken from the source texture directly
   double utilization = 0;             ///< chart texels (centre inside a triangle) / page texels
+  double packNet = 0;                 ///< the placement's net utilization (stages/pack PackStats::netUtilization; 0 on the shelf path)
+  double packNetBound = 0;            ///< its bound whatever the packing (PackStats::netBound)
   double texelsPerMetre = 0;          ///< density used
   double finerTexelsPerMetre = 0;     ///< area-weighted median density of the finer mesh
   double seconds = 0;                 ///< wall time of retexture()

@@ -136,4 +136,17 @@ TEST(PackQueue, BuildWithTheQueueEqualsTheBuildWithoutIt) {
   EXPECT_GE(q["batches"].get<std::size_t>(), 1u);
   EXPECT_LE(q["largest_batch"].get<std::size_t>(), 2u);  // one set per lod worker at most
   EXPECT_TRUE(reports["off"]["pack"]["queue"].is_null());
+  // Every rebuilt atlas with its net utilization, below its bound, equal with and without the queue.
+  const auto& per = reports["on"]["pack"]["atlases"];
+  ASSERT_EQ(per.size(), atlases) << reports["on"]["pack"].dump();
+  EXPECT_EQ(per, reports["off"]["pack"]["atlases"]);
+  for (const auto& a : per) {
+    EXPECT_GT(a["net_utilization"].get<double>(), 0.2) << a.dump();
+    EXPECT_LE(a["net_utilization"].get<double>(), a["net_bound"].get<double>() + 1e-12) << a.dump();
+    EXPECT_LE(a["net_bound"].get<double>(), 1.0) << a.dump();
+    EXPECT_GT(a["charts"].get<std::size_t>(), 0u);
+  }
+  const double overall = reports["on"]["pack"]["net_utilization"].get<double>();
+  EXPECT_GT(overall, 0.2);
+  EXPECT_LE(overall, reports["on"]["pack"]["net_bound"].get<double>());
 }
