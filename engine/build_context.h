@@ -93,6 +93,8 @@ struct BuildContext {
   std::vector<TileKey> recutLeaves;  ///< this run's re-cut leaves (empty: the input tiles are the leaves)
   std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
   std::map<TileKey, LodResult::Atlas> atlases;    ///< the atlases rebuilt in this run (guarded by failMu)
+  /// export.rebake_leaves: the leaves re-atlased in this run, their page texels before (failMu).
+  std::map<TileKey, std::pair<std::uint64_t, LodResult::Atlas>> rebaked;
   /// The pack queue (lod.pack_queue; null when off) and the lod options that use it.
   std::unique_ptr<PackQueue> packQueue;
   LodOptions lod;

@@ -93,6 +93,16 @@ void writeReport(BuildContext& c, double wallSeconds) {
     pk["net_bound"] = texels > 0 ? json(bound / texels) : json();
     report["pack"] = pk;
   }
+  if (c.cfg.exportOptions.rebakeLeaves) {  // the leaves exported in this run, re-atlased
+    json leaves = json::array();
+    std::uint64_t before = 0, after = 0;
+    for (const auto& [key, v] : c.rebaked) {
+      leaves.push_back({{"node", key.name()}, {"texels_before", v.first}, {"texels", v.second.texels},
+                        {"charts", v.second.charts}, {"net_utilization", v.second.net}, {"coverage", v.second.coverage}});
+      before += v.first, after += v.second.texels;
+    }
+    report["rebake_leaves"] = {{"leaves", leaves}, {"texels_before", before}, {"texels", after}};
+  }
   report["budget_bytes"] = c.cfg.budget.memoryBytes;
   report["peak_in_flight_bytes"] = c.stats.peakInFlightBytes;
   report["budget_wait_seconds"] = c.stats.budgetWaitSeconds;

@@ -283,6 +283,13 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
   c.store = c.store.empty() ? (fs::path(c.output) / ".store").string() : resolvePath(c.store, baseDir);
   c.report = c.report.empty() ? (fs::path(c.output) / "report.json").string() : resolvePath(c.report, baseDir);
   c.trace = resolvePath(c.trace, baseDir);
+  // georef.srs naming a WKT file: relative to the config's folder, like the other paths (an EPSG
+  // code, a WKT or PROJ string is no file there and stays as written).
+  if (auto& srs = c.ingest.georef.srs; !srs.empty() && !fs::path(srs).is_absolute()) {
+    std::error_code ec;
+    const fs::path p = fs::path(baseDir) / srs;
+    if (!baseDir.empty() && fs::is_regular_file(p, ec)) srs = p.lexically_normal().string();
+  }
   return c;
 }
 

@@ -106,7 +106,10 @@ std::size_t estimateExport(BuildContext& c, const TileKey& k) {
   auto it = c.outputIndex.find(k);
   if (it == c.outputIndex.end()) return 1 << 20;
   const NodeInfo& n = c.output.nodes[it->second].info;
-  return std::size_t(n.texels) * 4 + std::size_t(n.triangles) * 120 + (4u << 20);
+  std::size_t bytes = std::size_t(n.texels) * 4 + std::size_t(n.triangles) * 120 + (4u << 20);
+  // Re-atlased leaves: retexture's working set (the leaf decoded, the new pages as floats, BVHs).
+  if (c.cfg.exportOptions.rebakeLeaves) bytes += std::size_t(n.texels) * 20 + std::size_t(n.triangles) * 500;
+  return bytes;
 }
 
 void runExport(BuildContext& c, const TileKey& k) {
@@ -129,6 +132,7 @@ void runExport(BuildContext& c, const TileKey& k) {
   }
   Diagnostics d;
   std::vector<Mesh> parts;
+  std::vector<std::size_t> rebake;  // parts that are leaves to re-atlas
   std::uint64_t in = 0;
   {
     auto txn = c.store.read();
@@ -140,7 +144,21 @@ void runExport(BuildContext& c, const TileKey& k) {
       }
       in += mesh->storedBytes();
       parts.push_back(std::move(*mesh));
+      if (c.cfg.exportOptions.rebakeLeaves)
+        if (const auto info = txn.getNode(ck); info && info->childMask == 0) rebake.push_back(parts.size() - 1);
     }
+  }
+  for (const std::size_t i : rebake) {  // export.rebake_leaves: the leaves re-atlased from their own textures
+    std::uint64_t before = 0;
+    for (const auto& t : parts[i].textures) before += std::uint64_t(t.width) * t.height;
+    LodResult::Atlas atlas;
+    LodOptions lo = c.lod;  // the lod's chart, pack and bake settings; JPEG as the export re-encodes
+    lo.jpegQuality = c.cfg.exportOptions.jpegQuality;
+    parts[i] = rebakeLeaf(parts[i], lo, d, &atlas);
+    for (const auto& item : d.items)
+      if (item.severity == Severity::Warning) c.log->warn("export {}: {}", k.name(), item.message);
+    std::lock_guard lk(c.failMu);
+    c.rebaked[o.content[i]] = {before, atlas};
   }
   std::vector<std::uint8_t> bytes;
   if (!d.hasErrors()) {

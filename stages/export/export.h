@@ -29,6 +29,9 @@ struct ExportOptions {
   int dracoTexcoordBits = 14;        ///< quantization bits of UVs
   int dracoSpeed = 5;                ///< Draco encoder speed 0 (best) .. 10 (fastest)
   bool b3dm = false;                 ///< write 3D Tiles 1.0 .b3dm instead of .glb
+  /// Leaves re-atlased from their own textures when exported (the engine calls stages/lod
+  /// rebakeLeaf; encodeNode does not read it).
+  bool rebakeLeaves = false;
 };
 
 /// Encodes one node's mesh as a binary glTF (or b3dm, per options). Deterministic.

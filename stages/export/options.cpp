@@ -22,6 +22,10 @@ OptionTable<X> makeTable() {
                "Draco encoder speed, 0 best … 10 fastest");
   t.flag("b3dm", [](X& o) -> bool& { return o.b3dm; },
          "3D Tiles 1.0 `.b3dm` contents (asset.version 1.0) for older viewers");
+  t.flag("rebake_leaves", [](X& o) -> bool& { return o.rebakeLeaves; },
+         "leaves re-atlased from their own textures when exported: charts grown on the leaf (`lod.charts`), "
+         "baked at its own texel density, JPEG at `jpeg_quality`; drops the source atlases' padding "
+         "(issue 20 item 2, measured in bench/quality/RESULTS-viewer.md)");
   return t;
 }
 

@@ -97,6 +97,12 @@ struct LodResult {
 LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>> children,
                       const QuadtreeFrame& frame, const LodOptions& options);
 
+/// `leaf` re-atlased from its own textures (export.rebake_leaves): charts grown on it (options'
+/// chart and pack settings), baked from it at its own texel density, the page texels at most its
+/// own; `atlas` gets the new atlas' figures. A leaf without textures, or whose re-atlas fails
+/// (a warning in `diagnostics`), comes back as it is.
+Mesh rebakeLeaf(const Mesh& leaf, const LodOptions& options, Diagnostics& diagnostics, LodResult::Atlas* atlas = nullptr);
+
 /// Estimated working bytes for building a parent from children of the given sizes.
 std::size_t estimateParentBytes(const std::vector<NodeInfo>& children);
 

@@ -3,6 +3,7 @@
 #include "engine/config.h"
 
 #include <algorithm>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <set>
@@ -29,6 +30,18 @@ TEST(Config, DefaultsAndRelativePaths) {
   EXPECT_EQ(c.budget.memoryBytes, std::size_t(2) << 30);
   EXPECT_EQ(c.pipeline.size(), 3u);
   EXPECT_EQ(c.lod.texture, "rebuild");
+}
+
+TEST(Config, SrsFileIsRelativeToTheConfigFolder) {
+  const std::string dir = std::string(CITYLOD_TEST_TMP) + "/config-srs";
+  std::filesystem::create_directories(dir + "/sub");
+  std::ofstream(dir + "/sub/crs.wkt") << "PROJCS[\"x\"]";
+  const RunConfig f = parseConfig("input: in\noutput: out\ngeoref: {srs: sub/crs.wkt}\n", "t.yaml", dir);
+  EXPECT_EQ(f.ingest.georef.srs, dir + "/sub/crs.wkt");
+  const RunConfig e = parseConfig("input: in\noutput: out\ngeoref: {srs: 'EPSG:4547'}\n", "t.yaml", dir);
+  EXPECT_EQ(e.ingest.georef.srs, "EPSG:4547");  // no file: as written
+  const RunConfig a = parseConfig("input: in\noutput: out\ngeoref: {srs: /no/such.wkt}\n", "t.yaml", dir);
+  EXPECT_EQ(a.ingest.georef.srs, "/no/such.wkt");
 }
 
 TEST(Config, UnknownKeyNamesItsPlace) {
