@@ -378,7 +378,8 @@ struct CellPass {
 /// Pass 3: every cell's leaf node from its pieces (or kept where its completion record matches).
 CellPass buildCells(TileStore& store, const std::vector<SourceState>& src, const CellMap& into,
                     const std::map<TileKey, std::uint64_t>& identity, const std::string& cellConfig,
-                    const BudgetOptions& budget, Profiler& profiler, std::size_t profilerStage) {
+                    const QuadtreeFrame& frame, const BudgetOptions& budget, Profiler& profiler,
+                    std::size_t profilerStage) {
   CellPass pass;
   std::mutex mu;
   {
@@ -419,7 +420,9 @@ CellPass buildCells(TileStore& store, const std::vector<SourceState>& src, const
                          if (names.find(n) == std::string::npos) names += (names.empty() ? "" : ",") + n;
                        }
                      }
-                     Mesh mesh = recut::mergePieces(std::move(parts));
+                     // The seams between the pieces welded inside the cell (float positions of other
+                     // producers' tiles leave them micrometres apart), its sides left as cut.
+                     Mesh mesh = recut::mergePieces(std::move(parts), recut::cellBox(job.key, frame));
                      if (const std::string v = mesh.validate(); !v.empty())
                        throw std::runtime_error("recut " + job.key.name() + ": merged mesh invalid: " + v);
                      NodeInfo info;
@@ -590,7 +593,7 @@ RecutPhaseResult runRecutPhase(TileStore& store, const std::vector<TileKey>& sou
     }
     identity[k] = h;
   }
-  const CellPass cells = buildCells(store, src, into, identity, cellConfig, budget, profiler, profilerStage);
+  const CellPass cells = buildCells(store, src, into, identity, cellConfig, frame, budget, profiler, profilerStage);
   const double cellSeconds = since(t3);
 
   // ---- the tree is the re-cut leaves and their ancestors: every other node goes ----

@@ -311,9 +311,163 @@ std::vector<TileKey> foldStrips(const std::vector<CellContent>& cells, const Qua
   return target;
 }
 
+namespace {
+
+/// Per vertex of `m`: whether it lies on an open edge (an edge of one triangle, vertices taken
+/// by exact position, so UV seams are no borders).
+std::vector<std::uint8_t> openVertices(const Mesh& m) {
+  std::unordered_map<VKey, std::uint32_t, VKeyHash> posId;
+  std::vector<std::uint32_t> id(m.vertexCount());
+  for (std::size_t v = 0; v < m.vertexCount(); ++v) {
+    VKey k{};
+    std::memcpy(k.b, &m.positions[3 * v], 3 * sizeof(double));
+    id[v] = posId.emplace(k, std::uint32_t(posId.size())).first->second;
+  }
+  std::unordered_map<std::uint64_t, std::uint32_t> uses;
+  auto edgeKey = [&](std::uint32_t a, std::uint32_t b) {
+    const std::uint32_t x = std::min(id[a], id[b]), y = std::max(id[a], id[b]);
+    return (std::uint64_t(x) << 32) | y;
+  };
+  for (std::size_t t = 0; t < m.triangleCount(); ++t)
+    for (std::size_t e = 0; e < 3; ++e) ++uses[edgeKey(m.indices[3 * t + e], m.indices[3 * t + (e + 1) % 3])];
+  std::vector<std::uint8_t> open(m.vertexCount(), 0);
+  for (std::size_t t = 0; t < m.triangleCount(); ++t)
+    for (std::size_t e = 0; e < 3; ++e) {
+      const std::uint32_t a = m.indices[3 * t + e], b = m.indices[3 * t + (e + 1) % 3];
+      if (uses[edgeKey(a, b)] == 1) open[a] = open[b] = 1;
+    }
+  return open;
+}
+
+std::uint32_t findRoot(std::vector<std::uint32_t>& parent, std::uint32_t v) {
+  while (parent[v] != v) v = parent[v] = parent[parent[v]];
+  return v;
+}
+
+}  // namespace
+
 Mesh mergePieces(std::vector<Mesh>&& pieces) {
   Mesh out;
   for (auto& p : pieces) out.append(std::move(p));
+  return out;
+}
+
+Mesh mergePieces(std::vector<Mesh>&& pieces, const std::array<double, 4>& cell, double weldTolerance) {
+  std::vector<std::uint8_t> open;
+  std::vector<std::uint32_t> pieceOf;
+  for (std::size_t i = 0; i < pieces.size(); ++i) {
+    const auto o = openVertices(pieces[i]);
+    open.insert(open.end(), o.begin(), o.end());
+    pieceOf.insert(pieceOf.end(), pieces[i].vertexCount(), std::uint32_t(i));
+  }
+  const std::size_t n = pieces.size();
+  Mesh out = mergePieces(std::move(pieces));
+  if (!(weldTolerance > 0) || n < 2 || open.size() != out.vertexCount()) return out;
+  // Vertices on the cell's sides never move: the sides stay bit-identical to the neighbours'.
+  auto onSide = [&](std::size_t v) {
+    const double x = out.positions[3 * v], y = out.positions[3 * v + 1];
+    return x == cell[0] || x == cell[2] || y == cell[1] || y == cell[3];
+  };
+  // Open vertices hashed on a grid of weldTolerance.
+  const double e = weldTolerance;
+  auto cellOf = [&](std::size_t v, int d0, int d1, int d2) {
+    std::array<std::int64_t, 3> c{};
+    const int d[3] = {d0, d1, d2};
+    for (std::size_t k = 0; k < 3; ++k) c[k] = std::int64_t(std::floor(out.positions[3 * v + k] / e)) + d[k];
+    return c;
+  };
+  std::map<std::array<std::int64_t, 3>, std::vector<std::uint32_t>> grid;
+  for (std::size_t v = 0; v < out.vertexCount(); ++v)
+    if (open[v]) grid[cellOf(v, 0, 0, 0)].push_back(std::uint32_t(v));
+  auto lexLess = [&](std::uint32_t a, std::uint32_t b) {
+    return std::lexicographical_compare(&out.positions[3 * a], &out.positions[3 * a] + 3, &out.positions[3 * b],
+                                        &out.positions[3 * b] + 3);
+  };
+  // Clusters of open vertices of different pieces within the tolerance (vertices on a side are
+  // anchors: the cluster moves onto the smallest of them, else onto its smallest member).
+  std::vector<std::uint32_t> parent(out.vertexCount());
+  for (std::size_t v = 0; v < parent.size(); ++v) parent[v] = std::uint32_t(v);
+  std::vector<std::uint8_t> side(out.vertexCount(), 0);
+  constexpr std::uint32_t kNone = ~std::uint32_t(0);
+  std::vector<std::uint32_t> anchor(out.vertexCount(), kNone);  // per mover: its smallest side vertex in reach
+  std::vector<std::uint32_t> movers;
+  for (std::size_t v = 0; v < out.vertexCount(); ++v)
+    if (open[v]) side[v] = onSide(v) ? 1 : 0;
+  for (std::size_t v = 0; v < out.vertexCount(); ++v) {
+    if (!open[v] || side[v]) continue;
+    movers.push_back(std::uint32_t(v));
+    for (int d0 = -1; d0 <= 1; ++d0)
+      for (int d1 = -1; d1 <= 1; ++d1)
+        for (int d2 = -1; d2 <= 1; ++d2) {
+          const auto it = grid.find(cellOf(v, d0, d1, d2));
+          if (it == grid.end()) continue;
+          for (const std::uint32_t r : it->second) {
+            if (r == v || pieceOf[r] == pieceOf[v]) continue;
+            double d2sum = 0;
+            for (std::size_t k = 0; k < 3; ++k) {
+              const double dk = out.positions[3 * r + k] - out.positions[3 * v + k];
+              d2sum += dk * dk;
+            }
+            if (d2sum > e * e) continue;
+            if (side[r]) {
+              if (anchor[v] == kNone || lexLess(r, anchor[v])) anchor[v] = r;
+            } else {
+              const std::uint32_t a = findRoot(parent, std::uint32_t(v)), b = findRoot(parent, r);
+              if (a != b) parent[std::max(a, b)] = std::min(a, b);
+            }
+          }
+        }
+  }
+  // Per cluster root: the target vertex (smallest anchor of any member, else smallest member).
+  std::vector<std::uint32_t> target(out.vertexCount(), kNone);
+  std::vector<std::uint8_t> hasAnchor(out.vertexCount(), 0);
+  for (const std::uint32_t v : movers) {
+    const std::uint32_t r = findRoot(parent, v);
+    if (anchor[v] != kNone) {
+      if (!hasAnchor[r] || lexLess(anchor[v], target[r])) target[r] = anchor[v];
+      hasAnchor[r] = 1;
+    } else if (!hasAnchor[r] && (target[r] == kNone || lexLess(v, target[r]))) {
+      target[r] = v;
+    }
+  }
+  std::vector<std::uint8_t> moved(out.vertexCount(), 0);
+  std::vector<double> snapped(out.positions);
+  for (const std::uint32_t v : movers) {
+    const std::uint32_t r = findRoot(parent, v);
+    const std::uint32_t t = target[r];
+    if (t == kNone || t == v) continue;
+    bool differs = false;
+    for (std::size_t k = 0; k < 3; ++k) differs |= out.positions[3 * t + k] != out.positions[3 * v + k];
+    if (!differs) continue;
+    for (std::size_t k = 0; k < 3; ++k) snapped[3 * v + k] = out.positions[3 * t + k];
+    moved[v] = 1;
+  }
+  out.positions = std::move(snapped);
+  // Triangles that the snap collapsed (two corners at one position) go.
+  const bool perFaceTex = out.faceTexture.size() == out.triangleCount();
+  const bool perFaceChart = out.faceChart.size() == out.triangleCount();
+  std::size_t w = 0;
+  for (std::size_t t = 0; t < out.triangleCount(); ++t) {
+    const std::uint32_t* c = &out.indices[3 * t];
+    bool keep = true;
+    if (moved[c[0]] || moved[c[1]] || moved[c[2]]) {
+      auto same = [&](std::uint32_t a, std::uint32_t b) {
+        return out.positions[3 * a] == out.positions[3 * b] && out.positions[3 * a + 1] == out.positions[3 * b + 1] &&
+               out.positions[3 * a + 2] == out.positions[3 * b + 2];
+      };
+      keep = !same(c[0], c[1]) && !same(c[1], c[2]) && !same(c[0], c[2]);
+    }
+    if (!keep) continue;
+    if (w != t) {
+      for (std::size_t k = 0; k < 3; ++k) out.indices[3 * w + k] = out.indices[3 * t + k];
+      if (perFaceTex) out.faceTexture[w] = out.faceTexture[t];
+      if (perFaceChart) out.faceChart[w] = out.faceChart[t];
+    }
+    ++w;
+  }
+  out.indices.resize(3 * w);
+  if (perFaceTex) out.faceTexture.resize(w);
+  if (perFaceChart) out.faceChart.resize(w);
   return out;
 }
 
@@ -348,7 +502,7 @@ std::vector<std::pair<TileKey, Mesh>> recutLeaves(const std::vector<std::pair<Ti
     });
     std::vector<Mesh> meshes;
     for (auto& [_, m] : ps) meshes.push_back(std::move(m));
-    out.emplace_back(k, mergePieces(std::move(meshes)));
+    out.emplace_back(k, mergePieces(std::move(meshes), cellBox(k, frame)));
   }
   return out;
 }

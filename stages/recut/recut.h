@@ -18,7 +18,12 @@
 namespace citylod::recut {
 
 /// Bumped when the output changes for the same inputs and options (goes into the record hashes).
-inline constexpr int kRecutAlgorithmVersion = 1;
+inline constexpr int kRecutAlgorithmVersion = 2;  // 2: seams between pieces welded inside a cell
+
+/// Metres within which open-border vertices of different pieces of one cell are snapped together
+/// (mergePieces with a cell): seams between source tiles whose shared vertices are not bit-identical (3D Tiles
+/// written relative to each tile's RTC_CENTER or transform, float positions, quantization).
+inline constexpr double kWeldTolerance = 0.01;
 
 struct RecutOptions {
   /// `ingest.recut`: "auto" = when the leaves do not line up with the cells (checkAlignment),
@@ -93,8 +98,19 @@ struct CellContent {
 std::vector<TileKey> foldStrips(const std::vector<CellContent>& cells, const QuadtreeFrame& frame, double tolerance);
 
 /// One cell's leaf: the pieces concatenated in the given order (the caller sorts them by source),
-/// textures of several leaves kept as several textures, faceTexture ids remapped.
+/// textures of several leaves kept as several textures, faceTexture ids remapped. No weld.
 Mesh mergePieces(std::vector<Mesh>&& pieces);
+
+/// The same, and the seams between the pieces of cell `cell` ({minX, minY, maxX, maxY}, cellBox)
+/// welded: an open-border vertex (on an edge of one triangle of its piece, by exact position) not
+/// on the cell's sides, within `weldTolerance` of open-border vertices of other pieces, moves with
+/// its cluster onto the lexicographically smallest vertex on a cell side among them, else onto the
+/// cluster's lexicographically smallest member. Vertices on the sides never move, so the sides stay
+/// bit-identical to the neighbour cells'; where a seam meets a side, the two cut points stay as the
+/// cut made them. Only positions change (each vertex keeps its UV and texture); triangles the snap
+/// collapses (two corners at one position) are dropped. Seams whose shared vertices are already
+/// bit-identical are left as they are. Deterministic.
+Mesh mergePieces(std::vector<Mesh>&& pieces, const std::array<double, 4>& cell, double weldTolerance = kWeldTolerance);
 
 /// In memory, the whole re-cut of a set of leaves (tests, small inputs): cut, fold, merge.
 /// Cells in depth-first key order.

@@ -6,14 +6,20 @@
 // stay within 0.35 of the level below at target 0.25, share bit-identical cell sides at every level
 // of the store (the cracks tool: under 1% of border vertices without twin, see README), and have at
 // least as many levels as the aligned build; a rerun reuses every record and writes the same
-// files, and switching it off equals a build that never re-cut.
+// files, and switching it off equals a build that never re-cut. Seams between leaves whose shared
+// vertices are not bit-identical are welded when a cell's pieces are merged. 3D Tiles input:
+// production5 tiles re-tiled and written as CesiumLab-style b3dm (every glTF integer a float), and
+// the Mars landform set re-tiled as JPL writes it (tests/common/tiles3d_writer.h), built and
+// checked against the input as it is (cracks, levels, ratios, `citylod check`, inspect = build).
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -24,6 +30,7 @@
 #include "stages/ingest/ingest.h"
 #include "stages/recut/recut.h"
 #include "tests/common/output_hash.h"
+#include "tests/common/tiles3d_writer.h"
 #include "tools/cracks/cracks.h"
 
 using namespace citylod;
@@ -161,6 +168,91 @@ TEST(Recut, TwoLeavesCrossingACellSideGetTheSameCutPoints) {
   std::size_t common = 0;
   for (const auto& v : sa) common += sb.count(v);
   EXPECT_GE(common, 1u);
+}
+
+namespace {
+
+/// Open edges of `m` (edges of one triangle, vertices by exact position).
+std::size_t openEdges(const Mesh& m) {
+  std::map<Vec3, std::uint32_t> id;
+  std::vector<std::uint32_t> w(m.vertexCount());
+  for (std::size_t v = 0; v < m.vertexCount(); ++v)
+    w[v] = id.emplace(Vec3{m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]}, std::uint32_t(id.size()))
+               .first->second;
+  std::map<std::pair<std::uint32_t, std::uint32_t>, int> uses;
+  for (std::size_t t = 0; t < m.triangleCount(); ++t)
+    for (std::size_t e = 0; e < 3; ++e) {
+      const auto a = w[m.indices[3 * t + e]], b = w[m.indices[3 * t + (e + 1) % 3]];
+      ++uses[{std::min(a, b), std::max(a, b)}];
+    }
+  std::size_t n = 0;
+  for (const auto& u : uses) n += u.second == 1;
+  return n;
+}
+
+/// Two leaves sharing the border edge a's top row = b's bottom row, both crossing the cell side
+/// x = 10; b's copy of the shared row moved by `noise` metres (as float positions relative to each
+/// tile's own RTC_CENTER leave it). Per cell, the pieces of a and b merged with `weld`.
+std::map<TileKey, Mesh> seamCells(double noise, double weld) {
+  const QuadtreeFrame f = frame10();
+  const Mesh a = gridMesh(2, 2, 18, 9, 40, 3, 0.2);
+  Mesh b = gridMesh(2, 9, 18, 16, 40, 3, 0.2);
+  for (int i = 0; i <= 40; ++i)
+    for (int c = 0; c < 3; ++c) b.positions[std::size_t(3 * i + c)] = a.positions[std::size_t(3 * (3 * 41 + i) + c)] + (c < 2 ? noise : 0.0);
+  std::map<TileKey, std::vector<Mesh>> byCell;
+  for (const Mesh* m : std::initializer_list<const Mesh*>{&a, &b})
+    for (auto& p : recut::cutByGrid(*m, f, 2)) byCell[p.cell].push_back(std::move(p.mesh));
+  std::map<TileKey, Mesh> out;
+  for (auto& [k, ps] : byCell) out[k] = recut::mergePieces(std::move(ps), recut::cellBox(k, f), weld);
+  return out;
+}
+
+}  // namespace
+
+// Seams between leaves whose shared vertices are not bit-identical (3D Tiles: float positions
+// relative to each tile's RTC_CENTER, transforms, quantization) are welded when the pieces of a
+// cell are merged: the merged cell has the open edges of a bit-identical input (but for the edge on
+// either side of where the seam meets a cell side), the vertices on the cell's sides are the cut's
+// (bit-identical from both cells), and an exact input is unchanged.
+TEST(Recut, SeamsBetweenLeavesAreWeldedWithoutMovingTheCellSides) {
+  const auto exact = seamCells(0, recut::kWeldTolerance), exactNoWeld = seamCells(0, 0);
+  const auto noisy = seamCells(3e-6, recut::kWeldTolerance), noisyNoWeld = seamCells(3e-6, 0);
+  ASSERT_EQ(exact.size(), 4u);  // cells (0, 0), (1, 0), (0, 1), (1, 1)
+  ASSERT_EQ(noisy.size(), exact.size());
+  std::size_t seamCellsSeen = 0;
+  for (const auto& [k, m] : exact) {
+    ASSERT_EQ(m.validate(), "");
+    EXPECT_EQ(recut::meshHash(m), recut::meshHash(exactNoWeld.at(k))) << k.name() << ": an exact seam is left as it is";
+    const Mesh& n = noisy.at(k);
+    ASSERT_EQ(n.validate(), "");
+    // Closed but for the edge on either side of where the seam meets a cell side (the two cut
+    // points there lie on the side and stay as the cut made them; the seam meets two sides of
+    // cell (0, 1), one of (0, 0) and of (1, 1)).
+    std::cout << k.name() << ": open edges exact " << openEdges(m) << ", noisy welded " << openEdges(n)
+              << ", noisy unwelded " << openEdges(noisyNoWeld.at(k)) << "\n";
+    EXPECT_LE(openEdges(n), openEdges(m) + (k == TileKey{2, 0, 1} ? 4 : 2)) << k.name() << ": the noisy seam is closed";
+    if (openEdges(noisyNoWeld.at(k)) > openEdges(m) + 4) {
+      ++seamCellsSeen;
+      EXPECT_GE(openEdges(noisyNoWeld.at(k)) - openEdges(n), 10u) << k.name();
+    }
+    // The vertices on the cell's sides are the cut's, unmoved.
+    const auto box = recut::cellBox(k, frame10());
+    for (int axis = 0; axis < 2; ++axis)
+      for (double v : {box[std::size_t(axis)], box[std::size_t(axis + 2)]})
+        EXPECT_EQ(onPlane(n, axis, v), onPlane(noisyNoWeld.at(k), axis, v)) << k.name() << " side " << axis << " " << v;
+  }
+  EXPECT_GE(seamCellsSeen, 2u) << "the seam crosses two cells and is open there without the weld";
+  // Neighbours still share their sides bit for bit.
+  for (const auto& [k, m] : noisy) {
+    const auto box = recut::cellBox(k, frame10());
+    if (auto e = noisy.find(TileKey{k.level, k.x + 1, k.y}); e != noisy.end()) {
+      EXPECT_EQ(onPlane(m, 0, box[2]), onPlane(e->second, 0, box[2])) << k.name();
+      EXPECT_FALSE(onPlane(m, 0, box[2]).empty());
+    }
+    if (auto u = noisy.find(TileKey{k.level, k.x, k.y + 1}); u != noisy.end()) {
+      EXPECT_EQ(onPlane(m, 1, box[3]), onPlane(u->second, 1, box[3])) << k.name();
+    }
+  }
 }
 
 TEST(Recut, TexturesKeptByIndexAndLeavesMergedPerCell) {
@@ -509,5 +601,354 @@ TEST(Recut, DISABLED_MeasureProduction5Retiled) {
   for (const char* c : {"rotated", "offset"}) {
     measure(dir / (std::string(c) + "-recut"), dir / (std::string(c) + "-in"), lod);
     measure(dir / (std::string(c) + "-off"), dir / (std::string(c) + "-in"), lod + "ingest:\n  recut: off\n");
+  }
+}
+
+// ---- 3D Tiles input re-tiled: production5 as CesiumLab-style b3dm, the Mars set ----------------
+//
+// Issue 21 item 2 on 3D Tiles from other tilers: the production (or the Mars landform set) read
+// as build reads it, re-tiled on an offset or a 10°-rotated grid and written as a 3D Tiles 1.0
+// tileset of b3dm leaves (tests/common/tiles3d_writer.h): production5 with every glTF integer
+// written as a float (CesiumLab), georeferenced by an ENU-to-ECEF root transform; Mars as JPL
+// writes it (tileset tiled in X-Z with +Y as height, gltfUpAxis Z, boxes spanning the whole
+// height). Each build is checked against the build of the same input as it is (grid-aligned):
+// the re-cut is active, per-level ratios, `citylod cracks`, at least as many levels, `citylod
+// check`, and `inspect` and `build` agree on the triangles read.
+
+namespace {
+
+const fs::path kP5 = fs::path(CITYLOD_DATA_DIR) / "cc-osgb-production5";
+const fs::path kMars = fs::path(CITYLOD_DATA_DIR) / "mars-jpl-landform-3dtiles";
+
+std::vector<std::pair<std::string, Mesh>> namedTiles(std::vector<std::pair<TileKey, Mesh>> tiles) {
+  std::vector<std::pair<std::string, Mesh>> out;
+  for (auto& t : tiles) {
+    char name[64];
+    std::snprintf(name, sizeof name, "Tile_+%03u_+%03u", t.first.x, t.first.y);
+    out.emplace_back(name, std::move(t.second));
+  }
+  return out;
+}
+
+/// A production of production5's tiles `tiles` (their folders copied) with its metadata.xml.
+fs::path p5Crop(const fs::path& dir, const std::vector<std::string>& tiles) {
+  fs::create_directories(dir / "Data");
+  fs::copy_file(kP5 / "metadata.xml", dir / "metadata.xml", fs::copy_options::overwrite_existing);
+  for (const auto& t : tiles) fs::copy(kP5 / "Data" / t, dir / "Data" / t, fs::copy_options::recursive);
+  return dir;
+}
+
+/// The Mars subtree under the tile whose content is `uri` as a tileset of its own (its
+/// contents copied), as JPL wrote it; the whole set for an empty `uri`.
+fs::path marsCrop(const fs::path& dir, const std::string& uri) {
+  if (uri.empty()) return kMars / "tileset.json";
+  fs::create_directories(dir);
+  std::ifstream in(kMars / "tileset.json");
+  auto ts = nlohmann::json::parse(in);
+  std::function<const nlohmann::json*(const nlohmann::json&)> find = [&](const nlohmann::json& t) -> const nlohmann::json* {
+    if (t.contains("content") && t["content"]["uri"] == uri) return &t;
+    if (t.contains("children"))
+      for (const auto& c : t["children"])
+        if (const auto* f = find(c)) return f;
+    return nullptr;
+  };
+  const nlohmann::json* sub = find(ts["root"]);
+  EXPECT_NE(sub, nullptr) << uri;
+  if (!sub) return {};
+  std::function<void(const nlohmann::json&)> copy = [&](const nlohmann::json& t) {
+    if (t.contains("content")) {
+      const std::string u = t["content"]["uri"];
+      fs::copy_file(kMars / u, dir / u, fs::copy_options::overwrite_existing);
+    }
+    if (t.contains("children"))
+      for (const auto& c : t["children"]) copy(c);
+  };
+  copy(*sub);
+  ts["root"] = *sub;
+  std::ofstream(dir / "tileset.json") << ts.dump(1);
+  return dir / "tileset.json";
+}
+
+/// The leaves of a production read as build reads it, one mesh each, dataset frame.
+std::vector<Mesh> readLeaves(const fs::path& in, IngestPlan* planOut = nullptr) {
+  IngestOptions o;
+  o.fillPadding = false;
+  const IngestPlan plan = planInput(in.string(), o);
+  std::vector<Mesh> out;
+  for (const auto& s : plan.sources) {
+    IngestResult r = readTile(s, plan, o);
+    EXPECT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    out.push_back(std::move(r.mesh));
+  }
+  if (planOut) *planOut = plan;
+  return out;
+}
+
+std::uint64_t inspectTriangles(const fs::path& input, const fs::path& log) {
+  EXPECT_EQ(run(kBin + " inspect --json '" + input.string() + "' > '" + log.string() + "' 2>/dev/null"), 0);
+  std::ifstream in(log);
+  const auto j = nlohmann::json::parse(in, nullptr, false);
+  EXPECT_FALSE(j.is_discarded()) << log;
+  return j.is_discarded() ? 0 : j["ingest"]["triangles"].get<std::uint64_t>();
+}
+
+std::uint64_t ingestTriangles(const nlohmann::json& report) {
+  for (const auto& s : report["stages"])
+    if (s["name"] == "ingest") return s["triangles"].get<std::uint64_t>();
+  return 0;
+}
+
+std::string ratios(const std::vector<std::uint64_t>& t) {
+  std::string s;
+  for (std::size_t l = 0; l + 1 < t.size(); ++l) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%s%.3f", s.empty() ? "" : " ", double(t[l]) / double(t[l + 1]));
+    s += b;
+  }
+  return s;
+}
+
+std::string levels(const std::vector<std::uint64_t>& t) {
+  std::string s;
+  for (auto x : t) s += (s.empty() ? "" : " / ") + std::to_string(x);
+  return s;
+}
+
+const std::string kP5Lod = "lod:\n  target_ratio: 0.25\n";
+const std::string kStitch = "stitch:\n  enabled: true\n";
+
+/// Per store level (root first): the length (m) of open edges (used by one triangle, vertices
+/// welded by exact position) farther than 0.5 m from the node's footprint sides: holes and seams
+/// inside nodes, which `citylod cracks` (node sides only) does not see.
+std::vector<double> interiorOpenLength(const fs::path& storePath) {
+  TileStore::Options so;
+  so.path = storePath.string();
+  so.readOnly = true;
+  auto store = TileStore::open(so);
+  auto txn = store->read();
+  const auto man = nlohmann::json::parse(*txn.getMeta("manifest"));
+  QuadtreeFrame f;
+  f.originX = man["frame"]["origin"][0];
+  f.originY = man["frame"]["origin"][1];
+  f.rootSize = man["frame"]["root_size"];
+  f.leafLevel = man["frame"]["leaf_level"];
+  std::map<int, double> byLevel;
+  for (const auto& n : txn.listNodes()) {
+    if (!n.triangles) continue;
+    const auto m = txn.getMesh(n.key, false);
+    if (!m) continue;
+    std::map<Vec3, std::uint32_t> id;
+    std::vector<std::uint32_t> w(m->vertexCount());
+    for (std::size_t v = 0; v < m->vertexCount(); ++v)
+      w[v] = id.emplace(Vec3{m->positions[3 * v], m->positions[3 * v + 1], m->positions[3 * v + 2]}, std::uint32_t(id.size()))
+                 .first->second;
+    std::map<std::pair<std::uint32_t, std::uint32_t>, int> edges;  // welded edge -> triangles using it
+    for (std::size_t t = 0; t < m->triangleCount(); ++t)
+      for (int e = 0; e < 3; ++e) {
+        const std::uint32_t a = m->indices[3 * t + std::size_t(e)], b = m->indices[3 * t + std::size_t((e + 1) % 3)];
+        ++edges[{std::min(w[a], w[b]), std::max(w[a], w[b])}];
+      }
+    const auto box = recut::cellBox(n.key, f);
+    double len = 0;
+    std::vector<std::uint32_t> any(id.size());
+    for (std::size_t v = 0; v < m->vertexCount(); ++v) any[w[v]] = std::uint32_t(v);
+    for (const auto& e : edges) {
+      if (e.second != 1) continue;
+      const double* p = &m->positions[3 * any[e.first.first]];
+      const double* q = &m->positions[3 * any[e.first.second]];
+      const double mx = 0.5 * (p[0] + q[0]), my = 0.5 * (p[1] + q[1]);
+      if (mx - box[0] < 0.5 || box[2] - mx < 0.5 || my - box[1] < 0.5 || box[3] - my < 0.5) continue;
+      len += std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) + (p[2] - q[2]) * (p[2] - q[2]));
+    }
+    byLevel[n.key.level] += len;
+  }
+  std::vector<double> out;
+  for (const auto& l : byLevel) out.push_back(l.second);
+  return out;
+}
+
+/// Builds `input` in `dir` and checks what every build of a re-tiled 3D Tiles input must give:
+/// built (exit 0), `citylod check` ok, `citylod cracks` ok at every level (unless !crackFree: a
+/// measurement of the build without the re-cut), inspect's triangles
+/// equal to what build's ingest read; with `aligned`: the re-cut active and at least as many
+/// levels as the aligned build, and every level at most `maxRatio` of the level below.
+BuildFacts buildChecked(const fs::path& dir, const fs::path& input, const std::string& what, const BuildFacts* aligned,
+                        double maxRatio, const std::string& extra = kStitch, const std::string& lod = kP5Lod,
+                        bool crackFree = true) {
+  fs::create_directories(dir);
+  const auto t0 = std::chrono::steady_clock::now();
+  BuildFacts f = build(dir, input, extra, lod);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::cout << "== " << what << ": triangles per level (root first) " << levels(f.triangles) << "\n   ratios (up) "
+            << ratios(f.triangles) << "; output levels " << f.outputLevels << "; " << wall << " s; recut "
+            << (f.report.contains("recut") ? f.report["recut"].dump() : "-") << "\n"
+            << f.cracks.text;
+  {
+    std::string over;
+    for (std::size_t l = 0; l + 1 < f.triangles.size(); ++l)
+      if (double(f.triangles[l]) > 0.35 * double(f.triangles[l + 1])) over += " " + std::to_string(l);
+    std::cout << "   issue 21 bound (every level <= 0.35 of the level below): "
+              << (over.empty() ? "met" : "not met at level(s)" + over) << "\n";
+  }
+  {
+    std::cout << "   open edges inside nodes (m, root first):";
+    for (double l : interiorOpenLength(dir / "out" / ".store")) std::cout << " " << std::lround(l);
+    std::cout << "\n";
+  }
+  if (crackFree) {
+    EXPECT_FALSE(f.cracks.diagnostics.hasErrors()) << what << "\n" << f.cracks.text;
+  }
+  EXPECT_EQ(run(kBin + " check '" + (dir / "out" / "tileset.json").string() + "' > '" + (dir / "check.log").string() +
+                "' 2>&1"),
+            0)
+      << what << ": see " << (dir / "check.log");
+  EXPECT_EQ(inspectTriangles(input, dir / "inspect.json"), ingestTriangles(f.report)) << what;
+  EXPECT_GT(ingestTriangles(f.report), 0u) << what;
+  if (aligned) {
+    EXPECT_TRUE(f.report["recut"]["active"].get<bool>()) << what;
+    EXPECT_GE(f.triangles.size(), aligned->triangles.size()) << what;
+    EXPECT_GE(f.outputLevels, aligned->outputLevels) << what;
+    for (std::size_t l = 0; l + 1 < f.triangles.size(); ++l)
+      EXPECT_LE(double(f.triangles[l]), maxRatio * double(f.triangles[l + 1])) << what << " level " << l;
+  }
+  return f;
+}
+
+/// The worst parent / child triangle ratio of a build.
+double worstRatio(const BuildFacts& f) {
+  double w = 0;
+  for (std::size_t l = 0; l + 1 < f.triangles.size(); ++l) w = std::max(w, double(f.triangles[l]) / double(f.triangles[l + 1]));
+  return w;
+}
+
+/// production5's tiles `leaves` (dataset frame, ENU at the SRS origin) re-tiled on a grid of
+/// `size` m from (min - off), turned by `angle`, as CesiumLab b3dm: every glTF integer a float,
+/// the root transform ENU-to-ECEF at the production's origin.
+fs::path p5AsCesiumLab(const fs::path& dir, const Mesh& whole, const Georeference& georef, double size, double offX,
+                       double offY, double angle, bool irregular) {
+  const Box3 b = whole.bounds();
+  const double cx = 0.5 * (b.min[0] + b.max[0]), cy = 0.5 * (b.min[1] + b.max[1]);
+  test_support::Tiles3dWriteOptions o;
+  o.integersAsFloats = true;
+  o.rootTransform = georef.ecefFromLocal;
+  return test_support::writeTiles3d(
+      dir, namedTiles(retile(whole, size, b.min[0] - offX, b.min[1] - offY, angle, cx, cy, irregular)), o);
+}
+
+/// The Mars leaves (dataset frame: Z up) re-tiled likewise and written as JPL landform writes
+/// its tileset: tileset frame (x, z, -y) of the dataset frame (+Y height), gltfUpAxis Z, each
+/// box spanning the whole height.
+fs::path marsRetiled(const fs::path& dir, const Mesh& whole, double size, double offX, double offY, double angle,
+                     bool irregular) {
+  const Box3 b = whole.bounds();
+  const double cx = 0.5 * (b.min[0] + b.max[0]), cy = 0.5 * (b.min[1] + b.max[1]);
+  test_support::Tiles3dWriteOptions o;
+  o.integersAsFloats = false;
+  o.tilesetFromDataset = Mat4{1, 0, 0, 0, 0, 0, -1, 0, 0, 1, 0, 0, 0, 0, 0, 1};  // (x, y, z) -> (x, z, -y)
+  o.gltfUpAxis = "Z";
+  o.fullExtentAxis = 1;
+  return test_support::writeTiles3d(
+      dir, namedTiles(retile(whole, size, b.min[0] - offX, b.min[1] - offY, angle, cx, cy, irregular)), o);
+}
+
+Mesh joined(std::vector<Mesh> leaves) {
+  Mesh all;
+  for (auto& m : leaves) all.append(std::move(m));
+  return all;
+}
+
+}  // namespace
+
+// Four production5 tiles re-tiled on a 10°-rotated grid of 85 m and written as CesiumLab b3dm
+// (floats for every glTF integer): the tolerated quirk on every leaf, the re-cut active, crack
+// free, as many levels as the four tiles as they are, per-level ratios within 0.05 of their worst
+// (production5 stops at ~0.42–0.46 of the level below at target 0.25 on any layout, see
+// stages/recut/README.md), `citylod check` ok, inspect and build agree.
+TEST(Recut, Production5RetiledAsCesiumLabB3dmBuilds) {
+  if (!fs::exists(kP5 / "metadata.xml")) GTEST_SKIP() << "no " << kP5;
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "recut" / "p5-b3dm";
+  fs::remove_all(dir);
+  const fs::path crop = p5Crop(dir / "crop", {"Tile_+000_+013", "Tile_+000_+014", "Tile_+000_+015", "Tile_+000_+016"});
+  const BuildFacts aligned = buildChecked(dir / "aligned", crop, "production5 crop as is", nullptr, 0);
+  EXPECT_FALSE(aligned.report["recut"]["active"].get<bool>());
+  IngestPlan plan;
+  const Mesh whole = joined(readLeaves(crop, &plan));
+  const fs::path ts = p5AsCesiumLab(dir / "rotated-in", whole, plan.georef, 85, 60, 60, 10 * M_PI / 180, false);
+  {
+    std::ifstream in(fs::directory_iterator(dir / "rotated-in" / "Data")->path() /
+                     (fs::directory_iterator(dir / "rotated-in" / "Data")->path().filename().string() + ".b3dm"));
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (const char* s : {"\"index\":0.0", "\"texCoord\":0.0", "\"componentType\":5123.0", "\"componentType\":5126.0"})
+      EXPECT_NE(bytes.find(s), std::string::npos) << s;
+  }
+  // The bound: the cells of a 3D Tiles input are placed by the leaves' bounds, not where the
+  // aligned build's are, and their layout moves the ratios by a few hundredths (README).
+  const BuildFacts r = buildChecked(dir / "rotated", ts, "production5 crop, rotated 10°, CesiumLab b3dm", &aligned,
+                                    worstRatio(aligned) + 0.05);
+  std::size_t leaves = 0;
+  for (const auto& e : fs::directory_iterator(dir / "rotated-in" / "Data")) leaves += e.is_directory();
+  EXPECT_EQ(r.report["tolerated"].value("integer_as_float", std::size_t(0)), leaves) << r.report["tolerated"].dump();
+  EXPECT_EQ(r.report["georeference"]["source"], "tileset") << r.report["georeference"].dump();
+}
+
+// A quarter of the Mars set (the subtree of 1.b3dm: 61 leaves at depths 3 and 4 of the set)
+// re-tiled on an offset grid of 17 m (every other row in 34 m tiles) and on a 10°-rotated grid of
+// 21 m, written as JPL writes it: re-cut, crack free, at least as many levels as the subtree as
+// it is, per-level ratios within 0.06 of its worst (Mars as it is stops at 0.43–0.54 of the level
+// below at target 0.25 with the cell weld, the per-level error bound: stages/recut/README.md; the
+// re-tiled sets at 0.49–0.59: their cut leaves start with 30% more triangles), check, inspect.
+TEST(Recut, MarsRetiledAsB3dmBuilds) {
+  if (!fs::exists(kMars / "tileset.json")) GTEST_SKIP() << "no " << kMars;
+  const fs::path dir = fs::path(CITYLOD_TEST_TMP) / "recut" / "mars-b3dm";
+  fs::remove_all(dir);
+  const fs::path crop = marsCrop(dir / "crop", "1.b3dm");
+  const BuildFacts asIs = buildChecked(dir / "as-is", crop, "Mars subtree 1 as is", nullptr, 0);
+  const Mesh whole = joined(readLeaves(crop));
+  const fs::path ts = marsRetiled(dir / "offset-in", whole, 17, 5, 7, 0, true);
+  const double bound = worstRatio(asIs) + 0.06;
+  buildChecked(dir / "offset", ts, "Mars subtree 1, offset irregular 17 m b3dm", &asIs, bound);
+  const fs::path rot = marsRetiled(dir / "rotated-in", whole, 21, 9, 9, 10 * M_PI / 180, false);
+  buildChecked(dir / "rotated", rot, "Mars subtree 1, rotated 10° 21 m b3dm", &asIs, bound);
+}
+
+// A measurement, not part of the suite (minutes): the whole of production5 re-tiled on the
+// rotated and the irregular offset grid as CesiumLab b3dm, and the whole Mars set re-tiled on
+// an offset and a rotated grid as JPL b3dm, each against the build of the input as it is.
+// Run: build/bin/test_recut --gtest_also_run_disabled_tests --gtest_filter='*MeasureTiles3dRetiled*'
+// (RECUT_MEASURE_DIR, default /tmp/recut-b3dm; RECUT_MEASURE_ONLY=p5|mars for one set).
+TEST(Recut, DISABLED_MeasureTiles3dRetiled) {
+  const fs::path dir = fs::path(std::getenv("RECUT_MEASURE_DIR") ? std::getenv("RECUT_MEASURE_DIR") : "/tmp/recut-b3dm");
+  const std::string only = std::getenv("RECUT_MEASURE_ONLY") ? std::getenv("RECUT_MEASURE_ONLY") : "";
+  fs::remove_all(dir);
+  if (only != "mars" && fs::exists(kP5 / "metadata.xml")) {
+    const BuildFacts aligned = buildChecked(dir / "p5-aligned", kP5, "production5 as is", nullptr, 0);
+    IngestPlan plan;
+    const Mesh whole = joined(readLeaves(kP5, &plan));
+    const double bound = 1.0;  // measured, not asserted: the figures go to stages/recut/README.md
+    buildChecked(dir / "p5-rotated", p5AsCesiumLab(dir / "p5-rotated-in", whole, plan.georef, 85, 60, 60, 10 * M_PI / 180, false),
+                 "production5 rotated 10° 85 m, CesiumLab b3dm", &aligned, bound);
+    {  // the same tiles as OBJ (the OBJ measurement above, with this binary)
+      const Box3 b = whole.bounds();
+      writeObjTiles(dir / "p5-rotated-obj-in", kP5 / "metadata.xml",
+                    retile(whole, 85, b.min[0] - 60, b.min[1] - 60, 10 * M_PI / 180, 0.5 * (b.min[0] + b.max[0]),
+                           0.5 * (b.min[1] + b.max[1])));
+      buildChecked(dir / "p5-rotated-obj", dir / "p5-rotated-obj-in", "production5 rotated 10° 85 m, the same tiles as OBJ",
+                   &aligned, bound);
+    }
+    buildChecked(dir / "p5-offset", p5AsCesiumLab(dir / "p5-offset-in", whole, plan.georef, 70, 23, 41, 0, true),
+                 "production5 irregular offset 70 m, CesiumLab b3dm", &aligned, bound);
+    buildChecked(dir / "p5-rotated-off", dir / "p5-rotated-in" / "tileset.json", "production5 rotated, recut off",
+                 nullptr, 0, kStitch + "ingest:\n  recut: off\n", kP5Lod, false);
+  }
+  if (only != "p5" && fs::exists(kMars / "tileset.json")) {
+    const BuildFacts asIs = buildChecked(dir / "mars-as-is", kMars / "tileset.json", "Mars as is", nullptr, 0);
+    const Mesh whole = joined(readLeaves(kMars / "tileset.json"));
+    const double bound = 1.0;  // measured, not asserted
+    buildChecked(dir / "mars-offset", marsRetiled(dir / "mars-offset-in", whole, 17, 5, 7, 0, true),
+                 "Mars irregular offset 17 m b3dm", &asIs, bound);
+    buildChecked(dir / "mars-rotated", marsRetiled(dir / "mars-rotated-in", whole, 21, 9, 9, 10 * M_PI / 180, false),
+                 "Mars rotated 10° 21 m b3dm", &asIs, bound);
+    buildChecked(dir / "mars-rotated-off", dir / "mars-rotated-in" / "tileset.json", "Mars rotated, recut off", nullptr,
+                 0, kStitch + "ingest:\n  recut: off\n", kP5Lod, false);
   }
 }
