@@ -4,3 +4,9 @@
 add_executable(bench_retexture bench_retexture.cpp)
 target_link_libraries(bench_retexture PRIVATE citylod_retexture citylod_simplify citylod_ingest TBB::tbb ${OpenCV_LIBS})
 citylod_warnings(bench_retexture)
+
+# bench_lod: ingest + the whole production5 pyramid through buildParent, CPU and wall per level,
+# --dump for byte-for-byte comparisons of two builds (build_time.sh, RESULTS.md).
+add_executable(bench_lod bench_lod.cpp)
+target_link_libraries(bench_lod PRIVATE citylod_lod citylod_ingest TBB::tbb)
+citylod_warnings(bench_lod)

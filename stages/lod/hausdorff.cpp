@@ -69,7 +69,45 @@ std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count
   return pts;
 }
 
-SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mesh& to) {
+/// The indices of pts not divisible by `skipStride`, in Morton (Z-curve) order of their
+/// positions over the points' bounding box (ties by index): neighbours in the list are
+/// neighbours in space.
+std::vector<std::uint32_t> mortonOrder(const std::vector<std::array<double, 3>>& pts, std::size_t skipStride) {
+  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+  for (const auto& p : pts)
+    for (std::size_t k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], p[k]);
+      hi[k] = std::max(hi[k], p[k]);
+    }
+  auto spread = [](std::uint64_t v) {  // 21 bits -> every third bit
+    v &= 0x1FFFFFull;
+    v = (v | v << 32) & 0x1F00000000FFFFull;
+    v = (v | v << 16) & 0x1F0000FF0000FFull;
+    v = (v | v << 8) & 0x100F00F00F00F00Full;
+    v = (v | v << 4) & 0x10C30C30C30C30C3ull;
+    v = (v | v << 2) & 0x1249249249249249ull;
+    return v;
+  };
+  std::vector<std::pair<std::uint64_t, std::uint32_t>> keyed;
+  keyed.reserve(pts.size());
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    if (i % skipStride == 0) continue;
+    std::uint64_t code = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      const double ext = hi[k] - lo[k];
+      const double u = ext > 0 && std::isfinite(ext) ? (pts[i][k] - lo[k]) / ext : 0.0;
+      const std::uint64_t q = std::isfinite(u) ? std::uint64_t(std::clamp(u, 0.0, 1.0) * double(0x1FFFFF)) : 0;
+      code |= spread(q) << k;
+    }
+    keyed.push_back({code, std::uint32_t(i)});
+  }
+  std::sort(keyed.begin(), keyed.end());
+  std::vector<std::uint32_t> order(keyed.size());
+  for (std::size_t i = 0; i < keyed.size(); ++i) order[i] = keyed[i].second;
+  return order;
+}
+
+SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mesh& to, bool maxOnly) {
   SampledDistance d;
   d.samples = pts.size();
   if (pts.empty()) return d;
@@ -78,33 +116,78 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mes
     return d;
   }
   const retex::SurfaceIndex index(to);
+  auto exact = [&](std::size_t i) {
+    const retex::SurfaceHit h = index.closest(pts[i], std::numeric_limits<double>::infinity());
+    return h.found() ? h.distance : std::numeric_limits<double>::infinity();
+  };
   // Distances per point in parallel, then reduced in order: deterministic to the bit.
   std::vector<double> dist(pts.size());
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pts.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t i = r.begin(); i != r.end(); ++i) {
+  if (!maxOnly) {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pts.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i != r.end(); ++i) dist[i] = exact(i);
+    });
+    double sum = 0;
+    for (std::size_t i = 0; i < dist.size(); ++i) {
+      if (dist[i] > d.max) d.max = dist[i], d.worst = pts[i];
+      sum += dist[i];
+    }
+    d.mean = sum / double(pts.size());
+    d.exact = pts.size();
+    return d;
+  }
+  // Max only: every kStride-th sample exactly; their largest distance T is at most the max. A
+  // sample with some face strictly closer than T is below the max and cannot be the first
+  // sample at it: skipped. The face tried first is the one found for the previous sample in a
+  // spatial (Morton) order, a plain point-triangle distance; then SurfaceIndex::anyWithin, a
+  // query that stops at the first face closer than T; the rest exactly. Same max and worst as
+  // measuring every sample.
+  constexpr std::size_t kStride = 16;
+  constexpr double kSkipped = -1;
+  const std::size_t nFirst = (pts.size() + kStride - 1) / kStride;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nFirst, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t k = r.begin(); k != r.end(); ++k) dist[k * kStride] = exact(k * kStride);
+  });
+  double bound = 0;
+  for (std::size_t k = 0; k < nFirst; ++k) bound = std::max(bound, dist[k * kStride]);
+  const std::vector<std::uint32_t> order = mortonOrder(pts, kStride);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+    std::uint32_t cand = kNoTexture;
+    for (std::size_t o = r.begin(); o != r.end(); ++o) {
+      const std::size_t i = order[o];
+      if (cand != kNoTexture && index.distanceToFace(pts[i], cand) < bound) {
+        dist[i] = kSkipped;
+        continue;
+      }
+      const std::uint32_t f = index.anyWithin(pts[i], bound);
+      if (f != kNoTexture) {
+        dist[i] = kSkipped;
+        cand = f;
+        continue;
+      }
       const retex::SurfaceHit h = index.closest(pts[i], std::numeric_limits<double>::infinity());
       dist[i] = h.found() ? h.distance : std::numeric_limits<double>::infinity();
+      if (h.found()) cand = h.face;
     }
   });
-  double sum = 0;
   for (std::size_t i = 0; i < dist.size(); ++i) {
+    if (dist[i] == kSkipped) continue;
+    ++d.exact;
     if (dist[i] > d.max) d.max = dist[i], d.worst = pts[i];
-    sum += dist[i];
   }
-  d.mean = sum / double(pts.size());
+  d.mean = std::numeric_limits<double>::quiet_NaN();
   return d;
 }
 
 }  // namespace
 
-SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed) {
-  return measure(samplePoints(from, samples, seed), to);
+SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed, bool maxOnly) {
+  return measure(samplePoints(from, samples, seed), to, maxOnly);
 }
 
-HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed) {
+HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed, bool maxOnly) {
   HausdorffResult r;
-  r.forward = sampledDistance(a, b, samples, seed);
-  r.backward = sampledDistance(b, a, samples, seed ^ 0x5DEECE66Dull);
+  r.forward = sampledDistance(a, b, samples, seed, maxOnly);
+  r.backward = sampledDistance(b, a, samples, seed ^ 0x5DEECE66Dull, maxOnly);
   return r;
 }
 

@@ -24,8 +24,9 @@ namespace citylod {
 
 struct SampledDistance {
   double max = 0;           ///< metres, largest sample distance (0 when `from` is empty)
-  double mean = 0;          ///< metres, mean over the samples
+  double mean = 0;          ///< metres, mean over the samples (NaN when measured max only)
   std::size_t samples = 0;  ///< points measured (vertices + area samples)
+  std::size_t exact = 0;    ///< samples whose distance was computed (max only: the rest were below it)
   std::array<double, 3> worst{0, 0, 0};  ///< the sample at `max` (the first one, in sample order)
 };
 
@@ -37,9 +38,16 @@ struct HausdorffResult {
 
 /// One-sided sampled distance from `from`'s surface to `to`'s surface (see the header comment).
 /// An empty `to` with a non-empty `from` gives +infinity.
-SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed);
+/// maxOnly: only max and worst are wanted (mean is NaN). Every 16th sample is measured exactly;
+/// the largest of those, T, bounds the max from below, and a sample with a face strictly closer
+/// than T (a query that stops at the first one) cannot reach it nor be the first sample at it,
+/// so it is skipped; the rest are measured exactly. max and worst equal the full measurement's,
+/// bit for bit, at a fraction of its cost (`exact` counts the samples measured).
+SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed,
+                                bool maxOnly = false);
 
-/// Two-sided sampled Hausdorff distance between a and b.
-HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed);
+/// Two-sided sampled Hausdorff distance between a and b (maxOnly: as sampledDistance).
+HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed,
+                                 bool maxOnly = false);
 
 }  // namespace citylod

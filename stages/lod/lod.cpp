@@ -271,7 +271,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     const std::size_t samples = std::clamp<std::size_t>(finer.triangleCount(), kMinErrorSamples, kMaxErrorSamples);
     const std::uint64_t seed = (std::uint64_t(key.level) << 58) ^ (std::uint64_t(key.x) << 29) ^ std::uint64_t(key.y);
     const auto t0 = std::chrono::steady_clock::now();
-    r.hausdorff = sampledHausdorff(m, finer, samples, seed);
+    r.hausdorff = sampledHausdorff(m, finer, samples, seed, /*maxOnly=*/true);  // only the max is used
     r.hausdorffSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
   double measured = r.hausdorff.value();

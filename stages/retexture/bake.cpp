@@ -55,6 +55,12 @@ void texelJobs(const std::vector<Chart>& charts, const Layout& layout, double ra
                    d[3] = {uv[tr[2]][0], uv[tr[2]][1], 0};
       const double den = (b[0] - a[0]) * (d[1] - a[1]) - (d[0] - a[0]) * (b[1] - a[1]);
       if (!(std::abs(den) > 1e-12)) continue;
+      // Edge lengths, for the distance to an edge's line: a texel farther than radius from the
+      // line of an edge it lies outside of is farther than radius from the triangle (skipped
+      // without the exact test; the margin covers rounding).
+      auto len = [](const double* u, const double* v) { return std::sqrt((v[0] - u[0]) * (v[0] - u[0]) + (v[1] - u[1]) * (v[1] - u[1])); };
+      const double lenAB = len(a, b), lenAD = len(a, d), lenBD = len(b, d);
+      const double far = radius + 1e-6;
       const int bx0 = std::max(x0, int(std::floor(std::min({a[0], b[0], d[0]}) - radius)));
       const int bx1 = std::min(x1, int(std::ceil(std::max({a[0], b[0], d[0]}) + radius)));
       const int by0 = std::max(y0, int(std::floor(std::min({a[1], b[1], d[1]}) - radius)));
@@ -63,10 +69,15 @@ void texelJobs(const std::vector<Chart>& charts, const Layout& layout, double ra
         for (int x = bx0; x <= bx1; ++x) {
           const double p[3] = {x + 0.5, y + 0.5, 0};
           // Unclamped barycentrics (planar extrapolation outside the triangle).
-          const double l1 = ((p[0] - a[0]) * (d[1] - a[1]) - (d[0] - a[0]) * (p[1] - a[1])) / den;
-          const double l2 = ((b[0] - a[0]) * (p[1] - a[1]) - (p[0] - a[0]) * (b[1] - a[1])) / den;
+          const double n1 = (p[0] - a[0]) * (d[1] - a[1]) - (d[0] - a[0]) * (p[1] - a[1]);
+          const double n2 = (b[0] - a[0]) * (p[1] - a[1]) - (p[0] - a[0]) * (b[1] - a[1]);
+          const double l1 = n1 / den;
+          const double l2 = n2 / den;
           double dist = 0;
           if (l1 < 0 || l2 < 0 || l1 + l2 > 1) {
+            if (l1 < 0 && std::abs(n1) >= far * lenAD) continue;
+            if (l2 < 0 && std::abs(n2) >= far * lenAB) continue;
+            if (l1 + l2 > 1 && std::abs((d[0] - b[0]) * (p[1] - b[1]) - (d[1] - b[1]) * (p[0] - b[0])) >= far * lenBD) continue;
             const auto cb = retex::closestOnTriangle(p, a, b, d);
             const double qx = (1 - cb[0] - cb[1]) * a[0] + cb[0] * b[0] + cb[1] * d[0] - p[0];
             const double qy = (1 - cb[0] - cb[1]) * a[1] + cb[0] * b[1] + cb[1] * d[1] - p[1];
@@ -194,7 +205,10 @@ bool bakeTexel(const Mesh& S, const Finer& fi, const Chart& ch, const std::vecto
     SurfaceHit bestRay;
     for (int sgn = -1; sgn <= 1; sgn += 2) {
       const V3 dir{sgn * n[0], sgn * n[1], sgn * n[2]};
-      const SurfaceHit h = fi.index.ray(p, dir, reach);
+      // The second ray only matters if it hits strictly nearer than the first accepted hit:
+      // it need not travel past it (the nearest hit within the shorter reach is the same hit,
+      // the BVH nodes holding it are never culled; a hit beyond it would lose anyway).
+      const SurfaceHit h = fi.index.ray(p, dir, bestRay.found() ? std::min(reach, bestRay.t) : reach);
       if (!h.found()) continue;
       // Only surfaces facing the same way as the simplified face.
       if (dot(faceNormalArea(finer, h.face), n) <= 0) continue;

@@ -69,11 +69,24 @@ std::vector<std::uint32_t> faceAdjacency(const Mesh& m, const std::vector<std::u
 
 /// Per face: the vote (the source chart most of its vote points are closest to) and the
 /// largest distance to the finer surface at its vote points and corners.
-void voteSourceCharts(const Mesh& S, const Finer& finer, int votesPerFace, std::vector<std::uint32_t>& vote,
-                      std::vector<double>& faceDistance) {
+void voteSourceCharts(const Mesh& S, const Finer& finer, int votesPerFace, const std::vector<std::uint32_t>& weld,
+                      std::uint32_t nWeld, std::vector<std::uint32_t>& vote, std::vector<double>& faceDistance) {
   const std::size_t nf = S.triangleCount();
   vote.assign(nf, kNoTexture);
   faceDistance.assign(nf, 0.0);
+  // The corners' distances once per welded vertex (a query depends on the point only, and
+  // welded vertices are bit-equal), not once per face around it; -1 where nothing was found.
+  std::vector<std::uint32_t> rep(nWeld, kNoTexture);
+  for (std::size_t i = 0; i < 3 * nf; ++i) {
+    const std::uint32_t v = S.indices[i];
+    if (rep[weld[v]] == kNoTexture) rep[weld[v]] = v;
+  }
+  std::vector<double> cornerDistance(nWeld, -1.0);
+  tbb::parallel_for(std::size_t(0), std::size_t(nWeld), [&](std::size_t w) {
+    if (rep[w] == kNoTexture) return;
+    const SurfaceHit h = finer.closest(pos(S, rep[w]));
+    if (h.found()) cornerDistance[w] = h.distance;
+  });
   static const double kBary[7][2] = {{1. / 3, 1. / 3}, {2. / 3, 1. / 6}, {1. / 6, 2. / 3}, {1. / 6, 1. / 6},
                                      {0.45, 0.45},     {0.1, 0.45},     {0.45, 0.1}};
   const int nv = std::clamp(votesPerFace, 1, 7);
@@ -95,9 +108,9 @@ void voteSourceCharts(const Mesh& S, const Finer& finer, int votesPerFace, std::
       if (k == n) ids[n++] = id;
       ++count[k];
     }
-    for (const V3& corner : {a, b, c}) {
-      const SurfaceHit h = finer.closest(corner);
-      if (h.found()) faceDistance[f] = std::max(faceDistance[f], h.distance);
+    for (int k = 0; k < 3; ++k) {
+      const double dc = cornerDistance[weld[I[k]]];
+      if (dc >= 0) faceDistance[f] = std::max(faceDistance[f], dc);
     }
     int best = -1;
     for (int k = 0; k < n; ++k)
@@ -256,7 +269,7 @@ ChartsResult makeCharts(const Mesh& simplified, const Finer& finer, const Retext
   std::uint32_t nWeld = 0;
   r.weld = weldPositions(simplified, nWeld);
   r.adjacency = faceAdjacency(simplified, r.weld);
-  voteSourceCharts(simplified, finer, options.votesPerFace, r.vote, r.faceDistance);
+  voteSourceCharts(simplified, finer, options.votesPerFace, r.weld, nWeld, r.vote, r.faceDistance);
   r.initialId = initialCharts(simplified, r, options);
   r.charts = mergeSmallCharts(simplified, r, options);
   return r;

@@ -23,7 +23,7 @@ std::vector<Texture> fillPages(BakedPages& baked, const pack::PackResult& packed
       for (int x = 0; x < W; ++x) {
         const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
         for (int k = 0; k < 3; ++k)
-          row[3 * x + k] = cv::saturate_cast<std::uint8_t>(std::lround(rgb[p][3 * i + std::size_t(2 - k)]));
+          row[3 * x + k] = retex::roundToByte(rgb[p][3 * i + std::size_t(2 - k)]);
       }
     }
     rgb[p] = {};

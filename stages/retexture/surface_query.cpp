@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 #include <embree3/rtcore.h>
@@ -25,6 +26,39 @@ struct QueryData {
   std::uint32_t tag = 0;
 };
 
+/// A squared lower bound of the distance from p to the triangle abc: the distance to its
+/// bounding box, slightly shrunk so that it stays below the distance closestOnTriangle gives
+/// (rounding) by far: a face whose bound exceeds the best distance so far cannot be closer.
+inline double boxLowerBound2(const double* p, const double* a, const double* b, const double* c) {
+  double s = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double lo = std::min(a[k], std::min(b[k], c[k])), hi = std::max(a[k], std::max(b[k], c[k]));
+    const double x = lo - p[k] > 0 ? lo - p[k] : (p[k] - hi > 0 ? p[k] - hi : 0.0);
+    s += x * x;
+  }
+  return s;
+}
+
+/// The float just above x (x >= 0 and finite; std::nextafter(x, FLT_MAX) without the libm call).
+inline float floatAbove(float x) {
+  if (!(x < std::numeric_limits<float>::max())) return std::nextafter(x, std::numeric_limits<float>::max());
+  std::uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  if (u == 0x80000000u) u = 0;  // -0: the next float up from +0 is the same as from -0
+  ++u;
+  std::memcpy(&x, &u, sizeof u);
+  return x;
+}
+
+/// True when face f cannot be closer to q->p than the best so far (nor tie with it): the box
+/// bound, with a margin of a micrometre plus 1e-9 relative over the rounding of both distances.
+inline bool cannotImprove(const QueryData* q, const double* a, const double* b, const double* c) {
+  const double best = q->hit.distance;
+  if (!(best < std::numeric_limits<double>::infinity())) return false;
+  const double m = best * (1 + 1e-9) + 1e-6;
+  return boxLowerBound2(q->p, a, b, c) > m * m;
+}
+
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<QueryData*>(args->userPtr);
   const std::uint32_t f = args->primID;
@@ -33,6 +67,7 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   const double* a = &q->mesh->positions[3 * std::size_t(I[0])];
   const double* b = &q->mesh->positions[3 * std::size_t(I[1])];
   const double* c = &q->mesh->positions[3 * std::size_t(I[2])];
+  if (cannotImprove(q, a, b, c)) return false;  // the result is the same without the exact test
   const auto bc = closestOnTriangle(q->p, a, b, c);
   double d2 = 0;
   for (int k = 0; k < 3; ++k) {
@@ -48,50 +83,141 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
     q->hit.b2 = bc[1];
     q->hit.distance = d;
     if (float(d) < args->query->radius) {
-      args->query->radius = std::nextafter(float(d), std::numeric_limits<float>::max());
+      args->query->radius = floatAbove(float(d));
       return true;
     }
   }
   return false;
 }
 
+/// anyWithin(): stops at the first face closer than `limit`.
+struct AnyData {
+  const Mesh* mesh;
+  const double* p;
+  double limit;
+  std::uint32_t face = kNoTexture;
+};
+
+bool anyWithinCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<AnyData*>(args->userPtr);
+  if (q->face != kNoTexture) return false;
+  const auto* I = &q->mesh->indices[3 * std::size_t(args->primID)];
+  const double* a = &q->mesh->positions[3 * std::size_t(I[0])];
+  const double* b = &q->mesh->positions[3 * std::size_t(I[1])];
+  const double* c = &q->mesh->positions[3 * std::size_t(I[2])];
+  const double m = q->limit * (1 + 1e-9) + 1e-6;
+  if (boxLowerBound2(q->p, a, b, c) > m * m) return false;
+  const auto bc = closestOnTriangle(q->p, a, b, c);
+  double d2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double x = (1 - bc[0] - bc[1]) * a[k] + bc[0] * b[k] + bc[1] * c[k] - q->p[k];
+    d2 += x * x;
+  }
+  if (!(std::sqrt(d2) < q->limit)) return false;
+  q->face = args->primID;
+  args->query->radius = std::numeric_limits<float>::min();  // prune the rest of the traversal
+  return true;
+}
+
 }  // namespace
 
+EdgeBand::EdgeBand(const double P[3][3], double radius) {
+  const double area2 = (P[1][0] - P[0][0]) * (P[2][1] - P[0][1]) - (P[2][0] - P[0][0]) * (P[1][1] - P[0][1]);
+  // Thin or degenerate triangles (and NaN): no shortcut, every texel takes the exact test.
+  double longest = 0;
+  for (int i = 0; i < 3; ++i) {
+    const double* a = P[i];
+    const double* b = P[(i + 1) % 3];
+    longest = std::max(longest, std::sqrt((b[0] - a[0]) * (b[0] - a[0]) + (b[1] - a[1]) * (b[1] - a[1])));
+  }
+  if (!(std::abs(area2) > 0.05 * longest) || !(longest < 1e5) || !(radius >= 0)) return;
+  const double sgn = area2 > 0 ? 1.0 : -1.0;
+  for (int i = 0; i < 3; ++i) {
+    const double* a = P[i];
+    const double* b = P[(i + 1) % 3];
+    const double ex = b[0] - a[0], ey = b[1] - a[1];
+    const double len = std::sqrt(ex * ex + ey * ey);
+    // e(p) = sgn * cross(b - a, p - a) / |b - a|: signed distance to the edge's line, > 0 inside.
+    nx_[i] = -sgn * ey / len;
+    ny_[i] = sgn * ex / len;
+    c_[i] = -(nx_[i] * a[0] + ny_[i] * a[1]);
+  }
+  // Margins far above the rounding of these distances and of closestOnTriangle's (triangles
+  // at least 0.05 texel high and under 1e5 texels long): inside by more than kIn is inside;
+  // outside one edge's line by more than radius + kOut is farther than radius from the triangle.
+  constexpr double kIn = 1e-6, kOut = 1e-6;
+  in_ = kIn;
+  out_ = -(radius + kOut);
+  valid_ = true;
+}
+
 /// Fills texels of weight 0 by pull-push over a mip pyramid (premultiplied colour + weight).
+/// Loops arranged for speed; every float operation is the one of the plain per-texel version,
+/// in the same order, so the result is the same to the bit.
 void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
   if (W <= 1 && H <= 1) return;
   const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
-  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3, 0.f), cw(std::size_t(w2) * std::size_t(h2), 0.f);
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
-      const std::size_t j = std::size_t(y / 2) * std::size_t(w2) + std::size_t(x / 2);
-      cw[j] += w[i];
-      for (int k = 0; k < 3; ++k) crgb[3 * j + std::size_t(k)] += rgb[3 * i + std::size_t(k)] * w[i];
+  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3), cw(std::size_t(w2) * std::size_t(h2));
+  // Pull: each coarse texel sums its (up to) 2 x 2 fine texels in row-major order.
+  for (int y2 = 0; y2 < h2; ++y2) {
+    const int ya = 2 * y2, yn = std::min(2, H - ya);
+    for (int x2 = 0; x2 < w2; ++x2) {
+      const int xa = 2 * x2, xn = std::min(2, W - xa);
+      float sw = 0.f, s0 = 0.f, s1 = 0.f, s2 = 0.f;
+      for (int dy = 0; dy < yn; ++dy) {
+        const std::size_t row = std::size_t(ya + dy) * std::size_t(W);
+        for (int dx = 0; dx < xn; ++dx) {
+          const std::size_t i = row + std::size_t(xa + dx);
+          const float wi = w[i];
+          sw += wi;
+          s0 += rgb[3 * i] * wi;
+          s1 += rgb[3 * i + 1] * wi;
+          s2 += rgb[3 * i + 2] * wi;
+        }
+      }
+      const std::size_t j = std::size_t(y2) * std::size_t(w2) + std::size_t(x2);
+      if (sw > 0) {
+        s0 /= sw;
+        s1 /= sw;
+        s2 /= sw;
+        sw = std::min(1.f, sw);
+      }
+      cw[j] = sw;
+      crgb[3 * j] = s0;
+      crgb[3 * j + 1] = s1;
+      crgb[3 * j + 2] = s2;
     }
-  for (std::size_t j = 0; j < cw.size(); ++j)
-    if (cw[j] > 0) {
-      for (int k = 0; k < 3; ++k) crgb[3 * j + std::size_t(k)] /= cw[j];
-      cw[j] = std::min(1.f, cw[j]);
-    }
+  }
   pushPull(crgb, cw, w2, h2);
-  for (int y = 0; y < H; ++y)
+  // Push: bilinear from the coarser level (centres at (2j+1)/2 in fine texels) into every
+  // texel of weight below 1. The sample columns and weights depend on x (rows on y) only.
+  std::vector<int> colA(static_cast<std::size_t>(W)), colB(static_cast<std::size_t>(W));
+  std::vector<float> colW(static_cast<std::size_t>(W));
+  for (int x = 0; x < W; ++x) {
+    const double cx = (x + 0.5) / 2 - 0.5;
+    colA[std::size_t(x)] = std::clamp(int(std::floor(cx)), 0, w2 - 1);
+    colB[std::size_t(x)] = std::min(colA[std::size_t(x)] + 1, w2 - 1);
+    colW[std::size_t(x)] = float(std::clamp(cx - std::floor(cx), 0.0, 1.0));
+  }
+  for (int y = 0; y < H; ++y) {
+    const double cy = (y + 0.5) / 2 - 0.5;
+    const int ya = std::clamp(int(std::floor(cy)), 0, h2 - 1), yb = std::min(ya + 1, h2 - 1);
+    const float ay = float(std::clamp(cy - std::floor(cy), 0.0, 1.0));
+    const float* ra = &crgb[3 * std::size_t(ya) * std::size_t(w2)];
+    const float* rb = &crgb[3 * std::size_t(yb) * std::size_t(w2)];
     for (int x = 0; x < W; ++x) {
       const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
       if (w[i] >= 1) continue;
-      // Bilinear from the coarser level (centres at (2j+1)/2 in fine texels).
-      const double cx = (x + 0.5) / 2 - 0.5, cy = (y + 0.5) / 2 - 0.5;
-      const int xa = std::clamp(int(std::floor(cx)), 0, w2 - 1), ya = std::clamp(int(std::floor(cy)), 0, h2 - 1);
-      const int xb = std::min(xa + 1, w2 - 1), yb = std::min(ya + 1, h2 - 1);
-      const float ax = float(std::clamp(cx - std::floor(cx), 0.0, 1.0)), ay = float(std::clamp(cy - std::floor(cy), 0.0, 1.0));
+      const std::size_t xa = 3 * std::size_t(colA[std::size_t(x)]), xb = 3 * std::size_t(colB[std::size_t(x)]);
+      const float ax = colW[std::size_t(x)];
       const float a = 1 - w[i];
-      for (int k = 0; k < 3; ++k) {
-        auto at = [&](int xx, int yy) { return crgb[3 * (std::size_t(yy) * std::size_t(w2) + std::size_t(xx)) + std::size_t(k)]; };
-        const float c = (at(xa, ya) * (1 - ax) + at(xb, ya) * ax) * (1 - ay) + (at(xa, yb) * (1 - ax) + at(xb, yb) * ax) * ay;
-        rgb[3 * i + std::size_t(k)] = rgb[3 * i + std::size_t(k)] * w[i] + a * c;
+      for (std::size_t k = 0; k < 3; ++k) {
+        const float c = (ra[xa + k] * (1 - ax) + ra[xb + k] * ax) * (1 - ay) + (rb[xa + k] * (1 - ax) + rb[xb + k] * ax) * ay;
+        rgb[3 * i + k] = rgb[3 * i + k] * w[i] + a * c;
       }
       w[i] = 1;
     }
+  }
 }
 
 std::array<double, 2> closestOnTriangle(const double* p, const double* a, const double* b, const double* c) {
@@ -188,6 +314,37 @@ SurfaceHit SurfaceIndex::closestTagged(const std::array<double, 3>& p, double ma
   return qd.hit;
 }
 
+double SurfaceIndex::distanceToFace(const std::array<double, 3>& p, std::uint32_t f) const {
+  const auto* I = &mesh_.indices[3 * std::size_t(f)];
+  const double* a = &mesh_.positions[3 * std::size_t(I[0])];
+  const double* b = &mesh_.positions[3 * std::size_t(I[1])];
+  const double* c = &mesh_.positions[3 * std::size_t(I[2])];
+  const auto bc = closestOnTriangle(p.data(), a, b, c);
+  double d2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double x = (1 - bc[0] - bc[1]) * a[k] + bc[0] * b[k] + bc[1] * c[k] - p[std::size_t(k)];
+    d2 += x * x;
+  }
+  return std::sqrt(d2);
+}
+
+std::uint32_t SurfaceIndex::anyWithin(const std::array<double, 3>& p, double limit) const {
+  if (!scene_ || mesh_.triangleCount() == 0 || !(limit > 0)) return kNoTexture;
+  AnyData ad{&mesh_, p.data(), limit};
+  RTC_ALIGN(16) RTCPointQuery q;
+  q.x = float(p[0] - centre_[0]);
+  q.y = float(p[1] - centre_[1]);
+  q.z = float(p[2] - centre_[2]);
+  q.time = 0;
+  // The query sphere a little larger than `limit` (float rounding of the BVH's boxes): a face
+  // closer than limit is never culled; the callback tests the exact distance.
+  q.radius = std::isfinite(limit) ? float(limit * (1 + 1e-6) + 1e-4) : std::numeric_limits<float>::infinity();
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(static_cast<RTCScene>(scene_), &q, &ctx, anyWithinCallback, &ad);
+  return ad.face;
+}
+
 SurfaceHit SurfaceIndex::ray(const std::array<double, 3>& org, const std::array<double, 3>& dir, double tfar) const {
   SurfaceHit h;
   if (!scene_) return h;
@@ -213,9 +370,86 @@ SurfaceHit SurfaceIndex::ray(const std::array<double, 3>& org, const std::array<
   h.face = rh.hit.primID;
   h.b1 = double(rh.hit.u);
   h.b2 = double(rh.hit.v);
+  h.t = double(rh.ray.tfar);
   h.distance = double(rh.ray.tfar) * std::sqrt(dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]);
   return h;
 }
+
+namespace {
+
+/// pushPull() of an 8-bit BGR image whose texels of keep[i] == 0 are to be filled (weights 1 and
+/// 0), the filled texels rounded back to bytes: the same floats as converting the image to
+/// float, pushPull and roundToByte of every filled texel, without the full-size float copies
+/// (the top level's pull reads the bytes, its push writes them). Returns the texels filled.
+std::size_t pushPullImage(cv::Mat& img, const std::vector<std::uint8_t>& keep) {
+  const int W = img.cols, H = img.rows;
+  std::size_t filled = 0;
+  for (const std::uint8_t k : keep) filled += k ? 0 : 1;
+  if (W <= 1 && H <= 1) return filled;  // pushPull leaves it as it is
+  const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
+  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3), cw(std::size_t(w2) * std::size_t(h2));
+  for (int y2 = 0; y2 < h2; ++y2) {
+    const int ya = 2 * y2, yn = std::min(2, H - ya);
+    for (int x2 = 0; x2 < w2; ++x2) {
+      const int xa = 2 * x2, xn = std::min(2, W - xa);
+      float sw = 0.f, s0 = 0.f, s1 = 0.f, s2 = 0.f;
+      for (int dy = 0; dy < yn; ++dy) {
+        const std::uint8_t* row = img.ptr<std::uint8_t>(ya + dy);
+        const std::size_t base = std::size_t(ya + dy) * std::size_t(W);
+        for (int dx = 0; dx < xn; ++dx) {
+          const int x = xa + dx;
+          const float wi = keep[base + std::size_t(x)] ? 1.f : 0.f;
+          sw += wi;
+          s0 += float(row[3 * x]) * wi;
+          s1 += float(row[3 * x + 1]) * wi;
+          s2 += float(row[3 * x + 2]) * wi;
+        }
+      }
+      const std::size_t j = std::size_t(y2) * std::size_t(w2) + std::size_t(x2);
+      if (sw > 0) {
+        s0 /= sw;
+        s1 /= sw;
+        s2 /= sw;
+        sw = std::min(1.f, sw);
+      }
+      cw[j] = sw;
+      crgb[3 * j] = s0;
+      crgb[3 * j + 1] = s1;
+      crgb[3 * j + 2] = s2;
+    }
+  }
+  pushPull(crgb, cw, w2, h2);
+  std::vector<int> colA(static_cast<std::size_t>(W)), colB(static_cast<std::size_t>(W));
+  std::vector<float> colW(static_cast<std::size_t>(W));
+  for (int x = 0; x < W; ++x) {
+    const double cx = (x + 0.5) / 2 - 0.5;
+    colA[std::size_t(x)] = std::clamp(int(std::floor(cx)), 0, w2 - 1);
+    colB[std::size_t(x)] = std::min(colA[std::size_t(x)] + 1, w2 - 1);
+    colW[std::size_t(x)] = float(std::clamp(cx - std::floor(cx), 0.0, 1.0));
+  }
+  for (int y = 0; y < H; ++y) {
+    const double cy = (y + 0.5) / 2 - 0.5;
+    const int ya = std::clamp(int(std::floor(cy)), 0, h2 - 1), yb = std::min(ya + 1, h2 - 1);
+    const float ay = float(std::clamp(cy - std::floor(cy), 0.0, 1.0));
+    const float* ra = &crgb[3 * std::size_t(ya) * std::size_t(w2)];
+    const float* rb = &crgb[3 * std::size_t(yb) * std::size_t(w2)];
+    std::uint8_t* row = img.ptr<std::uint8_t>(y);
+    const std::size_t base = std::size_t(y) * std::size_t(W);
+    for (int x = 0; x < W; ++x) {
+      if (keep[base + std::size_t(x)]) continue;
+      const std::size_t xa = 3 * std::size_t(colA[std::size_t(x)]), xb = 3 * std::size_t(colB[std::size_t(x)]);
+      const float ax = colW[std::size_t(x)];
+      for (std::size_t k = 0; k < 3; ++k) {
+        // pushPull's rgb * w + (1 - w) * c with w = 0 is c exactly.
+        const float c = (ra[xa + k] * (1 - ax) + ra[xb + k] * ax) * (1 - ay) + (rb[xa + k] * (1 - ax) + rb[xb + k] * ax) * ay;
+        row[3 * x + int(k)] = roundToByte(c);
+      }
+    }
+  }
+  return filled;
+}
+
+}  // namespace
 
 TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool fillPadding, double keepRadius)
     : mesh_(mesh) {
@@ -240,7 +474,7 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
     cv::Mat& img = images_[t];
     if (img.empty() || facesOf[t].empty()) return;
     const int W = img.cols, H = img.rows;
-    std::vector<float> w(std::size_t(W) * std::size_t(H), 0.f);
+    std::vector<std::uint8_t> keep(std::size_t(W) * std::size_t(H), 0);  // texels a chart reads
     for (std::uint32_t f : facesOf[t]) {
       double P[3][3];
       for (int k = 0; k < 3; ++k) {
@@ -255,35 +489,50 @@ TextureSampler::TextureSampler(const Mesh& mesh, Diagnostics& diagnostics, bool 
       const int y0 = std::max(0, int(std::floor(std::min({P[0][1], P[1][1], P[2][1]}) - pad)));
       const int y1 = std::min(H - 1, int(std::ceil(std::max({P[0][1], P[1][1], P[2][1]}) + pad)));
       if (double(x1 - x0) * double(y1 - y0) > 16e6) continue;  // broken UVs: leave as is
-      for (int y = y0; y <= y1; ++y)
-        for (int x = x0; x <= x1; ++x) {
-          float& wt = w[std::size_t(y) * std::size_t(W) + std::size_t(x)];
-          if (wt > 0) continue;
-          const double p[3] = {x + 0.5, y + 0.5, 0};
-          const auto b = closestOnTriangle(p, P[0], P[1], P[2]);
-          const double qx = (1 - b[0] - b[1]) * P[0][0] + b[0] * P[1][0] + b[1] * P[2][0] - p[0];
-          const double qy = (1 - b[0] - b[1]) * P[0][1] + b[0] * P[1][1] + b[1] * P[2][1] - p[1];
-          if (qx * qx + qy * qy < keepRadius * keepRadius) wt = 1;  // a texel the chart reads
+      const EdgeBand band(P, keepRadius);
+      auto exactTest = [&](int x, int y, std::uint8_t& wt) {
+        const double p[3] = {x + 0.5, y + 0.5, 0};
+        const auto b = closestOnTriangle(p, P[0], P[1], P[2]);
+        const double qx = (1 - b[0] - b[1]) * P[0][0] + b[0] * P[1][0] + b[1] * P[2][0] - p[0];
+        const double qy = (1 - b[0] - b[1]) * P[0][1] + b[0] * P[1][1] + b[1] * P[2][1] - p[1];
+        if (qx * qx + qy * qy < keepRadius * keepRadius) wt = 1;  // a texel the chart reads
+      };
+      for (int y = y0; y <= y1; ++y) {
+        std::uint8_t* row = &keep[std::size_t(y) * std::size_t(W)];
+        if (!band.valid()) {  // thin or degenerate: the exact test everywhere
+          for (int x = x0; x <= x1; ++x)
+            if (!row[x]) exactTest(x, y, row[x]);
+          continue;
         }
-    }
-    std::vector<float> rgb(3 * w.size());
-    for (int y = 0; y < H; ++y) {
-      const std::uint8_t* row = img.ptr<std::uint8_t>(y);
-      for (int x = 0; x < W; ++x)
-        for (int k = 0; k < 3; ++k)
-          rgb[3 * (std::size_t(y) * std::size_t(W) + std::size_t(x)) + std::size_t(k)] = float(row[3 * x + k]);
-    }
-    std::vector<float> keep = w;
-    pushPull(rgb, w, W, H);
-    for (int y = 0; y < H; ++y) {
-      std::uint8_t* row = img.ptr<std::uint8_t>(y);
-      for (int x = 0; x < W; ++x) {
-        const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
-        if (keep[i] > 0) continue;
-        ++filled_[t];
-        for (int k = 0; k < 3; ++k) row[3 * x + k] = cv::saturate_cast<std::uint8_t>(std::lround(rgb[3 * i + std::size_t(k)]));
+        // Texel centres surely farther than keepRadius (outside the band's span) are skipped,
+        // those surely inside (the inner span) kept, the others near the edges classified and,
+        // where still undecided, take the exact test: the same outcome as the exact test alone.
+        double lo = x0 + 0.5, hi = x1 + 0.5;
+        if (!band.narrow(y + 0.5, lo, hi, true)) continue;
+        const int xs = std::max(x0, int(std::ceil(lo - 0.5))), xe = std::min(x1, int(std::floor(hi - 0.5)));
+        double ilo = lo, ihi = hi;
+        int is = xe + 1, ie = xe;  // inner span [is, ie], empty by default
+        if (band.narrow(y + 0.5, ilo, ihi, false)) {
+          is = std::max(xs, int(std::ceil(ilo - 0.5)));
+          ie = std::min(xe, int(std::floor(ihi - 0.5)));
+        }
+        for (int x = xs; x <= xe; ++x) {
+          if (row[x]) continue;
+          if (x >= is && x <= ie) {
+            row[x] = 1;
+            continue;
+          }
+          const int side = band.classify(x + 0.5, y + 0.5);
+          if (side > 0) {
+            row[x] = 1;
+            continue;
+          }
+          if (side < 0) continue;
+          exactTest(x, y, row[x]);
+        }
       }
     }
+    filled_[t] = pushPullImage(img, keep);
   });
 }
 

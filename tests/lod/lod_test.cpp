@@ -276,6 +276,35 @@ TEST_P(LodModes, GeometricErrorBoundsTheMeasuredDistanceToTheChildren) {
   EXPECT_EQ(buildParent(parent, none, f, mode(GetParam())).info.geometricError, 0.7);
 }
 
+// maxOnly (what buildParent measures): the same max and worst as measuring every sample, bit for
+// bit, on bumpy meshes at several sample counts and seeds, with most samples skipped.
+TEST(Hausdorff, MaxOnlyEqualsTheFullMeasurement) {
+  const Mesh bumpy = plainGrid(0, 0, 10, 40, [](int i, int j) { return 0.3 * std::sin(0.7 * i) * std::cos(0.45 * j); });
+  const Mesh coarse = plainGrid(0.05, -0.03, 9.9, 9, [](int i, int j) { return 0.1 * std::sin(2.1 * i + j); });
+  const Mesh spike = plainGrid(0, 0, 10, 20, [](int i, int j) { return i == 10 && j == 10 ? 3.0 : 0.01 * (i % 3); });
+  const std::vector<std::pair<const Mesh*, const Mesh*>> pairs{{&bumpy, &coarse}, {&coarse, &bumpy}, {&spike, &bumpy},
+                                                               {&bumpy, &spike}, {&bumpy, &bumpy}};
+  for (const auto& pr : pairs)
+    for (const std::size_t samples : {std::size_t(100), std::size_t(5000), std::size_t(40000)})
+      for (const std::uint64_t seed : {1ull, 7ull, 12345ull}) {
+        const SampledDistance full = sampledDistance(*pr.first, *pr.second, samples, seed);
+        const SampledDistance fast = sampledDistance(*pr.first, *pr.second, samples, seed, /*maxOnly=*/true);
+        EXPECT_EQ(fast.max, full.max) << samples << " samples, seed " << seed;
+        EXPECT_EQ(fast.worst, full.worst) << samples << " samples, seed " << seed;
+        EXPECT_EQ(fast.samples, full.samples);
+        EXPECT_EQ(full.exact, full.samples);
+        EXPECT_LE(fast.exact, fast.samples);
+        EXPECT_TRUE(std::isnan(fast.mean));
+        if (samples == 40000 && pr.first != pr.second) {
+          EXPECT_LT(fast.exact, fast.samples / 4) << "most samples skipped";
+        }
+      }
+  const HausdorffResult h = sampledHausdorff(spike, bumpy, 3000, 9, /*maxOnly=*/true);
+  const HausdorffResult g = sampledHausdorff(spike, bumpy, 3000, 9);
+  EXPECT_EQ(h.value(), g.value());
+  EXPECT_TRUE(std::isinf(sampledDistance(bumpy, Mesh{}, 10, 1, true).max));
+}
+
 // Measurement (not part of CI): the whole production5 pyramid built in memory with buildParent,
 // per level the declared errors and the time the Hausdorff measurement takes out of buildParent.
 // CITYLOD_LOD_MEASURE=1 ./test_lod --gtest_filter=Lod.MeasureProduction5Pyramid
