@@ -20,8 +20,10 @@ namespace citylod {
 /// sampled Hausdorff distance; 4: the rebuild bake's area filter, lod.bake_taps). Meant for
 /// the lod stage's config hash, so that stores built by an older version redo their parents
 /// on resume. 5: small connected pieces kept (lod.keep_pieces_below). 6: lod.charts grow
-/// rewritten (smoothed cones, curvature budget, verified merges) and the default.
-inline constexpr int kLodAlgorithmVersion = 6;
+/// rewritten (smoothed cones, curvature budget, verified merges) and the default. 7: grown
+/// charts that fail LSCM's checks retried with reweighted ARAP; verified merges of charts of
+/// any size, 16 rounds.
+inline constexpr int kLodAlgorithmVersion = 7;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

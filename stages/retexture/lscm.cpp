@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
@@ -146,6 +147,184 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
   if (!(signedArea > 0)) return false;
   const double s = std::sqrt(area3 / signedArea);
   for (auto& p : uv) p = {p[0] * s, p[1] * s};
+  return true;
+}
+
+namespace {
+
+/// max(sigma_max, 1 / sigma_min) of the affine map from a triangle's local frame (x, y; corner 0
+/// at the origin, corner 1 on the x axis) to its UV corners; +inf when flipped or degenerate.
+double triangleStretch(const double* x, const double* y, const std::array<double, 2>& a, const std::array<double, 2>& b,
+                       const std::array<double, 2>& c) {
+  if (!(uvArea(a, b, c) > 0)) return std::numeric_limits<double>::infinity();
+  const double m00 = x[1], m01 = x[2], m10 = y[1], m11 = y[2];
+  const double det = m00 * m11 - m01 * m10;
+  if (!(std::abs(det) > 0)) return std::numeric_limits<double>::infinity();
+  const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
+  const double d00 = b[0] - a[0], d01 = c[0] - a[0], d10 = b[1] - a[1], d11 = c[1] - a[1];
+  const double j00 = d00 * i00 + d01 * i10, j01 = d00 * i01 + d01 * i11;
+  const double j10 = d10 * i00 + d11 * i10, j11 = d10 * i01 + d11 * i11;
+  const double e = (j00 + j11) / 2, f = (j00 - j11) / 2, g = (j10 + j01) / 2, h = (j10 - j01) / 2;
+  const double qq = std::sqrt(e * e + h * h), r = std::sqrt(f * f + g * g);
+  const double s1 = qq + r, s2 = std::abs(qq - r);
+  return s2 > 1e-12 ? std::max(s1, 1 / s2) : std::numeric_limits<double>::infinity();
+}
+
+/// UV area = surface area (area3), mirrored when most of the UV area is negative; false when
+/// the map has no area.
+bool normalizeArea(const std::vector<std::array<std::uint32_t, 3>>& triangles, double area3,
+                   std::vector<std::array<double, 2>>& uv) {
+  double signedArea = 0;
+  for (const auto& t : triangles) signedArea += uvArea(uv[t[0]], uv[t[1]], uv[t[2]]);
+  if (signedArea < 0) {
+    for (auto& p : uv) p[1] = -p[1];
+    signedArea = -signedArea;
+  }
+  if (!(signedArea > 0) || !std::isfinite(signedArea)) return false;
+  const double s = std::sqrt(area3 / signedArea);
+  for (auto& p : uv) p = {p[0] * s, p[1] * s};
+  return true;
+}
+
+}  // namespace
+
+bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector<std::array<std::uint32_t, 3>>& triangles,
+          std::vector<std::array<double, 2>>& uv, int iterations, double bound, int passes) {
+  const std::size_t n = positions.size();
+  if (n < 3 || triangles.size() < 2 || uv.size() != n || iterations <= 0) return false;
+  struct Tri {
+    std::array<std::uint32_t, 3> v;
+    double x[3], y[3];   // local isometric frame
+    double w[3];         // weight of edge (j+1, j+2): cot of the angle at j, halved
+    double area;
+    double k;            // per-triangle factor of its edge weights
+  };
+  std::vector<Tri> ts;
+  ts.reserve(triangles.size());
+  double area3 = 0;
+  for (const auto& t : triangles) {
+    const Local L = localFrame(positions[t[0]], positions[t[1]], positions[t[2]]);
+    if (!(L.area > 1e-12)) continue;
+    area3 += L.area;
+    Tri T{};
+    T.v = t;
+    T.area = L.area;
+    for (int j = 0; j < 3; ++j) {
+      T.x[j] = L.x[j];
+      T.y[j] = L.y[j];
+    }
+    for (int j = 0; j < 3; ++j) {
+      const int a = (j + 1) % 3, b = (j + 2) % 3;
+      const double ux = L.x[a] - L.x[j], uy = L.y[a] - L.y[j], vx = L.x[b] - L.x[j], vy = L.y[b] - L.y[j];
+      const double c = ux * vx + uy * vy, sn = std::abs(ux * vy - uy * vx);
+      const double cot = sn > 0 ? c / sn : 0;
+      T.w[j] = 0.5 * std::clamp(cot, 1e-3, 1e3);
+    }
+    ts.push_back(T);
+  }
+  if (ts.size() < 2 || !(area3 > 0)) return false;
+  // Every triangle counts about alike (the stretch bound is per triangle, whatever its area):
+  // the cotangent energy is area-weighted, so a sliver's distortion would cost it nothing.
+  const double meanArea = area3 / double(ts.size());
+  for (Tri& T : ts) T.k = std::clamp(meanArea / T.area, 1.0, 1e3);
+  std::vector<std::array<double, 2>> cur = uv;
+  // Start from the input map scaled to the surface's area (ARAP is not scale-free).
+  if (!normalizeArea(triangles, area3, cur)) return false;
+  std::vector<std::array<double, 2>> best;
+  double bestStretch = std::numeric_limits<double>::infinity();
+  const int N = int(n);
+  Eigen::VectorXd bu(N), bv(N);
+  for (int pass = 0; pass < std::max(1, passes); ++pass) {
+    std::vector<Eigen::Triplet<double>> trip;
+    trip.reserve(ts.size() * 12 + n + 1);
+    double wsum = 0;
+    for (const Tri& T : ts)
+      for (int j = 0; j < 3; ++j) {
+        const std::uint32_t a = T.v[std::size_t((j + 1) % 3)], b = T.v[std::size_t((j + 2) % 3)];
+        const double w = T.k * T.w[j];
+        wsum += w;
+        trip.emplace_back(int(a), int(a), w);
+        trip.emplace_back(int(b), int(b), w);
+        trip.emplace_back(int(a), int(b), -w);
+        trip.emplace_back(int(b), int(a), -w);
+      }
+    // Translation is free: a soft pin of vertex 0 where it is (the optimum keeps it there).
+    const double pin = wsum / double(3 * ts.size());
+    trip.emplace_back(0, 0, pin);
+    const double eps = 1e-9 * pin;  // keeps a vertex of degenerate triangles only where it is
+    for (std::size_t k = 0; k < n; ++k) trip.emplace_back(int(k), int(k), eps);
+    Eigen::SparseMatrix<double> Lm(N, N);
+    Lm.setFromTriplets(trip.begin(), trip.end());
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(Lm);
+    if (solver.info() != Eigen::Success) break;
+    bool failed = false;
+    for (int it = 0; it < iterations && !failed; ++it) {
+      const std::array<double, 2> anchor = cur[0];
+      bu.setZero();
+      bv.setZero();
+      bu[0] += pin * anchor[0];
+      bv[0] += pin * anchor[1];
+      for (std::size_t k = 0; k < n; ++k) {
+        bu[int(k)] += eps * cur[k][0];
+        bv[int(k)] += eps * cur[k][1];
+      }
+      for (const Tri& T : ts) {
+        // Local step: the rotation closest to the triangle's map (2x2: from its similarity part).
+        double m00 = 0, m01 = 0, m10 = 0, m11 = 0;
+        for (int j = 0; j < 3; ++j) {
+          const std::uint32_t a = T.v[std::size_t((j + 1) % 3)], b = T.v[std::size_t((j + 2) % 3)];
+          const int ja = (j + 1) % 3, jb = (j + 2) % 3;
+          const double du = cur[a][0] - cur[b][0], dv = cur[a][1] - cur[b][1];
+          const double dx = T.x[ja] - T.x[jb], dy = T.y[ja] - T.y[jb];
+          m00 += T.w[j] * du * dx;
+          m01 += T.w[j] * du * dy;
+          m10 += T.w[j] * dv * dx;
+          m11 += T.w[j] * dv * dy;
+        }
+        const double th = std::atan2(m10 - m01, m00 + m11), c = std::cos(th), sn = std::sin(th);
+        for (int j = 0; j < 3; ++j) {
+          const std::uint32_t a = T.v[std::size_t((j + 1) % 3)], b = T.v[std::size_t((j + 2) % 3)];
+          const int ja = (j + 1) % 3, jb = (j + 2) % 3;
+          const double dx = T.x[ja] - T.x[jb], dy = T.y[ja] - T.y[jb];
+          const double w = T.k * T.w[j];
+          const double rx = c * dx - sn * dy, ry = sn * dx + c * dy;
+          bu[int(a)] += w * rx;
+          bv[int(a)] += w * ry;
+          bu[int(b)] -= w * rx;
+          bv[int(b)] -= w * ry;
+        }
+      }
+      const Eigen::VectorXd u = solver.solve(bu), v = solver.solve(bv);
+      if (solver.info() != Eigen::Success) failed = true;
+      for (std::size_t k = 0; k < n && !failed; ++k) {
+        if (!std::isfinite(u[int(k)]) || !std::isfinite(v[int(k)])) failed = true;
+        cur[k] = {u[int(k)], v[int(k)]};
+      }
+    }
+    if (failed) break;
+    std::vector<std::array<double, 2>> out = cur;
+    if (!normalizeArea(triangles, area3, out)) break;
+    // The worst triangle of this pass; the best pass is kept.
+    double worst = 1;
+    std::vector<double> st(ts.size());
+    for (std::size_t t = 0; t < ts.size(); ++t) {
+      const Tri& T = ts[t];
+      st[t] = triangleStretch(T.x, T.y, out[T.v[0]], out[T.v[1]], out[T.v[2]]);
+      worst = std::max(worst, st[t]);
+    }
+    if (worst < bestStretch) {
+      bestStretch = worst;
+      best = out;
+    }
+    if (!(bound > 0) || worst <= bound) break;
+    // Reweighted (towards the max): triangles near or over the bound weigh more next pass.
+    const double knee = 0.75 * bound;
+    for (std::size_t t = 0; t < ts.size(); ++t)
+      if (st[t] > knee) ts[t].k *= std::isfinite(st[t]) ? std::min(100.0, (st[t] / knee) * (st[t] / knee)) : 100.0;
+    cur = out;
+  }
+  if (best.empty()) return false;
+  uv = std::move(best);
   return true;
 }
 

@@ -3,6 +3,8 @@
 //   for each chart   with reuseSourceUv and of one source chart: its source UVs (vertices
 //                    projected onto that chart, UVs interpolated, uniform scale to the
 //                    density) when clean; else LSCM;
+//                    an LSCM map that fails the checks is retried with reweighted ARAP
+//                    (lscm.h arap) from it;
 //                    flipped / self-overlapping / over-stretched -> split (source charts,
 //                    then halves along the longest axis, down to single triangles)
 #include <algorithm>
@@ -179,7 +181,21 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
   if (!ok) {
     c.sourceUv.clear();
     c.failedFaces.clear();  // the reuse attempt's, if any
-    ok = retex::lscm(P, c.tris, c.uv) && clean();
+    const bool solved = retex::lscm(P, c.tris, c.uv);
+    ok = solved && clean();
+    // LSCM keeps angles, not areas: on a bumpy chart its scale drifts past the stretch bound
+    // (or folds a triangle). ARAP from the LSCM start spreads that; kept when it passes.
+    const int arapIt = options.segment.arapIterations;
+    if (!ok && solved && c.tris.size() > 1 && arapIt > 0) {
+      std::vector<V2> conformal = c.uv;
+      const std::vector<std::uint32_t> failed = c.failedFaces;
+      if (retex::arap(P, c.tris, c.uv, arapIt, maxStretch < 1e300 ? maxStretch : 0, options.segment.arapPasses) && clean()) {
+        ok = true;
+      } else {
+        c.uv = std::move(conformal);
+        if (c.failedFaces.empty()) c.failedFaces = failed;
+      }
+    }
   }
   if (!ok && c.faces.size() == 1) {  // a degenerate single triangle: keep it, zero area
     c.uv.assign(3, V2{0, 0});
@@ -388,16 +404,34 @@ bool isDisc(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32
 /// merge into the edge neighbour they share the most edges with where the union is a disc and
 /// its map passes the same checks (xatlas' verified merge). In rounds (at most
 /// segment.verifiedMergeRounds): smallest first, each chart in at most one pair a round, the
-/// pairs parameterized in parallel and applied in order; deterministic.
+/// pairs parameterized in parallel and applied in order; a pair that failed is not tried again
+/// (the next round takes the chart's next neighbour); deterministic.
 void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, std::vector<Chart>& charts,
                    double density, double maxStretch, const RetextureOptions& options) {
   const std::uint32_t below = options.segment.verifiedMergeBelowFaces;
   if (below == 0) return;
+  const int rounds = options.segment.verifiedMergeRounds;
   const auto& adj = cr.adjacency;
   std::vector<std::uint32_t> owner(S.triangleCount(), kNoTexture);
-  for (int round = 0; round < options.segment.verifiedMergeRounds; ++round) {
-    for (std::size_t i = 0; i < charts.size(); ++i)
-      for (std::uint32_t f : charts[i].faces) owner[f] = std::uint32_t(i);
+  // Stable chart identities (a merged chart gets a new one) and the pairs that failed.
+  std::vector<std::uint64_t> uid(charts.size());
+  std::iota(uid.begin(), uid.end(), std::uint64_t(0));
+  std::uint64_t nextUid = charts.size();
+  std::vector<std::pair<std::uint64_t, std::uint64_t>> failedPairs;  // sorted
+  auto pairKey = [](std::uint64_t a, std::uint64_t b) { return std::make_pair(std::min(a, b), std::max(a, b)); };
+  for (int round = 0; round < rounds; ++round) {
+    std::vector<V3> normal(charts.size(), V3{0, 0, 0});  // unit area-weighted mean normal
+    for (std::size_t i = 0; i < charts.size(); ++i) {
+      for (std::uint32_t f : charts[i].faces) {
+        owner[f] = std::uint32_t(i);
+        const auto* I = &S.indices[3 * std::size_t(f)];
+        const V3 a = pos(S, I[0]);
+        const V3 n = cross(sub(pos(S, I[1]), a), sub(pos(S, I[2]), a));
+        normal[i] = {normal[i][0] + n[0], normal[i][1] + n[1], normal[i][2] + n[2]};
+      }
+      const double l = norm(normal[i]);
+      if (l > 0) normal[i] = {normal[i][0] / l, normal[i][1] / l, normal[i][2] / l};
+    }
     std::vector<std::uint32_t> order(charts.size());
     std::iota(order.begin(), order.end(), 0u);
     std::stable_sort(order.begin(), order.end(),
@@ -416,12 +450,39 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
           if (it == nbrs.end()) nbrs.push_back({owner[o], 1});
           else ++it->second;
         }
+      nbrs.erase(std::remove_if(nbrs.begin(), nbrs.end(),
+                                [&](const auto& p) {
+                                  return std::binary_search(failedPairs.begin(), failedPairs.end(),
+                                                            pairKey(uid[i], uid[p.first]));
+                                }),
+                 nbrs.end());
       if (nbrs.empty()) continue;
-      const auto best = *std::min_element(nbrs.begin(), nbrs.end(), [](const auto& a, const auto& b) {
-        return a.second != b.second ? a.second > b.second : a.first < b.first;
+      // Most shared edges first, weighted by how well the two charts' mean normals agree (a
+      // union across a crease folds, and folds more than it bends: less likely to map).
+      std::vector<double> score(nbrs.size());
+      for (std::size_t k = 0; k < nbrs.size(); ++k)
+        score[k] = double(nbrs[k].second) * (1 + std::max(0.0, dot(normal[i], normal[nbrs[k].first])));
+      std::vector<std::size_t> rank(nbrs.size());
+      std::iota(rank.begin(), rank.end(), std::size_t(0));
+      std::stable_sort(rank.begin(), rank.end(), [&](std::size_t a, std::size_t b) {
+        return score[a] != score[b] ? score[a] > score[b] : nbrs[a].first < nbrs[b].first;
       });
-      claimed[i] = claimed[best.first] = 1;
-      pairs.push_back({i, best.first});
+      // The first neighbour whose union with the chart is a disc (an annulus cannot map).
+      for (std::size_t k : rank) {
+        const std::uint32_t j = nbrs[k].first;
+        std::vector<std::uint32_t> u;
+        u.reserve(charts[i].faces.size() + charts[j].faces.size());
+        std::merge(charts[i].faces.begin(), charts[i].faces.end(), charts[j].faces.begin(), charts[j].faces.end(),
+                   std::back_inserter(u));
+        if (!isDisc(S, cr, u)) {
+          failedPairs.insert(std::upper_bound(failedPairs.begin(), failedPairs.end(), pairKey(uid[i], uid[j])),
+                             pairKey(uid[i], uid[j]));
+          continue;
+        }
+        claimed[i] = claimed[j] = 1;
+        pairs.push_back({i, j});
+        break;
+      }
     }
     if (pairs.empty()) break;
     std::vector<Chart> unions(pairs.size());
@@ -436,15 +497,27 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       bool rej = false;
       good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
     });
-    bool any = false;
     for (std::size_t k = 0; k < pairs.size(); ++k) {
-      if (!good[k]) continue;
+      if (!good[k]) {
+        failedPairs.push_back(pairKey(uid[pairs[k].first], uid[pairs[k].second]));
+        continue;
+      }
       charts[pairs[k].second] = std::move(unions[k]);
+      uid[pairs[k].second] = nextUid++;
       charts[pairs[k].first].faces.clear();
-      any = true;
     }
-    charts.erase(std::remove_if(charts.begin(), charts.end(), [](const Chart& c) { return c.faces.empty(); }), charts.end());
-    if (!any) break;
+    std::sort(failedPairs.begin(), failedPairs.end());
+    std::size_t w = 0;
+    for (std::size_t i = 0; i < charts.size(); ++i) {
+      if (charts[i].faces.empty()) continue;
+      if (w != i) {
+        charts[w] = std::move(charts[i]);
+        uid[w] = uid[i];
+      }
+      ++w;
+    }
+    charts.resize(w);
+    uid.resize(w);
   }
 }
 

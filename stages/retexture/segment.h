@@ -31,7 +31,9 @@
 //     pass the cone test against the union's proxy and the union keeps the curvature budget,
 //     smallest first, until nothing merges (at most 4 passes).
 // Deterministic for a given mesh (serial, every tie broken by face id). The caller
-// parameterizes (LSCM), checks (flips, overlap, stretch) and splits only what fails
+// parameterizes (LSCM; where its map fails, reweighted ARAP from it: lscm.h arap), checks
+// (flips, overlap, stretch), merges accepted neighbours whose union still passes (any size,
+// `verifiedMergeBelowFaces`) and splits only what fails
 // (parameterization.cpp: the failed faces peeled off where the rest stays a disc, else two
 // breadth-first halves around the first failed face).
 #pragma once
@@ -60,10 +62,17 @@ struct SegmentOptions {
   std::uint32_t maxFaces = 0;      ///< faces per chart at most (0 = no limit)
   std::uint32_t mergeBelowFaces = 64;  ///< charts under this many faces merge into a neighbour (0 = none)
   /// After the parameterization (parameterization.cpp): accepted charts under this many faces
-  /// merge into a neighbour where the union's map passes the checks (0 = none), in at most
-  /// `verifiedMergeRounds` rounds.
-  std::uint32_t verifiedMergeBelowFaces = 16;
-  int verifiedMergeRounds = 3;
+  /// (default: any size) merge into a neighbour where the union is a disc and its map passes
+  /// the checks (0 = none), in at most `verifiedMergeRounds` rounds; a pair that failed is not
+  /// tried again, the chart's next neighbour is.
+  std::uint32_t verifiedMergeBelowFaces = 1u << 30;
+  int verifiedMergeRounds = 16;
+  /// A chart whose LSCM map fails the flip / stretch / overlap checks gets ARAP from the LSCM
+  /// start (lscm.h arap: `arapIterations` local/global rounds a pass, up to `arapPasses` passes
+  /// reweighted towards the triangles over the stretch bound) and is kept when that map passes
+  /// (arapIterations 0 = LSCM only, the old path).
+  int arapIterations = 10;
+  int arapPasses = 8;
 };
 
 /// Chart id per face (0 .. count-1), faces connected across edges of `adjacency` (per face f

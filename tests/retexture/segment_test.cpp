@@ -364,3 +364,113 @@ TEST(Segment, GrownChartsThroughRetextureAreCleanDiscsAndDeterministic) {
     EXPECT_EQ(again.mesh.faceChart, r.mesh.faceChart);
   }
 }
+
+namespace {
+
+// A Gaussian bump (height `h` m, width 2 m) over a 10 x 10 m grid of n x n quads: a bumpy disc
+// whose conformal map's scale varies several-fold between its top and its foot.
+void gaussianBump(double h, int n, std::vector<std::array<double, 3>>& P,
+                  std::vector<std::array<std::uint32_t, 3>>& T) {
+  for (int j = 0; j <= n; ++j)
+    for (int i = 0; i <= n; ++i) {
+      const double x = -5 + 10.0 * i / n, y = -5 + 10.0 * j / n;
+      P.push_back({x, y, h * std::exp(-(x * x + y * y) / 4)});
+    }
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const auto a = std::uint32_t(j * (n + 1) + i), b = a + 1, c = a + std::uint32_t(n + 1), d = c + 1;
+      T.push_back({a, b, d});
+      T.push_back({a, d, c});
+    }
+}
+
+}  // namespace
+
+// lscm.h arap: from LSCM's start on a bump (LSCM's worst stretch 4.2) one ARAP pass comes close
+// to the bound 2 (2.02), the reweighted passes get under it (1.78), no flip, area normalized; a
+// developable fold (two planes at 90 degrees) comes out isometric; the same map twice.
+TEST(Segment, ArapBringsABumpUnderTheStretchBoundLscmMisses) {
+  std::vector<std::array<double, 3>> P;
+  std::vector<std::array<std::uint32_t, 3>> T;
+  gaussianBump(4, 16, P, T);
+  std::vector<std::array<double, 2>> conformal;
+  ASSERT_TRUE(retex::lscm(P, T, conformal));
+  const auto ql = retex::paramQuality(P, T, conformal);
+  EXPECT_GT(ql.maxStretch, 2.0) << "the cap must be beyond LSCM's bound for the test to mean anything";
+  std::vector<std::array<double, 2>> onePass = conformal;
+  ASSERT_TRUE(retex::arap(P, T, onePass, 10));
+  const auto q1 = retex::paramQuality(P, T, onePass);
+  EXPECT_LT(q1.maxStretch, ql.maxStretch);
+  std::vector<std::array<double, 2>> uv = conformal;
+  ASSERT_TRUE(retex::arap(P, T, uv, 10, 2.0, 8));
+  const auto qa = retex::paramQuality(P, T, uv);
+  EXPECT_LE(qa.maxStretch, q1.maxStretch);
+  EXPECT_EQ(qa.flipped, 0u);
+  EXPECT_LE(qa.maxStretch, 2.0) << "LSCM's " << ql.maxStretch << ", one pass " << q1.maxStretch;
+  double a3 = 0, au = 0;
+  for (const auto& t : T) {
+    const auto &p = P[t[0]], &q = P[t[1]], &r = P[t[2]];
+    const double u[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]}, v[3] = {r[0] - p[0], r[1] - p[1], r[2] - p[2]};
+    a3 += 0.5 * std::sqrt(std::pow(u[1] * v[2] - u[2] * v[1], 2) + std::pow(u[2] * v[0] - u[0] * v[2], 2) +
+                          std::pow(u[0] * v[1] - u[1] * v[0], 2));
+    au += 0.5 * ((uv[t[1]][0] - uv[t[0]][0]) * (uv[t[2]][1] - uv[t[0]][1]) -
+                 (uv[t[2]][0] - uv[t[0]][0]) * (uv[t[1]][1] - uv[t[0]][1]));
+  }
+  EXPECT_NEAR(au / a3, 1.0, 1e-9) << "UV area = surface area";
+  std::vector<std::array<double, 2>> again = conformal;
+  ASSERT_TRUE(retex::arap(P, T, again, 10, 2.0, 8));
+  EXPECT_EQ(again, uv);
+
+  // A fold: a 4 x 4 grid on z = 0 and one on x = 0 sharing the edge x = 0.
+  std::vector<std::array<double, 3>> F;
+  std::vector<std::array<std::uint32_t, 3>> FT;
+  const int n = 4;
+  for (int j = 0; j <= n; ++j)
+    for (int i = -n; i <= n; ++i) F.push_back({i < 0 ? 0.0 : double(i), double(j), i < 0 ? double(-i) : 0.0});
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < 2 * n; ++i) {
+      const auto a = std::uint32_t(j * (2 * n + 1) + i), b = a + 1, c = a + std::uint32_t(2 * n + 1), d = c + 1;
+      FT.push_back({a, b, d});
+      FT.push_back({a, d, c});
+    }
+  std::vector<std::array<double, 2>> fuv;
+  ASSERT_TRUE(retex::lscm(F, FT, fuv));
+  ASSERT_TRUE(retex::arap(F, FT, fuv, 10, 2.0, 8));
+  const auto qf = retex::paramQuality(F, FT, fuv);
+  EXPECT_EQ(qf.flipped, 0u);
+  EXPECT_LE(qf.maxStretch, 1.001);
+}
+
+// The verified merge of any chart size (segment.verifiedMergeBelowFaces, default all) with the
+// ARAP retry: on the noisy plane and on the box building through retexture(), no more charts
+// than with the old settings (charts under 16 faces, three rounds, LSCM only), the box one chart
+// per wall or fewer, every chart clean (no flip, stretch bound, a disc), deterministic.
+TEST(Segment, VerifiedMergesOfAnySizeGiveFewerCleanCharts) {
+  for (const Mesh& shape : {noisyPlane(1.0), box(20, 12, 30)}) {
+    const Mesh finer = textured(shape);
+    Mesh simplified = shape;
+    RetextureOptions o;
+    o.charts = "grow";
+    o.texelsPerMetre = 8;
+    RetextureOptions old = o;
+    old.segment.verifiedMergeBelowFaces = 16;
+    old.segment.verifiedMergeRounds = 3;
+    old.segment.arapIterations = 0;
+    const RetextureResult r = retexture(simplified, finer, o);
+    const RetextureResult r0 = retexture(simplified, finer, old);
+    ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+    ASSERT_FALSE(r0.diagnostics.hasErrors()) << r0.diagnostics.summary();
+    expectCleanCharts(r.mesh, o.maxChartDistortion);
+    EXPECT_LE(r.stats.charts, r0.stats.charts);
+    EXPECT_GE(double(shape.triangleCount()) / double(r.stats.charts), 30.0)
+        << r.stats.charts << " charts (old settings: " << r0.stats.charts << ")";
+    if (shape.triangleCount() == box(20, 12, 30).triangleCount()) {
+      EXPECT_LE(r.stats.charts, 5u) << "four walls and a roof";
+    }
+    const RetextureResult again = retexture(simplified, finer, o);
+    EXPECT_EQ(again.mesh.uvs, r.mesh.uvs);
+    EXPECT_EQ(again.mesh.faceChart, r.mesh.faceChart);
+    std::printf("%zu faces: %llu charts (old settings %llu)\n", shape.triangleCount(),
+                static_cast<unsigned long long>(r.stats.charts), static_cast<unsigned long long>(r0.stats.charts));
+  }
+}
