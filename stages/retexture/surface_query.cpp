@@ -151,30 +151,30 @@ EdgeBand::EdgeBand(const double P[3][3], double radius) {
   valid_ = true;
 }
 
-/// Fills texels of weight 0 by pull-push over a mip pyramid (premultiplied colour + weight).
-/// Loops arranged for speed; every float operation is the one of the plain per-texel version,
-/// in the same order, so the result is the same to the bit.
-void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
-  if (W <= 1 && H <= 1) return;
+namespace {
+
+/// One pull step of pull-push: the coarse level (premultiplied colour + weight, (W+1)/2 x (H+1)/2)
+/// of a fine level read by fine(x, y, r, g, b) -> weight; each coarse texel sums its (up to) 2 x 2
+/// fine texels in row-major order. Then pull-push of the coarse level itself (pushPull).
+template <class Fine>
+void pullLevel(int W, int H, const Fine& fine, std::vector<float>& crgb, std::vector<float>& cw) {
   const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
-  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3), cw(std::size_t(w2) * std::size_t(h2));
-  // Pull: each coarse texel sums its (up to) 2 x 2 fine texels in row-major order.
+  crgb.assign(std::size_t(w2) * std::size_t(h2) * 3, 0.f);
+  cw.assign(std::size_t(w2) * std::size_t(h2), 0.f);
   for (int y2 = 0; y2 < h2; ++y2) {
     const int ya = 2 * y2, yn = std::min(2, H - ya);
     for (int x2 = 0; x2 < w2; ++x2) {
       const int xa = 2 * x2, xn = std::min(2, W - xa);
       float sw = 0.f, s0 = 0.f, s1 = 0.f, s2 = 0.f;
-      for (int dy = 0; dy < yn; ++dy) {
-        const std::size_t row = std::size_t(ya + dy) * std::size_t(W);
+      for (int dy = 0; dy < yn; ++dy)
         for (int dx = 0; dx < xn; ++dx) {
-          const std::size_t i = row + std::size_t(xa + dx);
-          const float wi = w[i];
+          float r, g, b;
+          const float wi = fine(xa + dx, ya + dy, r, g, b);
           sw += wi;
-          s0 += rgb[3 * i] * wi;
-          s1 += rgb[3 * i + 1] * wi;
-          s2 += rgb[3 * i + 2] * wi;
+          s0 += r * wi;
+          s1 += g * wi;
+          s2 += b * wi;
         }
-      }
       const std::size_t j = std::size_t(y2) * std::size_t(w2) + std::size_t(x2);
       if (sw > 0) {
         s0 /= sw;
@@ -189,8 +189,14 @@ void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
     }
   }
   pushPull(crgb, cw, w2, h2);
-  // Push: bilinear from the coarser level (centres at (2j+1)/2 in fine texels) into every
-  // texel of weight below 1. The sample columns and weights depend on x (rows on y) only.
+}
+
+/// One push step: for every fine texel (x, y) to fill, `put(x, y, c)` gets the colour bilinear from
+/// the coarse level (centres at (2j+1)/2 in fine texels). The sample columns and weights depend on
+/// x only (rows on y).
+template <class Fill, class Put>
+void pushLevel(int W, int H, const std::vector<float>& crgb, const Fill& fill, const Put& put) {
+  const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
   std::vector<int> colA(static_cast<std::size_t>(W)), colB(static_cast<std::size_t>(W));
   std::vector<float> colW(static_cast<std::size_t>(W));
   for (int x = 0; x < W; ++x) {
@@ -206,18 +212,37 @@ void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
     const float* ra = &crgb[3 * std::size_t(ya) * std::size_t(w2)];
     const float* rb = &crgb[3 * std::size_t(yb) * std::size_t(w2)];
     for (int x = 0; x < W; ++x) {
-      const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
-      if (w[i] >= 1) continue;
+      if (!fill(x, y)) continue;
       const std::size_t xa = 3 * std::size_t(colA[std::size_t(x)]), xb = 3 * std::size_t(colB[std::size_t(x)]);
       const float ax = colW[std::size_t(x)];
-      const float a = 1 - w[i];
-      for (std::size_t k = 0; k < 3; ++k) {
-        const float c = (ra[xa + k] * (1 - ax) + ra[xb + k] * ax) * (1 - ay) + (rb[xa + k] * (1 - ax) + rb[xb + k] * ax) * ay;
-        rgb[3 * i + k] = rgb[3 * i + k] * w[i] + a * c;
-      }
-      w[i] = 1;
+      float c[3];
+      for (std::size_t k = 0; k < 3; ++k)
+        c[k] = (ra[xa + k] * (1 - ax) + ra[xb + k] * ax) * (1 - ay) + (rb[xa + k] * (1 - ax) + rb[xb + k] * ax) * ay;
+      put(x, y, c);
     }
   }
+}
+
+}  // namespace
+
+/// Fills texels of weight 0 by pull-push over a mip pyramid (premultiplied colour + weight).
+/// Loops arranged for speed; every float operation is the one of the plain per-texel version,
+/// in the same order, so the result is the same to the bit.
+void pushPull(std::vector<float>& rgb, std::vector<float>& w, int W, int H) {
+  if (W <= 1 && H <= 1) return;
+  std::vector<float> crgb, cw;
+  pullLevel(W, H, [&](int x, int y, float& r, float& g, float& b) {
+    const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
+    r = rgb[3 * i], g = rgb[3 * i + 1], b = rgb[3 * i + 2];
+    return w[i];
+  }, crgb, cw);
+  pushLevel(W, H, crgb, [&](int x, int y) { return w[std::size_t(y) * std::size_t(W) + std::size_t(x)] < 1; },
+            [&](int x, int y, const float* c) {
+              const std::size_t i = std::size_t(y) * std::size_t(W) + std::size_t(x);
+              const float a = 1 - w[i];
+              for (std::size_t k = 0; k < 3; ++k) rgb[3 * i + k] = rgb[3 * i + k] * w[i] + a * c[k];
+              w[i] = 1;
+            });
 }
 
 std::array<double, 2> closestOnTriangle(const double* p, const double* a, const double* b, const double* c) {
@@ -386,66 +411,18 @@ std::size_t pushPullImage(cv::Mat& img, const std::vector<std::uint8_t>& keep) {
   std::size_t filled = 0;
   for (const std::uint8_t k : keep) filled += k ? 0 : 1;
   if (W <= 1 && H <= 1) return filled;  // pushPull leaves it as it is
-  const int w2 = (W + 1) / 2, h2 = (H + 1) / 2;
-  std::vector<float> crgb(std::size_t(w2) * std::size_t(h2) * 3), cw(std::size_t(w2) * std::size_t(h2));
-  for (int y2 = 0; y2 < h2; ++y2) {
-    const int ya = 2 * y2, yn = std::min(2, H - ya);
-    for (int x2 = 0; x2 < w2; ++x2) {
-      const int xa = 2 * x2, xn = std::min(2, W - xa);
-      float sw = 0.f, s0 = 0.f, s1 = 0.f, s2 = 0.f;
-      for (int dy = 0; dy < yn; ++dy) {
-        const std::uint8_t* row = img.ptr<std::uint8_t>(ya + dy);
-        const std::size_t base = std::size_t(ya + dy) * std::size_t(W);
-        for (int dx = 0; dx < xn; ++dx) {
-          const int x = xa + dx;
-          const float wi = keep[base + std::size_t(x)] ? 1.f : 0.f;
-          sw += wi;
-          s0 += float(row[3 * x]) * wi;
-          s1 += float(row[3 * x + 1]) * wi;
-          s2 += float(row[3 * x + 2]) * wi;
-        }
-      }
-      const std::size_t j = std::size_t(y2) * std::size_t(w2) + std::size_t(x2);
-      if (sw > 0) {
-        s0 /= sw;
-        s1 /= sw;
-        s2 /= sw;
-        sw = std::min(1.f, sw);
-      }
-      cw[j] = sw;
-      crgb[3 * j] = s0;
-      crgb[3 * j + 1] = s1;
-      crgb[3 * j + 2] = s2;
-    }
-  }
-  pushPull(crgb, cw, w2, h2);
-  std::vector<int> colA(static_cast<std::size_t>(W)), colB(static_cast<std::size_t>(W));
-  std::vector<float> colW(static_cast<std::size_t>(W));
-  for (int x = 0; x < W; ++x) {
-    const double cx = (x + 0.5) / 2 - 0.5;
-    colA[std::size_t(x)] = std::clamp(int(std::floor(cx)), 0, w2 - 1);
-    colB[std::size_t(x)] = std::min(colA[std::size_t(x)] + 1, w2 - 1);
-    colW[std::size_t(x)] = float(std::clamp(cx - std::floor(cx), 0.0, 1.0));
-  }
-  for (int y = 0; y < H; ++y) {
-    const double cy = (y + 0.5) / 2 - 0.5;
-    const int ya = std::clamp(int(std::floor(cy)), 0, h2 - 1), yb = std::min(ya + 1, h2 - 1);
-    const float ay = float(std::clamp(cy - std::floor(cy), 0.0, 1.0));
-    const float* ra = &crgb[3 * std::size_t(ya) * std::size_t(w2)];
-    const float* rb = &crgb[3 * std::size_t(yb) * std::size_t(w2)];
-    std::uint8_t* row = img.ptr<std::uint8_t>(y);
-    const std::size_t base = std::size_t(y) * std::size_t(W);
-    for (int x = 0; x < W; ++x) {
-      if (keep[base + std::size_t(x)]) continue;
-      const std::size_t xa = 3 * std::size_t(colA[std::size_t(x)]), xb = 3 * std::size_t(colB[std::size_t(x)]);
-      const float ax = colW[std::size_t(x)];
-      for (std::size_t k = 0; k < 3; ++k) {
-        // pushPull's rgb * w + (1 - w) * c with w = 0 is c exactly.
-        const float c = (ra[xa + k] * (1 - ax) + ra[xb + k] * ax) * (1 - ay) + (rb[xa + k] * (1 - ax) + rb[xb + k] * ax) * ay;
-        row[3 * x + int(k)] = roundToByte(c);
-      }
-    }
-  }
+  std::vector<float> crgb, cw;
+  pullLevel(W, H, [&](int x, int y, float& r, float& g, float& b) {
+    const std::uint8_t* row = img.ptr<std::uint8_t>(y);
+    r = float(row[3 * x]), g = float(row[3 * x + 1]), b = float(row[3 * x + 2]);
+    return keep[std::size_t(y) * std::size_t(W) + std::size_t(x)] ? 1.f : 0.f;
+  }, crgb, cw);
+  // pushPull's rgb * w + (1 - w) * c with w = 0 is c exactly.
+  pushLevel(W, H, crgb, [&](int x, int y) { return !keep[std::size_t(y) * std::size_t(W) + std::size_t(x)]; },
+            [&](int x, int y, const float* c) {
+              std::uint8_t* row = img.ptr<std::uint8_t>(y);
+              for (int k = 0; k < 3; ++k) row[3 * x + k] = roundToByte(c[k]);
+            });
   return filled;
 }
 
