@@ -22,8 +22,9 @@ namespace citylod {
 /// on resume. 5: small connected pieces kept (lod.keep_pieces_below). 6: lod.charts grow
 /// rewritten (smoothed cones, curvature budget, verified merges) and the default. 7: grown
 /// charts that fail LSCM's checks retried with reweighted ARAP; verified merges of charts of
-/// any size, 16 rounds.
-inline constexpr int kLodAlgorithmVersion = 7;
+/// any size, 16 rounds. 8: LSCM's normal equations assembled directly, ARAP's rotations
+/// without trigonometry and its passes stopped when the third still folds (0.76x the lod CPU).
+inline constexpr int kLodAlgorithmVersion = 8;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

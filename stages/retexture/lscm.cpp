@@ -87,11 +87,13 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
     if (v != pinA && v != pinB) col[v] = nFree++;
   const double pinU[2] = {0, dAB};  // pinA -> (0,0), pinB -> (dAB, 0)
 
+  // The normal equations A^T A x = A^T b assembled directly, triangle by triangle (each gives a
+  // real and an imaginary row over its free corners' u and v): only the lower triangle, which
+  // is all the LDLT reads.
   std::vector<Eigen::Triplet<double>> trip;
-  trip.reserve(triangles.size() * 12);
-  std::vector<double> rhs;
-  rhs.reserve(triangles.size() * 2);
-  int row = 0;
+  trip.reserve(triangles.size() * 21);
+  Eigen::VectorXd Atb = Eigen::VectorXd::Zero(2 * nFree);
+  int rows = 0;
   double area3 = 0;
   for (const auto& t : triangles) {
     const Local L = localFrame(positions[t[0]], positions[t[1]], positions[t[2]]);
@@ -99,32 +101,37 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
     area3 += L.area;
     const double w = 1.0 / std::sqrt(2 * L.area);
     double br = 0, bi = 0;
+    int col6[6];
+    double re6[6], im6[6];  // the column's coefficient in the real and in the imaginary row
+    int m = 0;
     for (int j = 0; j < 3; ++j) {
       const int j1 = (j + 1) % 3, j2 = (j + 2) % 3;
       const double wr = (L.x[j2] - L.x[j1]) * w, wi = (L.y[j2] - L.y[j1]) * w;
       const std::size_t v = t[std::size_t(j)];
       if (col[v] >= 0) {
         // real: wr*u - wi*v ; imag: wi*u + wr*v
-        trip.emplace_back(row, 2 * col[v], wr);
-        trip.emplace_back(row, 2 * col[v] + 1, -wi);
-        trip.emplace_back(row + 1, 2 * col[v], wi);
-        trip.emplace_back(row + 1, 2 * col[v] + 1, wr);
+        col6[m] = 2 * col[v];
+        re6[m] = wr;
+        im6[m++] = wi;
+        col6[m] = 2 * col[v] + 1;
+        re6[m] = -wi;
+        im6[m++] = wr;
       } else {
         const double pu = v == pinA ? pinU[0] : pinU[1];  // pinned v = 0
         br -= wr * pu;
         bi -= wi * pu;
       }
     }
-    rhs.push_back(br);
-    rhs.push_back(bi);
-    row += 2;
+    for (int a = 0; a < m; ++a) {
+      Atb[col6[a]] += re6[a] * br + im6[a] * bi;
+      for (int b = 0; b < m; ++b)
+        if (col6[a] >= col6[b]) trip.emplace_back(col6[a], col6[b], re6[a] * re6[b] + im6[a] * im6[b]);
+    }
+    rows += 2;
   }
-  if (row == 0 || !(area3 > 0)) return false;
-  Eigen::SparseMatrix<double> A(row, 2 * nFree);
-  A.setFromTriplets(trip.begin(), trip.end());
-  const Eigen::Map<const Eigen::VectorXd> b(rhs.data(), row);
-  const Eigen::SparseMatrix<double> AtA = A.transpose() * A;
-  const Eigen::VectorXd Atb = A.transpose() * b;
+  if (rows == 0 || !(area3 > 0)) return false;
+  Eigen::SparseMatrix<double> AtA(2 * nFree, 2 * nFree);
+  AtA.setFromTriplets(trip.begin(), trip.end());
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(AtA);
   if (solver.info() != Eigen::Success) return false;
   const Eigen::VectorXd x = solver.solve(Atb);
@@ -234,6 +241,7 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
   double bestStretch = std::numeric_limits<double>::infinity();
   const int N = int(n);
   Eigen::VectorXd bu(N), bv(N);
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   for (int pass = 0; pass < std::max(1, passes); ++pass) {
     std::vector<Eigen::Triplet<double>> trip;
     trip.reserve(ts.size() * 12 + n + 1);
@@ -255,7 +263,9 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
     for (std::size_t k = 0; k < n; ++k) trip.emplace_back(int(k), int(k), eps);
     Eigen::SparseMatrix<double> Lm(N, N);
     Lm.setFromTriplets(trip.begin(), trip.end());
-    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(Lm);
+    // The pattern (and so the fill-reducing ordering) is the same every pass: analysed once.
+    if (pass == 0) solver.analyzePattern(Lm);
+    solver.factorize(Lm);
     if (solver.info() != Eigen::Success) break;
     bool failed = false;
     for (int it = 0; it < iterations && !failed; ++it) {
@@ -281,7 +291,9 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
           m10 += T.w[j] * dv * dx;
           m11 += T.w[j] * dv * dy;
         }
-        const double th = std::atan2(m10 - m01, m00 + m11), c = std::cos(th), sn = std::sin(th);
+        // The closest rotation: angle of (m00 + m11, m10 - m01); cos and sin by normalizing.
+        const double rc = m00 + m11, rs = m10 - m01, rl = std::hypot(rc, rs);
+        const double c = rl > 0 ? rc / rl : 1, sn = rl > 0 ? rs / rl : 0;
         for (int j = 0; j < 3; ++j) {
           const std::uint32_t a = T.v[std::size_t((j + 1) % 3)], b = T.v[std::size_t((j + 2) % 3)];
           const int ja = (j + 1) % 3, jb = (j + 2) % 3;
@@ -317,6 +329,9 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
       best = out;
     }
     if (!(bound > 0) || worst <= bound) break;
+    // Still folded after three passes: reweighting rarely unfolds it later (production5: 96 of
+    // ~22k maps that passed came after that, for a fifth of all passes).
+    if (pass >= 2 && !std::isfinite(worst)) break;
     // Reweighted (towards the max): triangles near or over the bound weigh more next pass.
     const double knee = 0.75 * bound;
     for (std::size_t t = 0; t < ts.size(); ++t)

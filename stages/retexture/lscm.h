@@ -25,7 +25,8 @@ bool lscm(const std::vector<std::array<double, 3>>& positions,
 /// chart, which is what the stretch check rejects. With `bound` > 0, up to `passes` passes:
 /// after a pass whose worst triangle stretches over `bound`, the triangles over 3/4 of it weigh
 /// (stretch / (3/4 bound))^2 more (at most 100x a pass) and the next pass starts from its map;
-/// the pass with the least worst stretch is returned. Rescaled to UV area = surface area and
+/// the pass with the least worst stretch is returned; passes stop early when the third still
+/// folds a triangle. Rescaled to UV area = surface area and
 /// mirrored like lscm(). Returns false (uv unchanged) when the solve failed or no pass gave a
 /// finite map.
 bool arap(const std::vector<std::array<double, 3>>& positions,

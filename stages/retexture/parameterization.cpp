@@ -375,29 +375,105 @@ void bisectChart(const Mesh& S, const ChartsResult& cr, const Chart& c, std::deq
   for (auto& p : parts) queue.push_back(std::move(p));
 }
 
-/// Whether `faces` (sorted) form one edge-connected disc over welded vertices (V - E + F = 1).
-bool isDisc(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32_t>& faces) {
-  const auto& adj = cr.adjacency;
-  std::vector<std::uint32_t> vs;
+/// isDisc's terms of one chart: welded vertices, half-edges (1 for one into the chart, 2 for
+/// one out of it), edge-connected, faces sorted (isDisc's premise).
+struct DiscStats {
+  long verts = 0;
   long edges2 = 0;
-  DSU d(faces.size());
-  auto local = [&](std::uint32_t f) -> std::ptrdiff_t {
-    auto it = std::lower_bound(faces.begin(), faces.end(), f);
-    return it != faces.end() && *it == f ? it - faces.begin() : -1;
-  };
+  bool connected = false;
+  bool sorted = false;
+};
+
+DiscStats discStats(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32_t>& faces) {
+  DiscStats d;
+  d.sorted = std::is_sorted(faces.begin(), faces.end());
+  const auto& adj = cr.adjacency;
+  DSU dsu(faces.size());
+  std::vector<std::uint32_t> vs;
+  vs.reserve(3 * faces.size());
   for (std::size_t k = 0; k < faces.size(); ++k)
     for (int e = 0; e < 3; ++e) {
       vs.push_back(cr.weld[S.indices[3 * std::size_t(faces[k]) + std::size_t(e)]]);
       const std::uint32_t o = adj[3 * std::size_t(faces[k]) + std::size_t(e)];
-      const std::ptrdiff_t j = o == kNoTexture ? -1 : local(o);
-      edges2 += j >= 0 ? 1 : 2;
-      if (j >= 0) d.unite(std::uint32_t(k), std::uint32_t(j));
+      auto it = o == kNoTexture ? faces.end() : std::lower_bound(faces.begin(), faces.end(), o);
+      if (it != faces.end() && *it == o) {
+        ++d.edges2;
+        dsu.unite(std::uint32_t(k), std::uint32_t(it - faces.begin()));
+      } else {
+        d.edges2 += 2;
+      }
     }
-  for (std::size_t k = 0; k < faces.size(); ++k)
-    if (d.find(std::uint32_t(k)) != 0) return false;
   std::sort(vs.begin(), vs.end());
-  const long V = long(std::unique(vs.begin(), vs.end()) - vs.begin());
-  return V - edges2 / 2 + long(faces.size()) == 1;
+  d.verts = long(std::unique(vs.begin(), vs.end()) - vs.begin());
+  d.connected = true;
+  for (std::size_t k = 0; k < faces.size(); ++k) d.connected = d.connected && dsu.find(std::uint32_t(k)) == 0;
+  return d;
+}
+
+/// Whether `faces` (sorted) form one edge-connected disc over welded vertices (V - E + F = 1).
+bool isDisc(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32_t>& faces) {
+  const DiscStats d = discStats(S, cr, faces);
+  return d.connected && d.verts - d.edges2 / 2 + long(faces.size()) == 1;
+}
+
+/// The faces around each welded vertex (CSR: faces of vertex v at [start[v], start[v + 1])).
+struct VertexFaces {
+  std::vector<std::uint32_t> start, faces;
+  VertexFaces(const Mesh& S, const std::vector<std::uint32_t>& weld) {
+    std::uint32_t n = 0;
+    for (std::uint32_t v : S.indices) n = std::max(n, weld[v] + 1);
+    start.assign(std::size_t(n) + 1, 0);
+    for (std::uint32_t v : S.indices) ++start[weld[v] + 1];
+    for (std::size_t v = 0; v < n; ++v) start[v + 1] += start[v];
+    faces.resize(S.indices.size());
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < S.indices.size(); ++i) faces[fill[weld[S.indices[i]]]++] = std::uint32_t(i / 3);
+  }
+};
+
+/// isDisc of the union of charts ia and ib (the faces of both) from their terms, without
+/// building it: V - E + F of the union = each one's less the vertices they share, its half-edges
+/// those of both less the ones between them (face adjacency is symmetric: as many of b's
+/// half-edges lead into a as a's into b); edge-connected when both are and an edge joins them.
+/// The same answer as isDisc of the merged faces; where a chart is not edge-connected (or its
+/// faces unsorted), isDisc decides.
+bool unionIsDisc(const Mesh& S, const ChartsResult& cr, const VertexFaces& vf, const std::vector<std::uint32_t>& owner,
+                 const std::vector<Chart>& charts, const std::vector<DiscStats>& stats, std::uint32_t ia,
+                 std::uint32_t ib) {
+  const DiscStats &a = stats[ia], &b = stats[ib];
+  const auto &facesA = charts[ia].faces, &facesB = charts[ib].faces;
+  if (!a.connected || !b.connected || !a.sorted || !b.sorted) {
+    std::vector<std::uint32_t> u;
+    u.reserve(facesA.size() + facesB.size());
+    std::merge(facesA.begin(), facesA.end(), facesB.begin(), facesB.end(), std::back_inserter(u));
+    return isDisc(S, cr, u);
+  }
+  // Walk the smaller chart: its half-edges into the other, its vertices on a face of the other.
+  const bool aSmall = facesA.size() <= facesB.size();
+  const auto& small = aSmall ? facesA : facesB;
+  const std::uint32_t other = aSmall ? ib : ia;
+  long between = 0;
+  std::vector<std::uint32_t> vs;
+  vs.reserve(3 * small.size());
+  for (std::uint32_t f : small)
+    for (int e = 0; e < 3; ++e) {
+      const std::uint32_t o = cr.adjacency[3 * std::size_t(f) + std::size_t(e)];
+      between += o != kNoTexture && owner[o] == other ? 1 : 0;
+      vs.push_back(cr.weld[S.indices[3 * std::size_t(f) + std::size_t(e)]]);
+    }
+  if (between == 0) return false;
+  std::sort(vs.begin(), vs.end());
+  vs.erase(std::unique(vs.begin(), vs.end()), vs.end());
+  long shared = 0;
+  for (std::uint32_t v : vs)
+    for (std::uint32_t k = vf.start[v]; k < vf.start[v + 1]; ++k)
+      if (owner[vf.faces[k]] == other) {
+        ++shared;
+        break;
+      }
+  const long V = a.verts + b.verts - shared;
+  const long edges2 = a.edges2 + b.edges2 - 2 * between;
+  return V - edges2 / 2 + long(facesA.size() + facesB.size()) == 1;
 }
 
 /// lod.charts grow, after every chart passed: charts under segment.verifiedMergeBelowFaces faces
@@ -418,6 +494,10 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
   std::iota(uid.begin(), uid.end(), std::uint64_t(0));
   std::uint64_t nextUid = charts.size();
   std::vector<std::pair<std::uint64_t, std::uint64_t>> failedPairs;  // sorted
+  // Each chart's disc terms (kept along with the charts: a merged chart's computed anew).
+  const VertexFaces vf(S, cr.weld);
+  std::vector<DiscStats> stats(charts.size());
+  tbb::parallel_for(std::size_t(0), charts.size(), [&](std::size_t i) { stats[i] = discStats(S, cr, charts[i].faces); });
   auto pairKey = [](std::uint64_t a, std::uint64_t b) { return std::make_pair(std::min(a, b), std::max(a, b)); };
   for (int round = 0; round < rounds; ++round) {
     std::vector<V3> normal(charts.size(), V3{0, 0, 0});  // unit area-weighted mean normal
@@ -470,11 +550,7 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       // The first neighbour whose union with the chart is a disc (an annulus cannot map).
       for (std::size_t k : rank) {
         const std::uint32_t j = nbrs[k].first;
-        std::vector<std::uint32_t> u;
-        u.reserve(charts[i].faces.size() + charts[j].faces.size());
-        std::merge(charts[i].faces.begin(), charts[i].faces.end(), charts[j].faces.begin(), charts[j].faces.end(),
-                   std::back_inserter(u));
-        if (!isDisc(S, cr, u)) {
+        if (!unionIsDisc(S, cr, vf, owner, charts, stats, i, j)) {
           failedPairs.insert(std::upper_bound(failedPairs.begin(), failedPairs.end(), pairKey(uid[i], uid[j])),
                              pairKey(uid[i], uid[j]));
           continue;
@@ -492,8 +568,7 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       const auto& a = charts[pairs[k].first].faces;
       const auto& b = charts[pairs[k].second].faces;
       u.faces.reserve(a.size() + b.size());
-      std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));
-      if (!isDisc(S, cr, u.faces)) return;
+      std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));  // a disc: tested above
       bool rej = false;
       good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
     });
@@ -506,6 +581,9 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       uid[pairs[k].second] = nextUid++;
       charts[pairs[k].first].faces.clear();
     }
+    tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t k) {
+      if (good[k]) stats[pairs[k].second] = discStats(S, cr, charts[pairs[k].second].faces);
+    });
     std::sort(failedPairs.begin(), failedPairs.end());
     std::size_t w = 0;
     for (std::size_t i = 0; i < charts.size(); ++i) {
@@ -513,11 +591,13 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       if (w != i) {
         charts[w] = std::move(charts[i]);
         uid[w] = uid[i];
+        stats[w] = stats[i];
       }
       ++w;
     }
     charts.resize(w);
     uid.resize(w);
+    stats.resize(w);
   }
 }
 
