@@ -232,6 +232,7 @@ bool active(const RunConfig& c, Phase p) {
 
 int algorithmVersion(Phase p) {
   switch (p) {
+    case Phase::Ingest: return kIngestAlgorithmVersion;
     case Phase::Stitch: return stitch::kStitchAlgorithmVersion;
     case Phase::Colour: return colour::kColourAlgorithmVersion;
     case Phase::Lod: return kLodAlgorithmVersion;

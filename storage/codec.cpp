@@ -33,6 +33,7 @@ constexpr Tag kMetaTag{"Meta", {'M', 'E', 'T'}};
 constexpr std::size_t kTextureMetaSize = 1 + 4 + 4 + 1 + 8;
 // Mesh record flags (the record's last byte).
 constexpr std::uint8_t kMeshDoubleSided = 1;
+constexpr std::uint8_t kMeshTexturesFilled = 2;
 
 class Writer {
  public:
@@ -263,7 +264,7 @@ Bytes encodeMesh(const Mesh& m) {
     w.u8(t.channels);
     w.u64(t.bytes.size());
   }
-  w.u8(m.doubleSided ? kMeshDoubleSided : 0);
+  w.u8(std::uint8_t((m.doubleSided ? kMeshDoubleSided : 0) | (m.texturesFilled ? kMeshTexturesFilled : 0)));
   return w.take();
 }
 
@@ -296,8 +297,9 @@ Mesh decodeMeshImpl(ByteView bytes, std::vector<std::uint64_t>* sizes) {
     if (sizes) (*sizes)[i] = n;
   }
   const std::uint8_t flags = r.u8();
-  if (flags & ~kMeshDoubleSided) r.fail("unknown mesh flags " + std::to_string(flags));
+  if (flags & ~(kMeshDoubleSided | kMeshTexturesFilled)) r.fail("unknown mesh flags " + std::to_string(flags));
   m.doubleSided = (flags & kMeshDoubleSided) != 0;
+  m.texturesFilled = (flags & kMeshTexturesFilled) != 0;
   r.end();
   return m;
 }

@@ -54,10 +54,13 @@ void Mesh::append(Mesh&& o) {
       uvs.resize(vertexCount() * 2, 0.f);
   }
   const std::size_t oldTris = triangleCount();
-  if (oldTris == 0)
+  if (oldTris == 0) {
     doubleSided = o.doubleSided;
-  else if (o.triangleCount() > 0)
+    texturesFilled = o.texturesFilled;
+  } else if (o.triangleCount() > 0) {
     doubleSided = doubleSided || o.doubleSided;
+    texturesFilled = texturesFilled && o.texturesFilled;
+  }
   for (auto i : o.indices) indices.push_back(i + vbase);
   faceTexture.resize(oldTris, kNoTexture);
   if (o.faceTexture.empty())

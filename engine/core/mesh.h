@@ -80,6 +80,10 @@ struct Mesh {
   /// material says so itself, OBJ/PLY follow `ingest.double_sided`. ContextCapture's façades are
   /// partly wound inwards, so culling back faces makes them vanish. false: back faces culled.
   bool doubleSided = true;
+  /// Whether every texture's padding (the texels no face reads) already holds the pull-push fill
+  /// of its charts (`ingest.fill_padding`, the rebuilt atlases): a retexture reading this mesh
+  /// need not fill it again (RetextureOptions::fillSourcePadding). false: not known.
+  bool texturesFilled = false;
 
   std::size_t vertexCount() const { return positions.size() / 3; }
   std::size_t triangleCount() const { return indices.size() / 3; }

@@ -161,6 +161,7 @@ IngestResult readTile(const SourceRecord& source, const IngestPlan& plan, const 
   if (options.fillPadding && !r.diagnostics.hasErrors()) {
     Diagnostics fill;
     const retex::PaddingFillStats st = retex::fillAtlasPadding(r.mesh, options.jpegQuality, fill);
+    r.mesh.texturesFilled = st.complete;
     for (auto& item : fill.items) item.file = file;
     r.diagnostics.merge(fill);
     if (st.texturesFilled)

@@ -242,6 +242,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
       tex.bytes.assign(buf.begin(), buf.end());
       m.textures.push_back(std::move(tex));
     }
+    m.texturesFilled = false;  // the halved atlases' gutters: a border replicated, not a fill
 
     // --- 3. simplify with the footprint border locked --------------------------------------
     weldExact(m);

@@ -24,7 +24,8 @@ namespace citylod {
 /// charts that fail LSCM's checks retried with reweighted ARAP; verified merges of charts of
 /// any size, 16 rounds. 8: LSCM's normal equations assembled directly, ARAP's rotations
 /// without trigonometry and its passes stopped when the third still folds (0.76x the lod CPU).
-inline constexpr int kLodAlgorithmVersion = 8;
+/// 9: a finer mesh whose padding is filled already (Mesh::texturesFilled) is not filled again.
+inline constexpr int kLodAlgorithmVersion = 9;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

@@ -248,6 +248,7 @@ std::vector<Piece> cutByGrid(const Mesh& leaf, const QuadtreeFrame& frame, int l
     p.cell = TileKey{std::uint8_t(level), std::uint32_t(cr.first), std::uint32_t(cr.second)};
     p.mesh = std::move(b.mesh);
     p.mesh.doubleSided = leaf.doubleSided;
+    p.mesh.texturesFilled = leaf.texturesFilled;
     // The leaf's textures this piece uses, in the leaf's order.
     std::vector<std::uint32_t> used;
     for (auto id : b.srcTexture)
@@ -510,7 +511,7 @@ std::vector<std::pair<TileKey, Mesh>> recutLeaves(const std::vector<std::pair<Ti
 std::string encodeMeshBlob(const Mesh& m) {
   record::Writer w;
   w.s = "RMB1";
-  w.put(std::uint8_t(m.doubleSided ? 1 : 0));
+  w.put(std::uint8_t((m.doubleSided ? 1 : 0) | (m.texturesFilled ? 2 : 0)));
   w.vec(m.positions);
   w.vec(m.uvs);
   w.vec(m.indices);
@@ -531,7 +532,9 @@ std::optional<Mesh> decodeMeshBlob(const std::string& s) {
   record::Reader r{s};
   if (!r.magic("RMB1")) return std::nullopt;
   Mesh m;
-  m.doubleSided = r.get<std::uint8_t>() != 0;
+  const std::uint8_t flags = r.get<std::uint8_t>();
+  m.doubleSided = (flags & 1) != 0;
+  m.texturesFilled = (flags & 2) != 0;
   m.positions = r.vec<double>();
   m.uvs = r.vec<float>();
   m.indices = r.vec<std::uint32_t>();

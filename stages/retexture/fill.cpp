@@ -48,6 +48,7 @@ Mesh outputMesh(const Mesh& simplified, const std::vector<Chart>& charts, const 
   const auto& pageUv = layout.pageUv;
   Mesh out;
   out.doubleSided = S.doubleSided;
+  out.texturesFilled = true;  // fillPages: push-pull over every page
   out.textures = std::move(pages);
   out.indices.resize(3 * nf);
   out.faceTexture.resize(nf);

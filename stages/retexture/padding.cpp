@@ -23,11 +23,13 @@ PaddingFillStats fillAtlasPadding(Mesh& mesh, int jpegQuality, Diagnostics& diag
     diagnostics.merge(decode);
     return st;
   }
+  st.complete = true;
   for (std::uint32_t t = 0; t < mesh.textures.size(); ++t) {
     Texture& tex = mesh.textures[t];
     st.bytesBefore += tex.bytes.size();
     const std::size_t filled = sampler.filledTexels(t);
     if (filled == 0 || tex.channels == 4 || (tex.format != ImageFormat::Jpeg && tex.format != ImageFormat::Png)) {
+      st.complete = st.complete && filled == 0;
       st.bytesAfter += tex.bytes.size();
       continue;
     }
@@ -39,6 +41,7 @@ PaddingFillStats fillAtlasPadding(Mesh& mesh, int jpegQuality, Diagnostics& diag
                         : cv::imencode(".png", img, buf);
     if (!ok || buf.empty()) {
       diagnostics.error("", "texture " + std::to_string(t) + ": re-encoding after the padding fill failed");
+      st.complete = false;
       st.bytesAfter += tex.bytes.size();
       continue;
     }

@@ -20,6 +20,9 @@ struct PaddingFillStats {
   std::size_t texturesFilled = 0;  ///< re-encoded textures
   std::size_t texelsFilled = 0;    ///< padding texels replaced
   std::size_t bytesBefore = 0, bytesAfter = 0;  ///< encoded bytes of the textures, before and after
+  /// Every texture's padding holds the fill now (re-encoded, or it had none, or no face uses it);
+  /// false where one kept its bytes with padding (alpha, another format, a failure).
+  bool complete = false;
 };
 
 /// Replaces the padding texels (centres farther than 0.3 texel from every face using the texture) of

@@ -96,7 +96,9 @@ RetextureResult retexture(const Mesh& simplified, const Mesh& finer, const Retex
   // --- 0. finer mesh: charts, density, BVH, decoded textures ------------------------------
   std::vector<std::uint32_t> sourceChart;
   r.stats.sourceCharts = computeUvCharts(finer, sourceChart);
-  TextureSampler sampler(finer, r.diagnostics, options.fillSourcePadding);
+  // A finer mesh whose padding holds its charts' fill already (ingest.fill_padding, rebuilt
+  // atlases) is read as it is.
+  TextureSampler sampler(finer, r.diagnostics, options.fillSourcePadding && !finer.texturesFilled);
   if (r.diagnostics.hasErrors()) return r;
   r.stats.finerTexelsPerMetre = decodedTexelDensity(finer, sampler);
   const double density = options.texelsPerMetre > 0 ? options.texelsPerMetre : options.densityRatio * r.stats.finerTexelsPerMetre;

@@ -77,6 +77,7 @@ TEST(PaddingFill, JpegIsReencodedGreyStaysGreyAndNoPaddingKeepsTheBytes) {
   const auto st = retex::fillAtlasPadding(m, 90, d);
   ASSERT_FALSE(d.hasErrors()) << d.summary();
   EXPECT_EQ(st.texturesFilled, 1u);
+  EXPECT_TRUE(st.complete) << "every texture's padding holds the fill";
   EXPECT_EQ(m.textures[0].format, ImageFormat::Jpeg);
   EXPECT_EQ(m.textures[0].channels, 1);
   const cv::Mat grey = decode(m.textures[0], cv::IMREAD_UNCHANGED);
@@ -88,5 +89,14 @@ TEST(PaddingFill, JpegIsReencodedGreyStaysGreyAndNoPaddingKeepsTheBytes) {
   const auto bytes = full.textures[0].bytes;
   const auto st2 = retex::fillAtlasPadding(full, 90, d);
   EXPECT_EQ(st2.texturesFilled, 0u);
+  EXPECT_TRUE(st2.complete) << "no padding: nothing left unfilled";
   EXPECT_EQ(full.textures[0].bytes, bytes);
+
+  // A texture with alpha keeps its bytes, padding and all: the mesh is not marked filled.
+  Mesh alpha = chartOnBlack(ImageFormat::Png, 4);
+  const auto alphaBytes = alpha.textures[0].bytes;
+  const auto st3 = retex::fillAtlasPadding(alpha, 90, d);
+  EXPECT_EQ(st3.texturesFilled, 0u);
+  EXPECT_FALSE(st3.complete);
+  EXPECT_EQ(alpha.textures[0].bytes, alphaBytes);
 }

@@ -90,6 +90,12 @@ TEST(Codec, MeshSidednessRoundTripsAndUnknownFlagsAreRefused) {
   Bytes bytes = codec::encodeMesh(mesh);
   EXPECT_EQ(bytes.back(), 0);
   EXPECT_FALSE(codec::decodeMesh(bytes).doubleSided);
+  EXPECT_FALSE(codec::decodeMesh(bytes).texturesFilled);
+  mesh.texturesFilled = true;
+  bytes = codec::encodeMesh(mesh);
+  EXPECT_EQ(bytes.back(), 2) << "flags byte: bit 1 = texturesFilled";
+  EXPECT_TRUE(codec::decodeMesh(bytes).texturesFilled);
+  EXPECT_FALSE(codec::decodeMesh(bytes).doubleSided);
   bytes.back() = 0x81;
   try {
     codec::decodeMesh(bytes);
