@@ -48,6 +48,40 @@ double uvArea(const std::array<double, 2>& a, const std::array<double, 2>& b, co
   return 0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]));
 }
 
+/// max(sigma_max, 1 / sigma_min) of the affine map from a triangle's local frame (x, y; corner 0
+/// at the origin, corner 1 on the x axis) to its UV corners; +inf when flipped or degenerate.
+double triangleStretch(const double* x, const double* y, const std::array<double, 2>& a, const std::array<double, 2>& b,
+                       const std::array<double, 2>& c) {
+  if (!(uvArea(a, b, c) > 0)) return std::numeric_limits<double>::infinity();
+  const double m00 = x[1], m01 = x[2], m10 = y[1], m11 = y[2];
+  const double det = m00 * m11 - m01 * m10;
+  if (!(std::abs(det) > 0)) return std::numeric_limits<double>::infinity();
+  const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
+  const double d00 = b[0] - a[0], d01 = c[0] - a[0], d10 = b[1] - a[1], d11 = c[1] - a[1];
+  const double j00 = d00 * i00 + d01 * i10, j01 = d00 * i01 + d01 * i11;
+  const double j10 = d10 * i00 + d11 * i10, j11 = d10 * i01 + d11 * i11;
+  const double e = (j00 + j11) / 2, f = (j00 - j11) / 2, g = (j10 + j01) / 2, h = (j10 - j01) / 2;
+  const double qq = std::sqrt(e * e + h * h), r = std::sqrt(f * f + g * g);
+  const double s1 = qq + r, s2 = std::abs(qq - r);
+  return s2 > 1e-12 ? std::max(s1, 1 / s2) : std::numeric_limits<double>::infinity();
+}
+
+/// UV area = surface area (area3), mirrored when most of the UV area is negative; false when
+/// the map has no area.
+bool normalizeArea(const std::vector<std::array<std::uint32_t, 3>>& triangles, double area3,
+                   std::vector<std::array<double, 2>>& uv) {
+  double signedArea = 0;
+  for (const auto& t : triangles) signedArea += uvArea(uv[t[0]], uv[t[1]], uv[t[2]]);
+  if (signedArea < 0) {
+    for (auto& p : uv) p[1] = -p[1];
+    signedArea = -signedArea;
+  }
+  if (!(signedArea > 0) || !std::isfinite(signedArea)) return false;
+  const double s = std::sqrt(area3 / signedArea);
+  for (auto& p : uv) p = {p[0] * s, p[1] * s};
+  return true;
+}
+
 }  // namespace
 
 bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector<std::array<std::uint32_t, 3>>& triangles,
@@ -145,55 +179,9 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
     if (!std::isfinite(uv[v][0]) || !std::isfinite(uv[v][1])) return false;
   }
   // Orientation: mirror when most area is negative; then scale to preserve area.
-  double signedArea = 0;
-  for (const auto& t : triangles) signedArea += uvArea(uv[t[0]], uv[t[1]], uv[t[2]]);
-  if (signedArea < 0) {
-    for (auto& p : uv) p[1] = -p[1];
-    signedArea = -signedArea;
-  }
-  if (!(signedArea > 0)) return false;
-  const double s = std::sqrt(area3 / signedArea);
-  for (auto& p : uv) p = {p[0] * s, p[1] * s};
-  return true;
+  return normalizeArea(triangles, area3, uv);
 }
 
-namespace {
-
-/// max(sigma_max, 1 / sigma_min) of the affine map from a triangle's local frame (x, y; corner 0
-/// at the origin, corner 1 on the x axis) to its UV corners; +inf when flipped or degenerate.
-double triangleStretch(const double* x, const double* y, const std::array<double, 2>& a, const std::array<double, 2>& b,
-                       const std::array<double, 2>& c) {
-  if (!(uvArea(a, b, c) > 0)) return std::numeric_limits<double>::infinity();
-  const double m00 = x[1], m01 = x[2], m10 = y[1], m11 = y[2];
-  const double det = m00 * m11 - m01 * m10;
-  if (!(std::abs(det) > 0)) return std::numeric_limits<double>::infinity();
-  const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
-  const double d00 = b[0] - a[0], d01 = c[0] - a[0], d10 = b[1] - a[1], d11 = c[1] - a[1];
-  const double j00 = d00 * i00 + d01 * i10, j01 = d00 * i01 + d01 * i11;
-  const double j10 = d10 * i00 + d11 * i10, j11 = d10 * i01 + d11 * i11;
-  const double e = (j00 + j11) / 2, f = (j00 - j11) / 2, g = (j10 + j01) / 2, h = (j10 - j01) / 2;
-  const double qq = std::sqrt(e * e + h * h), r = std::sqrt(f * f + g * g);
-  const double s1 = qq + r, s2 = std::abs(qq - r);
-  return s2 > 1e-12 ? std::max(s1, 1 / s2) : std::numeric_limits<double>::infinity();
-}
-
-/// UV area = surface area (area3), mirrored when most of the UV area is negative; false when
-/// the map has no area.
-bool normalizeArea(const std::vector<std::array<std::uint32_t, 3>>& triangles, double area3,
-                   std::vector<std::array<double, 2>>& uv) {
-  double signedArea = 0;
-  for (const auto& t : triangles) signedArea += uvArea(uv[t[0]], uv[t[1]], uv[t[2]]);
-  if (signedArea < 0) {
-    for (auto& p : uv) p[1] = -p[1];
-    signedArea = -signedArea;
-  }
-  if (!(signedArea > 0) || !std::isfinite(signedArea)) return false;
-  const double s = std::sqrt(area3 / signedArea);
-  for (auto& p : uv) p = {p[0] * s, p[1] * s};
-  return true;
-}
-
-}  // namespace
 
 bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector<std::array<std::uint32_t, 3>>& triangles,
           std::vector<std::array<double, 2>>& uv, int iterations, double bound, int passes) {
@@ -358,18 +346,9 @@ ParamQuality paramQuality(const std::vector<std::array<double, 3>>& positions,
       if (bound > 0) q.bad.push_back(std::uint32_t(ti));
       continue;
     }
-    // J = [b-a, c-a] * inverse([q1-q0, q2-q0]); q0 = 0.
-    const double m00 = L.x[1], m01 = L.x[2], m10 = L.y[1], m11 = L.y[2];
-    const double det = m00 * m11 - m01 * m10;
-    const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
-    const double d00 = b[0] - a[0], d01 = c[0] - a[0], d10 = b[1] - a[1], d11 = c[1] - a[1];
-    const double j00 = d00 * i00 + d01 * i10, j01 = d00 * i01 + d01 * i11;
-    const double j10 = d10 * i00 + d11 * i10, j11 = d10 * i01 + d11 * i11;
-    // Singular values of a 2x2 matrix.
-    const double e = (j00 + j11) / 2, f = (j00 - j11) / 2, g = (j10 + j01) / 2, h = (j10 - j01) / 2;
-    const double qq = std::sqrt(e * e + h * h), r = std::sqrt(f * f + g * g);
-    const double s1 = qq + r, s2 = std::abs(qq - r);
-    const double stretch = s2 > 1e-12 ? std::max(s1, 1 / s2) : 1e12;
+    // Not flipped, not degenerate (area > 1e-12): infinite only where it collapses to a line.
+    const double st = triangleStretch(L.x, L.y, a, b, c);
+    const double stretch = std::isfinite(st) ? st : 1e12;
     q.maxStretch = std::max(q.maxStretch, stretch);
     if (bound > 0 && !(stretch <= bound)) q.bad.push_back(std::uint32_t(ti));
   }
