@@ -230,9 +230,14 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
   const int N = int(n);
   Eigen::VectorXd bu(N), bv(N);
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
+  // The matrix's pattern is the same every pass: built (and its fill-reducing ordering analysed)
+  // once; later passes add the entries, in the same order, into the slots the first found.
+  std::vector<Eigen::Triplet<double>> trip;
+  trip.reserve(ts.size() * 12 + n + 1);
+  std::vector<int> slot;
+  Eigen::SparseMatrix<double> Lm(N, N);
   for (int pass = 0; pass < std::max(1, passes); ++pass) {
-    std::vector<Eigen::Triplet<double>> trip;
-    trip.reserve(ts.size() * 12 + n + 1);
+    trip.clear();
     double wsum = 0;
     for (const Tri& T : ts)
       for (int j = 0; j < 3; ++j) {
@@ -249,10 +254,19 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
     trip.emplace_back(0, 0, pin);
     const double eps = 1e-9 * pin;  // keeps a vertex of degenerate triangles only where it is
     for (std::size_t k = 0; k < n; ++k) trip.emplace_back(int(k), int(k), eps);
-    Eigen::SparseMatrix<double> Lm(N, N);
-    Lm.setFromTriplets(trip.begin(), trip.end());
-    // The pattern (and so the fill-reducing ordering) is the same every pass: analysed once.
-    if (pass == 0) solver.analyzePattern(Lm);
+    if (pass == 0) {
+      Lm.setFromTriplets(trip.begin(), trip.end());
+      solver.analyzePattern(Lm);
+      const int* outer = Lm.outerIndexPtr();
+      const int* inner = Lm.innerIndexPtr();
+      slot.resize(trip.size());
+      for (std::size_t t = 0; t < trip.size(); ++t)
+        slot[t] = int(std::lower_bound(inner + outer[trip[t].col()], inner + outer[trip[t].col() + 1], trip[t].row()) - inner);
+    } else {  // setFromTriplets' sums: each slot's entries added in the triplets' order
+      double* val = Lm.valuePtr();
+      std::fill(val, val + Lm.nonZeros(), 0.0);
+      for (std::size_t t = 0; t < trip.size(); ++t) val[slot[t]] += trip[t].value();
+    }
     solver.factorize(Lm);
     if (solver.info() != Eigen::Success) break;
     bool failed = false;

@@ -43,21 +43,24 @@ void buildLocal(const Mesh& m, const std::vector<std::uint32_t>& weld, Chart& c,
   }
 }
 
-/// Texel centres strictly inside two triangles of the chart (UV in texels).
-std::size_t selfOverlap(const Chart& c) {
+/// Whether a texel centre lies strictly inside two triangles of the chart, its UV (metres) times
+/// `density` in texels; stops at the first such centre.
+bool overlapsItself(const Chart& c, double density) {
+  std::vector<V2> uv(c.uv.size());
   double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
-  for (const auto& p : c.uv)
+  for (std::size_t i = 0; i < uv.size(); ++i) {
+    uv[i] = {c.uv[i][0] * density, c.uv[i][1] * density};
     for (int k = 0; k < 2; ++k) {
-      lo[k] = std::min(lo[k], p[std::size_t(k)]);
-      hi[k] = std::max(hi[k], p[std::size_t(k)]);
+      lo[k] = std::min(lo[k], uv[i][std::size_t(k)]);
+      hi[k] = std::max(hi[k], uv[i][std::size_t(k)]);
     }
+  }
   const int x0 = int(std::floor(lo[0])), y0 = int(std::floor(lo[1]));
   const int W = int(std::ceil(hi[0])) - x0 + 1, H = int(std::ceil(hi[1])) - y0 + 1;
-  if (double(W) * H > 64e6) return 0;  // too large to check cheaply; stretch check still applies
+  if (double(W) * H > 64e6) return false;  // too large to check cheaply; stretch check still applies
   std::vector<std::uint8_t> cov(std::size_t(W) * std::size_t(H), 0);
-  std::size_t overlaps = 0;
   for (const auto& t : c.tris) {
-    const V2 &a = c.uv[t[0]], &b = c.uv[t[1]], &d = c.uv[t[2]];
+    const V2 &a = uv[t[0]], &b = uv[t[1]], &d = uv[t[2]];
     const double area = (b[0] - a[0]) * (d[1] - a[1]) - (d[0] - a[0]) * (b[1] - a[1]);
     if (!(std::abs(area) > 0)) continue;
     const double s = area > 0 ? 1 : -1;
@@ -65,20 +68,24 @@ std::size_t selfOverlap(const Chart& c) {
     const int bx1 = std::min(W - 1, int(std::ceil(std::max({a[0], b[0], d[0]}))) - x0);
     const int by0 = std::max(0, int(std::floor(std::min({a[1], b[1], d[1]}))) - y0);
     const int by1 = std::min(H - 1, int(std::ceil(std::max({a[1], b[1], d[1]}))) - y0);
-    for (int y = by0; y <= by1; ++y)
+    for (int y = by0; y <= by1; ++y) {
+      const double py = y0 + y + 0.5;
+      // Each edge function's row term, then its column term per texel.
+      const double r0 = (b[0] - a[0]) * (py - a[1]), r1 = (d[0] - b[0]) * (py - b[1]), r2 = (a[0] - d[0]) * (py - d[1]);
+      std::uint8_t* row = &cov[std::size_t(y) * std::size_t(W)];
       for (int x = bx0; x <= bx1; ++x) {
-        const double px = x0 + x + 0.5, py = y0 + y + 0.5;
-        const double e0 = s * ((b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0]));
-        const double e1 = s * ((d[0] - b[0]) * (py - b[1]) - (d[1] - b[1]) * (px - b[0]));
-        const double e2 = s * ((a[0] - d[0]) * (py - d[1]) - (a[1] - d[1]) * (px - d[0]));
+        const double px = x0 + x + 0.5;
+        const double e0 = s * (r0 - (b[1] - a[1]) * (px - a[0]));
+        const double e1 = s * (r1 - (d[1] - b[1]) * (px - b[0]));
+        const double e2 = s * (r2 - (a[1] - d[1]) * (px - d[0]));
         if (e0 > 0 && e1 > 0 && e2 > 0) {
-          auto& cv = cov[std::size_t(y) * std::size_t(W) + std::size_t(x)];
-          if (cv) ++overlaps;
-          cv = 1;
+          if (row[x]) return true;
+          row[x] = 1;
         }
       }
+    }
   }
-  return overlaps;
+  return false;
 }
 
 // Source-UV reuse for a chart of one source chart `src` (P: its chart-local positions).
@@ -160,11 +167,7 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
       return false;
     }
     if (c.faces.size() == 1) return true;
-    std::vector<V2> metres = c.uv;
-    for (auto& p : c.uv) p = {p[0] * density, p[1] * density};
-    const bool none = selfOverlap(c) == 0;
-    c.uv = std::move(metres);
-    return none;
+    return !overlapsItself(c, density);
   };
   bool ok = false;
   c.reused = false;
