@@ -25,7 +25,8 @@ namespace citylod {
 /// any size, 16 rounds. 8: LSCM's normal equations assembled directly, ARAP's rotations
 /// without trigonometry and its passes stopped when the third still folds (0.76x the lod CPU).
 /// 9: a finer mesh whose padding is filled already (Mesh::texturesFilled) is not filled again.
-inline constexpr int kLodAlgorithmVersion = 9;
+/// 10: ARAP's rotations normalized by sqrt instead of hypot (maps equal up to rounding).
+inline constexpr int kLodAlgorithmVersion = 10;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

@@ -228,7 +228,7 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
   std::vector<std::array<double, 2>> best;
   double bestStretch = std::numeric_limits<double>::infinity();
   const int N = int(n);
-  Eigen::VectorXd bu(N), bv(N);
+  Eigen::VectorXd bu(N), bv(N), xu(N), xv(N);
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   // The matrix's pattern is the same every pass: built (and its fill-reducing ordering analysed)
   // once; later passes add the entries, in the same order, into the slots the first found.
@@ -294,7 +294,7 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
           m11 += T.w[j] * dv * dy;
         }
         // The closest rotation: angle of (m00 + m11, m10 - m01); cos and sin by normalizing.
-        const double rc = m00 + m11, rs = m10 - m01, rl = std::hypot(rc, rs);
+        const double rc = m00 + m11, rs = m10 - m01, rl = std::sqrt(rc * rc + rs * rs);  // not hypot: 3% of the lod stage
         const double c = rl > 0 ? rc / rl : 1, sn = rl > 0 ? rs / rl : 0;
         for (int j = 0; j < 3; ++j) {
           const std::uint32_t a = T.v[std::size_t((j + 1) % 3)], b = T.v[std::size_t((j + 2) % 3)];
@@ -308,11 +308,12 @@ bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector
           bv[int(b)] -= w * ry;
         }
       }
-      const Eigen::VectorXd u = solver.solve(bu), v = solver.solve(bv);
+      xu = solver.solve(bu);
+      xv = solver.solve(bv);
       if (solver.info() != Eigen::Success) failed = true;
       for (std::size_t k = 0; k < n && !failed; ++k) {
-        if (!std::isfinite(u[int(k)]) || !std::isfinite(v[int(k)])) failed = true;
-        cur[k] = {u[int(k)], v[int(k)]};
+        if (!std::isfinite(xu[int(k)]) || !std::isfinite(xv[int(k)])) failed = true;
+        cur[k] = {xu[int(k)], xv[int(k)]};
       }
     }
     if (failed) break;
