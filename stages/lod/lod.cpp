@@ -150,6 +150,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     ro.packer = options.packer;
     ro.reuseSourceUv = options.reuseSourceUv;
     ro.charts = options.charts;
+    ro.segment.hingeMerges = options.chartHinges;
     ro.bakeFootprintTaps = options.bakeTaps;
     ro.pack = options.pack;
     RetextureResult rr = retexture(m, finer, ro);

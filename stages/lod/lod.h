@@ -63,6 +63,9 @@ struct LodOptions {
   /// Rebuilt atlases: a chart of one source chart keeps that chart's UVs, scaled, when the map
   /// is clean (RetextureOptions::reuseSourceUv), else LSCM. Off by default (measured no better).
   bool reuseSourceUv = false;
+  /// lod.charts grow: verified merges may join across one edge, a seam inside the chart
+  /// (RetextureOptions::segment.hingeMerges). Off by default (more faces per chart, not fewer bytes).
+  bool chartHinges = false;
   /// Rebuilt atlases: "grow" (charts grown on the simplified mesh, RetextureOptions::charts; the
   /// default since 2026-12-24: 20-24% fewer bytes per view at higher PSNR in the viewer benchmark)
   /// or "source" (from the finer mesh's charts).

@@ -78,6 +78,12 @@ OptionTable<L> makeTable() {
            "bytes per view at higher PSNR at every distance in the viewer benchmark "
            "(`bench/quality/RESULTS-viewer.md`); `source` = charts from the finer mesh's charts (each face votes for "
            "the one it covers; ContextCapture's chart soup leaves 4–6 faces a chart)");
+  t.flag("chart_hinges", [](L& o) -> bool& { return o.chartHinges; },
+         "rebuilt atlases, `charts: grow`: a verified merge whose union is no disc or whose map fails may join the "
+         "two charts across one edge instead (the smaller one's map laid onto the other's along it, a seam inside "
+         "the chart): double layers and folded fins stop being charts of their own. On production5 1.6 / 1.5 / 1.4x "
+         "the faces per chart at levels 0 / 1 / 2 but 5% more atlas texels (the packer fits the flapped shapes less "
+         "tightly) at the same PSNR in the viewer benchmark: off (`bench/retexture/RESULTS.md`)");
   t.range<int>("bake_taps", [](L& o) -> int& { return o.bakeTaps; }, 1, 8, "", "1",
                "rebuilt atlases: a texel takes the mean of up to N x N bilinear lookups spread over its footprint in "
                "the finer texture (2 x 2 at the usual half density); 1 = one lookup at its centre, which aliases. On "

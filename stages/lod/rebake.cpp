@@ -21,6 +21,7 @@ Mesh rebakeLeaf(const Mesh& leaf, const LodOptions& options, Diagnostics& diagno
   ro.packer = options.packer;
   ro.reuseSourceUv = false;
   ro.charts = options.charts;
+  ro.segment.hingeMerges = options.chartHinges;
   ro.bakeFootprintTaps = options.bakeTaps;
   ro.pack = options.pack;
   RetextureResult rr = retexture(leaf, leaf, ro);

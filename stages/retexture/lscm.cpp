@@ -183,6 +183,16 @@ bool lscm(const std::vector<std::array<double, 3>>& positions, const std::vector
 }
 
 
+bool normalizeMap(const std::vector<std::array<double, 3>>& positions,
+                  const std::vector<std::array<std::uint32_t, 3>>& triangles, std::vector<std::array<double, 2>>& uv) {
+  double area3 = 0;
+  for (const auto& t : triangles) {
+    const double a = localFrame(positions[t[0]], positions[t[1]], positions[t[2]]).area;
+    if (a > 0) area3 += a;
+  }
+  return area3 > 0 && normalizeArea(triangles, area3, uv);
+}
+
 bool arap(const std::vector<std::array<double, 3>>& positions, const std::vector<std::array<std::uint32_t, 3>>& triangles,
           std::vector<std::array<double, 2>>& uv, int iterations, double bound, int passes) {
   const std::size_t n = positions.size();

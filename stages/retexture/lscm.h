@@ -17,6 +17,12 @@ namespace citylod::retex {
 bool lscm(const std::vector<std::array<double, 3>>& positions,
           const std::vector<std::array<std::uint32_t, 3>>& triangles, std::vector<std::array<double, 2>>& uv);
 
+/// Scales (and mirrors, where most of its UV area is negative) a map so that its UV area equals
+/// the surface area of its non-degenerate triangles, as lscm() and arap() leave theirs. False
+/// when the map has no area.
+bool normalizeMap(const std::vector<std::array<double, 3>>& positions,
+                  const std::vector<std::array<std::uint32_t, 3>>& triangles, std::vector<std::array<double, 2>>& uv);
+
 /// As-rigid-as-possible refinement (Liu, Zhang, Xu, Gotsman, Gortler 2008, "A local/global
 /// approach to mesh parameterization") of a chart's map `uv` (e.g. LSCM's): `iterations`
 /// local/global rounds a pass with cotangent weights (clamped positive), each triangle's

@@ -150,6 +150,19 @@ bool reuseUv(const Finer& fi, Chart& c, const std::vector<V3>& P, std::uint32_t 
   return true;
 }
 
+/// The checks every parameterization must pass (c.uv in metres, area-normalized; P: the chart's
+/// local positions): no flip, stretch within the bound, no texel centre covered twice at
+/// `density`. On a flip or stretch, Chart::failedFaces lists where.
+bool passesChecks(const std::vector<V3>& P, Chart& c, double density, double maxStretch) {
+  const auto q = retex::paramQuality(P, c.tris, c.uv, maxStretch);
+  if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) {
+    c.failedFaces.clear();
+    for (std::uint32_t t : q.bad) c.failedFaces.push_back(c.faces[t]);
+    return false;
+  }
+  return c.faces.size() == 1 || !overlapsItself(c, density);
+}
+
 /// One chart's parameterization attempt: reuse (when asked and the chart is of one source
 /// chart), else LSCM, each kept only when it passes the checks; a degenerate single triangle
 /// is kept with zero area. Returns whether it was accepted; `rejected`: a reuse attempt failed.
@@ -158,17 +171,8 @@ bool parameterizeChart(const Mesh& S, const Finer& finer, const ChartsResult& cr
   const auto& vote = cr.vote;
   std::vector<V3> P;
   buildLocal(S, cr.weld, c, P);
-  // The checks every parameterization must pass (c.uv in metres, area-normalized).
-  auto clean = [&] {
-    const auto q = retex::paramQuality(P, c.tris, c.uv, maxStretch);
-    if (q.flipped != 0 || !(q.maxStretch <= maxStretch)) {
-      c.failedFaces.clear();
-      for (std::uint32_t t : q.bad) c.failedFaces.push_back(c.faces[t]);
-      return false;
-    }
-    if (c.faces.size() == 1) return true;
-    return !overlapsItself(c, density);
-  };
+  auto clean = [&] { return passesChecks(P, c, density, maxStretch); };
+
   bool ok = false;
   c.reused = false;
   c.failedFaces.clear();
@@ -479,6 +483,92 @@ bool unionIsDisc(const Mesh& S, const ChartsResult& cr, const VertexFaces& vf, c
   return V - edges2 / 2 + long(facesA.size() + facesB.size()) == 1;
 }
 
+/// A verified merge across one edge, where the union is no disc over welded vertices or its map
+/// failed: chart `b`'s accepted map placed by the similarity that lays one of its edges shared with
+/// `a` onto a's UVs of that edge (orientation kept: b unfolds on the other side of the edge), every
+/// other vertex b shares with a duplicated (a seam inside the union: Chart::cut). A fin folded back
+/// over its neighbour, or one of two coincident triangles of opposite winding (a double layer: a
+/// closed two-face surface, no disc), joins its neighbour this way without a flip. The shared edges
+/// are tried longest first (at most three); the union, area-normalized, must pass the same checks.
+bool hingeMap(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint32_t>& owner,
+              const std::vector<Chart>& charts, std::uint32_t ia, std::uint32_t ib, Chart& u, double density,
+              double maxStretch) {
+  const Chart &a = charts[ia], &b = charts[ib];
+  auto indexOf = [](const std::vector<std::uint32_t>& faces, std::uint32_t f) {
+    const auto it = std::find(faces.begin(), faces.end(), f);
+    return it == faces.end() ? kNoTexture : std::uint32_t(it - faces.begin());
+  };
+  struct Hinge {
+    double length;
+    std::uint32_t bp, bq, ap, aq;  // chart-local ends in b and in a
+  };
+  std::vector<Hinge> hinges;
+  for (std::size_t kb = 0; kb < b.faces.size(); ++kb)
+    for (int e = 0; e < 3; ++e) {
+      const std::uint32_t f = b.faces[kb], o = cr.adjacency[3 * std::size_t(f) + std::size_t(e)];
+      if (o == kNoTexture || owner[o] != ia) continue;
+      const std::uint32_t ka = indexOf(a.faces, o);
+      if (ka == kNoTexture) continue;
+      const std::uint32_t vp = S.indices[3 * std::size_t(f) + std::size_t(e)];
+      const std::uint32_t vq = S.indices[3 * std::size_t(f) + std::size_t((e + 1) % 3)];
+      Hinge h{norm(sub(pos(S, vq), pos(S, vp))), b.tris[kb][std::size_t(e)], b.tris[kb][std::size_t((e + 1) % 3)],
+              kNoTexture, kNoTexture};
+      for (int j = 0; j < 3; ++j) {
+        const std::uint32_t w = cr.weld[S.indices[3 * std::size_t(o) + std::size_t(j)]];
+        if (w == cr.weld[vp]) h.ap = a.tris[ka][std::size_t(j)];
+        if (w == cr.weld[vq]) h.aq = a.tris[ka][std::size_t(j)];
+      }
+      if (h.ap != kNoTexture && h.aq != kNoTexture && h.ap != h.aq && h.length > 0) hinges.push_back(h);
+    }
+  std::stable_sort(hinges.begin(), hinges.end(), [](const Hinge& x, const Hinge& y) { return x.length > y.length; });
+  if (hinges.size() > 3) hinges.resize(3);
+  // The union's faces in order, each with its chart and index there.
+  std::vector<std::array<std::uint32_t, 3>> order;  // face, 0 = a / 1 = b, index
+  for (std::size_t k = 0; k < a.faces.size(); ++k) order.push_back({a.faces[k], 0, std::uint32_t(k)});
+  for (std::size_t k = 0; k < b.faces.size(); ++k) order.push_back({b.faces[k], 1, std::uint32_t(k)});
+  std::sort(order.begin(), order.end());
+  for (const Hinge& h : hinges) {
+    const double bx = b.uv[h.bq][0] - b.uv[h.bp][0], by = b.uv[h.bq][1] - b.uv[h.bp][1];
+    const double ax = a.uv[h.aq][0] - a.uv[h.ap][0], ay = a.uv[h.aq][1] - a.uv[h.ap][1];
+    const double l2 = bx * bx + by * by;
+    if (!(l2 > 0)) continue;
+    const double cr0 = (ax * bx + ay * by) / l2, ci0 = (ay * bx - ax * by) / l2;  // (a edge) / (b edge), complex
+    u.verts = a.verts;
+    u.uv = a.uv;
+    std::vector<std::uint32_t> local(b.verts.size(), kNoTexture);
+    local[h.bp] = h.ap;
+    local[h.bq] = h.aq;
+    for (std::size_t v = 0; v < b.verts.size(); ++v) {
+      if (local[v] != kNoTexture) continue;
+      local[v] = std::uint32_t(u.verts.size());
+      u.verts.push_back(b.verts[v]);
+      const double x = b.uv[v][0] - b.uv[h.bp][0], y = b.uv[v][1] - b.uv[h.bp][1];
+      u.uv.push_back({a.uv[h.ap][0] + cr0 * x - ci0 * y, a.uv[h.ap][1] + ci0 * x + cr0 * y});
+    }
+    u.faces.clear();
+    u.tris.clear();
+    for (const auto& [f, from, k] : order) {
+      u.faces.push_back(f);
+      if (from == 0) {
+        u.tris.push_back(a.tris[k]);
+      } else {
+        const auto& t = b.tris[k];
+        u.tris.push_back({local[t[0]], local[t[1]], local[t[2]]});
+      }
+    }
+    std::vector<V3> P(u.verts.size());
+    for (std::size_t k = 0; k < u.faces.size(); ++k)
+      for (int j = 0; j < 3; ++j) P[u.tris[k][std::size_t(j)]] = pos(S, S.indices[3 * std::size_t(u.faces[k]) + std::size_t(j)]);
+    u.cut = true;
+    u.reused = false;
+    u.sourceUv.clear();
+    const bool ok = retex::normalizeMap(P, u.tris, u.uv) && passesChecks(P, u, density, maxStretch);
+    u.failedFaces.clear();
+    if (ok) return true;
+  }
+  return false;
+}
+
 /// lod.charts grow, after every chart passed: charts under segment.verifiedMergeBelowFaces faces
 /// merge into the edge neighbour they share the most edges with where the union is a disc and
 /// its map passes the same checks (xatlas' verified merge). In rounds (at most
@@ -521,6 +611,7 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
                      [&](std::uint32_t a, std::uint32_t b) { return charts[a].faces.size() < charts[b].faces.size(); });
     std::vector<std::uint8_t> claimed(charts.size(), 0);
     std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;  // small, neighbour
+    std::vector<std::uint8_t> disc;                              // the pair's union is a disc
     for (std::uint32_t i : order) {
       if (charts[i].faces.size() >= below) break;
       if (claimed[i]) continue;
@@ -550,16 +641,20 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       std::stable_sort(rank.begin(), rank.end(), [&](std::size_t a, std::size_t b) {
         return score[a] != score[b] ? score[a] > score[b] : nbrs[a].first < nbrs[b].first;
       });
-      // The first neighbour whose union with the chart is a disc (an annulus cannot map).
+      // The first neighbour whose union with the chart is a disc over welded vertices (an annulus
+      // cannot map); with segment.hingeMerges the first neighbour: mapped whole where the union is
+      // a disc, else (or when that fails) hinged across one edge.
       for (std::size_t k : rank) {
         const std::uint32_t j = nbrs[k].first;
-        if (!unionIsDisc(S, cr, vf, owner, charts, stats, i, j)) {
+        const bool d = !charts[i].cut && !charts[j].cut && unionIsDisc(S, cr, vf, owner, charts, stats, i, j);
+        if (!d && !options.segment.hingeMerges) {
           failedPairs.insert(std::upper_bound(failedPairs.begin(), failedPairs.end(), pairKey(uid[i], uid[j])),
                              pairKey(uid[i], uid[j]));
           continue;
         }
         claimed[i] = claimed[j] = 1;
         pairs.push_back({i, j});
+        disc.push_back(d ? 1 : 0);
         break;
       }
     }
@@ -573,7 +668,14 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       u.faces.reserve(a.size() + b.size());
       std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));  // a disc: tested above
       bool rej = false;
-      good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
+      if (disc[k]) good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
+      if (!good[k] && options.segment.hingeMerges) {  // the smaller chart hinged onto the larger one
+        const bool firstBig = a.size() >= b.size();
+        good[k] = hingeMap(S, cr, owner, charts, firstBig ? pairs[k].first : pairs[k].second,
+                           firstBig ? pairs[k].second : pairs[k].first, u, density, maxStretch)
+                      ? 1
+                      : 0;
+      }
     });
     for (std::size_t k = 0; k < pairs.size(); ++k) {
       if (!good[k]) {
@@ -585,7 +687,7 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       charts[pairs[k].first].faces.clear();
     }
     tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t k) {
-      if (good[k]) stats[pairs[k].second] = discStats(S, cr, charts[pairs[k].second].faces);
+      if (good[k] && !charts[pairs[k].second].cut) stats[pairs[k].second] = discStats(S, cr, charts[pairs[k].second].faces);
     });
     std::sort(failedPairs.begin(), failedPairs.end());
     std::size_t w = 0;

@@ -67,6 +67,11 @@ struct SegmentOptions {
   /// tried again, the chart's next neighbour is.
   std::uint32_t verifiedMergeBelowFaces = 1u << 30;
   int verifiedMergeRounds = 16;
+  /// Verified merges may also join across one edge (parameterization.cpp hingeMap: the smaller
+  /// chart's map laid onto the larger one's along a shared edge, the other shared vertices
+  /// duplicated: a seam inside the chart, Chart::cut) where the union is no disc over welded
+  /// vertices or its map failed (lod.chart_hinges).
+  bool hingeMerges = false;
   /// A chart whose LSCM map fails the flip / stretch / overlap checks gets ARAP from the LSCM
   /// start (lscm.h arap: `arapIterations` local/global rounds a pass, up to `arapPasses` passes
   /// reweighted towards the triangles over the stretch bound) and is kept when that map passes

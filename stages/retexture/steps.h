@@ -79,10 +79,13 @@ struct Chart {
   std::vector<std::uint32_t> faces;
   bool merged = false;                  ///< made of several source charts
   bool reused = false;                  ///< uv = the source chart's UVs, scaled (else LSCM)
+  /// Cut inside: a hinge merge (parameterization.cpp hingeMap) joined charts across one edge, so a
+  /// welded vertex may have several chart-local copies (a seam inside the chart).
+  bool cut = false;
   std::uint32_t sourceChart = kNoTexture;    ///< reused: the source chart
   std::uint32_t sourceTexture = kNoTexture;  ///< reused: its texture
   std::vector<V2> sourceUv;             ///< reused: per chart-local vertex, source-texture texels
-  std::vector<std::uint32_t> verts;     ///< welded vertex ids, chart-local order
+  std::vector<std::uint32_t> verts;     ///< welded vertex ids, chart-local order (repeated where cut)
   std::vector<std::array<std::uint32_t, 3>> tris;  ///< chart-local corners per face
   std::vector<V2> uv;                   ///< per chart-local vertex, metres then texels
   double area3 = 0;

@@ -282,8 +282,9 @@ Mesh textured(Mesh m) {
 }
 
 // Per output chart (faceChart): no flipped triangle (one sign of UV area in the chart), stretch
-// within `bound` after the chart's own area normalization, an edge-connected disc over the
-// output positions (welded by value); every face in exactly one chart.
+// within `bound` after the chart's own area normalization, a disc over the chart's own output
+// vertices (a chart cut inside by a hinge merge has two copies of a position along its seam);
+// every face in exactly one chart.
 void expectCleanCharts(const Mesh& out, double bound) {
   ASSERT_EQ(out.faceChart.size(), out.triangleCount());
   std::map<std::uint32_t, std::vector<std::uint32_t>> charts;
@@ -296,14 +297,14 @@ void expectCleanCharts(const Mesh& out, double bound) {
     std::vector<std::array<double, 3>> P;
     std::vector<std::array<std::uint32_t, 3>> tris;
     std::vector<std::array<double, 2>> uv;
-    std::map<std::array<double, 3>, std::uint32_t> local;
+    std::map<std::uint32_t, std::uint32_t> local;  // output vertex -> chart-local
     double signedArea = 0;
     for (std::uint32_t f : fs) {
       std::array<std::uint32_t, 3> tri{};
       for (int k = 0; k < 3; ++k) {
         const std::uint32_t v = out.indices[3 * std::size_t(f) + std::size_t(k)];
         const std::array<double, 3> p{out.positions[3 * v], out.positions[3 * v + 1], out.positions[3 * v + 2]};
-        auto [it, inserted] = local.emplace(p, std::uint32_t(P.size()));
+        auto [it, inserted] = local.emplace(v, std::uint32_t(P.size()));
         if (inserted) {
           P.push_back(p);
           uv.push_back({double(out.uvs[2 * v]) * W, double(out.uvs[2 * v + 1]) * H});
@@ -473,4 +474,46 @@ TEST(Segment, VerifiedMergesOfAnySizeGiveFewerCleanCharts) {
     std::printf("%zu faces: %llu charts (old settings %llu)\n", shape.triangleCount(),
                 static_cast<unsigned long long>(r.stats.charts), static_cast<unsigned long long>(r0.stats.charts));
   }
+}
+
+// A double layer (a triangle and its coincident twin of opposite winding: a closed two-face
+// surface, so no chart over welded vertices holds both) and a fin folded back over the plane
+// (its union with the plane folds): both join the plane's chart by a hinge merge across one
+// edge (a seam inside the chart), not left as single-triangle charts; the charts stay clean.
+TEST(Segment, HingeMergesJoinDoubleLayersAndFoldedFins) {  // segment.hingeMerges (lod.chart_hinges)
+  Mesh shape;
+  addGrid(shape, {0, 0, 0}, {10, 0, 0}, {0, 10, 0}, 8);
+  const std::uint32_t twin = std::uint32_t(shape.triangleCount());
+  const std::uint32_t* t = &shape.indices[3 * 119];  // on the grid's far side (y = 10)
+  const std::array<std::uint32_t, 3> tw{t[0], t[2], t[1]};
+  shape.indices.insert(shape.indices.end(), tw.begin(), tw.end());
+  // The fin: on the border edge (0,0)-(1.25,0), folded back over the plane (170 degrees).
+  const std::uint32_t fin = std::uint32_t(shape.triangleCount());
+  const auto apex = std::uint32_t(shape.vertexCount());
+  const double a = 170.0 * M_PI / 180.0;
+  shape.positions.insert(shape.positions.end(), {0.625, -std::cos(a) * 1.0, std::sin(a) * 1.0});
+  shape.indices.insert(shape.indices.end(), {1u, 0u, apex});
+  shape.faceTexture.assign(shape.triangleCount(), kNoTexture);
+  const Mesh finer = textured(shape);
+  Mesh simplified = shape;
+  RetextureOptions o;
+  o.charts = "grow";
+  o.texelsPerMetre = 16;
+  o.segment.hingeMerges = true;
+  const RetextureResult r = retexture(simplified, finer, o);
+  ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
+  expectCleanCharts(r.mesh, o.maxChartDistortion);
+  std::map<std::uint32_t, int> size;
+  for (std::uint32_t c : r.mesh.faceChart) ++size[c];
+  EXPECT_GT(size[r.mesh.faceChart[twin]], 1) << "the double layer's twin is a chart of its own";
+  EXPECT_GT(size[r.mesh.faceChart[fin]], 1) << "the folded fin is a chart of its own";
+  // Without hinges the twin cannot join any chart (no union with it is a disc).
+  RetextureOptions off = o;
+  off.segment.hingeMerges = false;
+  const RetextureResult r0 = retexture(simplified, finer, off);
+  expectCleanCharts(r0.mesh, o.maxChartDistortion);
+  EXPECT_EQ(std::count(r0.mesh.faceChart.begin(), r0.mesh.faceChart.end(), r0.mesh.faceChart[twin]), 1);
+  const RetextureResult again = retexture(simplified, finer, o);
+  EXPECT_EQ(again.mesh.uvs, r.mesh.uvs);
+  EXPECT_EQ(again.mesh.faceChart, r.mesh.faceChart);
 }
