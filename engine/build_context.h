@@ -59,6 +59,9 @@ struct BuildContext {
   const RunConfig& cfg;
   TileStore& store;
   IngestPlan plan;
+  /// The level of the tree's leaves, which lod.target_ratio's heights count from: the plan's
+  /// leaf level, or the cells' when the re-cut ran (it may cut coarser than the plan's frame).
+  int lodLeafLevel = 0;
   std::map<TileKey, SourceRecord> sources;
   std::map<TileKey, int> pendingChildren;  ///< internal node -> children not finished yet
   std::set<TileKey> internal;

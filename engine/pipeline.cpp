@@ -246,6 +246,7 @@ void planTree(BuildContext& c) {
   auto& log = *c.log;
   log.info("planning input {}", cfg.input);
   c.plan = planInput(cfg.input, cfg.ingest);
+  c.lodLeafLevel = c.plan.frame.leafLevel;
   c.countTolerated(c.plan.diagnostics);
   for (const auto& d : c.plan.diagnostics.items) {
     if (d.severity == Severity::Error) log.error("{}: {}", d.file, d.message);

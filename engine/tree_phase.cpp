@@ -192,7 +192,9 @@ void runLod(BuildContext& c, const TileKey& k) {
   if (c.cfg.runs("lod")) {
     std::vector<NodeInfo> childInfos;
     for (const auto& ch : children) childInfos.push_back(ch.first);
-    LodResult r = buildParent(k, std::move(children), c.plan.frame, c.lod);
+    QuadtreeFrame frame = c.plan.frame;
+    frame.leafLevel = c.lodLeafLevel;  // the heights of lod.target_ratio's list count from the tree's leaves
+    LodResult r = buildParent(k, std::move(children), frame, c.lod);
     for (const auto& d : r.diagnostics.items)
       if (d.severity == Severity::Warning) c.log->warn("lod {}: {}", k.name(), d.message);
     if (r.diagnostics.hasErrors()) {

@@ -26,7 +26,9 @@ namespace citylod {
 /// without trigonometry and its passes stopped when the third still folds (0.76x the lod CPU).
 /// 9: a finer mesh whose padding is filled already (Mesh::texturesFilled) is not filled again.
 /// 10: ARAP's rotations normalized by sqrt instead of hypot (maps equal up to rounding).
-inline constexpr int kLodAlgorithmVersion = 10;
+/// 11: lod.target_ratio's heights count from the tree's leaves (the re-cut's cells when it ran:
+/// it may cut coarser than the plan's frame, which gave the levels above the wrong ratio).
+inline constexpr int kLodAlgorithmVersion = 11;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -100,7 +102,8 @@ struct LodResult {
   Diagnostics diagnostics;
 };
 
-/// Builds the parent `key` from its existing children (their NodeInfo and Mesh).
+/// Builds the parent `key` from its existing children (their NodeInfo and Mesh); its target ratio
+/// is options.ratioAt(frame.leafLevel - key.level), so `frame.leafLevel` is the tree's leaves' level.
 /// Worst-case working set: the children's meshes with decoded textures, twice.
 LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>> children,
                       const QuadtreeFrame& frame, const LodOptions& options);

@@ -889,6 +889,15 @@ TEST(Recut, Production5RetiledAsCesiumLabB3dmBuilds) {
   for (const auto& e : fs::directory_iterator(dir / "rotated-in" / "Data")) leaves += e.is_directory();
   EXPECT_EQ(r.report["tolerated"].value("integer_as_float", std::size_t(0)), leaves) << r.report["tolerated"].dump();
   EXPECT_EQ(r.report["georeference"]["source"], "tileset") << r.report["georeference"].dump();
+  // lod.target_ratio as a list counts from the tree's leaves, the cells: the re-cut cuts coarser
+  // than the frame the 3D Tiles reader placed the leaves in (it goes deeper until every leaf has
+  // a cell of its own), which once gave the cells' parents the ratio of the level above.
+  fs::create_directories(dir / "list");
+  const BuildFacts list = build(dir / "list", ts, kStitch, "lod:\n  target_ratio: [0.8, 0.25]\n");
+  ASSERT_GE(list.triangles.size(), 3u);
+  const std::size_t n = list.triangles.size();
+  EXPECT_GT(double(list.triangles[n - 2]) / double(list.triangles[n - 1]), 0.7) << levels(list.triangles);
+  EXPECT_LT(double(list.triangles[n - 3]) / double(list.triangles[n - 2]), 0.6) << levels(list.triangles);
 }
 
 // A quarter of the Mars set (the subtree of 1.b3dm: 61 leaves at depths 3 and 4 of the set)
