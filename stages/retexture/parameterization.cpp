@@ -574,7 +574,9 @@ bool hingeMap(const Mesh& S, const ChartsResult& cr, const std::vector<std::uint
 /// its map passes the same checks (xatlas' verified merge). In rounds (at most
 /// segment.verifiedMergeRounds): smallest first, each chart in at most one pair a round, the
 /// pairs parameterized in parallel and applied in order; a pair that failed is not tried again
-/// (the next round takes the chart's next neighbour); deterministic.
+/// (the next round takes the chart's next neighbour); deterministic. With segment.hingeMerges a
+/// pair whose union is no disc (or whose union map fails) is hinged across one edge instead
+/// (hingeMap); a cut chart merges on by hinges only.
 void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, std::vector<Chart>& charts,
                    double density, double maxStretch, const RetextureOptions& options) {
   const std::uint32_t below = options.segment.verifiedMergeBelowFaces;
@@ -666,7 +668,7 @@ void mergeVerified(const Mesh& S, const Finer& finer, const ChartsResult& cr, st
       const auto& a = charts[pairs[k].first].faces;
       const auto& b = charts[pairs[k].second].faces;
       u.faces.reserve(a.size() + b.size());
-      std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));  // a disc: tested above
+      std::merge(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(u.faces));  // a disc where disc[k]
       bool rej = false;
       if (disc[k]) good[k] = parameterizeChart(S, finer, cr, u, density, maxStretch, options, rej) ? 1 : 0;
       if (!good[k] && options.segment.hingeMerges) {  // the smaller chart hinged onto the larger one
