@@ -71,12 +71,12 @@ struct IngestPlan {
   Diagnostics diagnostics;            ///< errors here mean the input as a whole is unusable
 };
 
-/// The input layouts planInput reads, for messages that must say what was expected.
 /// Bumped when ingest's records change for the same options (part of every phase's config
 /// hash, so that stores built by an older version are read again). 1: the leaves say whether
 /// their textures' padding was filled (Mesh::texturesFilled).
 inline constexpr int kIngestAlgorithmVersion = 1;
 
+/// The input layouts planInput reads, for messages that must say what was expected.
 inline constexpr const char* kInputLayouts =
     "a ContextCapture OSGB production (<dir>/metadata.xml + <dir>/Data/<tile>/*.osgb), OSGB tile folders "
     "(<dir>/<tile>/*.osgb, tile folders named Tile_+XXX_+YYY, Tile_XXX_YYY, tile_X_Y, Tile_N or any name), a flat "

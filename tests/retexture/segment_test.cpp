@@ -477,9 +477,9 @@ TEST(Segment, VerifiedMergesOfAnySizeGiveFewerCleanCharts) {
 }
 
 // A double layer (a triangle and its coincident twin of opposite winding: a closed two-face
-// surface, so no chart over welded vertices holds both) and a fin folded back over the plane
-// (its union with the plane folds): both join the plane's chart by a hinge merge across one
-// edge (a seam inside the chart), not left as single-triangle charts; the charts stay clean.
+// surface, so no chart over welded vertices holds both) joins a chart by a hinge merge across
+// one edge (a seam inside the chart) and only so; a fin folded back over the plane (joined along
+// one edge) joins a chart either way (its union maps whole: LSCM unfolds it); the charts stay clean.
 TEST(Segment, HingeMergesJoinDoubleLayersAndFoldedFins) {  // segment.hingeMerges (lod.chart_hinges)
   Mesh shape;
   addGrid(shape, {0, 0, 0}, {10, 0, 0}, {0, 10, 0}, 8);
@@ -513,6 +513,7 @@ TEST(Segment, HingeMergesJoinDoubleLayersAndFoldedFins) {  // segment.hingeMerge
   const RetextureResult r0 = retexture(simplified, finer, off);
   expectCleanCharts(r0.mesh, o.maxChartDistortion);
   EXPECT_EQ(std::count(r0.mesh.faceChart.begin(), r0.mesh.faceChart.end(), r0.mesh.faceChart[twin]), 1);
+  EXPECT_GT(std::count(r0.mesh.faceChart.begin(), r0.mesh.faceChart.end(), r0.mesh.faceChart[fin]), 1);
   const RetextureResult again = retexture(simplified, finer, o);
   EXPECT_EQ(again.mesh.uvs, r.mesh.uvs);
   EXPECT_EQ(again.mesh.faceChart, r.mesh.faceChart);
