@@ -64,6 +64,24 @@ struct BuildContext {
   int lodLeafLevel = 0;
   std::map<TileKey, SourceRecord> sources;
   std::map<TileKey, int> pendingChildren;  ///< internal node -> children not finished yet
+  /// Every node of the whole input's tree (a part's neighbours included; the re-cut's tree when it
+  /// ran): a parent's footprint side with no node across it is simplified freely (freeSides).
+  std::set<TileKey> treeNodes;
+  /// The sides of k's footprint (1 minX, 2 maxX, 4 minY, 8 maxY) with no node of treeNodes across.
+  std::uint8_t freeSides(const TileKey& k) const {
+    const std::uint32_t n = 1u << k.level;
+    auto absent = [&](std::int64_t x, std::int64_t y) {
+      return x < 0 || y < 0 || x >= std::int64_t(n) || y >= std::int64_t(n) || !treeNodes.count(TileKey{k.level, std::uint32_t(x), std::uint32_t(y)});
+    };
+    return std::uint8_t((absent(std::int64_t(k.x) - 1, k.y) ? 1 : 0) | (absent(std::int64_t(k.x) + 1, k.y) ? 2 : 0) |
+                        (absent(k.x, std::int64_t(k.y) - 1) ? 4 : 0) | (absent(k.x, std::int64_t(k.y) + 1) ? 8 : 0));
+  }
+  /// treeNodes = the leaves and their ancestors.
+  void setTreeNodes(const std::vector<TileKey>& treeLeaves) {
+    treeNodes.clear();
+    for (TileKey k : treeLeaves)
+      while (treeNodes.insert(k).second && k.level > 0) k = k.parent();
+  }
   std::set<TileKey> internal;
   std::array<std::string, kStageCount> hash;  ///< the executor stages' options hashes
   Profiler profiler;
@@ -96,6 +114,9 @@ struct BuildContext {
   std::vector<TileKey> recutLeaves;  ///< this run's re-cut leaves (empty: the input tiles are the leaves)
   std::map<std::string, std::size_t> packPaths;  ///< rebuilt atlases per chart placement path
   std::map<TileKey, LodResult::Atlas> atlases;    ///< the atlases rebuilt in this run (guarded by failMu)
+  /// lod.simplify_borders, over the parents built in this run (failMu): side positions, removed, left,
+  /// removed without the one-ring checks.
+  std::uint64_t borderPositions = 0, borderRemoved = 0, borderLeft = 0, borderUnchecked = 0;
   /// export.rebake_leaves: the leaves re-atlased in this run, their page texels before (failMu).
   std::map<TileKey, std::pair<std::uint64_t, LodResult::Atlas>> rebaked;
   /// The pack queue (lod.pack_queue; null when off) and the lod options that use it.

@@ -93,6 +93,8 @@ void writeReport(BuildContext& c, double wallSeconds) {
     pk["net_bound"] = texels > 0 ? json(bound / texels) : json();
     report["pack"] = pk;
   }
+  if (c.cfg.lod.simplifyBorders)  // the parents built in this run; "left" may open T-junctions to a neighbour
+    report["simplify_borders"] = {{"side_vertices", c.borderPositions}, {"removed", c.borderRemoved}, {"left", c.borderLeft}, {"unchecked", c.borderUnchecked}};
   if (c.cfg.exportOptions.rebakeLeaves) {  // the leaves exported in this run, re-atlased
     json leaves = json::array();
     std::uint64_t before = 0, after = 0;

@@ -24,6 +24,7 @@ void runRecutPhase(BuildContext& c) {
   if (!rr.active) return;
   // The tree above the re-cut leaves replaces the input tiles' tree.
   c.leaves = c.recutLeaves = rr.leaves;
+  c.setTreeNodes(rr.leaves);
   if (!rr.leaves.empty()) c.lodLeafLevel = rr.leaves.front().level;  // every cell at the re-cut's level
   std::vector<TileKey> ready;
   recutTree(c.leaves, c.internal, c.pendingChildren, ready);

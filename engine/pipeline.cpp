@@ -255,6 +255,11 @@ void planTree(BuildContext& c) {
   if (c.plan.diagnostics.hasErrors() && c.plan.sources.empty())
     throw ConfigError("cannot read the input:\n" + c.plan.diagnostics.summary());  // exit 2: bad input, not environment
   if (c.plan.sources.empty()) throw ConfigError(cfg.input + ": no input tiles found");
+  {
+    std::vector<TileKey> keys;
+    for (const auto& s : c.plan.sources) keys.push_back(s.key);
+    c.setTreeNodes(keys);  // before a part drops the others: their nodes are its neighbours
+  }
   if (c.part()) {  // only the tiles under its roots; the tree stops at the roots
     std::erase_if(c.plan.sources, [&](const SourceRecord& s) { return c.topLevel(s.key) < 0; });
     if (c.plan.sources.empty()) throw std::runtime_error(cfg.input + ": no input tiles under this part's subtree roots");

@@ -102,6 +102,7 @@ std::uint64_t childrenIdentity(BuildContext& c, const TileKey& k) {
   Hash64 h(0x6368696c6472656eull);  // "children"
   for (int i = 0; i < 4; ++i)
     if (const auto ch = c.contentHash(k.child(i))) h.u64(std::uint64_t(i)).u64(*ch);
+  h.u64(0x73696465ull << 8 | c.freeSides(k));  // "side": which sides have no neighbour (input tiles added or gone)
   return h.digest();
 }
 
@@ -194,7 +195,7 @@ void runLod(BuildContext& c, const TileKey& k) {
     for (const auto& ch : children) childInfos.push_back(ch.first);
     QuadtreeFrame frame = c.plan.frame;
     frame.leafLevel = c.lodLeafLevel;  // the heights of lod.target_ratio's list count from the tree's leaves
-    LodResult r = buildParent(k, std::move(children), frame, c.lod);
+    LodResult r = buildParent(k, std::move(children), frame, c.lod, c.freeSides(k));
     for (const auto& d : r.diagnostics.items)
       if (d.severity == Severity::Warning) c.log->warn("lod {}: {}", k.name(), d.message);
     if (r.diagnostics.hasErrors()) {
@@ -217,10 +218,18 @@ void runLod(BuildContext& c, const TileKey& k) {
     }
     info = r.info;
     mesh = std::move(r.mesh);
-    if (!r.packPath.empty()) {
+    if (!r.packPath.empty() || r.borderPositions) {
       std::lock_guard lk(c.failMu);
-      ++c.packPaths[r.packPath];
-      c.atlases[k] = r.atlas;
+      if (!r.packPath.empty()) {
+        ++c.packPaths[r.packPath];
+        c.atlases[k] = r.atlas;
+      }
+      c.borderPositions += r.borderPositions;
+      c.borderRemoved += r.borderRemoved;
+      c.borderLeft += r.borderLeft;
+      c.borderUnchecked += r.borderUnchecked;
+      if (r.borderLeft)
+        c.log->debug("lod {}: {} footprint-side vertices could not be collapsed away", k.name(), r.borderLeft);
     }
   } else {
     // No rebuilt levels: an empty node that only groups its children.

@@ -7,8 +7,9 @@
 //      and mipmaps never read a neighbour. UVs are remapped into the page.
 //   3. Lock the open-border vertices on the parent's footprint sides (shared with same-level
 //      neighbours: no cracks), then quadric-simplify with UV seams kept (stages/simplify).
-//   (texture: rebuild) 2'-3'. Simplify ignoring UV seams (footprint border still locked) and
-//      rebuild the atlas from the merged children (stages/retexture).
+//   (texture: rebuild) 2'-3'. Simplify ignoring UV seams (footprint border still locked, or with
+//      lod.simplify_borders decimated the same way on both sides of it) and rebuild the atlas
+//      from the merged children (stages/retexture).
 //   4. geometricError = max(children's errors) + kErrorSafety x the sampled two-sided Hausdorff
 //      distance between the parent and its merged children (stages/lod/hausdorff.h), and at
 //      least the metres one texel of the new atlas covers, so viewers refine before the texture
@@ -106,7 +107,7 @@ std::size_t estimateParentBytes(const std::vector<NodeInfo>& children) {
 }
 
 LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>> children, const QuadtreeFrame& frame,
-                      const LodOptions& options) {
+                      const LodOptions& options, std::uint8_t freeSides) {
   LodResult r;
   r.info.key = key;
   double childError = 0;
@@ -136,9 +137,23 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     for (const auto& t : m.textures) childTexels += std::uint64_t(t.width) * t.height;
     finer = m;
     so.ignoreSeams = true;
-    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
-    lockSmallComponents(m, options.keepPiecesBelow, so.locked);
+    if (options.simplifyBorders) {
+      FootprintBorderPlan plan = planFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, so.maxError, freeSides);
+      so.locked = std::move(plan.locked);
+      lockSmallComponents(m, options.keepPiecesBelow, so.locked);
+      // What the side's plan removes goes whatever else holds it: the neighbour removes it too.
+      for (std::size_t v = 0; v < plan.remove.size(); ++v)
+        if (plan.remove[v]) so.locked[v] = 0;
+      so.mustRemove = std::move(plan.remove);
+      r.borderPositions = plan.sidePositions;
+    } else {
+      so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, freeSides);
+      lockSmallComponents(m, options.keepPiecesBelow, so.locked);
+    }
     r.simplify = simplifyMesh(m, so);
+    r.borderRemoved = r.simplify.mustRemove - r.simplify.mustRemoveLeft;
+    r.borderLeft = r.simplify.mustRemoveLeft;
+    r.borderUnchecked = r.simplify.mustRemoveUnchecked;
     RetextureOptions ro;
     ro.maxAtlasSize = options.maxAtlasSize;
     ro.jpegQuality = options.jpegQuality;
@@ -249,7 +264,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     weldExact(m);
     finer.positions = m.positions;
     finer.indices = m.indices;
-    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance);
+    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, freeSides);
     lockSmallComponents(m, options.keepPiecesBelow, so.locked);
     r.simplify = simplifyMesh(m, so);
 

@@ -28,7 +28,10 @@ namespace citylod {
 /// 10: ARAP's rotations normalized by sqrt instead of hypot (maps equal up to rounding).
 /// 11: lod.target_ratio's heights count from the tree's leaves (the re-cut's cells when it ran:
 /// it may cut coarser than the plan's frame, which gave the levels above the wrong ratio).
-inline constexpr int kLodAlgorithmVersion = 11;
+/// 12: a footprint side with no node across it (the tree's outer edge, no input there) is
+/// simplified freely (buildParent's freeSides); the simplifier refuses a collapse that would take
+/// a locked vertex's last triangle (it vanished from the output).
+inline constexpr int kLodAlgorithmVersion = 12;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification
@@ -59,6 +62,11 @@ struct LodOptions {
   /// (0.005: 1 m on a 200 m node). Seam-keeping simplification stalls long before the
   /// target on chart soup; this bound stops it accepting very costly collapses there.
   double maxErrorFraction = 0.005;
+  /// texture: rebuild: the open borders on the footprint's sides are decimated too, the same way
+  /// on both nodes of a side (stages/simplify planFootprintBorder: Douglas-Peucker at the level's
+  /// error bound, the rest collapsed along the side). Off: every side vertex stays locked, so
+  /// every level keeps its leaves' border resolution.
+  bool simplifyBorders = false;
   int jpegQuality = 80;               ///< 1..100 for the rebuilt atlases (seen minified through mip levels)
   /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".
   std::string packer = "atlas";
@@ -92,6 +100,10 @@ struct LodResult {
   SimplifyResult simplify;
   HausdorffResult hausdorff;  ///< sampled: parent -> merged children (forward), children -> parent
   double hausdorffSeconds = 0;  ///< wall time of that measurement
+  /// lod.simplify_borders: open positions on the footprint's sides, those planned away, and of
+  /// those the ones no allowed collapse removed (each a possible T-junction with the neighbour).
+  std::uint64_t borderPositions = 0, borderRemoved = 0, borderLeft = 0;
+  std::uint64_t borderUnchecked = 0;  ///< removed without the one-ring checks (SimplifyResult)
   std::string packPath;         ///< rebuilt atlas: the chart placement that ran (RetextureStats::packPath)
   /// Rebuilt atlas (texture: rebuild): its charts, page texels and the placement's net utilization
   /// with its bound (RetextureStats); zero otherwise.
@@ -105,8 +117,11 @@ struct LodResult {
 /// Builds the parent `key` from its existing children (their NodeInfo and Mesh); its target ratio
 /// is options.ratioAt(frame.leafLevel - key.level), so `frame.leafLevel` is the tree's leaves' level.
 /// Worst-case working set: the children's meshes with decoded textures, twice.
+/// `freeSides` (1 minX, 2 maxX, 4 minY, 8 maxY of the footprint): sides with no node across them at
+/// this level (the tree's outer edge, or no input there), whose border is simplified freely: no
+/// neighbour to crack against.
 LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>> children,
-                      const QuadtreeFrame& frame, const LodOptions& options);
+                      const QuadtreeFrame& frame, const LodOptions& options, std::uint8_t freeSides = 0);
 
 /// `leaf` re-atlased from its own textures (export.rebake_leaves): charts grown on it (options'
 /// chart and pack settings), baked from it at its own texel density, the page texels at most its

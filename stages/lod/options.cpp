@@ -54,6 +54,10 @@ OptionTable<L> makeTable() {
   t.scalar<double>("border_tolerance", [](L& o) -> double& { return o.borderTolerance; },
                    [](const double& v) { return v >= 0; }, "must be >= 0", "metres", "0.5",
                    "open-border vertices this close to a node's footprint side (or outside it) are locked");
+  t.flag("simplify_borders", [](L& o) -> bool& { return o.simplifyBorders; },
+         "`texture: rebuild`: the open borders on a node's footprint sides are simplified too, the same way on "
+         "both nodes of a side (Douglas-Peucker at the level's error bound, the rest collapsed along the side), "
+         "so coarse levels do not keep their leaves' border resolution; off = every side vertex locked");
   t.scalar<double>("max_error_fraction", [](L& o) -> double& { return o.maxErrorFraction; },
                    [](const double& v) { return v > 0 && v <= 1; }, "must be in (0, 1]", "", "0.01",
                    "largest simplification error per level, as a fraction of the node's side");

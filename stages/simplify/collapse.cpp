@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <cstdio>
+#include <cstdlib>
 
 #include "stages/simplify/working.h"
 
@@ -133,10 +135,43 @@ void collectCandidates(const Working& w, std::vector<Candidate>& cands) {
     }
 }
 
+/// The forced passes' candidates: every position that must go and still has triangles, onto
+/// each neighbour across an open edge (either direction; a border that touches itself has
+/// several), or onto any neighbour where it has no open edge left (collapses elsewhere zipped
+/// its border shut: double layers, slivers standing in the side), each costed. `posOut`: the
+/// current position half-edges.
+void collectForced(const Working& w, const std::vector<std::uint8_t>& mustRemove, const Csr& posOut,
+                   std::vector<std::uint8_t>& hasOpen, std::vector<Candidate>& cands) {
+  const auto& posId = w.posId;
+  const auto& idx = w.idx;
+  cands.clear();
+  hasOpen.assign(w.np, 0);
+  for (std::size_t t = 0; t < idx.size(); t += 3)
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t pa = posId[idx[t + k]], pb = posId[idx[t + (k + 1) % 3]];
+      if (!posOut.contains(pb, pa)) hasOpen[pa] = hasOpen[pb] = 1;
+    }
+  auto add = [&](std::uint32_t from, std::uint32_t to) {
+    const std::uint32_t p = posId[from], q = posId[to];
+    Quadric sum = w.quadric[p];
+    addQuadric(sum, w.quadric[q]);
+    cands.push_back({from, to, evalQuadric(sum, &w.pos[3 * std::size_t(q)])});
+  };
+  for (std::size_t t = 0; t < idx.size(); t += 3)
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t a = idx[t + k], b = idx[t + (k + 1) % 3];
+      const std::uint32_t pa = posId[a], pb = posId[b];
+      if (!mustRemove[pa] && !mustRemove[pb]) continue;
+      const bool open = !posOut.contains(pb, pa);
+      if (mustRemove[pa] && (open || !hasOpen[pa])) add(a, b);
+      if (mustRemove[pb] && (open || !hasOpen[pb])) add(b, a);
+    }
+}
+
 }  // namespace
 
 CollapseOutcome collapsePasses(Working& w, std::size_t target, double maxCost, double maxNormalFlipCos,
-                               double minTriangleQuality) {
+                               double minTriangleQuality, const std::vector<std::uint8_t>& mustRemove) {
   CollapseOutcome result;
   auto& idx = w.idx;
   const auto& posId = w.posId;
@@ -158,6 +193,105 @@ CollapseOutcome collapsePasses(Working& w, std::size_t target, double maxCost, d
   double worst = 0;
   bool stalled = false;
   const Pass pass{w, remap, around, maxNormalFlipCos, minTriangleQuality};
+  const Pass lenient{w, remap, around, std::min(maxNormalFlipCos, 0.0), 0.0};
+
+  // A locked position must keep a triangle: a collapse takes the triangles holding both of its
+  // ends, and a locked third corner that would lose its last one this pass blocks it (its
+  // vertex would vanish from the output; on a footprint side, the neighbour node keeps it), as
+  // does a locked target whose triangles and the moving vertex's would all go (a double-sided
+  // pair). commit: count the triangles lost instead (per position, this pass).
+  std::vector<std::uint32_t> lost(np, 0);
+  std::vector<std::uint32_t> lostTouched;
+  std::vector<std::uint32_t> thirds;
+  auto lose = [&](std::uint32_t x) {
+    if (lost[x]++ == 0) lostTouched.push_back(x);
+  };
+  auto keepsLocked = [&](std::uint32_t pa, std::uint32_t pb, bool commit) {
+    thirds.clear();
+    std::uint32_t vanish = 0;
+    for (std::uint32_t i = around.offsets[pa]; i < around.offsets[pa + 1]; ++i) {
+      const std::size_t t = 3 * std::size_t(around.items[i]);
+      std::uint32_t q[3];
+      bool hasA = false, hasB = false;
+      for (int k = 0; k < 3; ++k) {
+        q[k] = posId[remap[idx[t + k]]];
+        hasA |= q[k] == pa;
+        hasB |= q[k] == pb;
+      }
+      if (!hasA || !hasB) continue;
+      ++vanish;
+      for (const std::uint32_t x : q)
+        if (x != pa && x != pb) thirds.push_back(x);
+    }
+    auto count = [&](std::uint32_t x) { return around.offsets[x + 1] - around.offsets[x]; };
+    if (commit) {
+      for (const std::uint32_t x : thirds) lose(x);
+      for (std::uint32_t k = 0; k < vanish; ++k) lose(pa), lose(pb);
+      return true;
+    }
+    if (kind[pb] == kLocked && count(pa) + count(pb) <= lost[pa] + lost[pb] + 2 * vanish) return false;
+    // Each corner with all the triangles it loses here.
+    std::sort(thirds.begin(), thirds.end());
+    for (std::size_t i = 0; i < thirds.size();) {
+      std::size_t j = i;
+      while (j < thirds.size() && thirds[j] == thirds[i]) ++j;
+      const std::uint32_t x = thirds[i];
+      if (kind[x] == kLocked && count(x) <= lost[x] + (j - i)) return false;
+      i = j;
+    }
+    return true;
+  };
+
+  // Applies the candidates in `order` up to `limit` (and `triGoal` triangles removed), one
+  // collapse per position a pass. Returns the collapses made.
+  std::size_t removed = 0;
+  auto perform = [&](double limit, std::size_t triGoal, const Pass* checks, bool guardLocked = true) {
+    std::size_t collapses = 0;
+    for (std::uint32_t oi : order) {
+      const Candidate& c = cands[oi];
+      if (c.cost > limit || removed >= triGoal) break;
+      const std::uint32_t pa = posId[c.from], pb = posId[c.to];
+      if (passLocked[pa] || passLocked[pb]) continue;
+      std::uint32_t s0 = kNone, s1 = kNone;
+      if (kind[pa] == kSeam) {
+        // The other wedge follows along the other side of the seam.
+        s0 = wedgeNext[c.from];
+        s1 = loop[c.from] == c.to ? loopback[s0] : loop[s0];
+        if (!valid(s1) || posId[s1] != pb) continue;
+      }
+      if (checks && !ringOk(*checks, pa, pb)) continue;
+      if (guardLocked && !keepsLocked(pa, pb, false)) continue;
+      keepsLocked(pa, pb, true);
+      addQuadric(quadric[pb], quadric[pa]);
+      remap[c.from] = c.to;
+      if (s0 != kNone) remap[s0] = s1;
+      passLocked[pa] = passLocked[pb] = 1;
+      touched.push_back(pa);
+      touched.push_back(pb);
+      removed += kind[pa] == kBorder ? 1 : 2;
+      worst = std::max(worst, c.cost);
+      ++collapses;
+    }
+    return collapses;
+  };
+  // After a pass: the triangles rewritten, the border/seam loops followed past collapsed vertices.
+  auto finishPass = [&] {
+
+    for (auto p : touched) passLocked[p] = 0;
+    touched.clear();
+    for (auto p : lostTouched) lost[p] = 0;
+    lostTouched.clear();
+    ++result.passes;
+    for (auto& v : idx) v = remap[v];
+    w.compactTriangles();
+    for (std::uint32_t v : loopVertices) {
+      const std::uint32_t l = loop[v];
+      if (valid(l) && remap[l] != l) loop[v] = remap[l] != v ? remap[l] : valid(loop[l]) ? remap[loop[l]] : loop[l];
+      const std::uint32_t lb = loopback[v];
+      if (valid(lb) && remap[lb] != lb)
+        loopback[v] = remap[lb] != v ? remap[lb] : valid(loopback[lb]) ? remap[loopback[lb]] : loopback[lb];
+    }
+  };
 
   while (idx.size() / 3 > target) {
     const std::size_t nt = idx.size() / 3;
@@ -174,53 +308,58 @@ CollapseOutcome collapsePasses(Working& w, std::size_t target, double maxCost, d
     double passLimit = maxCost;
     if (edgeGoal < cands.size()) passLimit = std::min(passLimit, 1.5 * cands[order[edgeGoal]].cost);
 
-    std::size_t removed = 0, collapses = 0;
-    auto perform = [&](double limit) {
-      for (std::uint32_t oi : order) {
-        const Candidate& c = cands[oi];
-        if (c.cost > limit || removed >= triGoal) break;
-        const std::uint32_t pa = posId[c.from], pb = posId[c.to];
-        if (passLocked[pa] || passLocked[pb]) continue;
-        std::uint32_t s0 = kNone, s1 = kNone;
-        if (kind[pa] == kSeam) {
-          // The other wedge follows along the other side of the seam.
-          s0 = wedgeNext[c.from];
-          s1 = loop[c.from] == c.to ? loopback[s0] : loop[s0];
-          if (!valid(s1) || posId[s1] != pb) continue;
-        }
-        if (!ringOk(pass, pa, pb)) continue;
-        addQuadric(quadric[pb], quadric[pa]);
-        remap[c.from] = c.to;
-        if (s0 != kNone) remap[s0] = s1;
-        passLocked[pa] = passLocked[pb] = 1;
-        touched.push_back(pa);
-        touched.push_back(pb);
-        removed += kind[pa] == kBorder ? 1 : 2;
-        worst = std::max(worst, c.cost);
-        ++collapses;
-      }
-    };
-    perform(passLimit);
+    removed = 0;
+    std::size_t collapses = perform(passLimit, triGoal, &pass);
     // The cheap candidates may all be blocked (flips, aspect): then allow the dearer ones.
-    if (collapses == 0 && passLimit < maxCost) perform(maxCost);
-    for (auto p : touched) passLocked[p] = 0;
-    touched.clear();
-    ++result.passes;
+    if (collapses == 0 && passLimit < maxCost) collapses = perform(maxCost, triGoal, &pass);
     if (collapses == 0) {
       // Either every remaining collapse costs more than the bound, or none is allowed.
+      for (auto p : touched) passLocked[p] = 0;
+      touched.clear();
+      ++result.passes;
       stalled = !(maxCost < HUGE_VAL && cands[order.front()].cost > maxCost);
       result.reachedMaxError = !stalled;
       break;
     }
-    for (auto& v : idx) v = remap[v];
-    w.compactTriangles();
-    // Follow the border/seam loops past collapsed vertices.
-    for (std::uint32_t v : loopVertices) {
-      const std::uint32_t l = loop[v];
-      if (valid(l) && remap[l] != l) loop[v] = remap[l] != v ? remap[l] : valid(loop[l]) ? remap[loop[l]] : loop[l];
-      const std::uint32_t lb = loopback[v];
-      if (valid(lb) && remap[lb] != lb)
-        loopback[v] = remap[lb] != v ? remap[lb] : valid(loopback[lb]) ? remap[loopback[lb]] : loopback[lb];
+    finishPass();
+  }
+
+  if (!mustRemove.empty()) {
+    // The positions that must go and are still there: collapsed along their border, cheapest
+    // first, until none is left or none can move.
+    Csr posOut;
+    std::vector<std::uint8_t> hasOpen;
+    while (true) {
+      buildTriangleLists(idx, np, [&](std::uint32_t v) { return posId[v]; }, around);
+      buildHalfEdges(idx, np, [&](std::uint32_t v) { return posId[v]; }, posOut);
+      collectForced(w, mustRemove, posOut, hasOpen, cands);
+      if (cands.empty()) break;
+      sortCandidates(cands, order, keys, hist);
+      // The one-ring checks as set, then a normal turn below 90 degrees without the aspect
+      // bound, then none: a vertex left here would be a T-junction with the node across the
+      // side. Last, a locked corner may lose its last triangle: an isolated piece of one or two
+      // triangles with a kept vertex and one that must go cannot keep both (the piece goes;
+      // the neighbour's vertex there may then have no twin). Both counted as unchecked.
+      removed = 0;
+      std::size_t collapses = perform(HUGE_VAL, ~std::size_t(0), &pass);
+      if (collapses == 0) collapses = perform(HUGE_VAL, ~std::size_t(0), &lenient);
+      if (collapses == 0) {
+        collapses = perform(HUGE_VAL, ~std::size_t(0), nullptr);
+        if (collapses == 0) collapses = perform(HUGE_VAL, ~std::size_t(0), nullptr, false);
+        result.mustRemoveUnchecked += collapses;
+      }
+      if (collapses == 0) {
+        for (auto p : touched) passLocked[p] = 0;
+        touched.clear();
+        break;
+      }
+      finishPass();
+    }
+    buildTriangleLists(idx, np, [&](std::uint32_t v) { return posId[v]; }, around);
+    for (std::uint32_t p = 0; p < np; ++p) {
+      if (!mustRemove[p]) continue;
+      ++result.mustRemove;
+      if (around.offsets[p] != around.offsets[p + 1]) ++result.mustRemoveLeft;
     }
   }
   result.worst = worst;

@@ -145,41 +145,6 @@ std::size_t lockSmallComponents(const Mesh& mesh, std::size_t maxFaces, std::vec
   return lockedFaces;
 }
 
-std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
-                                              double maxY, double tolerance) {
-  const std::size_t nv = mesh.vertexCount();
-  std::vector<std::uint8_t> locked(nv, 0);
-  std::vector<std::uint32_t> posId;
-  const std::uint32_t np = positionIds(mesh.positions, posId);
-  // Undirected position edges used by exactly one triangle.
-  std::vector<std::uint64_t> edges;
-  edges.reserve(mesh.indices.size());
-  for (std::size_t t = 0; t + 2 < mesh.indices.size(); t += 3)
-    for (int k = 0; k < 3; ++k) {
-      const std::uint32_t a = posId[mesh.indices[t + k]], b = posId[mesh.indices[t + (k + 1) % 3]];
-      if (a == b) continue;
-      edges.push_back(a < b ? (std::uint64_t(a) << 32 | b) : (std::uint64_t(b) << 32 | a));
-    }
-  std::sort(edges.begin(), edges.end());
-  std::vector<std::uint8_t> open(np, 0);
-  for (std::size_t i = 0; i < edges.size();) {
-    std::size_t j = i + 1;
-    while (j < edges.size() && edges[j] == edges[i]) ++j;
-    if (j - i == 1) {
-      open[edges[i] >> 32] = 1;
-      open[edges[i] & 0xffffffffu] = 1;
-    }
-    i = j;
-  }
-  for (std::size_t v = 0; v < nv; ++v) {
-    if (!open[posId[v]]) continue;
-    const double x = mesh.positions[3 * v], y = mesh.positions[3 * v + 1];
-    const bool inside = x > minX + tolerance && x < maxX - tolerance && y > minY + tolerance && y < maxY - tolerance;
-    if (!inside) locked[v] = 1;
-  }
-  return locked;
-}
-
 SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
   SimplifyResult result;
   const std::size_t nt0 = mesh.triangleCount();
@@ -191,7 +156,14 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
   Working w = takeMesh(mesh, options.ignoreSeams);
   classifyVertices(w, options.locked);
   buildQuadrics(w);
-  const CollapseOutcome c = collapsePasses(w, target, maxCost, options.maxNormalFlipCos, options.minTriangleQuality);
+  std::vector<std::uint8_t> mustRemove;  // per position
+  if (options.mustRemove.size() == w.nv0) {
+    mustRemove.assign(w.np, 0);
+    for (std::uint32_t v = 0; v < w.nv; ++v)
+      if (options.mustRemove[w.srcOf(v)]) mustRemove[w.posId[v]] = 1;
+  }
+  const CollapseOutcome c =
+      collapsePasses(w, target, maxCost, options.maxNormalFlipCos, options.minTriangleQuality, mustRemove);
   writeMesh(w, mesh);
 
   result.passes = c.passes;
@@ -199,6 +171,9 @@ SimplifyResult simplifyMesh(Mesh& mesh, const SimplifyOptions& options) {
   result.outputTriangles = mesh.triangleCount();
   result.maxError = std::sqrt(c.worst);
   result.stalled = c.stalled && result.outputTriangles > target;
+  result.mustRemove = c.mustRemove;
+  result.mustRemoveLeft = c.mustRemoveLeft;
+  result.mustRemoveUnchecked = c.mustRemoveUnchecked;
   return result;
 }
 

@@ -27,6 +27,12 @@ struct SimplifyOptions {
   /// Vertices to keep exactly (e.g. on borders shared with neighbour nodes); indexed by
   /// vertex, empty = none locked.
   std::vector<std::uint8_t> locked;
+  /// Vertices that must go, indexed by vertex (empty = none): open-border vertices, collapsed
+  /// along their border onto a border neighbour. The passes take them as any border vertex
+  /// while simplifying; those left at the target, the error bound or a stall are then
+  /// collapsed regardless of cost: with the one-ring checks, then laxer ones, then none
+  /// (SimplifyResult::mustRemoveUnchecked; planFootprintBorder).
+  std::vector<std::uint8_t> mustRemove;
 };
 
 struct SimplifyResult {
@@ -42,6 +48,12 @@ struct SimplifyResult {
   bool reachedMaxError = false;  ///< true when it stopped because every collapse left costs
                                  ///< more than SimplifyOptions::maxError
   std::uint32_t passes = 0;      ///< collapse passes run (diagnostics)
+  std::uint64_t mustRemove = 0;      ///< positions of SimplifyOptions::mustRemove in the input
+  std::uint64_t mustRemoveLeft = 0;  ///< ... still there: no allowed collapse (not a border vertex)
+  /// ... removed without the one-ring checks (each may fold a triangle): the checks blocked every
+  /// direction, also with a normal turn up to 90 degrees and no aspect bound; or removed with
+  /// the isolated piece of one or two triangles it was in (its locked corners go too).
+  std::uint64_t mustRemoveUnchecked = 0;
 };
 
 /// Simplifies `mesh` in place: positions, uvs, indices, faceTexture and faceChart are
@@ -63,9 +75,29 @@ std::size_t weldExact(Mesh& mesh);
 
 /// Marks open-boundary vertices (on an edge used by one triangle, counted by position so
 /// UV seams are not borders) that lie within `tolerance` of the rectangle's sides or outside
-/// it. Returns a per-vertex lock mask for SimplifyOptions::locked.
+/// it. `freeSides` (1 minX, 2 maxX, 4 minY, 8 maxY): sides with no neighbour node, whose
+/// vertices stay free (unless near another side). Returns a per-vertex lock mask for
+/// SimplifyOptions::locked.
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
-                                              double maxY, double tolerance);
+                                              double maxY, double tolerance, std::uint8_t freeSides = 0);
+
+/// Footprint-side border decimation: the open-border vertices that lockFootprintBorder would lock
+/// split into those to keep (`locked`) and those to collapse away (`remove`, for
+/// SimplifyOptions::mustRemove). Only vertices exactly on one side (not a corner, not a free
+/// side) may go: per side, the side's plane is cut into cells `maxDeviation` square (along the
+/// side x height, on a grid fixed to the coordinates' origin), and each cell keeps its vertex
+/// nearest the cell's centre. A function of positions alone, each decision of its own cell's:
+/// two nodes with the same vertices on their common side keep the same ones, whatever triangles
+/// join them, and a vertex only one of them has changes at most its own cell (border.cpp).
+struct FootprintBorderPlan {
+  std::vector<std::uint8_t> locked;  ///< per vertex
+  std::vector<std::uint8_t> remove;  ///< per vertex
+  std::size_t sidePositions = 0;     ///< open positions lockFootprintBorder would lock
+  std::size_t removePositions = 0;   ///< of them, to collapse away
+  std::size_t cells = 0;             ///< side cells with a vertex (each keeps one)
+};
+FootprintBorderPlan planFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX, double maxY,
+                                        double tolerance, double maxDeviation, std::uint8_t freeSides = 0);
 
 /// Sets `locked` (per vertex, sized to the mesh) for every vertex of a connected component
 /// (faces joined through shared positions) of fewer than `maxFaces` triangles. A quadric

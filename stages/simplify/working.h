@@ -227,11 +227,15 @@ struct CollapseOutcome {
   bool stalled = false;          ///< no allowed collapse was left before the target
   bool reachedMaxError = false;  ///< every collapse left cost more than maxCost
   std::uint32_t passes = 0;
+  std::uint64_t mustRemove = 0, mustRemoveLeft = 0;  ///< positions to remove: in all, left
+  std::uint64_t mustRemoveUnchecked = 0;  ///< of them, collapsed without the one-ring checks
 };
 
-/// The collapse passes, until `target` triangles, `maxCost` or a stall.
+/// The collapse passes, until `target` triangles, `maxCost` or a stall; then, while any
+/// position of `mustRemove` (per position; empty = none) is left, passes that collapse only
+/// those along their border, whatever the target and the cost.
 CollapseOutcome collapsePasses(Working& w, std::size_t target, double maxCost, double maxNormalFlipCos,
-                               double minTriangleQuality);
+                               double minTriangleQuality, const std::vector<std::uint8_t>& mustRemove);
 
 /// Output: vertices in first-use order (positions and UVs of their input vertices), the
 /// triangles and their ids moved back into `mesh`.
