@@ -56,8 +56,11 @@ OptionTable<L> makeTable() {
                    "open-border vertices this close to a node's footprint side (or outside it) are locked");
   t.flag("simplify_borders", [](L& o) -> bool& { return o.simplifyBorders; },
          "`texture: rebuild`: the open borders on a node's footprint sides are simplified too, the same way on "
-         "both nodes of a side (Douglas-Peucker at the level's error bound, the rest collapsed along the side), "
-         "so coarse levels do not keep their leaves' border resolution; off = every side vertex locked");
+         "both nodes of a side (per cell of the side's plane, as large as the level's error bound, the vertex nearest "
+         "its centre kept; the rest collapsed along the border), so coarse levels do not keep their leaves' border "
+         "resolution. Mars at `max_error_fraction: 0.05`: every level at 0.24-0.25 of the one below instead of "
+         "0.29-0.48, crack-free; off by default: on production5 re-tiled as b3dm, isolated one- or two-triangle "
+         "pieces on cell sides leave 13 vertices a level without a twin (`stages/lod/README.md`)");
   t.scalar<double>("max_error_fraction", [](L& o) -> double& { return o.maxErrorFraction; },
                    [](const double& v) { return v > 0 && v <= 1; }, "must be in (0, 1]", "", "0.01",
                    "largest simplification error per level, as a fraction of the node's side");
