@@ -23,6 +23,7 @@
 #include "stages/retexture/retexture.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <numeric>
@@ -98,6 +99,30 @@ double triangleArea3(const double* a, const double* b, const double* c) {
   return 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
 }
 
+/// texture: rebuild, step 2': simplify ignoring UV seams, the footprint sides locked (or, with
+/// lod.simplify_borders, decimated as the node across decimates them), small pieces locked.
+void simplifyAcrossSeams(Mesh& m, const std::array<double, 4>& fp, const LodOptions& options, std::uint8_t freeSides,
+                         SimplifyOptions& so, LodResult& r) {
+  so.ignoreSeams = true;
+  if (options.simplifyBorders) {
+    FootprintBorderPlan plan = planFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, so.maxError, freeSides);
+    so.locked = std::move(plan.locked);
+    lockSmallComponents(m, options.keepPiecesBelow, so.locked);
+    // What the side's plan removes goes whatever else holds it: the neighbour removes it too.
+    for (std::size_t v = 0; v < plan.remove.size(); ++v)
+      if (plan.remove[v]) so.locked[v] = 0;
+    so.mustRemove = std::move(plan.remove);
+    r.borderPositions = plan.sidePositions;
+  } else {
+    so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, freeSides);
+    lockSmallComponents(m, options.keepPiecesBelow, so.locked);
+  }
+  r.simplify = simplifyMesh(m, so);
+  r.borderRemoved = r.simplify.mustRemove - r.simplify.mustRemoveLeft;
+  r.borderLeft = r.simplify.mustRemoveLeft;
+  r.borderUnchecked = r.simplify.mustRemoveUnchecked;
+}
+
 }  // namespace
 
 std::size_t estimateParentBytes(const std::vector<NodeInfo>& children) {
@@ -136,24 +161,7 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     std::uint64_t childTexels = 0;
     for (const auto& t : m.textures) childTexels += std::uint64_t(t.width) * t.height;
     finer = m;
-    so.ignoreSeams = true;
-    if (options.simplifyBorders) {
-      FootprintBorderPlan plan = planFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, so.maxError, freeSides);
-      so.locked = std::move(plan.locked);
-      lockSmallComponents(m, options.keepPiecesBelow, so.locked);
-      // What the side's plan removes goes whatever else holds it: the neighbour removes it too.
-      for (std::size_t v = 0; v < plan.remove.size(); ++v)
-        if (plan.remove[v]) so.locked[v] = 0;
-      so.mustRemove = std::move(plan.remove);
-      r.borderPositions = plan.sidePositions;
-    } else {
-      so.locked = lockFootprintBorder(m, fp[0], fp[1], fp[2], fp[3], options.borderTolerance, freeSides);
-      lockSmallComponents(m, options.keepPiecesBelow, so.locked);
-    }
-    r.simplify = simplifyMesh(m, so);
-    r.borderRemoved = r.simplify.mustRemove - r.simplify.mustRemoveLeft;
-    r.borderLeft = r.simplify.mustRemoveLeft;
-    r.borderUnchecked = r.simplify.mustRemoveUnchecked;
+    simplifyAcrossSeams(m, fp, options, freeSides, so, r);
     RetextureOptions ro;
     ro.maxAtlasSize = options.maxAtlasSize;
     ro.jpegQuality = options.jpegQuality;

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <set>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -353,4 +354,31 @@ TEST(Lod, MeasureProduction5Pyramid) {
     std::printf("level %d: %zu nodes, declared %.3f .. %.3f m, Hausdorff %.2f s of buildParent %.2f s\n", l,
                 groups.size(), emin, emax, haus, build);
   }
+}
+
+// A side with no node across it (freeSides: the tree's outer edge, or no input there) is
+// simplified like any open border; the others keep every vertex.
+TEST(Lod, FreeSidesSimplifyTheOutlineOthersStayLocked) {
+  const QuadtreeFrame f = frame();
+  const TileKey parent{1, 0, 0};
+  std::vector<std::pair<NodeInfo, Mesh>> kids;
+  kids.push_back(child(parent.child(0), f, 16, {0, 0, 255}, 0.0));
+  kids.push_back(child(parent.child(1), f, 16, {0, 255, 0}, 0.0));
+  LodOptions o = mode("rebuild");
+  o.targetRatio = 0.02;  // below what the locked sides allow
+  auto count = [](const Mesh& m, int axis, double v) {  // positions on the line
+    std::set<std::pair<double, double>> at;
+    for (std::size_t i = 0; i < m.vertexCount(); ++i)
+      if (m.positions[3 * i + std::size_t(axis)] == v) at.insert({m.positions[3 * i], m.positions[3 * i + 1]});
+    return at.size();
+  };
+  const LodResult locked = buildParent(parent, kids, f, o);
+  const LodResult freed = buildParent(parent, kids, f, o, 1 | 4);  // west (x = 0) and south (y = 0) free
+  ASSERT_FALSE(freed.diagnostics.hasErrors()) << freed.diagnostics.summary();
+  EXPECT_EQ(freed.mesh.validate(), "");
+  EXPECT_EQ(count(locked.mesh, 1, 0.0), 33u) << "south side, locked: every vertex of both children";
+  EXPECT_LT(count(freed.mesh, 1, 0.0), 8u) << "south side, free: a straight line needs few";
+  EXPECT_LT(count(freed.mesh, 0, 0.0), 5u) << "west side, free";
+  EXPECT_EQ(count(freed.mesh, 0, 200.0), 17u) << "east side: a neighbour may be there, locked";
+  EXPECT_LT(freed.mesh.triangleCount(), locked.mesh.triangleCount());
 }

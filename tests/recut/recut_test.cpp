@@ -582,9 +582,13 @@ TEST(Recut, DISABLED_MeasureProduction5Retiled) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string lod = "stitch:\n  enabled: true\n";
+  // RECUT_MEASURE_LOD: the lod section instead (one line, e.g. 'lod: {target_ratio: 0.25,
+  // max_error_fraction: 0.05, keep_pieces_below: 0}').
+  const std::string lodSection =
+      std::getenv("RECUT_MEASURE_LOD") ? std::string(std::getenv("RECUT_MEASURE_LOD")) + "\n" : "lod:\n  target_ratio: 0.25\n";
   auto measure = [&](const fs::path& d, const fs::path& in, const std::string& extra) {
     fs::create_directories(d);
-    const BuildFacts f = build(d, in, extra, "lod:\n  target_ratio: 0.25\n");
+    const BuildFacts f = build(d, in, extra, lodSection);
     std::cout << "== " << d.filename().string() << ": pyramid triangles (root first):";
     for (auto t : f.triangles) std::cout << " " << t;
     std::cout << "\n   ratios:";
@@ -716,6 +720,9 @@ std::string levels(const std::vector<std::uint64_t>& t) {
 
 const std::string kP5Lod = "lod:\n  target_ratio: 0.25\n";
 const std::string kStitch = "stitch:\n  enabled: true\n";
+/// Issue 21's bound at target 0.25: the per-level error bound relaxed (0.005 of the node side
+/// holds production5 at 0.41-0.52 of the level below on every layout), small pieces not kept.
+const std::string kRelaxedLod = "lod:\n  target_ratio: 0.25\n  max_error_fraction: 0.05\n  keep_pieces_below: 0\n";
 
 /// Per store level (root first): the length (m) of open edges (used by one triangle, vertices
 /// welded by exact position) farther than 0.5 m from the node's footprint sides: holes and seams
@@ -885,6 +892,11 @@ TEST(Recut, Production5RetiledAsCesiumLabB3dmBuilds) {
   // aligned build's are, and their layout moves the ratios by a few hundredths (README).
   const BuildFacts r = buildChecked(dir / "rotated", ts, "production5 crop, rotated 10°, CesiumLab b3dm", &aligned,
                                     worstRatio(aligned) + 0.05);
+  // Every level at most 0.35 of the level below with the error bound relaxed (kRelaxedLod),
+  // crack free: the sides with no node across them are simplified freely (the root's, the
+  // strip's outline), the others stay locked.
+  buildChecked(dir / "relaxed", ts, "production5 crop, rotated 10°, CesiumLab b3dm, relaxed bound", &aligned, 0.35,
+               kStitch, kRelaxedLod);
   std::size_t leaves = 0;
   for (const auto& e : fs::directory_iterator(dir / "rotated-in" / "Data")) leaves += e.is_directory();
   EXPECT_EQ(r.report["tolerated"].value("integer_as_float", std::size_t(0)), leaves) << r.report["tolerated"].dump();
@@ -918,45 +930,59 @@ TEST(Recut, MarsRetiledAsB3dmBuilds) {
   buildChecked(dir / "offset", ts, "Mars subtree 1, offset irregular 17 m b3dm", &asIs, bound);
   const fs::path rot = marsRetiled(dir / "rotated-in", whole, 21, 9, 9, 10 * M_PI / 180, false);
   buildChecked(dir / "rotated", rot, "Mars subtree 1, rotated 10° 21 m b3dm", &asIs, bound);
+  // Rough terrain: with the error bound relaxed (kRelaxedLod) the locked node sides still hold the
+  // level above the cells' parents at 0.55 of the level below; lod.simplify_borders decimates the
+  // sides the same way on both nodes: crack free, 0.24 and 0.40 (the crop's root stalls at ~0.8
+  // either way, no collapse left that its checks allow; the whole set reaches 0.24-0.25 at every
+  // level: stages/recut/README.md).
+  const BuildFacts sb = buildChecked(dir / "rotated-borders", rot, "Mars subtree 1, rotated, relaxed, simplify_borders",
+                                     &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\n");
+  ASSERT_GE(sb.triangles.size(), 3u);
+  for (std::size_t l = 1; l + 1 < sb.triangles.size(); ++l)
+    EXPECT_LE(double(sb.triangles[l]), 0.45 * double(sb.triangles[l + 1])) << "level " << l << ": " << levels(sb.triangles);
+  EXPECT_GT(sb.report["simplify_borders"]["removed"].get<std::uint64_t>(), 1000u) << sb.report["simplify_borders"].dump();
 }
 
 // A measurement, not part of the suite (minutes): the whole of production5 re-tiled on the
 // rotated and the irregular offset grid as CesiumLab b3dm, and the whole Mars set re-tiled on
 // an offset and a rotated grid as JPL b3dm, each against the build of the input as it is.
 // Run: build/bin/test_recut --gtest_also_run_disabled_tests --gtest_filter='*MeasureTiles3dRetiled*'
-// (RECUT_MEASURE_DIR, default /tmp/recut-b3dm; RECUT_MEASURE_ONLY=p5|mars for one set).
+// (RECUT_MEASURE_DIR, default /tmp/recut-b3dm; RECUT_MEASURE_ONLY=p5|mars for one set;
+// RECUT_MEASURE_LOD: the lod section instead of target_ratio 0.25, one line as YAML flow).
 TEST(Recut, DISABLED_MeasureTiles3dRetiled) {
   const fs::path dir = fs::path(std::getenv("RECUT_MEASURE_DIR") ? std::getenv("RECUT_MEASURE_DIR") : "/tmp/recut-b3dm");
   const std::string only = std::getenv("RECUT_MEASURE_ONLY") ? std::getenv("RECUT_MEASURE_ONLY") : "";
+  const std::string lodSection =
+      std::getenv("RECUT_MEASURE_LOD") ? std::string(std::getenv("RECUT_MEASURE_LOD")) + "\n" : kP5Lod;
   fs::remove_all(dir);
   if (only != "mars" && fs::exists(kP5 / "metadata.xml")) {
-    const BuildFacts aligned = buildChecked(dir / "p5-aligned", kP5, "production5 as is", nullptr, 0);
+    const BuildFacts aligned = buildChecked(dir / "p5-aligned", kP5, "production5 as is", nullptr, 0, kStitch, lodSection);
     IngestPlan plan;
     const Mesh whole = joined(readLeaves(kP5, &plan));
     const double bound = 1.0;  // measured, not asserted: the figures go to stages/recut/README.md
     buildChecked(dir / "p5-rotated", p5AsCesiumLab(dir / "p5-rotated-in", whole, plan.georef, 85, 60, 60, 10 * M_PI / 180, false),
-                 "production5 rotated 10° 85 m, CesiumLab b3dm", &aligned, bound);
+                 "production5 rotated 10° 85 m, CesiumLab b3dm", &aligned, bound, kStitch, lodSection);
     {  // the same tiles as OBJ (the OBJ measurement above, with this binary)
       const Box3 b = whole.bounds();
       writeObjTiles(dir / "p5-rotated-obj-in", kP5 / "metadata.xml",
                     retile(whole, 85, b.min[0] - 60, b.min[1] - 60, 10 * M_PI / 180, 0.5 * (b.min[0] + b.max[0]),
                            0.5 * (b.min[1] + b.max[1])));
       buildChecked(dir / "p5-rotated-obj", dir / "p5-rotated-obj-in", "production5 rotated 10° 85 m, the same tiles as OBJ",
-                   &aligned, bound);
+                   &aligned, bound, kStitch, lodSection);
     }
     buildChecked(dir / "p5-offset", p5AsCesiumLab(dir / "p5-offset-in", whole, plan.georef, 70, 23, 41, 0, true),
-                 "production5 irregular offset 70 m, CesiumLab b3dm", &aligned, bound);
+                 "production5 irregular offset 70 m, CesiumLab b3dm", &aligned, bound, kStitch, lodSection);
     buildChecked(dir / "p5-rotated-off", dir / "p5-rotated-in" / "tileset.json", "production5 rotated, recut off",
                  nullptr, 0, kStitch + "ingest:\n  recut: off\n", kP5Lod, false);
   }
   if (only != "p5" && fs::exists(kMars / "tileset.json")) {
-    const BuildFacts asIs = buildChecked(dir / "mars-as-is", kMars / "tileset.json", "Mars as is", nullptr, 0);
+    const BuildFacts asIs = buildChecked(dir / "mars-as-is", kMars / "tileset.json", "Mars as is", nullptr, 0, kStitch, lodSection);
     const Mesh whole = joined(readLeaves(kMars / "tileset.json"));
     const double bound = 1.0;  // measured, not asserted
     buildChecked(dir / "mars-offset", marsRetiled(dir / "mars-offset-in", whole, 17, 5, 7, 0, true),
-                 "Mars irregular offset 17 m b3dm", &asIs, bound);
+                 "Mars irregular offset 17 m b3dm", &asIs, bound, kStitch, lodSection);
     buildChecked(dir / "mars-rotated", marsRetiled(dir / "mars-rotated-in", whole, 21, 9, 9, 10 * M_PI / 180, false),
-                 "Mars rotated 10° 21 m b3dm", &asIs, bound);
+                 "Mars rotated 10° 21 m b3dm", &asIs, bound, kStitch, lodSection);
     buildChecked(dir / "mars-rotated-off", dir / "mars-rotated-in" / "tileset.json", "Mars rotated, recut off", nullptr,
                  0, kStitch + "ingest:\n  recut: off\n", kP5Lod, false);
   }

@@ -512,3 +512,129 @@ TEST(Simplify, SmallPiecesAreKeptWhenLocked) {
 
 }  // namespace
 }  // namespace citylod
+
+namespace citylod {
+namespace {
+
+TEST(LockFootprintBorder, FreeSidesStayUnlocked) {
+  // 3x1 strip = footprint [0, 3] x [0, 1]; minX and minY free (no neighbour across): the row
+  // y = 0 goes free except (3, 0), which is on maxX; the row y = 1 is on maxY, locked.
+  Mesh m = makeGrid(3, 1, flat);
+  EXPECT_EQ(lockFootprintBorder(m, 0, 0, 3, 1, 1e-6, 1 | 4), (std::vector<std::uint8_t>{0, 0, 0, 1, 1, 1, 1, 1}));
+  EXPECT_EQ(lockFootprintBorder(m, 0, 0, 3, 1, 1e-6, 15), std::vector<std::uint8_t>(8, 0));
+  const auto plan = planFootprintBorder(m, 0, 0, 3, 1, 1e-6, 1.0, 15);
+  EXPECT_EQ(plan.locked, std::vector<std::uint8_t>(8, 0));
+  EXPECT_EQ(plan.remove, std::vector<std::uint8_t>(8, 0)) << "nothing on a side to decimate";
+}
+
+/// The open-border positions of `m` on the plane x = `x`.
+std::set<PosKey> onSide(const Mesh& m, double x) {
+  std::set<PosKey> out;
+  for (const auto& p : openBorderPositions(m))
+    if (std::get<0>(p) == x) out.insert(p);
+  return out;
+}
+
+// Two nodes sharing the side x = 16, simplified apart with their side decimated
+// (planFootprintBorder + SimplifyOptions::mustRemove): the same vertices on the side, bit for bit,
+// although their triangles differ (B's diagonals the other way) and B has a piece of its own on
+// the side (facing a hole of A), and far fewer than with the side locked. Every kept vertex is in
+// the output, and nothing moved off its input position.
+TEST(FootprintBorder, NeighboursKeepTheSameSideVertices) {
+  auto wavy = [](double x, double y) { return 0.6 * std::sin(0.7 * y) + 0.25 * std::cos(1.9 * y) + 0.02 * x; };
+  Mesh a = makeGrid(16, 24, wavy, 0);
+  Mesh b = makeGrid(16, 24, wavy, 16);
+  // B's diagonals the other way: each cell (p0 p1 p2) (p1 p3 p2) -> (p0 p1 p3) (p0 p3 p2).
+  for (std::size_t t = 0; t < b.triangleCount(); t += 2) {
+    const std::uint32_t p0 = b.indices[3 * t], p1 = b.indices[3 * t + 1], p2 = b.indices[3 * t + 2],
+                        p3 = b.indices[3 * t + 4];
+    const std::uint32_t cell[6] = {p0, p1, p3, p0, p3, p2};
+    std::copy(cell, cell + 6, b.indices.begin() + long(3 * t));
+  }
+  {  // B's own piece on the side, 4 m up (facing a hole of A), in cells of its own
+    const std::uint32_t base = std::uint32_t(b.vertexCount());
+    for (const auto& q : {std::array<double, 3>{16, 10.3, 4}, {16, 13.5, 4}, {17, 11, 4.5}}) {
+      b.positions.insert(b.positions.end(), q.begin(), q.end());
+      b.uvs.insert(b.uvs.end(), {0.f, 0.f});
+    }
+    b.indices.insert(b.indices.end(), {base, base + 2, base + 1});
+    b.faceTexture.push_back(0);
+    b.faceChart.push_back(0);
+  }
+  const std::set<PosKey> before = onSide(a, 16);
+  ASSERT_EQ(before.size(), 25u);
+  auto simplifySide = [](Mesh m, double minX, double maxX, bool decimate) {
+    SimplifyOptions o;
+    o.targetRatio = 0.05;
+    o.ignoreSeams = true;
+    const double deviation = 3.0;
+    if (decimate) {
+      FootprintBorderPlan plan = planFootprintBorder(m, minX, 0, maxX, 24, 1e-6, deviation);
+      EXPECT_GT(plan.removePositions, 0u);
+      o.locked = plan.locked;
+      o.mustRemove = plan.remove;
+      const Mesh in = m;
+      const SimplifyResult r = simplifyMesh(m, o);
+      EXPECT_EQ(r.mustRemoveLeft, 0u);
+      EXPECT_EQ(r.mustRemove, plan.removePositions);
+      // Every kept (locked) input vertex is still there; every output position is an input one.
+      std::set<PosKey> out;
+      for (std::uint32_t v = 0; v < m.vertexCount(); ++v) out.insert(key(m, v));
+      for (std::uint32_t v = 0; v < in.vertexCount(); ++v)
+        if (plan.locked[v]) {
+          EXPECT_TRUE(out.count(key(in, v))) << "locked vertex " << v << " vanished";
+        }
+      std::set<PosKey> all;
+      for (std::uint32_t v = 0; v < in.vertexCount(); ++v) all.insert(key(in, v));
+      for (const auto& p : out) EXPECT_TRUE(all.count(p));
+    } else {
+      o.locked = lockFootprintBorder(m, minX, 0, maxX, 24, 1e-6);
+      simplifyMesh(m, o);
+    }
+    EXPECT_EQ(checkValid(m), "");
+    return m;
+  };
+  const Mesh sa = simplifySide(a, 0, 16, true), sb = simplifySide(b, 16, 32, true);
+  std::set<PosKey> sideA = onSide(sa, 16), sideB = onSide(sb, 16);
+  std::erase_if(sideB, [](const PosKey& p) { return std::get<2>(p) >= 4; });  // B's own piece
+  EXPECT_EQ(sideA, sideB);
+  EXPECT_LT(sideA.size(), 19u) << "decimated";
+  EXPECT_GE(sideA.size(), 8u) << "one per 3 m cell along 24 m, more where the height crosses a cell";
+  for (const auto& p : sideA) EXPECT_TRUE(before.count(p));
+  EXPECT_EQ(onSide(simplifySide(a, 0, 16, false), 16).size(), 25u) << "locked: all kept";
+  // The decision is the same whichever way round the mesh is stored (positions only).
+  Mesh r = a;
+  std::reverse(r.indices.begin(), r.indices.end());  // also flips every triangle
+  const auto pa = planFootprintBorder(a, 0, 0, 16, 24, 1e-6, 3.0), pr = planFootprintBorder(r, 0, 0, 16, 24, 1e-6, 3.0);
+  EXPECT_EQ(pa.remove, pr.remove);
+  EXPECT_EQ(pa.cells, pr.cells);
+}
+
+// A locked vertex keeps a triangle: a double-sided pair (two triangles on the same three
+// corners, facing away from each other) with a locked corner is not collapsed away, where any
+// collapse in it takes both triangles.
+TEST(Simplify, LockedVertexKeepsItsLastTriangles) {
+  Mesh m = makeGrid(6, 6, bumpy);
+  const std::uint32_t base = std::uint32_t(m.vertexCount());
+  for (const auto& q : {std::array<double, 3>{2, 2, 5}, {3, 2, 5.1}, {2.5, 3, 5.2}}) {
+    m.positions.insert(m.positions.end(), q.begin(), q.end());
+    m.uvs.insert(m.uvs.end(), {0.f, 0.f});
+  }
+  m.indices.insert(m.indices.end(), {base, base + 1, base + 2, base, base + 2, base + 1});
+  m.faceTexture.insert(m.faceTexture.end(), {0, 0});
+  m.faceChart.insert(m.faceChart.end(), {0, 0});
+  SimplifyOptions o;
+  o.targetRatio = 0;
+  o.ignoreSeams = true;
+  o.locked.assign(m.vertexCount(), 0);
+  o.locked[base + 1] = 1;
+  const PosKey lockedAt{3, 2, 5.1};
+  simplifyMesh(m, o);
+  std::set<PosKey> out;
+  for (std::uint32_t v = 0; v < m.vertexCount(); ++v) out.insert(key(m, v));
+  EXPECT_TRUE(out.count(lockedAt));
+  EXPECT_EQ(checkValid(m), "");
+}
+
+}  // namespace
+}  // namespace citylod
