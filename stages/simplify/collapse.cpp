@@ -4,8 +4,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <cstdio>
-#include <cstdlib>
 
 #include "stages/simplify/working.h"
 
@@ -276,7 +274,6 @@ CollapseOutcome collapsePasses(Working& w, std::size_t target, double maxCost, d
   };
   // After a pass: the triangles rewritten, the border/seam loops followed past collapsed vertices.
   auto finishPass = [&] {
-
     for (auto p : touched) passLocked[p] = 0;
     touched.clear();
     for (auto p : lostTouched) lost[p] = 0;

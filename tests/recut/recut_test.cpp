@@ -936,7 +936,7 @@ TEST(Recut, MarsRetiledAsB3dmBuilds) {
   // either way, no collapse left that its checks allow; the whole set reaches 0.24-0.25 at every
   // level: stages/recut/README.md).
   const BuildFacts sb = buildChecked(dir / "rotated-borders", rot, "Mars subtree 1, rotated, relaxed, simplify_borders",
-                                     &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\n");
+                                     &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\nmerge:\n  enabled: false\n");
   ASSERT_GE(sb.triangles.size(), 3u);
   for (std::size_t l = 1; l + 1 < sb.triangles.size(); ++l)
     EXPECT_LE(double(sb.triangles[l]), 0.45 * double(sb.triangles[l + 1])) << "level " << l << ": " << levels(sb.triangles);
