@@ -19,9 +19,6 @@
 // (induction); its cells are twice as large.
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
-#include <string>
 
 #include "stages/simplify/simplify.h"
 #include "stages/simplify/working.h"
@@ -63,14 +60,14 @@ bool lessPos(const double* a, const double* b) {
   return a[2] < b[2];
 }
 
-}  // namespace
-
 /// The footprint sides (1 minX, 2 maxX, 4 minY, 8 maxY) that (x, y) lies within `tolerance` of,
 /// or beyond.
 std::uint8_t nearSides(double x, double y, double minX, double minY, double maxX, double maxY, double tolerance) {
   return std::uint8_t((x <= minX + tolerance ? 1 : 0) | (x >= maxX - tolerance ? 2 : 0) | (y <= minY + tolerance ? 4 : 0) |
                       (y >= maxY - tolerance ? 8 : 0));
 }
+
+}  // namespace
 
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
                                               double maxY, double tolerance, std::uint8_t freeSides) {
