@@ -63,9 +63,10 @@ struct LodOptions {
   /// target on chart soup; this bound stops it accepting very costly collapses there.
   double maxErrorFraction = 0.005;
   /// texture: rebuild: the open borders on the footprint's sides are decimated too, the same way
-  /// on both nodes of a side (stages/simplify planFootprintBorder: Douglas-Peucker at the level's
-  /// error bound, the rest collapsed along the side). Off: every side vertex stays locked, so
-  /// every level keeps its leaves' border resolution.
+  /// on both nodes of a side (stages/simplify planFootprintBorder: one vertex kept per cell of the
+  /// side's plane as large as the level's error bound, the rest collapsed along the border). Off:
+  /// every side vertex stays locked, so every level keeps its leaves' border resolution. Needs
+  /// the merge pass off (a config error otherwise).
   bool simplifyBorders = false;
   int jpegQuality = 80;               ///< 1..100 for the rebuilt atlases (seen minified through mip levels)
   /// Chart placement of rebuilt atlases: "atlas" (stages/pack, GPU when present) or "shelf".

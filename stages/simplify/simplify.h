@@ -49,7 +49,7 @@ struct SimplifyResult {
                                  ///< more than SimplifyOptions::maxError
   std::uint32_t passes = 0;      ///< collapse passes run (diagnostics)
   std::uint64_t mustRemove = 0;      ///< positions of SimplifyOptions::mustRemove in the input
-  std::uint64_t mustRemoveLeft = 0;  ///< ... still there: no allowed collapse (not a border vertex)
+  std::uint64_t mustRemoveLeft = 0;  ///< ... still there: no collapse left to try (no neighbour)
   /// ... removed without the one-ring checks (each may fold a triangle): the checks blocked every
   /// direction, also with a normal turn up to 90 degrees and no aspect bound; or removed with
   /// the isolated piece of one or two triangles it was in (its locked corners go too).
@@ -60,7 +60,8 @@ struct SimplifyResult {
 /// rewritten (degenerate triangles and unused vertices removed, vertices in first-use order),
 /// textures untouched. Half-edge collapses only: every output vertex is an input vertex with
 /// its exact position and UV. Open borders (holes) simplify along themselves; vertices in
-/// `locked` never move; with seams kept, a seam vertex moves only along its seam onto a seam
+/// `locked` never move and keep a triangle (a collapse that would take a locked vertex's last
+/// triangles is refused; only mustRemove's last resort may, see there); with seams kept, a seam vertex moves only along its seam onto a seam
 /// (or locked) vertex, both wedges together, and a position with 3+ wedges never moves.
 /// A vertex used by triangles of two textures is treated as two wedges. Deterministic:
 /// single-threaded, ordered by array index.
