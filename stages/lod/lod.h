@@ -31,7 +31,11 @@ namespace citylod {
 /// 12: a footprint side with no node across it (the tree's outer edge, no input there) is
 /// simplified freely (buildParent's freeSides); the simplifier refuses a collapse that would take
 /// a locked vertex's last triangle (it vanished from the output).
-inline constexpr int kLodAlgorithmVersion = 12;
+/// 13: the simplifier's aspect check refuses a bad new triangle only if it is worse than the
+/// worst triangle of the collapsed vertex's one-ring too (slivers froze re-tiled inputs' tops);
+/// a vertex on no open edge that lies exactly on a side with a neighbour, its triangles all on
+/// the node's side, is locked (lockFootprintBorder: closed by a sliver in the side plane).
+inline constexpr int kLodAlgorithmVersion = 13;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

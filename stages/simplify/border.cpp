@@ -67,6 +67,45 @@ std::uint8_t nearSides(double x, double y, double minX, double minY, double maxX
                       (y >= maxY - tolerance ? 8 : 0));
 }
 
+bool onLine(double c, double line) { return std::abs(c - line) <= kOnSide * std::max(1.0, std::abs(line)); }
+
+/// The footprint sides (bits as nearSides) that (x, y) lies on exactly (within kOnSide), within
+/// the side's extent widened by `tolerance`.
+std::uint8_t onSides(double x, double y, double minX, double minY, double maxX, double maxY, double tolerance) {
+  const bool inX = x >= minX - tolerance && x <= maxX + tolerance, inY = y >= minY - tolerance && y <= maxY + tolerance;
+  return std::uint8_t((inY && onLine(x, minX) ? 1 : 0) | (inY && onLine(x, maxX) ? 2 : 0) | (inX && onLine(y, minY) ? 4 : 0) |
+                      (inX && onLine(y, maxY) ? 8 : 0));
+}
+
+/// Per position on no open edge: the sides with a neighbour (bits as nearSides) that it lies on
+/// exactly while none of its triangles reaches beyond them. Such a fan closes only through
+/// triangles lying in the side plane (a sliver the stitch's snap flattened, a wall on the side),
+/// and the neighbour may have the same position on its open border (re-tiled Mars: a fin of one
+/// node against the other's closing sliver): letting it go left that twin alone. A fan that
+/// crosses the side (a mesh not cut to its cell) is ordinary surface.
+std::vector<std::uint8_t> closedOnSide(const Mesh& mesh, const std::vector<std::uint32_t>& posId, std::uint32_t np,
+                                       const std::vector<std::uint8_t>& open, double minX, double minY, double maxX,
+                                       double maxY, double tolerance, std::uint8_t freeSides) {
+  std::vector<std::uint8_t> beyond(np, 0), out(np, 0);
+  auto past = [](double c, double line, int dir) { return dir * (c - line) > kOnSide * std::max(1.0, std::abs(line)); };
+  for (std::size_t t = 0; t + 2 < mesh.indices.size(); t += 3) {
+    std::uint8_t b = 0;
+    for (int k = 0; k < 3; ++k) {
+      const double* p = &mesh.positions[3 * std::size_t(mesh.indices[t + k])];
+      b |= std::uint8_t((past(p[0], minX, -1) ? 1 : 0) | (past(p[0], maxX, 1) ? 2 : 0) | (past(p[1], minY, -1) ? 4 : 0) |
+                        (past(p[1], maxY, 1) ? 8 : 0));
+    }
+    for (int k = 0; k < 3; ++k) beyond[posId[mesh.indices[t + k]]] |= b;
+  }
+  for (std::size_t v = 0; v < mesh.vertexCount(); ++v) {
+    const std::uint32_t p = posId[v];
+    if (open[p]) continue;
+    const double* x = &mesh.positions[3 * v];
+    out[p] = (onSides(x[0], x[1], minX, minY, maxX, maxY, tolerance) & ~freeSides & ~beyond[p]) != 0;
+  }
+  return out;
+}
+
 }  // namespace
 
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
@@ -77,10 +116,11 @@ std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, dou
   const std::uint32_t np = positionIds(mesh.positions, posId);
   std::vector<std::uint8_t> open(np, 0);
   for (const std::uint64_t e : openPositionEdges(mesh, posId)) open[e >> 32] = open[e & 0xffffffffu] = 1;
+  const auto closed = closedOnSide(mesh, posId, np, open, minX, minY, maxX, maxY, tolerance, freeSides);
   for (std::size_t v = 0; v < nv; ++v) {
-    if (!open[posId[v]]) continue;
-    const double x = mesh.positions[3 * v], y = mesh.positions[3 * v + 1];
-    if (nearSides(x, y, minX, minY, maxX, maxY, tolerance) & ~freeSides) locked[v] = 1;
+    const double* p = &mesh.positions[3 * v];
+    if (!open[posId[v]]) locked[v] = closed[posId[v]];
+    else if (nearSides(p[0], p[1], minX, minY, maxX, maxY, tolerance) & ~freeSides) locked[v] = 1;
   }
   return locked;
 }
@@ -101,21 +141,16 @@ FootprintBorderPlan planFootprintBorder(const Mesh& mesh, double minX, double mi
 
   // Per open position: locked (on a side within the tolerance, or outside the footprint) and
   // which sides it lies on exactly (1 minX, 2 maxX, 4 minY, 8 maxY; within kOnSide).
-  auto onLine = [](double c, double line) { return std::abs(c - line) <= kOnSide * std::max(1.0, std::abs(line)); };
-  std::vector<std::uint8_t> lockPos(np, 0), exact(np, 0);
+  // Positions on no open edge closed on a side (closedOnSide) are locked, not decimated.
+  std::vector<std::uint8_t> lockPos = closedOnSide(mesh, posId, np, isOpen, minX, minY, maxX, maxY, tolerance, freeSides);
+  std::vector<std::uint8_t> exact(np, 0);
   for (std::uint32_t p = 0; p < np; ++p) {
-    if (!isOpen[p]) continue;
     const double x = at[p][0], y = at[p][1];
+    if (!isOpen[p]) continue;
     if (!(nearSides(x, y, minX, minY, maxX, maxY, tolerance) & ~freeSides)) continue;
     lockPos[p] = 1;
     ++plan.sidePositions;
-    const bool inX = x >= minX - tolerance && x <= maxX + tolerance, inY = y >= minY - tolerance && y <= maxY + tolerance;
-    std::uint8_t s = 0;
-    if (inY && onLine(x, minX)) s |= 1;
-    if (inY && onLine(x, maxX)) s |= 2;
-    if (inX && onLine(y, minY)) s |= 4;
-    if (inX && onLine(y, maxY)) s |= 8;
-    s &= std::uint8_t(~freeSides);
+    const std::uint8_t s = std::uint8_t(onSides(x, y, minX, minY, maxX, maxY, tolerance) & ~freeSides);
     if ((s & (s - 1)) == 0) exact[p] = s;  // on two sides: a corner, kept
   }
 

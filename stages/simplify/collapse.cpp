@@ -50,6 +50,31 @@ struct Pass {
   double minQ;        ///< minTriangleQuality
 };
 
+/// The worst |n|^2 / s^2 (n the doubled-area normal, s the sum of squared edge lengths; 0 for a
+/// triangle of zero area) of the triangles around pa, before the collapse.
+double worstRingQuality(const Pass& s, std::uint32_t pa) {
+  const auto& pos = s.w.pos;
+  double worst = HUGE_VAL;
+  for (std::uint32_t i = s.around.offsets[pa]; i < s.around.offsets[pa + 1]; ++i) {
+    const std::size_t t = 3 * std::size_t(s.around.items[i]);
+    std::uint32_t q[3];
+    for (int k = 0; k < 3; ++k) q[k] = s.w.posId[s.remap[s.w.idx[t + k]]];
+    if (q[0] == q[1] || q[1] == q[2] || q[2] == q[0] || (q[0] != pa && q[1] != pa && q[2] != pa))
+      continue;  // collapsed earlier, or no longer around pa
+    const double* p[3];
+    for (int k = 0; k < 3; ++k) p[k] = &pos[3 * std::size_t(q[k])];
+    double n[3], e[3];
+    triNormal(p[0], p[1], p[2], n);
+    double sum = 0;
+    for (int k = 0; k < 3; ++k) {
+      sub3(p[(k + 1) % 3], p[k], e);
+      sum += dot3(e, e);
+    }
+    worst = std::min(worst, sum > 0 ? dot3(n, n) / (sum * sum) : 0.0);
+  }
+  return worst == HUGE_VAL ? 0.0 : worst;
+}
+
 // Would moving position pa onto pb flip a normal or make a bad triangle in pa's one-ring?
 bool ringOk(const Pass& s, std::uint32_t pa, std::uint32_t pb) {
   const auto& pos = s.w.pos;
@@ -61,6 +86,7 @@ bool ringOk(const Pass& s, std::uint32_t pa, std::uint32_t pb) {
   const double minQ = s.minQ;
   const double* a = &pos[3 * std::size_t(pa)];
   const double* b = &pos[3 * std::size_t(pb)];
+  double ringWorst = -1;  // worstRingQuality(s, pa), computed when first needed
   for (std::uint32_t i = around.offsets[pa]; i < around.offsets[pa + 1]; ++i) {
     const std::size_t t = 3 * std::size_t(around.items[i]);
     std::uint32_t q[3];
@@ -96,8 +122,14 @@ bool ringOk(const Pass& s, std::uint32_t pa, std::uint32_t pb) {
         s0 += dot3(e, e);
         sub3(a, y, e);
         s0 += dot3(e, e);
-        // new worse than the bound and worse than before: |n1|/s1 < |n0|/s0
-        if (l1 * s0 * s0 < l0 * s1 * s1) return false;
+        // New worse than the bound and worse than before (|n1|/s1 < |n0|/s0): refused only if also
+        // worse than the worst triangle of pa's one-ring before the collapse. A ring that holds a
+        // sliver (the re-cut's, a producer's) may then trade one bad triangle for another no
+        // worse, instead of freezing every collapse near it.
+        if (l1 * s0 * s0 < l0 * s1 * s1) {
+          if (ringWorst < 0) ringWorst = worstRingQuality(s, pa);
+          if (l1 < ringWorst * s1 * s1) return false;
+        }
       }
     }
   }

@@ -22,7 +22,8 @@ struct SimplifyOptions {
   bool ignoreSeams = false;
   double maxNormalFlipCos = 0.2;   ///< reject collapses that turn a face normal by more than acos(this)
   /// Reject collapses producing a triangle below this aspect quality (4√3·area / Σ edge²,
-  /// 1 = equilateral) unless the triangle was already worse before (0 = no check).
+  /// 1 = equilateral) that is worse than the triangle before it and than the worst triangle of
+  /// the moved vertex's one-ring before the collapse (0 = no check).
   double minTriangleQuality = 0.05;
   /// Vertices to keep exactly (e.g. on borders shared with neighbour nodes); indexed by
   /// vertex, empty = none locked.
@@ -77,8 +78,10 @@ std::size_t weldExact(Mesh& mesh);
 /// Marks open-boundary vertices (on an edge used by one triangle, counted by position so
 /// UV seams are not borders) that lie within `tolerance` of the rectangle's sides or outside
 /// it. `freeSides` (1 minX, 2 maxX, 4 minY, 8 maxY): sides with no neighbour node, whose
-/// vertices stay free (unless near another side). Returns a per-vertex lock mask for
-/// SimplifyOptions::locked.
+/// vertices stay free (unless near another side). Vertices on no open edge are locked too where
+/// they lie exactly on a side with a neighbour and no triangle of theirs reaches beyond it (a
+/// fan closed by triangles in the side plane: the neighbour may have that position on its open
+/// border). Returns a per-vertex lock mask for SimplifyOptions::locked.
 std::vector<std::uint8_t> lockFootprintBorder(const Mesh& mesh, double minX, double minY, double maxX,
                                               double maxY, double tolerance, std::uint8_t freeSides = 0);
 

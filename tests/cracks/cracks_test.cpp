@@ -2,6 +2,7 @@
 // geometric error) and a measurement on the synthetic city's build.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -121,6 +122,11 @@ TEST(Cracks, GapIsDetectedWithItsSize) {
   EXPECT_EQ(mid.rebuilt.pairs, 1u) << r.text;
   EXPECT_EQ(mid.rebuilt.withoutTwin, 42u) << r.text;
   EXPECT_NEAR(mid.rebuilt.maxGap, gap, 1e-3) << r.text;
+  // Where: the first vertices without twin, on one of the two borders (x = 10 or 10.03).
+  ASSERT_EQ(mid.worst.size(), 1u);
+  ASSERT_EQ(mid.worst[0].withoutTwinAt.size(), cracks::kWhereWithoutTwin);
+  for (const auto& at : mid.worst[0].withoutTwinAt)
+    EXPECT_TRUE(std::abs(at[0] - 10) < 1e-3 || std::abs(at[0] - 10 - gap) < 1e-3) << at[0];
   EXPECT_FALSE(r.cracksOk);
   EXPECT_EQ(r.exitCode, 1);
   // Leaves are reported but do not fail.

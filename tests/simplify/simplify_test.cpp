@@ -463,11 +463,34 @@ TEST(LockFootprintBorder, LocksOnlyOpenVerticesOnOrOutsideTheSides) {
   EXPECT_EQ(lock, (std::vector<std::uint8_t>{1, 0, 0, 1, 1, 0, 0, 1}));
   const auto lock2 = lockFootprintBorder(m, 0, 0, 3, 1, 1e-6);
   EXPECT_EQ(std::count(lock2.begin(), lock2.end(), 1), 8) << "all on the sides";
-  // Interior vertices (no open edge) never lock, even on a side line.
+  // Interior vertices (no open edge) whose triangles cross the side line do not lock.
   Mesh g = makeGrid(2, 2, flat);
   const auto lock3 = lockFootprintBorder(g, 1, 1, 5, 5, 1e-6);  // centre vertex (1,1) sits on a corner
   EXPECT_EQ(lock3[4], 0);
   EXPECT_EQ(lock3[0], 1) << "outside";
+}
+
+TEST(LockFootprintBorder, VertexClosedByATriangleInTheSidePlaneLocks) {
+  // A 2x2 grid in its footprint [0, 2] x [0, 2] and two slivers standing in the side plane
+  // x = 2 over the grid's side edges at (2, 1): that vertex is on no open edge any more, yet the
+  // neighbour across x = 2 may have it on its open border (re-tiled Mars, the stitch's snap).
+  Mesh m = makeGrid(2, 2, flat);
+  // Vertex ids: (i, j) -> 3 j + i; (2,1) = 5, (2,0) = 2, (2,2) = 8.
+  const std::uint32_t top = std::uint32_t(m.vertexCount());  // (2, 1, 0.5): apex in the side plane
+  m.positions.insert(m.positions.end(), {2.0, 1.0, 0.5});
+  m.uvs.insert(m.uvs.end(), {0.02f, 0.01f});
+  // Slivers in the plane x = 2 closing the grid's open edges (2,0)-(2,1) and (2,1)-(2,2):
+  m.indices.insert(m.indices.end(), {5, 2, top, 8, 5, top});
+  m.faceTexture.insert(m.faceTexture.end(), {0, 0});
+  m.faceChart.insert(m.faceChart.end(), {0, 0});
+  const auto lock = lockFootprintBorder(m, 0, 0, 2, 2, 1e-6);
+  EXPECT_EQ(lock[5], 1) << "(2,1): closed by the slivers, on the side";
+  EXPECT_EQ(lock[top], 1) << "open, on the side";
+  EXPECT_EQ(lock[4], 0) << "interior";
+  // The same vertex with the grid reaching beyond x = 2 is ordinary surface.
+  Mesh wide = makeGrid(3, 2, flat);
+  const auto lock2 = lockFootprintBorder(wide, 0, 0, 2, 2, 1e-6);
+  EXPECT_EQ(lock2[6], 0) << "(2,1) of the wider grid: its triangles cross the side";
 }
 
 TEST(Simplify, SmallPiecesAreKeptWhenLocked) {
@@ -510,11 +533,6 @@ TEST(Simplify, SmallPiecesAreKeptWhenLocked) {
   }
 }
 
-}  // namespace
-}  // namespace citylod
-
-namespace citylod {
-namespace {
 
 TEST(LockFootprintBorder, FreeSidesStayUnlocked) {
   // 3x1 strip = footprint [0, 3] x [0, 1]; minX and minY free (no neighbour across): the row
@@ -634,6 +652,71 @@ TEST(Simplify, LockedVertexKeepsItsLastTriangles) {
   for (std::uint32_t v = 0; v < m.vertexCount(); ++v) out.insert(key(m, v));
   EXPECT_TRUE(out.count(lockedAt));
   EXPECT_EQ(checkValid(m), "");
+}
+
+// Aspect quality 4√3·area / Σ edge² of triangle t (1 = equilateral).
+double qualityOf(const Mesh& m, std::size_t t) {
+  const auto n = normalOf(m, t);
+  double s = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double *a = P(m, m.indices[3 * t + k]), *b = P(m, m.indices[3 * t + (k + 1) % 3]);
+    s += (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]);
+  }
+  return s > 0 ? 2 * std::sqrt(3.0) * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) / s : 0;
+}
+
+double worstQuality(const Mesh& m) {
+  double q = HUGE_VAL;
+  for (std::size_t t = 0; t < m.triangleCount(); ++t) q = std::min(q, qualityOf(m, t));
+  return q;
+}
+
+// A grid cut every `period` cells by lines just past a vertex column and row, as the re-cut of a
+// re-tiled input leaves them: each line a row of slivers (quality ~0.002).
+Mesh makeSliverGrid(int n, int period, const HeightFn& z) {
+  Mesh m = makeGrid(n, n, z);
+  for (std::size_t v = 0; v < m.vertexCount(); ++v) {
+    double* p = &m.positions[3 * v];
+    for (int k = 0; k < 2; ++k) {
+      const int i = int(std::lround(p[k]));
+      if (i % period == 1 && i < n) p[k] = i - 1 + 0.001;
+    }
+    p[2] = z(p[0], p[1]);
+  }
+  return m;
+}
+
+TEST(Simplify, AspectCheckKeepsNewTrianglesAboveTheBound) {
+  // A clean bumpy grid simplified hard: no output triangle below the bound; without the check
+  // some are (so the check is what holds it).
+  Mesh m = makeGrid(48, 48, bumpy);
+  ASSERT_GT(worstQuality(m), 0.5);
+  Mesh unchecked = m;
+  SimplifyOptions o;
+  o.targetRatio = 0.02;
+  o.locked = lockFootprintBorder(m, 0, 0, 48, 48, 1e-9);
+  simplifyMesh(m, o);
+  EXPECT_GE(worstQuality(m), o.minTriangleQuality);
+  o.minTriangleQuality = 0;
+  simplifyMesh(unchecked, o);
+  EXPECT_LT(worstQuality(unchecked), 0.05);
+}
+
+TEST(Simplify, SliversDoNotFreezeTheCollapsesAroundThem) {
+  // Re-cut lines every 4 cells: a sliver in nearly every one-ring. A collapse may make a bad
+  // triangle no worse than the worst of its ring (measured: 348 triangles of 4,608 at target
+  // 0.05; the rule "no worse than its own old triangle" stopped at 938, no check at 230), and
+  // never makes the mesh's worst triangle worse.
+  Mesh m = makeSliverGrid(48, 4, bumpy);
+  const double before = worstQuality(m);
+  ASSERT_LT(before, 0.01);
+  SimplifyOptions o;
+  o.targetRatio = 0.05;
+  o.locked = lockFootprintBorder(m, 0, 0, 48, 48, 1e-9);
+  const SimplifyResult r = simplifyMesh(m, o);
+  EXPECT_EQ(checkValid(m), "");
+  EXPECT_LE(double(r.outputTriangles), 0.1 * double(r.inputTriangles));
+  EXPECT_GE(worstQuality(m), before * (1 - 1e-9));
 }
 
 }  // namespace

@@ -363,6 +363,7 @@ PairStat measurePair(const Tile& a, const Tile& b, const CracksOptions& options)
         } else {
           ++p.withoutTwin;
           p.maxGap = std::max(p.maxGap, gap);
+          if (p.withoutTwinAt.size() < kWhereWithoutTwin) p.withoutTwinAt.push_back({v[0], v[1], v[2]});
         }
       }
     }
@@ -496,7 +497,8 @@ void reportCracks(const CracksReport& report, const CracksOptions& options, nloh
       dj["worstPairs"].push_back({{"a", p.a}, {"b", p.b}, {"leafPair", p.leafPair}, {"checked", p.checked},
                                   {"withoutTwin", p.withoutTwin}, {"beyondMatchTolerance", p.beyondMatchTolerance},
                                   {"maxTwinDistance", p.maxTwinDistance}, {"maxGap", p.maxGap},
-                                  {"facingHole", p.facingHole}, {"maxHoleGap", p.maxHoleGap}});
+                                  {"facingHole", p.facingHole}, {"maxHoleGap", p.maxHoleGap},
+                                  {"withoutTwinAt", p.withoutTwinAt}});
     j["depths"].push_back(dj);
     auto line = [&](const char* what, const CrackTotals& t) {
       text << "    " << what << ": " << t.pairs << " pairs, " << t.checked << " border vertices checked, "
@@ -512,7 +514,8 @@ void reportCracks(const CracksReport& report, const CracksOptions& options, nloh
     for (const auto& p : d.worst)
       if (p.withoutTwin)
         text << "      " << p.withoutTwin << "/" << p.checked << " gap " << fmt(p.maxGap) << " m: " << p.a << " | " << p.b
-             << "\n";
+             << " (first at " << fmt(p.withoutTwinAt[0][0]) << ", " << fmt(p.withoutTwinAt[0][1]) << ", "
+             << fmt(p.withoutTwinAt[0][2]) << ")\n";
   }
 }
 

@@ -23,6 +23,7 @@
 // the errors (stages/lod/hausdorff: Embree); `citylod inspect --check-error` runs it alone.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -57,7 +58,11 @@ struct PairStat {
   double maxTwinDistance = 0;       ///< largest distance from a checked vertex to the other tile's nearest vertex
   double maxGap = 0;                ///< largest distance from a vertex without twin to the other tile's surface
   double maxHoleGap = 0;            ///< largest such distance of a vertex facing a hole
+  /// Where the first vertices without twin are (the tiles' common frame, as the tileset places
+  /// them; at most kWhereWithoutTwin a pair), to find them in a viewer or a mesh dump.
+  std::vector<std::array<double, 3>> withoutTwinAt;
 };
+inline constexpr std::size_t kWhereWithoutTwin = 8;
 
 struct CrackTotals {
   std::size_t pairs = 0, checked = 0, withoutTwin = 0, beyondMatchTolerance = 0, facingHole = 0;

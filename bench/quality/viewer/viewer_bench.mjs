@@ -10,6 +10,10 @@
 //       CC_DIR/tileset_L<n>.json per level, each flat (one root without content, with the
 //       converted root's transform and box; every node of level n as a direct child with
 //       geometricError 0, so all of them load); prints the levels
+//   node viewer_bench.mjs leaves TILESET.json OUT_DIR
+//       a 3D Tiles pyramid's leaves (tiles with content and none below, any depth) as one flat
+//       tileset OUT_DIR/tileset.json, the contents linked into OUT_DIR: the reference for an
+//       input that is 3D Tiles (the Mars set)
 //   node viewer_bench.mjs bench --out DIR --ref TILESET.json --anchor NAME=TILESET.json ...
 //       --cand NAME=TILESET.json[@ET,ET,...] ... [--width 1280 --height 720 --supersample 4
 //       --factors 0.6,1.5,4 --azimuths 8 --elevation 40 --results FILE.md --plot FILE.png
@@ -27,7 +31,7 @@
 //       determinism: renders the first --views views (candidate settings: 1 sample per pixel),
 //       plus the first one with the reference's settings, twice each, each a cold start; fails
 //       (exit 1) unless every pair is pixel-identical and covers some pixels
-import { mkdirSync, readFileSync, statSync, writeFileSync } from 'node:fs';
+import { mkdirSync, readFileSync, statSync, symlinkSync, writeFileSync } from 'node:fs';
 import { basename, dirname, join, resolve } from 'node:path';
 import { execSync } from 'node:child_process';
 import {
@@ -88,6 +92,47 @@ function flatten(ccDir) {
     console.log(`L${level}: depth ${d}, ${kids.length} nodes, ${(bytes / 1e6).toFixed(2)} MB of content -> ${file}`);
   }
   return levels;
+}
+
+// ---------------------------------------------------------------------------------------------
+// A reference for an input that is a 3D Tiles pyramid (the Mars set): its leaves (tiles with
+// content and no content below them, at any depth: a truncated pyramid has leaves on two levels)
+// as one flat tileset in OUT_DIR, the contents linked (the server mounts one folder per tileset).
+function leaves(tilesetPath, outDir) {
+  const ts = JSON.parse(readFileSync(tilesetPath, 'utf8'));
+  const srcDir = dirname(resolve(tilesetPath));
+  mkdirSync(outDir, { recursive: true });
+  const kids = [];
+  (function walk(n, inherited) {
+    if (n.transform && n.transform.some((v, i) => v !== (i % 5 === 0 ? 1 : 0)))
+      throw new Error(`${tilesetPath}: a tile below the root has a transform (not supported here)`);
+    const uri = n.content?.uri ?? n.content?.url;
+    if (uri?.endsWith('.json')) throw new Error(`${tilesetPath}: external tileset ${uri} (not supported here)`);
+    let below = false;
+    for (const c of n.children || []) below = walk(c) || below;
+    if (uri && !below) kids.push({ boundingVolume: n.boundingVolume, geometricError: 0, content: { uri } });
+    return below || !!uri;
+  })({ ...ts.root, transform: undefined });
+  let bytes = 0;
+  for (const k of kids) {
+    const target = resolve(srcDir, k.content.uri), link = join(outDir, k.content.uri);
+    mkdirSync(dirname(link), { recursive: true });
+    try { symlinkSync(target, link); } catch (e) { if (e.code !== 'EEXIST') throw e; }
+    bytes += statSync(target).size;
+  }
+  const flat = {
+    asset: { ...ts.asset, generator: `bench/quality/viewer leaves of ${tilesetPath}` },
+    geometricError: 1e6,
+    root: {
+      boundingVolume: ts.root.boundingVolume,
+      ...(ts.root.transform ? { transform: ts.root.transform } : {}),
+      geometricError: 1e6,  // always refined: its children are what is drawn
+      refine: 'REPLACE',
+      children: kids,
+    },
+  };
+  writeFileSync(join(outDir, 'tileset.json'), JSON.stringify(flat, null, 1) + '\n');
+  console.log(`${kids.length} leaves, ${(bytes / 1e6).toFixed(2)} MB of content -> ${join(outDir, 'tileset.json')}`);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -521,6 +566,9 @@ try {
   if (cmd === 'flatten') {
     if (!argv[1]) throw new Error('flatten CC_DIR');
     flatten(resolve(argv[1]));
+  } else if (cmd === 'leaves') {
+    if (!argv[1] || !argv[2]) throw new Error('leaves TILESET.json OUT_DIR');
+    leaves(argv[1], resolve(argv[2]));
   } else if (cmd === 'bench') {
     await bench();
   } else if (cmd === 'report') {
@@ -528,7 +576,7 @@ try {
   } else if (cmd === 'selfcheck') {
     process.exitCode = (await selfcheck()) ? 0 : 1;
   } else {
-    console.error('usage: viewer_bench.mjs flatten CC_DIR | bench --out DIR --ref T.json [--anchor N=T.json ...] [--cand N=T.json[@ET,...] ...] | report --out DIR | selfcheck --tileset T.json');
+    console.error('usage: viewer_bench.mjs flatten CC_DIR | leaves TILESET.json OUT_DIR | bench --out DIR --ref T.json [--anchor N=T.json ...] [--cand N=T.json[@ET,...] ...] | report --out DIR | selfcheck --tileset T.json');
     process.exitCode = 2;
   }
 } catch (e) {
