@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
-# Level ratios and cracks of re-tiled productions (issue 21): every input built with three lod
-# configs at target 0.25 (stitch on, merge off) and checked with `citylod cracks`.
+# Level ratios and cracks of re-tiled productions (issue 21): every input built with four configs
+# at target 0.25 (stitch on; merge off but in the last) and checked with `citylod cracks`:
+# default error bound; relaxed bound (max_error_fraction 0.05, keep_pieces_below 0); relaxed +
+# simplify_borders; relaxed with the merge pass on at max_ratio 0.6 (a level barely simpler than
+# the one below merges away).
 #
 #   bench/simplify/level_ratios.sh [OUT_DIR (/tmp/citylod-level-ratios)] [NAME=INPUT ...]
 #
@@ -11,8 +14,9 @@
 #                                                                   p5-offset-in, mars-{rotated,offset}-in)
 #   RECUT_MEASURE_DIR=D build/bin/test_recut --gtest_also_run_disabled_tests \
 #       --gtest_filter='Recut.DISABLED_MeasureProduction5Retiled'  (OBJ of 70 m on an offset grid: offset-in)
-# Prints one line per build: triangles per level (root first), each level over the one below, the
-# run report's simplify_borders counts, vertices without twin per rebuilt depth, cracks ok/FAILED.
+# Prints one line per build: triangles per depth of the output tileset (`citylod inspect`, root
+# first), each depth over the one below, the run report's simplify_borders counts, vertices without
+# twin per rebuilt depth, cracks ok/FAILED.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 BIN=${CITYLOD:-$ROOT/build/bin/citylod}
@@ -38,11 +42,13 @@ RELAXED=", max_error_fraction: 0.05, keep_pieces_below: 0"
 echo "machine: $(nproc) cores, $(date -u '+%F %T UTC'), $("$BIN" --version 2>&1 | head -1), commit $(git -C "$ROOT" rev-parse --short HEAD)"
 for pair in "${INPUTS[@]}"; do
   name=${pair%%=*} input=${pair#*=}
-  for cfg in default relaxed relaxed+simplify_borders; do
+  for cfg in default relaxed relaxed+simplify_borders relaxed+merge0.6; do
+    merge="enabled: false"
     case $cfg in
       default) extra="" ;;
       relaxed) extra=$RELAXED ;;
-      *) extra="$RELAXED, simplify_borders: true" ;;
+      relaxed+simplify_borders) extra="$RELAXED, simplify_borders: true" ;;
+      *) extra=$RELAXED merge="enabled: true, max_ratio: 0.6" ;;
     esac
     dir=$OUT/$name-$cfg
     rm -rf "$dir"
@@ -53,15 +59,16 @@ output: $dir
 pipeline: [ingest, lod, export]
 stitch: {enabled: true}
 lod: {texture: rebuild, target_ratio: 0.25$extra}
-merge: {enabled: false}
+merge: {$merge}
 EOC
     rc=0
     "$BIN" build --config "$dir.yaml" >"$dir.log" 2>&1 || rc=$?
+    "$BIN" inspect "$dir/tileset.json" >"$dir.inspect" 2>&1 || true
     levels=$(python3 -c "
-import json, sys
-r = json.load(open(sys.argv[1])); L = r['levels']
-t = [l['triangles'] for l in L]
-print(t, [round(t[i] / t[i + 1], 3) for i in range(len(t) - 1)], r.get('simplify_borders') or '')" "$dir/report.json")
+import json, re, sys
+r = json.load(open(sys.argv[1]))
+t = [int(m.group(1)) for m in (re.match(r'^\d+\s+\d+\s+(\d+)\s', l) for l in open(sys.argv[2])) if m]
+print(t, [round(t[i] / t[i + 1], 3) for i in range(len(t) - 1)], r.get('simplify_borders') or '')" "$dir/report.json" "$dir.inspect")
     cracks=$("$BIN" cracks "$dir/tileset.json" --no-check-error 2>&1 || true)
     twins=$(grep 'rebuilt pairs' <<<"$cracks" | sed -E 's/.*checked, ([0-9]+) without twin.*/\1/' | tr '\n' ' ')
     echo "$name $cfg rc=$rc $levels | without twin per depth: $twins| $(grep -E '^cracks:' <<<"$cracks" | cut -d, -f1)"

@@ -931,15 +931,15 @@ TEST(Recut, MarsRetiledAsB3dmBuilds) {
   const fs::path rot = marsRetiled(dir / "rotated-in", whole, 21, 9, 9, 10 * M_PI / 180, false);
   buildChecked(dir / "rotated", rot, "Mars subtree 1, rotated 10° 21 m b3dm", &asIs, bound);
   // Rough terrain: with the error bound relaxed (kRelaxedLod) the locked node sides still hold the
-  // level above the cells' parents at 0.55 of the level below; lod.simplify_borders decimates the
-  // sides the same way on both nodes: crack free, 0.24 and 0.40 (the crop's root stalls at ~0.8
-  // either way, no collapse left that its checks allow; the whole set reaches 0.24-0.25 at every
-  // level: stages/recut/README.md).
+  // levels above the cells' parents; lod.simplify_borders decimates the sides the same way on
+  // both nodes: crack free, every level at most 0.35 of the one below, issue 21's bound (measured
+  // 0.250, 0.247, 0.236 since the aspect check's ring rule; before it the crop's root stalled at
+  // 0.83, every collapse left failing the aspect check next to the re-cut's slivers).
   const BuildFacts sb = buildChecked(dir / "rotated-borders", rot, "Mars subtree 1, rotated, relaxed, simplify_borders",
                                      &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\nmerge:\n  enabled: false\n");
   ASSERT_GE(sb.triangles.size(), 3u);
-  for (std::size_t l = 1; l + 1 < sb.triangles.size(); ++l)
-    EXPECT_LE(double(sb.triangles[l]), 0.45 * double(sb.triangles[l + 1])) << "level " << l << ": " << levels(sb.triangles);
+  for (std::size_t l = 0; l + 1 < sb.triangles.size(); ++l)
+    EXPECT_LE(double(sb.triangles[l]), 0.35 * double(sb.triangles[l + 1])) << "level " << l << ": " << levels(sb.triangles);
   EXPECT_GT(sb.report["simplify_borders"]["removed"].get<std::uint64_t>(), 1000u) << sb.report["simplify_borders"].dump();
 }
 
