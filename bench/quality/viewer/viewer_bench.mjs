@@ -51,6 +51,22 @@ const num = (k, d) => (opts[k] === undefined ? d : Number(opts[k]));
 const list = (k, d) => (opts[k] === undefined ? d : opts[k].split(',').map(Number));
 
 // ---------------------------------------------------------------------------------------------
+// One root without content, with `ts`'s root transform and box, always refined, `kids` its
+// children (each with geometricError 0, so all of them load).
+function flatTileset(ts, kids, generator) {
+  return {
+    asset: { ...ts.asset, generator },
+    geometricError: 1e6,
+    root: {
+      boundingVolume: ts.root.boundingVolume,
+      ...(ts.root.transform ? { transform: ts.root.transform } : {}),
+      geometricError: 1e6,  // always refined: its children are what is drawn
+      refine: 'REPLACE',
+      children: kids,
+    },
+  };
+}
+
 function flatten(ccDir) {
   const ts = JSON.parse(readFileSync(join(ccDir, 'tileset.json'), 'utf8'));
   // level = depth + offset, the offset from the content URIs that name their level (_L<n>_)
@@ -74,17 +90,7 @@ function flatten(ccDir) {
   const levels = [];
   for (const [d, kids] of [...byDepth].sort((a, b) => a[0] - b[0])) {
     const level = d + offset;
-    const flat = {
-      asset: { ...ts.asset, generator: `bench/quality/viewer flatten of ${ts.asset?.generator ?? 'a tileset'}: level L${level} only` },
-      geometricError: 1e6,
-      root: {
-        boundingVolume: ts.root.boundingVolume,
-        ...(ts.root.transform ? { transform: ts.root.transform } : {}),
-        geometricError: 1e6,  // always refined: its children are what is drawn
-        refine: 'REPLACE',
-        children: kids,
-      },
-    };
+    const flat = flatTileset(ts, kids, `bench/quality/viewer flatten of ${ts.asset?.generator ?? 'a tileset'}: level L${level} only`);
     const file = join(ccDir, `tileset_L${level}.json`);
     writeFileSync(file, JSON.stringify(flat, null, 1) + '\n');
     const bytes = kids.reduce((s, k) => s + statSync(join(ccDir, k.content.uri)).size, 0);
@@ -120,17 +126,7 @@ function leaves(tilesetPath, outDir) {
     try { symlinkSync(target, link); } catch (e) { if (e.code !== 'EEXIST') throw e; }
     bytes += statSync(target).size;
   }
-  const flat = {
-    asset: { ...ts.asset, generator: `bench/quality/viewer leaves of ${tilesetPath}` },
-    geometricError: 1e6,
-    root: {
-      boundingVolume: ts.root.boundingVolume,
-      ...(ts.root.transform ? { transform: ts.root.transform } : {}),
-      geometricError: 1e6,  // always refined: its children are what is drawn
-      refine: 'REPLACE',
-      children: kids,
-    },
-  };
+  const flat = flatTileset(ts, kids, `bench/quality/viewer leaves of ${tilesetPath}`);
   writeFileSync(join(outDir, 'tileset.json'), JSON.stringify(flat, null, 1) + '\n');
   console.log(`${kids.length} leaves, ${(bytes / 1e6).toFixed(2)} MB of content -> ${join(outDir, 'tileset.json')}`);
 }
