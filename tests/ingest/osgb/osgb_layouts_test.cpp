@@ -48,10 +48,13 @@ IngestOptions withOrigin() {
   return o;
 }
 
-/// The reference: the three root files in ContextCapture's layout, with metadata.xml.
+/// The reference: the three root files in ContextCapture's layout, with metadata.xml. In a folder
+/// of the first test that asks for it: ctest runs the tests as processes side by side, and a
+/// shared folder was removed and refilled under another test's feet.
 const IngestPlan& reference() {
   static const IngestPlan p = [] {
-    const fs::path d = tmpDir("reference");
+    const auto* test = ::testing::UnitTest::GetInstance()->current_test_info();
+    const fs::path d = tmpDir(std::string("reference_") + (test ? test->name() : "none"));
     fs::copy_file(kP5 / "metadata.xml", d / "metadata.xml");
     for (const char* t : kTiles) copyRoot(t, d / "Data" / t / (std::string(t) + ".osgb"));
     return planInput(d.string(), IngestOptions{});
