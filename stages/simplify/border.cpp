@@ -140,13 +140,13 @@ FootprintBorderPlan planFootprintBorder(const Mesh& mesh, double minX, double mi
   for (const std::uint64_t e : openPositionEdges(mesh, posId)) isOpen[e >> 32] = isOpen[e & 0xffffffffu] = 1;
 
   // Per open position: locked (on a side within the tolerance, or outside the footprint) and
-  // which sides it lies on exactly (1 minX, 2 maxX, 4 minY, 8 maxY; within kOnSide).
-  // Positions on no open edge closed on a side (closedOnSide) are locked, not decimated.
+  // which sides it lies on exactly (1 minX, 2 maxX, 4 minY, 8 maxY; within kOnSide). Positions
+  // on no open edge closed on a side (closedOnSide) are locked, not decimated.
   std::vector<std::uint8_t> lockPos = closedOnSide(mesh, posId, np, isOpen, minX, minY, maxX, maxY, tolerance, freeSides);
   std::vector<std::uint8_t> exact(np, 0);
   for (std::uint32_t p = 0; p < np; ++p) {
-    const double x = at[p][0], y = at[p][1];
     if (!isOpen[p]) continue;
+    const double x = at[p][0], y = at[p][1];
     if (!(nearSides(x, y, minX, minY, maxX, maxY, tolerance) & ~freeSides)) continue;
     lockPos[p] = 1;
     ++plan.sidePositions;

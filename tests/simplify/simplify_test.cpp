@@ -533,7 +533,6 @@ TEST(Simplify, SmallPiecesAreKeptWhenLocked) {
   }
 }
 
-
 TEST(LockFootprintBorder, FreeSidesStayUnlocked) {
   // 3x1 strip = footprint [0, 3] x [0, 1]; minX and minY free (no neighbour across): the row
   // y = 0 goes free except (3, 0), which is on maxX; the row y = 1 is on maxY, locked.

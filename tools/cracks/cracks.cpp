@@ -483,6 +483,13 @@ void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options,
 }
 
 /// The crack part of the report: j["depths"] and its text lines.
+/// A position to the millimetre (fmt's four significant digits do not find a vertex in a dump).
+std::string fmtPosition(const std::array<double, 3>& p) {
+  char b[96];
+  std::snprintf(b, sizeof b, "%.3f, %.3f, %.3f", p[0], p[1], p[2]);
+  return b;
+}
+
 void reportCracks(const CracksReport& report, const CracksOptions& options, nlohmann::json& j, std::ostringstream& text) {
   j["depths"] = nlohmann::json::array();
   if (options.checkCracks)
@@ -514,8 +521,7 @@ void reportCracks(const CracksReport& report, const CracksOptions& options, nloh
     for (const auto& p : d.worst)
       if (p.withoutTwin)
         text << "      " << p.withoutTwin << "/" << p.checked << " gap " << fmt(p.maxGap) << " m: " << p.a << " | " << p.b
-             << " (first at " << fmt(p.withoutTwinAt[0][0]) << ", " << fmt(p.withoutTwinAt[0][1]) << ", "
-             << fmt(p.withoutTwinAt[0][2]) << ")\n";
+             << " (first at " << fmtPosition(p.withoutTwinAt[0]) << ")\n";
   }
 }
 
