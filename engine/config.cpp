@@ -277,9 +277,6 @@ RunConfig parseConfig(const std::string& text, const std::string& where, const s
     for (const auto& s : all)
       if (!s.name.empty()) readSection(ctx, root[s.name], s, c);
 
-  if (c.lod.simplifyBorders && c.merge.enabled)
-    throw ConfigError(where + ": lod.simplify_borders needs merge.enabled: false (the merge pass shows nodes of "
-                              "two levels side by side, whose sides are decimated apart: cracks)");
   if (c.input.empty()) throw ConfigError(where + ": input: required (the production to process)");
   if (c.output.empty()) throw ConfigError(where + ": output: required (the folder to write the tileset to)");
   c.input = resolvePath(c.input, baseDir);

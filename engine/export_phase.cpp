@@ -207,7 +207,7 @@ void runMergePhase(BuildContext& c) {
       inputs.push_back(std::move(m));
     }
   }
-  c.output = planMerge(inputs, c.cfg.merge);
+  c.output = planMerge(inputs, c.cfg.merge, c.cfg.lod.simplifyBorders);
   c.outputIndex.clear();
   for (std::size_t i = 0; i < c.output.nodes.size(); ++i) c.outputIndex[c.output.nodes[i].info.key] = i;
   const std::string text = planJson(c.output);

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Level ratios and cracks of re-tiled productions (issue 21): every input built with four configs
-# at target 0.25 (stitch on; merge off but in the last) and checked with `citylod cracks`:
+# Level ratios and cracks of re-tiled productions (issue 21): every input built with five configs
+# at target 0.25 (stitch on; merge off but in the last two) and checked with `citylod cracks`:
 # default error bound; relaxed bound (max_error_fraction 0.05, keep_pieces_below 0); relaxed +
 # simplify_borders; relaxed with the merge pass on at max_ratio 0.6 (a level barely simpler than
-# the one below merges away).
+# the one below merges away); relaxed + simplify_borders + merge at 0.6 (whole levels merged).
 #
-#   bench/simplify/level_ratios.sh [OUT_DIR (/tmp/citylod-level-ratios)] [NAME=INPUT ...]
+#   [CONFIGS='relaxed ...'] bench/simplify/level_ratios.sh [OUT_DIR (/tmp/citylod-level-ratios)] [NAME=INPUT ...]
 #
 # Without NAME=INPUT pairs: production5 and Mars as they are, and the re-tilings the measurement
 # tests of tests/recut write (made here when missing, into OUT_DIR/inputs):
@@ -42,13 +42,15 @@ RELAXED=", max_error_fraction: 0.05, keep_pieces_below: 0"
 echo "machine: $(nproc) cores, $(date -u '+%F %T UTC'), $("$BIN" --version 2>&1 | head -1), commit $(git -C "$ROOT" rev-parse --short HEAD)"
 for pair in "${INPUTS[@]}"; do
   name=${pair%%=*} input=${pair#*=}
-  for cfg in default relaxed relaxed+simplify_borders relaxed+merge0.6; do
+  for cfg in ${CONFIGS:-default relaxed relaxed+simplify_borders relaxed+merge0.6 relaxed+simplify_borders+merge0.6}; do
     merge="enabled: false"
     case $cfg in
       default) extra="" ;;
       relaxed) extra=$RELAXED ;;
       relaxed+simplify_borders) extra="$RELAXED, simplify_borders: true" ;;
-      *) extra=$RELAXED merge="enabled: true, max_ratio: 0.6" ;;
+      relaxed+merge0.6) extra=$RELAXED merge="enabled: true, max_ratio: 0.6" ;;
+      relaxed+simplify_borders+merge0.6) extra="$RELAXED, simplify_borders: true" merge="enabled: true, max_ratio: 0.6" ;;
+      *) echo "unknown config $cfg" >&2; exit 2 ;;
     esac
     dir=$OUT/$name-$cfg
     rm -rf "$dir"

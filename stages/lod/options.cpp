@@ -60,9 +60,9 @@ OptionTable<L> makeTable() {
          "its centre kept; the rest collapsed along the border), so coarse levels do not keep their leaves' border "
          "resolution. Mars at `max_error_fraction: 0.05`: every level at 0.24-0.25 of the one below instead of "
          "0.29-0.48, crack-free; off by default: on production5 re-tiled as b3dm, isolated one- or two-triangle "
-         "pieces on cell sides leave 13 vertices a level without a twin (`stages/lod/README.md`). Needs "
-         "`merge.enabled: false`: the merge pass shows nodes of two levels side by side, whose sides are "
-         "decimated apart");
+         "pieces on cell sides leave 13 vertices a level without a twin (`stages/lod/README.md`). With it "
+         "the merge pass merges whole levels only (a level away everywhere or nowhere): nodes of two levels side "
+         "by side, their sides decimated apart, would crack");
   t.scalar<double>("max_error_fraction", [](L& o) -> double& { return o.maxErrorFraction; },
                    [](const double& v) { return v > 0 && v <= 1; }, "must be in (0, 1]", "", "0.01",
                    "largest simplification error per level, as a fraction of the node's side");

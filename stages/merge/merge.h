@@ -70,8 +70,11 @@ struct MergePlan {
 TreeStats treeStats(const std::vector<std::uint64_t>& bytesPerTile, int levels);
 
 /// The output tree of `nodes` (any order; a node's parent is key.parent() when present).
-/// Deterministic. With options.enabled false it is the store tree as is.
-MergePlan planMerge(const std::vector<MergeInput>& nodes, const MergeOptions& options);
+/// Deterministic. With options.enabled false it is the store tree as is. With `wholeLevels` a store
+/// level is merged away everywhere or nowhere (every sibling set of that level qualifies, given the
+/// levels above): each output depth then shows one store level, as `lod.simplify_borders` needs
+/// (its node sides are decimated per level, so nodes of two levels side by side would crack).
+MergePlan planMerge(const std::vector<MergeInput>& nodes, const MergeOptions& options, bool wholeLevels = false);
 
 /// Estimated encoded content bytes of a node: encoded texture bytes plus a Draco-size
 /// estimate of the geometry (triangles * `bytesPerTriangle`).

@@ -145,7 +145,6 @@ TEST(Config, EveryKeyEntersExactlyItsPhases) {
     const std::string section = dot == std::string::npos ? "" : k.key.substr(0, dot);
     Yaml y = kAllPhasesOn;
     y[section][dot == std::string::npos ? k.key : k.key.substr(dot + 1)] = changedValue(k);
-    if (k.key == "lod.simplify_borders") y["merge"]["enabled"] = "false";  // needs the merge pass off (a later phase)
     RunConfig b;
     ASSERT_NO_THROW(b = parseConfig(yamlOf(y), "t", "")) << yamlOf(y);
     EXPECT_NE(resolvedConfigYaml(a), resolvedConfigYaml(b)) << "the example must differ from the default";
@@ -173,10 +172,9 @@ TEST(Config, ReadmeTableIsTheOptionsTable) {
       << "README.md's config table is not `citylod options --markdown`: paste its output between the markers";
 }
 
-// lod.simplify_borders decimates each level's node sides apart from the others, and the merge
-// pass shows nodes of two levels side by side: the two together would crack, so refused.
-TEST(Config, SimplifyBordersNeedsTheMergePassOff) {
-  const std::string e = errorOf("input: in\noutput: out\nlod: {simplify_borders: true}\n");
-  EXPECT_NE(e.find("lod.simplify_borders needs merge.enabled: false"), std::string::npos) << e;
+// lod.simplify_borders decimates each level's node sides apart from the others: with it the merge
+// pass merges whole levels (stages/merge), so the two go together.
+TEST(Config, SimplifyBordersGoesWithTheMergePass) {
+  EXPECT_EQ(errorOf("input: in\noutput: out\nlod: {simplify_borders: true}\n"), "");
   EXPECT_EQ(errorOf("input: in\noutput: out\nlod: {simplify_borders: true}\nmerge: {enabled: false}\n"), "");
 }

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <map>
+#include <set>
 
 #include <nlohmann/json.hpp>
 
@@ -318,4 +319,93 @@ TEST(Merge, RatioIsTrianglesNotBytes) {
   o.maxRatio = 0.66;
   EXPECT_EQ(planMerge(tree(500, 900), o).merges, 1u);
   EXPECT_EQ(planMerge(tree(1900, 100), o).merges, 0u);
+}
+
+namespace {
+/// Store level of every content node of each output depth (whole levels: one level per depth).
+std::map<int, std::set<int>> contentLevelsPerDepth(const MergePlan& p) {
+  std::map<int, std::set<int>> m;
+  for (const auto& o : p.nodes)
+    for (const auto& k : o.content) m[o.depth].insert(k.level);
+  return m;
+}
+}  // namespace
+
+// lod.simplify_borders decimates every level's node sides apart from the other levels': a merged
+// node next to an unmerged one would crack, so with whole levels a store level merges away
+// everywhere or nowhere. One barely simpler L1 node among four: merged alone per node, kept with
+// whole levels; all four barely simpler: the level goes everywhere; the root (one sibling set) is
+// decided alike in both modes.
+TEST(Merge, WholeLevelsMergeALevelEverywhereOrNowhere) {
+  auto tree = [](int barelySimpler, std::uint64_t rootTriangles) {
+    std::vector<MergeInput> in{node(0, 0, 0, 4000, 8, rootTriangles)};
+    for (std::uint32_t i = 0; i < 4; ++i) {
+      const std::uint32_t x = i & 1, y = i >> 1;
+      in.push_back(node(1, x, y, 2000, 3, int(i) < barelySimpler ? 380 : 100));
+      for (int j = 0; j < 4; ++j) in.push_back(node(2, 2 * x + (j & 1), 2 * y + (j >> 1), 1000, 0, 100));
+    }
+    return in;
+  };
+  MergeOptions o;
+  o.minBytes = 0;
+  o.maxTileBytes = 0;
+  o.maxRatio = 0.9;
+  const auto one = tree(1, 100);
+  const MergePlan perNode = planMerge(one, o);
+  EXPECT_EQ(perNode.merges, 1u);
+  EXPECT_EQ(contentLevelsPerDepth(perNode)[1], (std::set<int>{1, 2})) << "two store levels side by side";
+  const MergePlan whole = planMerge(one, o, true);
+  EXPECT_EQ(whole.merges, 0u);
+  EXPECT_EQ(planJson(whole), planJson(planMerge(one, [] {
+                                        MergeOptions off;
+                                        off.enabled = false;
+                                        return off;
+                                      }())));
+  expectWellFormed(whole, one);
+
+  const auto all = tree(4, 100);
+  const MergePlan wholeAll = planMerge(all, o, true);
+  EXPECT_EQ(wholeAll.merges, 4u);
+  EXPECT_EQ(planJson(wholeAll), planJson(planMerge(all, o))) << "every set qualifies: the per-node plan";
+  const auto levels = contentLevelsPerDepth(wholeAll);
+  ASSERT_EQ(levels.size(), 2u);
+  EXPECT_EQ(levels.at(0), (std::set<int>{0}));
+  EXPECT_EQ(levels.at(1), (std::set<int>{2}));
+  expectWellFormed(wholeAll, all);
+
+  // The root barely simpler than its four children: merged in both modes; below it, the one
+  // barely simpler L1 node merges only per node.
+  const auto root = tree(1, 700);
+  const MergePlan rootWhole = planMerge(root, o, true);
+  EXPECT_EQ(rootWhole.merges, 1u);
+  EXPECT_EQ(rootWhole.nodes.front().content.size(), 4u);
+  const auto rootLevels = contentLevelsPerDepth(rootWhole);
+  EXPECT_EQ(rootLevels.at(0), (std::set<int>{1}));
+  EXPECT_EQ(rootLevels.at(1), (std::set<int>{2}));
+  EXPECT_EQ(planMerge(root, o).merges, 1u) << "per node the L1 content set is then compared as one";
+  expectWellFormed(rootWhole, root);
+}
+
+// A truncated pyramid (leaves at two levels): a leaf above the deepest level has no sibling set of
+// its own and does not block its level; the byte cap on any set blocks the whole level.
+TEST(Merge, WholeLevelsWithCarriedLeavesAndTheByteCap) {
+  std::vector<MergeInput> in{node(0, 0, 0, 4000, 8, 100)};
+  for (std::uint32_t i = 0; i < 4; ++i) {
+    const std::uint32_t x = i & 1, y = i >> 1;
+    in.push_back(node(1, x, y, 2000, i == 3 ? 0 : 3, 380));
+    if (i == 3) continue;  // a leaf at level 1
+    for (int j = 0; j < 4; ++j) in.push_back(node(2, 2 * x + (j & 1), 2 * y + (j >> 1), 1000, 0, 100));
+  }
+  MergeOptions o;
+  o.minBytes = 0;
+  o.maxTileBytes = 0;
+  o.maxRatio = 0.9;
+  const MergePlan p = planMerge(in, o, true);
+  EXPECT_EQ(p.merges, 3u);
+  expectWellFormed(p, in);
+  o.maxTileBytes = 3999;  // each L1 set is 4000 bytes: none fits, so none merges
+  const MergePlan capped = planMerge(in, o, true);
+  EXPECT_EQ(capped.merges, 0u);
+  o.maxTileBytes = 4000;
+  EXPECT_EQ(planMerge(in, o, true).merges, 3u);
 }

@@ -126,7 +126,6 @@ TEST(OptionsRerun, EveryKeyRedoesExactlyItsPhasesAndEqualsAFreshBuild) {
     if (k.key == "trace") value = "'" + (kTmp / "trace.json").string() + "'";
     Yaml changed = base();
     changed[section][key] = value;
-    if (k.key == "lod.simplify_borders") changed["merge"]["enabled"] = "false";  // needs the merge pass off (later)
 
     const fs::path rerun = kTmp / "rerun", fresh = kTmp / "fresh";
     fs::remove_all(rerun);
