@@ -934,9 +934,12 @@ TEST(Recut, MarsRetiledAsB3dmBuilds) {
   // levels above the cells' parents; lod.simplify_borders decimates the sides the same way on
   // both nodes: crack free, every level at most 0.35 of the one below, issue 21's bound (measured
   // 0.250, 0.247, 0.236 since the aspect check's ring rule; before it the crop's root stalled at
-  // 0.83, every collapse left failing the aspect check next to the re-cut's slivers).
+  // 0.83, every collapse left failing the aspect check next to the re-cut's slivers). With the
+  // merge pass on (whole levels with simplify_borders; max_ratio 0.6, the config of issue 21 that
+  // also drops the offset OBJ grid's stalled root): still crack free.
   const BuildFacts sb = buildChecked(dir / "rotated-borders", rot, "Mars subtree 1, rotated, relaxed, simplify_borders",
-                                     &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\nmerge:\n  enabled: false\n");
+                                     &asIs, 1.0, kStitch, kRelaxedLod + "  simplify_borders: true\nmerge:\n  max_ratio: 0.6\n");
+  EXPECT_EQ(sb.report["merge"]["whole_levels"], true) << sb.report["merge"].dump();
   ASSERT_GE(sb.triangles.size(), 3u);
   for (std::size_t l = 0; l + 1 < sb.triangles.size(); ++l)
     EXPECT_LE(double(sb.triangles[l]), 0.35 * double(sb.triangles[l + 1])) << "level " << l << ": " << levels(sb.triangles);
