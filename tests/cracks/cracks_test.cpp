@@ -287,3 +287,23 @@ TEST(Cracks, Production5CropErrorsAreHonestAndMonotone) {
                             .c_str()),
             0);
 }
+
+// Folds: the share of a tile's area whose triangles face against the leaves' closest triangle.
+// A root equal to its leaves has none; with one half's triangles turned over, about half.
+TEST(Cracks, FoldedAreaIsMeasured) {
+  const Mesh a = gridMesh(0, 0, 10, 20, wavy), b = gridMesh(10, 0, 10, 20, wavy);
+  const auto same = cracks::runCracks(writeTileset("folds-none", merged(a, b), a, b, 1.0, 0, false));
+  ASSERT_EQ(same.errors.size(), 1u) << same.text;
+  EXPECT_EQ(same.errors[0].folded, 0u) << same.text;
+  EXPECT_GT(same.errors[0].normalSamples, 10000u);
+  Mesh turned = b;
+  for (std::size_t t = 0; t < turned.triangleCount(); ++t) std::swap(turned.indices[3 * t + 1], turned.indices[3 * t + 2]);
+  const auto r = cracks::runCracks(writeTileset("folds-half", merged(a, turned), a, b, 1.0, 0, false));
+  ASSERT_EQ(r.errors.size(), 1u) << r.text;
+  const double share = double(r.errors[0].folded) / double(r.errors[0].normalSamples);
+  EXPECT_NEAR(share, 0.5, 0.03) << r.text;
+  EXPECT_NE(r.text.find("% of the area"), std::string::npos) << r.text;  // "folded x% of the area"
+  ASSERT_TRUE(r.json["perDepth"][0].contains("foldedFraction")) << r.json.dump();
+  EXPECT_NEAR(r.json["perDepth"][0]["foldedFraction"].get<double>(), share, 1e-12);
+  EXPECT_TRUE(r.errorOk) << "a measurement, not a check";
+}

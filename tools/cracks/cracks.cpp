@@ -20,11 +20,16 @@ namespace {
 
 using Vec3 = std::array<double, 3>;
 constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr std::size_t kNoFace = ~std::size_t(0);
 
 Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
 double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 Vec3 cross(const Vec3& a, const Vec3& b) {
   return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+/// The (area-weighted) normal of triangle f of a soup.
+Vec3 triangleNormal(const std::vector<Vec3>& tri, std::size_t f) {
+  return cross(sub(tri[3 * f + 1], tri[3 * f]), sub(tri[3 * f + 2], tri[3 * f]));
 }
 Vec3 lerp3(const Vec3& a, const Vec3& b, const Vec3& c, double u, double v) {
   const double w = 1 - u - v;
@@ -130,7 +135,9 @@ class Grid {
   bool empty() const { return tri.empty(); }
 
   /// Distance from p to the surface (kInf when empty), and the closest point.
-  double closest(const Vec3& p, Vec3* where = nullptr) const { return search(p, false, where); }
+  double closest(const Vec3& p, Vec3* where = nullptr, std::size_t* face = nullptr) const {
+    return search(p, false, where, face);
+  }
   /// Distance from p to the nearest triangle corner.
   double nearestVertex(const Vec3& p) const { return search(p, true, nullptr); }
 
@@ -147,13 +154,15 @@ class Grid {
   }
   std::size_t index(long x, long y, long z) const { return std::size_t((z * dims[1] + y) * dims[0] + x); }
 
-  double search(const Vec3& p, bool vertices, Vec3* where) const {
+  double search(const Vec3& p, bool vertices, Vec3* where, std::size_t* face = nullptr) const {
+    if (face) *face = kNoFace;
     if (tri.empty()) return kInf;
     const auto c = cell(p);
     // Cells of shell r (Chebyshev distance r from p's clamped cell) lie at least (r - 1) * h away.
     const long maxR = std::max({dims[0], dims[1], dims[2]});
     double best = kInf;
     Vec3 bestPt{};
+    std::size_t bestFace = kNoFace;
     for (long r = 0; r <= maxR; ++r) {
       if (r > 0 && best <= double(r - 1) * h) break;
       for (long z = c[2] - r; z <= c[2] + r; ++z) {
@@ -174,7 +183,7 @@ class Grid {
               } else {
                 const Vec3 q = closestOnTriangle(p, tri[3 * t], tri[3 * t + 1], tri[3 * t + 2]);
                 const double d = dist(p, q);
-                if (d < best) best = d, bestPt = q;
+                if (d < best) best = d, bestPt = q, bestFace = t;
               }
             }
           }
@@ -182,6 +191,7 @@ class Grid {
       }
     }
     if (where) *where = bestPt;
+    if (face) *face = bestFace;
     return best;
   }
 };
@@ -247,7 +257,8 @@ std::unique_ptr<Grid> gridOf(const Mesh& m) {
 
 /// Area-weighted random points on a triangle soup (`keep` filters them).
 template <class Keep>
-std::vector<Vec3> samplePoints(const std::vector<Vec3>& tri, std::size_t count, std::mt19937_64& rng, Keep keep) {
+std::vector<Vec3> samplePoints(const std::vector<Vec3>& tri, std::size_t count, std::mt19937_64& rng, Keep keep,
+                               std::vector<std::size_t>* faces = nullptr) {
   std::vector<double> cum;
   double total = 0;
   for (std::size_t t = 0; t + 2 < tri.size(); t += 3) {
@@ -265,7 +276,9 @@ std::vector<Vec3> samplePoints(const std::vector<Vec3>& tri, std::size_t count, 
     double u = uni(rng), v = uni(rng);
     if (u + v > 1) u = 1 - u, v = 1 - v;
     const Vec3 p = lerp3(tri[b], tri[b + 1], tri[b + 2], u, v);
-    if (keep(p)) out.push_back(p);
+    if (!keep(p)) continue;
+    out.push_back(p);
+    if (faces) faces->push_back(b / 3);
   }
   return out;
 }
@@ -439,6 +452,7 @@ void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options,
     for (std::ptrdiff_t a = tiles[i].visit.parent; a >= 0; a = tiles[std::size_t(a)].visit.parent) below[std::size_t(a)].push_back(i);
   }
   std::mt19937_64 rng(options.seed);
+  std::mt19937_64 foldRng(options.seed ^ 0x9e3779b97f4a7c15ull);
   // A mesh's vertices (at most 2 x errorSamples, strided) and errorSamples area samples.
   auto pointsOf = [&](const std::vector<Vec3>& tri) {
     std::vector<Vec3> pts;
@@ -471,6 +485,19 @@ void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options,
     const auto back = pointsOf(fine.tri);
     for (const auto& p : back) e.leavesToTile = std::max(e.leavesToTile, t.grid->closest(p));
     e.backSamples = back.size();
+    // Folds: area samples of the tile whose triangle faces against the leaves' triangle closest to
+    // it (own generator: the samples above stay as they were).
+    std::vector<std::size_t> faces;
+    const auto fold = samplePoints(t.grid->tri, options.errorSamples, foldRng, [](const Vec3&) { return true; }, &faces);
+    for (std::size_t k = 0; k < fold.size() && !fine.empty(); ++k) {
+      std::size_t lf = kNoFace;
+      fine.closest(fold[k], nullptr, &lf);
+      if (lf == kNoFace) continue;
+      const Vec3 nt = triangleNormal(t.grid->tri, faces[k]), nl = triangleNormal(fine.tri, lf);
+      if (dot(nt, nt) == 0 || dot(nl, nl) == 0) continue;
+      ++e.normalSamples;
+      if (dot(nt, nl) < 0) ++e.folded;
+    }
     const double measured = e.measured();
     e.flagged = e.declared < measured;
     if (e.flagged) ++report.errorFlagged;
@@ -535,7 +562,8 @@ void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstr
     j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
                                    {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
                                    {"measured", e.measured()}, {"samples", e.samples}, {"backSamples", e.backSamples},
-                                   {"leaves", e.leaves}, {"flagged", e.flagged}});
+                                   {"leaves", e.leaves}, {"flagged", e.flagged}, {"foldSamples", e.normalSamples},
+                                   {"folded", e.folded}});
     if (e.flagged) {
       worstAbove = std::max(worstAbove, e.measured() - e.declared);
       text << "  FLAGGED depth " << e.depth << " declared " << fmt(e.declared) << " m < measured " << fmt(e.measured())
@@ -544,24 +572,27 @@ void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstr
     }
   }
   // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min declared/measured.
-  std::map<int, std::array<double, 7>> perDepth;
+  std::map<int, std::array<double, 9>> perDepth;
   for (const auto& e : report.errors) {
     auto it = perDepth.find(e.depth);
-    if (it == perDepth.end()) it = perDepth.emplace(e.depth, std::array<double, 7>{kInf, 0, 0, 0, 0, 0, kInf}).first;
+    if (it == perDepth.end()) it = perDepth.emplace(e.depth, std::array<double, 9>{kInf, 0, 0, 0, 0, 0, kInf, 0, 0}).first;
     auto& a = it->second;
     a[0] = std::min(a[0], e.declared), a[1] = std::max(a[1], e.declared);
     a[2] = std::max(a[2], e.tileToLeaves), a[3] = std::max(a[3], e.leavesToTile);
     a[4] += 1, a[5] += e.flagged ? 1 : 0;
     if (e.measured() > 0) a[6] = std::min(a[6], e.declared / e.measured());
+    a[7] += double(e.folded), a[8] += double(e.normalSamples);
   }
   j["perDepth"] = nlohmann::json::array();
   for (const auto& [d, a] : perDepth) {
     text << "  depth " << d << ": " << a[4] << " tiles, declared " << fmt(a[0]) << " .. " << fmt(a[1])
          << " m, tile->leaves max " << fmt(a[2]) << " m, leaves->tile max " << fmt(a[3]) << " m, " << a[5]
-         << " flagged, smallest declared/measured " << (std::isfinite(a[6]) ? fmt(a[6]) : std::string("-")) << "\n";
+         << " flagged, smallest declared/measured " << (std::isfinite(a[6]) ? fmt(a[6]) : std::string("-"))
+         << ", folded " << (a[8] > 0 ? fmt(100 * a[7] / a[8]) : std::string("-")) << "% of the area\n";
     j["perDepth"].push_back({{"depth", d}, {"tiles", a[4]}, {"declaredMin", a[0]}, {"declaredMax", a[1]},
                              {"tileToLeavesMax", a[2]}, {"leavesToTileMax", a[3]}, {"flagged", a[5]},
-                             {"minDeclaredOverMeasured", std::isfinite(a[6]) ? nlohmann::json(a[6]) : nlohmann::json(nullptr)}});
+                             {"minDeclaredOverMeasured", std::isfinite(a[6]) ? nlohmann::json(a[6]) : nlohmann::json(nullptr)},
+                             {"foldedFraction", a[8] > 0 ? nlohmann::json(a[7] / a[8]) : nlohmann::json(nullptr)}});
   }
   text << "  " << report.errors.size() << " tiles measured, " << report.errorFlagged
        << " flagged, worst measured/declared " << fmt(report.worstErrorRatio) << ", "

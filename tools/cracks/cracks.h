@@ -89,6 +89,10 @@ struct ErrorStat {
   std::size_t backSamples = 0;      ///< samples of the leaves -> tile direction
   std::size_t leaves = 0;           ///< leaf tiles below
   bool flagged = false;             ///< declared < measured()
+  /// Folds: area samples of the tile (errorSamples, a generator of their own) whose triangle's
+  /// normal points against the normal of the leaves' triangle closest to the sample (a triangle
+  /// the simplifier turned over; also a thin double layer below, so a measurement, not a check).
+  std::size_t normalSamples = 0, folded = 0;
   double measured() const { return tileToLeaves > leavesToTile ? tileToLeaves : leavesToTile; }
 };
 
