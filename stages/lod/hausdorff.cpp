@@ -39,19 +39,28 @@ double triangleArea(const Mesh& m, std::size_t f) {
   return 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
 }
 
-/// The vertices used by a face, then `count` area-uniform points on the faces.
-std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count, std::uint64_t seed) {
+constexpr std::uint32_t kVertexSample = ~0u;
+
+/// The vertices used by a face (unless `only` is given), then `count` area-uniform points on the
+/// faces (on those with only[f] set, when given). `faces`: the face of each point (kVertexSample
+/// for a vertex).
+std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count, std::uint64_t seed,
+                                                std::vector<std::uint32_t>* faces = nullptr,
+                                                const std::vector<char>* only = nullptr) {
   std::vector<std::array<double, 3>> pts;
   const std::size_t nf = m.triangleCount();
   if (nf == 0) return pts;
-  std::vector<char> used(m.vertexCount(), 0);
-  for (auto i : m.indices) used[i] = 1;
   pts.reserve(m.vertexCount() + count);
-  for (std::size_t v = 0; v < m.vertexCount(); ++v)
-    if (used[v]) pts.push_back({m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]});
+  if (!only) {
+    std::vector<char> used(m.vertexCount(), 0);
+    for (auto i : m.indices) used[i] = 1;
+    for (std::size_t v = 0; v < m.vertexCount(); ++v)
+      if (used[v]) pts.push_back({m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]});
+    if (faces) faces->assign(pts.size(), kVertexSample);
+  }
   std::vector<double> cum(nf);
   double total = 0;
-  for (std::size_t f = 0; f < nf; ++f) cum[f] = total += triangleArea(m, f);
+  for (std::size_t f = 0; f < nf; ++f) cum[f] = total += (only && !(*only)[f]) ? 0.0 : triangleArea(m, f);
   if (!(total > 0)) return pts;
   SplitMix rng{seed};
   for (std::size_t i = 0; i < count; ++i) {
@@ -65,6 +74,7 @@ std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count
       p[k] = (1 - u - v) * m.positions[3 * std::size_t(I[0]) + k] + u * m.positions[3 * std::size_t(I[1]) + k] +
              v * m.positions[3 * std::size_t(I[2]) + k];
     pts.push_back(p);
+    if (faces) faces->push_back(std::uint32_t(f));
   }
   return pts;
 }
@@ -107,7 +117,13 @@ std::vector<std::uint32_t> mortonOrder(const std::vector<std::array<double, 3>>&
   return order;
 }
 
-SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mesh& to, bool maxOnly) {
+constexpr std::size_t kStride = 16;
+
+/// `far`: the distance of every point at least as far as every kStride-th point, -1 for the
+/// others (known alike in both modes: maxOnly skips only points below that). `atLeast`: a
+/// distance already reached (a second pass): points surely below it are skipped from the start.
+SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mesh& to, bool maxOnly,
+                        std::vector<double>* far = nullptr, double atLeast = 0) {
   SampledDistance d;
   d.samples = pts.size();
   if (pts.empty()) return d;
@@ -133,6 +149,13 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mes
     }
     d.mean = sum / double(pts.size());
     d.exact = pts.size();
+    if (far) {
+      double bound = 0;
+      for (std::size_t k = 0; k * kStride < dist.size(); ++k) bound = std::max(bound, dist[k * kStride]);
+      far->assign(dist.size(), -1.0);
+      for (std::size_t i = 0; i < dist.size(); ++i)
+        if (dist[i] >= bound) (*far)[i] = dist[i];
+    }
     return d;
   }
   // Max only: every kStride-th sample exactly; their largest distance T is at most the max. A
@@ -141,13 +164,12 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mes
   // spatial (Morton) order, a plain point-triangle distance; then SurfaceIndex::anyWithin, a
   // query that stops at the first face closer than T; the rest exactly. Same max and worst as
   // measuring every sample.
-  constexpr std::size_t kStride = 16;
   constexpr double kSkipped = -1;
   const std::size_t nFirst = (pts.size() + kStride - 1) / kStride;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nFirst, 256), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t k = r.begin(); k != r.end(); ++k) dist[k * kStride] = exact(k * kStride);
   });
-  double bound = 0;
+  double bound = atLeast;
   for (std::size_t k = 0; k < nFirst; ++k) bound = std::max(bound, dist[k * kStride]);
   const std::vector<std::uint32_t> order = mortonOrder(pts, kStride);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -175,13 +197,43 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mes
     if (dist[i] > d.max) d.max = dist[i], d.worst = pts[i];
   }
   d.mean = std::numeric_limits<double>::quiet_NaN();
+  if (far) {
+    double stride = 0;
+    for (std::size_t k = 0; k < nFirst; ++k) stride = std::max(stride, dist[k * kStride]);
+    far->assign(dist.size(), -1.0);
+    for (std::size_t i = 0; i < dist.size(); ++i)
+      if (dist[i] != kSkipped && dist[i] >= stride) (*far)[i] = dist[i];
+  }
   return d;
 }
 
 }  // namespace
 
 SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed, bool maxOnly) {
-  return measure(samplePoints(from, samples, seed), to, maxOnly);
+  std::vector<std::uint32_t> faces;
+  std::vector<double> far;
+  SampledDistance d = measure(samplePoints(from, samples, seed, &faces), to, maxOnly, &far);
+  d.uniformMax = d.max;
+  if (!(d.max > 0) || !std::isfinite(d.max)) return d;
+  // Second pass: as many points again on the faces of the kHotPoints farthest area points (the
+  // max of a simplified surface sits in a few small spots; a uniform sample of 20k points on a
+  // Mars node missed them by up to 18%, more than the error's safety factor).
+  constexpr std::size_t kHotPoints = 32;
+  std::vector<std::uint32_t> order;
+  for (std::size_t i = 0; i < faces.size(); ++i)
+    if (faces[i] != kVertexSample && far[i] >= 0) order.push_back(std::uint32_t(i));
+  if (order.empty()) return d;
+  const std::size_t top = std::min(kHotPoints, order.size());
+  std::partial_sort(order.begin(), order.begin() + std::ptrdiff_t(top), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+    return far[a] != far[b] ? far[a] > far[b] : a < b;
+  });
+  std::vector<char> hot(from.triangleCount(), 0);
+  for (std::size_t k = 0; k < top; ++k) hot[faces[order[k]]] = 1;
+  const SampledDistance e = measure(samplePoints(from, samples, seed ^ 0x2545F4914F6CDD1Dull, nullptr, &hot), to, true, nullptr, d.max);
+  d.uniformMax = d.max;
+  if (e.max > d.max) d.max = e.max, d.worst = e.worst;
+  d.refined = e.samples;
+  return d;
 }
 
 HausdorffResult sampledHausdorff(const Mesh& a, const Mesh& b, std::size_t samples, std::uint64_t seed, bool maxOnly) {

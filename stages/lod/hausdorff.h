@@ -4,7 +4,10 @@
 // Definition. For meshes A and B, the one-sided sampled distance d(A -> B) is the largest
 // distance from a sample point of A to the closest point of B's surface. The samples of A are
 // all its vertices plus `samples` points drawn area-uniformly over its triangles (a fixed-seed
-// generator, so the result is deterministic). The two-sided value is max(d(A -> B), d(B -> A)).
+// generator, so the result is deterministic), then a second pass of `samples` more points on the
+// triangles of A holding a sample at least as far as every 16th sample: the max of a simplified
+// surface sits in a few small spots, which 20k uniform points on a Mars node missed by up to 18%
+// (kLodAlgorithmVersion 14). The two-sided value is max(d(A -> B), d(B -> A)).
 // Closest points come from the Embree BVH of stages/retexture (surface_query).
 //
 // In buildParent, A is the simplified parent and B the merge of its children (the finer level,
@@ -27,6 +30,8 @@ struct SampledDistance {
   double mean = 0;          ///< metres, mean over the samples (NaN when measured max only)
   std::size_t samples = 0;  ///< points measured (vertices + area samples)
   std::size_t exact = 0;    ///< samples whose distance was computed (max only: the rest were below it)
+  std::size_t refined = 0;  ///< points of the second pass (on the far faces; not in samples / exact / mean)
+  double uniformMax = 0;    ///< the max of the first (vertices + uniform) pass alone
   std::array<double, 3> worst{0, 0, 0};  ///< the sample at `max` (the first one, in sample order)
 };
 

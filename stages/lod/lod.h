@@ -35,7 +35,9 @@ namespace citylod {
 /// worst triangle of the collapsed vertex's one-ring too (slivers froze re-tiled inputs' tops);
 /// a vertex on no open edge that lies exactly on a side with a neighbour, its triangles all on
 /// the node's side, is locked (lockFootprintBorder: closed by a sliver in the side plane).
-inline constexpr int kLodAlgorithmVersion = 13;
+/// 14: the sampled Hausdorff distance takes a second pass of as many points on the faces where a
+/// sample came within half of the max (declared errors up to 18% low on relaxed Mars builds).
+inline constexpr int kLodAlgorithmVersion = 14;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

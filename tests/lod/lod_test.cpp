@@ -277,6 +277,41 @@ TEST_P(LodModes, GeometricErrorBoundsTheMeasuredDistanceToTheChildren) {
   EXPECT_EQ(buildParent(parent, none, f, mode(GetParam())).info.geometricError, 0.7);
 }
 
+// The second pass: a coarse plane over a fine one with a 1 m square hole. The plane's farthest
+// points from the fine surface are the few over the hole's middle (0.5 m from its rim); the
+// uniform points come near them only by chance, the second pass gets there on the faces over the
+// hole (mean shortfall over 8 seeds below a third of the uniform pass alone), the same in both
+// modes.
+TEST(Hausdorff, SecondPassFindsTheFarSpot) {
+  Mesh holed = plainGrid(0, 0, 10, 40, [](int, int) { return 0.0; });
+  {
+    std::vector<std::uint32_t> kept;
+    for (std::size_t t = 0; t < holed.triangleCount(); ++t) {
+      const std::size_t cell = t / 2;
+      const std::size_t i = cell % 40, j = cell / 40;
+      if (i >= 18 && i < 22 && j >= 18 && j < 22) continue;
+      kept.insert(kept.end(), holed.indices.begin() + std::ptrdiff_t(3 * t), holed.indices.begin() + std::ptrdiff_t(3 * t + 3));
+    }
+    holed.indices = kept;
+    holed.faceTexture.assign(kept.size() / 3, kNoTexture);
+  }
+  const Mesh plane = plainGrid(0, 0, 10, 5, [](int, int) { return 0.0; });
+  double uniformShort = 0, bothShort = 0;
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    const SampledDistance d = sampledDistance(plane, holed, 2000, seed, /*maxOnly=*/true);
+    EXPECT_LE(d.max, 0.5 + 1e-9);
+    EXPECT_GE(d.max, d.uniformMax);
+    EXPECT_EQ(d.refined, 2000u);
+    uniformShort += 0.5 - d.uniformMax;
+    bothShort += 0.5 - d.max;
+    const SampledDistance full = sampledDistance(plane, holed, 2000, seed);
+    EXPECT_EQ(full.max, d.max) << "seed " << seed;
+    EXPECT_EQ(full.worst, d.worst);
+  }
+  EXPECT_LT(bothShort, uniformShort / 3) << "mean shortfall from 0.5 m: uniform pass " << uniformShort / 8 << ", with the second "
+                                         << bothShort / 8;
+}
+
 // maxOnly (what buildParent measures): the same max and worst as measuring every sample, bit for
 // bit, on bumpy meshes at several sample counts and seeds, with most samples skipped.
 TEST(Hausdorff, MaxOnlyEqualsTheFullMeasurement) {
