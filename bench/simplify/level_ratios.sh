@@ -16,7 +16,7 @@
 #       --gtest_filter='Recut.DISABLED_MeasureProduction5Retiled'  (OBJ of 70 m on an offset grid: offset-in)
 # Prints one line per build: triangles per depth of the output tileset (`citylod inspect`, root
 # first), each depth over the one below, the run report's simplify_borders counts, vertices without
-# twin per rebuilt depth, cracks ok/FAILED.
+# twin per rebuilt depth, folded area per rebuilt depth, cracks and geometric error ok/FAILED.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 BIN=${CITYLOD:-$ROOT/build/bin/citylod}
@@ -71,8 +71,9 @@ import json, re, sys
 r = json.load(open(sys.argv[1]))
 t = [int(m.group(1)) for m in (re.match(r'^\d+\s+\d+\s+(\d+)\s', l) for l in open(sys.argv[2])) if m]
 print(t, [round(t[i] / t[i + 1], 3) for i in range(len(t) - 1)], r.get('simplify_borders') or '')" "$dir/report.json" "$dir.inspect")
-    cracks=$("$BIN" cracks "$dir/tileset.json" --no-check-error 2>&1 || true)
+    cracks=$("$BIN" cracks "$dir/tileset.json" 2>&1 || true)
     twins=$(grep 'rebuilt pairs' <<<"$cracks" | sed -E 's/.*checked, ([0-9]+) without twin.*/\1/' | tr '\n' ' ')
-    echo "$name $cfg rc=$rc $levels | without twin per depth: $twins| $(grep -E '^cracks:' <<<"$cracks" | cut -d, -f1)"
+    folds=$(grep -E '^  depth [0-9]+: [0-9]+ tiles, declared' <<<"$cracks" | sed -E 's/.*folded ([0-9.e+-]+)%.*/\1/' | tr '\n' ' ')
+    echo "$name $cfg rc=$rc $levels | without twin per depth: $twins| folded % per depth: $folds| $(grep -E '^cracks:' <<<"$cracks")"
   done
 done
