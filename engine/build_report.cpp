@@ -50,7 +50,7 @@ void writeReport(BuildContext& c, double wallSeconds) {
     json m;
     m["enabled"] = c.cfg.merge.enabled;
     m["merges"] = c.output.merges;
-    m["whole_levels"] = c.cfg.merge.enabled && c.cfg.lod.simplifyBorders;  // lod.simplify_borders: a level everywhere or nowhere
+    m["whole_levels"] = c.output.wholeLevels;  // lod.simplify_borders: a level everywhere or nowhere
     // Bytes: the pass's estimates (encoded textures + geometry), for the LOD tree as is and
     // for the output tree; "exported" has the output tree's real file sizes.
     m["before_estimated"] = stat(c.output.before);

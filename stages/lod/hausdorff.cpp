@@ -230,7 +230,6 @@ SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t sa
   std::vector<char> hot(from.triangleCount(), 0);
   for (std::size_t k = 0; k < top; ++k) hot[faces[order[k]]] = 1;
   const SampledDistance e = measure(samplePoints(from, samples, seed ^ 0x2545F4914F6CDD1Dull, nullptr, &hot), to, true, nullptr, d.max);
-  d.uniformMax = d.max;
   if (e.max > d.max) d.max = e.max, d.worst = e.worst;
   d.refined = e.samples;
   return d;

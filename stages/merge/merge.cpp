@@ -154,6 +154,7 @@ MergePlan planMerge(const std::vector<MergeInput>& nodes, const MergeOptions& op
       mergesLevel[l] = any && all;
     }
     plan = walk([&](int level, bool) { return mergesLevel[level]; });
+    plan.wholeLevels = options.enabled;
   }
   // Before: the store tree as is.
   {

@@ -63,6 +63,7 @@ struct TreeStats {
 struct MergePlan {
   std::vector<OutputNode> nodes;  ///< depth-first pre-order of the output tree
   std::size_t merges = 0;         ///< sibling sets merged
+  bool wholeLevels = false;       ///< merged per store level (planMerge's wholeLevels, the pass on)
   TreeStats before, after;        ///< the store tree as is, and the output tree (estimated bytes)
 };
 

@@ -295,12 +295,12 @@ TEST(Cracks, FoldedAreaIsMeasured) {
   const auto same = cracks::runCracks(writeTileset("folds-none", merged(a, b), a, b, 1.0, 0, false));
   ASSERT_EQ(same.errors.size(), 1u) << same.text;
   EXPECT_EQ(same.errors[0].folded, 0u) << same.text;
-  EXPECT_GT(same.errors[0].normalSamples, 10000u);
+  EXPECT_GT(same.errors[0].foldSamples, 10000u);
   Mesh turned = b;
   for (std::size_t t = 0; t < turned.triangleCount(); ++t) std::swap(turned.indices[3 * t + 1], turned.indices[3 * t + 2]);
   const auto r = cracks::runCracks(writeTileset("folds-half", merged(a, turned), a, b, 1.0, 0, false));
   ASSERT_EQ(r.errors.size(), 1u) << r.text;
-  const double share = double(r.errors[0].folded) / double(r.errors[0].normalSamples);
+  const double share = double(r.errors[0].folded) / double(r.errors[0].foldSamples);
   EXPECT_NEAR(share, 0.5, 0.03) << r.text;
   EXPECT_NE(r.text.find("% of the area"), std::string::npos) << r.text;  // "folded x% of the area"
   ASSERT_TRUE(r.json["perDepth"][0].contains("foldedFraction")) << r.json.dump();

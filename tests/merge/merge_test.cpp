@@ -356,6 +356,8 @@ TEST(Merge, WholeLevelsMergeALevelEverywhereOrNowhere) {
   EXPECT_EQ(contentLevelsPerDepth(perNode)[1], (std::set<int>{1, 2})) << "two store levels side by side";
   const MergePlan whole = planMerge(one, o, true);
   EXPECT_EQ(whole.merges, 0u);
+  EXPECT_TRUE(whole.wholeLevels);
+  EXPECT_FALSE(perNode.wholeLevels);
   EXPECT_EQ(planJson(whole), planJson(planMerge(one, [] {
                                         MergeOptions off;
                                         off.enabled = false;

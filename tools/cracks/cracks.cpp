@@ -495,7 +495,7 @@ void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options,
       if (lf == kNoFace) continue;
       const Vec3 nt = triangleNormal(t.grid->tri, faces[k]), nl = triangleNormal(fine.tri, lf);
       if (dot(nt, nt) == 0 || dot(nl, nl) == 0) continue;
-      ++e.normalSamples;
+      ++e.foldSamples;
       if (dot(nt, nl) < 0) ++e.folded;
     }
     const double measured = e.measured();
@@ -509,7 +509,6 @@ void measureErrors(const std::vector<Tile>& tiles, const CracksOptions& options,
   }
 }
 
-/// The crack part of the report: j["depths"] and its text lines.
 /// A position to the millimetre (fmt's four significant digits do not find a vertex in a dump).
 std::string fmtPosition(const std::array<double, 3>& p) {
   char b[96];
@@ -517,6 +516,7 @@ std::string fmtPosition(const std::array<double, 3>& p) {
   return b;
 }
 
+/// The crack part of the report: j["depths"] and its text lines.
 void reportCracks(const CracksReport& report, const CracksOptions& options, nlohmann::json& j, std::ostringstream& text) {
   j["depths"] = nlohmann::json::array();
   if (options.checkCracks)
@@ -562,7 +562,7 @@ void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstr
     j["geometricError"].push_back({{"tile", e.tile}, {"depth", e.depth}, {"declared", e.declared},
                                    {"tileToLeaves", e.tileToLeaves}, {"leavesToTile", e.leavesToTile},
                                    {"measured", e.measured()}, {"samples", e.samples}, {"backSamples", e.backSamples},
-                                   {"leaves", e.leaves}, {"flagged", e.flagged}, {"foldSamples", e.normalSamples},
+                                   {"leaves", e.leaves}, {"flagged", e.flagged}, {"foldSamples", e.foldSamples},
                                    {"folded", e.folded}});
     if (e.flagged) {
       worstAbove = std::max(worstAbove, e.measured() - e.declared);
@@ -571,7 +571,8 @@ void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstr
            << "\n";
     }
   }
-  // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min declared/measured.
+  // Per depth: min and max declared, max tile->leaves, max leaves->tile, count, flagged, min
+  // declared/measured, folded samples, fold samples.
   std::map<int, std::array<double, 9>> perDepth;
   for (const auto& e : report.errors) {
     auto it = perDepth.find(e.depth);
@@ -581,7 +582,7 @@ void reportErrors(const CracksReport& report, nlohmann::json& j, std::ostringstr
     a[2] = std::max(a[2], e.tileToLeaves), a[3] = std::max(a[3], e.leavesToTile);
     a[4] += 1, a[5] += e.flagged ? 1 : 0;
     if (e.measured() > 0) a[6] = std::min(a[6], e.declared / e.measured());
-    a[7] += double(e.folded), a[8] += double(e.normalSamples);
+    a[7] += double(e.folded), a[8] += double(e.foldSamples);
   }
   j["perDepth"] = nlohmann::json::array();
   for (const auto& [d, a] : perDepth) {

@@ -92,7 +92,7 @@ struct ErrorStat {
   /// Folds: area samples of the tile (errorSamples, a generator of their own) whose triangle's
   /// normal points against the normal of the leaves' triangle closest to the sample (a triangle
   /// the simplifier turned over; also a thin double layer below, so a measurement, not a check).
-  std::size_t normalSamples = 0, folded = 0;
+  std::size_t foldSamples = 0, folded = 0;
   double measured() const { return tileToLeaves > leavesToTile ? tileToLeaves : leavesToTile; }
 };
 
