@@ -39,21 +39,28 @@ double triangleArea(const Mesh& m, std::size_t f) {
   return 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
 }
 
-/// The vertices used by a face, then `count` area-uniform points on the faces.
-std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count, std::uint64_t seed) {
+constexpr std::uint32_t kVertexSample = ~0u;
+
+/// The vertices used by a face (unless `only` is given), then `count` area-uniform points on the
+/// faces (on those with only[f] set, when given). `faces`: the face of each point (kVertexSample
+/// for a vertex).
+std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count, std::uint64_t seed,
+                                                std::vector<std::uint32_t>* faces = nullptr,
+                                                const std::vector<char>* only = nullptr) {
   std::vector<std::array<double, 3>> pts;
   const std::size_t nf = m.triangleCount();
   if (nf == 0) return pts;
   pts.reserve(m.vertexCount() + count);
-  {
+  if (!only) {
     std::vector<char> used(m.vertexCount(), 0);
     for (auto i : m.indices) used[i] = 1;
     for (std::size_t v = 0; v < m.vertexCount(); ++v)
       if (used[v]) pts.push_back({m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]});
+    if (faces) faces->assign(pts.size(), kVertexSample);
   }
   std::vector<double> cum(nf);
   double total = 0;
-  for (std::size_t f = 0; f < nf; ++f) cum[f] = total += triangleArea(m, f);
+  for (std::size_t f = 0; f < nf; ++f) cum[f] = total += (only && !(*only)[f]) ? 0.0 : triangleArea(m, f);
   if (!(total > 0)) return pts;
   SplitMix rng{seed};
   for (std::size_t i = 0; i < count; ++i) {
@@ -67,6 +74,7 @@ std::vector<std::array<double, 3>> samplePoints(const Mesh& m, std::size_t count
       p[k] = (1 - u - v) * m.positions[3 * std::size_t(I[0]) + k] + u * m.positions[3 * std::size_t(I[1]) + k] +
              v * m.positions[3 * std::size_t(I[2]) + k];
     pts.push_back(p);
+    if (faces) faces->push_back(std::uint32_t(f));
   }
   return pts;
 }
@@ -111,11 +119,19 @@ std::vector<std::uint32_t> mortonOrder(const std::vector<std::array<double, 3>>&
 
 constexpr std::size_t kStride = 16;
 
-/// The distances of `pts` to the surface of `index` (a mesh with triangles).
-SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const retex::SurfaceIndex& index, bool maxOnly) {
+/// `far`: the distance of every point at least as far as every kStride-th point, -1 for the
+/// others (known alike in both modes: maxOnly skips only points below that). `atLeast`: a
+/// distance already reached (a second pass): points surely below it are skipped from the start.
+SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const Mesh& to, bool maxOnly,
+                        std::vector<double>* far = nullptr, double atLeast = 0) {
   SampledDistance d;
   d.samples = pts.size();
   if (pts.empty()) return d;
+  if (to.triangleCount() == 0) {
+    d.max = d.mean = std::numeric_limits<double>::infinity();
+    return d;
+  }
+  const retex::SurfaceIndex index(to);
   auto exact = [&](std::size_t i) {
     const retex::SurfaceHit h = index.closest(pts[i], std::numeric_limits<double>::infinity());
     return h.found() ? h.distance : std::numeric_limits<double>::infinity();
@@ -133,6 +149,13 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const ret
     }
     d.mean = sum / double(pts.size());
     d.exact = pts.size();
+    if (far) {
+      double bound = 0;
+      for (std::size_t k = 0; k * kStride < dist.size(); ++k) bound = std::max(bound, dist[k * kStride]);
+      far->assign(dist.size(), -1.0);
+      for (std::size_t i = 0; i < dist.size(); ++i)
+        if (dist[i] >= bound) (*far)[i] = dist[i];
+    }
     return d;
   }
   // Max only: every kStride-th sample exactly; their largest distance T is at most the max. A
@@ -146,7 +169,7 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const ret
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nFirst, 256), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t k = r.begin(); k != r.end(); ++k) dist[k * kStride] = exact(k * kStride);
   });
-  double bound = 0;
+  double bound = atLeast;
   for (std::size_t k = 0; k < nFirst; ++k) bound = std::max(bound, dist[k * kStride]);
   const std::vector<std::uint32_t> order = mortonOrder(pts, kStride);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -174,108 +197,41 @@ SampledDistance measure(const std::vector<std::array<double, 3>>& pts, const ret
     if (dist[i] > d.max) d.max = dist[i], d.worst = pts[i];
   }
   d.mean = std::numeric_limits<double>::quiet_NaN();
-  return d;
-}
-
-/// The certification of sampledDistance (see hausdorff.h): every face of `from` is a cell; a
-/// cell (corners a, b, c; centre m; radius R = the largest |m - corner|) is below
-/// T = lower + eps everywhere when
-///   - the largest distance of its corners to one face F of `to` is at most T (the distance to
-///     F is convex, its max on the cell is at a corner, and the surface is at least as close as
-///     F): F the face found last in this face's cells, then the face closest to m; or
-///   - a face of `to` is closer than T - R to m (the distance is 1-Lipschitz).
-/// Otherwise it splits in four at its edge midpoints, down to R <= eps / 2 or kCertifyDepth
-/// splits, where the cell is below min(corner bound, d(m) + R). Every d(m) measured is a lower
-/// bound of the max too. Per face independent: deterministic whatever the threads.
-struct Certified {
-  double max = -1;
-  std::array<double, 3> at{0, 0, 0};
-  double bound = 0;
-  std::size_t cells = 0;  ///< centres measured exactly
-};
-
-constexpr int kCertifyDepth = 6;
-constexpr double kCertifyRelative = 0.05, kCertifyAbsolute = 1e-3;  // eps = max(5% of the lower bound, 1 mm)
-
-Certified certifyFace(const Mesh& from, std::size_t f, const retex::SurfaceIndex& index, double T, double eps) {
-  using P = std::array<double, 3>;
-  struct Cell {
-    P v[3];
-    int depth;
-  };
-  Certified out;
-  const auto* I = &from.indices[3 * f];
-  Cell top{};
-  for (int k = 0; k < 3; ++k)
-    for (std::size_t c = 0; c < 3; ++c) top.v[k][c] = from.positions[3 * std::size_t(I[k]) + c];
-  top.depth = 0;
-  std::vector<Cell> stack{top};
-  std::uint32_t cand = kNoTexture;
-  const auto cornerBound = [&](const Cell& cell, std::uint32_t face) {
-    double b = 0;
-    for (const auto& v : cell.v) b = std::max(b, index.distanceToFace(v, face));
-    return b;
-  };
-  while (!stack.empty()) {
-    const Cell cell = stack.back();
-    stack.pop_back();
-    P m{};
-    for (std::size_t c = 0; c < 3; ++c) m[c] = (cell.v[0][c] + cell.v[1][c] + cell.v[2][c]) / 3;
-    double R = 0;
-    for (const auto& v : cell.v) R = std::max(R, std::hypot(v[0] - m[0], v[1] - m[1], v[2] - m[2]));
-    if (cand != kNoTexture && cornerBound(cell, cand) <= T) continue;
-    if (T > R && index.anyWithin(m, T - R) != kNoTexture) continue;
-    const retex::SurfaceHit h = index.closest(m, std::numeric_limits<double>::infinity());
-    ++out.cells;
-    if (!h.found()) {  // nothing to measure against: unbounded
-      out.max = out.bound = std::numeric_limits<double>::infinity();
-      return out;
-    }
-    if (h.distance > out.max) out.max = h.distance, out.at = m;
-    cand = h.face;
-    const double b = std::min(cornerBound(cell, h.face), h.distance + R);
-    if (b <= T) continue;
-    if (R <= 0.5 * eps || cell.depth == kCertifyDepth) {
-      out.bound = std::max(out.bound, b);
-      continue;
-    }
-    P mid[3];
-    for (int k = 0; k < 3; ++k)
-      for (std::size_t c = 0; c < 3; ++c) mid[k][c] = 0.5 * (cell.v[k][c] + cell.v[(k + 1) % 3][c]);
-    const int d = cell.depth + 1;
-    stack.push_back({{cell.v[0], mid[0], mid[2]}, d});
-    stack.push_back({{mid[0], cell.v[1], mid[1]}, d});
-    stack.push_back({{mid[2], mid[1], cell.v[2]}, d});
-    stack.push_back({{mid[0], mid[1], mid[2]}, d});
+  if (far) {
+    double stride = 0;
+    for (std::size_t k = 0; k < nFirst; ++k) stride = std::max(stride, dist[k * kStride]);
+    far->assign(dist.size(), -1.0);
+    for (std::size_t i = 0; i < dist.size(); ++i)
+      if (dist[i] != kSkipped && dist[i] >= stride) (*far)[i] = dist[i];
   }
-  return out;
+  return d;
 }
 
 }  // namespace
 
 SampledDistance sampledDistance(const Mesh& from, const Mesh& to, std::size_t samples, std::uint64_t seed, bool maxOnly) {
-  if (from.triangleCount() == 0) return {};
-  if (to.triangleCount() == 0) {
-    SampledDistance d;  // nothing to measure against: unbounded
-    d.max = d.mean = d.uniformMax = d.bound = std::numeric_limits<double>::infinity();
-    return d;
-  }
-  const retex::SurfaceIndex index(to);
-  SampledDistance d = measure(samplePoints(from, samples, seed), index, maxOnly);
+  std::vector<std::uint32_t> faces;
+  std::vector<double> far;
+  SampledDistance d = measure(samplePoints(from, samples, seed, &faces), to, maxOnly, &far);
   d.uniformMax = d.max;
-  // Certification: a bound of the true max (not only of the samples'), and the max refined to
-  // within eps of it where the samples missed a far spot.
-  const double eps = std::max(kCertifyRelative * d.max, kCertifyAbsolute), T = d.max + eps;
-  std::vector<Certified> per(from.triangleCount());
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, per.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t f = r.begin(); f != r.end(); ++f) per[f] = certifyFace(from, f, index, T, eps);
+  if (!(d.max > 0) || !std::isfinite(d.max)) return d;
+  // Second pass: as many points again on the faces of the kHotPoints farthest area points (the
+  // max of a simplified surface sits in a few small spots; a uniform sample of 20k points on a
+  // Mars node missed them by up to 18%, more than the error's safety factor).
+  constexpr std::size_t kHotPoints = 32;
+  std::vector<std::uint32_t> order;
+  for (std::size_t i = 0; i < faces.size(); ++i)
+    if (faces[i] != kVertexSample && far[i] >= 0) order.push_back(std::uint32_t(i));
+  if (order.empty()) return d;
+  const std::size_t top = std::min(kHotPoints, order.size());
+  std::partial_sort(order.begin(), order.begin() + std::ptrdiff_t(top), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+    return far[a] != far[b] ? far[a] > far[b] : a < b;
   });
-  d.bound = T;  // every cell is below T or below its own bound
-  for (const auto& c : per) {
-    d.cells += c.cells;
-    if (c.max > d.max) d.max = c.max, d.worst = c.at;
-    d.bound = std::max(d.bound, c.bound);
-  }
+  std::vector<char> hot(from.triangleCount(), 0);
+  for (std::size_t k = 0; k < top; ++k) hot[faces[order[k]]] = 1;
+  const SampledDistance e = measure(samplePoints(from, samples, seed ^ 0x2545F4914F6CDD1Dull, nullptr, &hot), to, true, nullptr, d.max);
+  if (e.max > d.max) d.max = e.max, d.worst = e.worst;
+  d.refined = e.samples;
   return d;
 }
 

@@ -4,18 +4,10 @@
 // Definition. For meshes A and B, the one-sided sampled distance d(A -> B) is the largest
 // distance from a sample point of A to the closest point of B's surface. The samples of A are
 // all its vertices plus `samples` points drawn area-uniformly over its triangles (a fixed-seed
-// generator, so the result is deterministic).
-//
-// Certification. Samples only bound the max from below: on production5 re-tiled on an offset
-// grid, a level-2 node's 73k uniform points (plus every vertex) gave 1.97 m where 20x as many
-// found 2.31 m, and the node's declared error fell below `citylod cracks`' measurement. So every
-// face of A is then covered by cells: a cell is below T = max + eps (eps = 5% of the sampled max,
-// at least 1 mm) when its corners are all within T of one face of B (the distance to a triangle
-// is convex: its max on the cell is at a corner), or when a face of B is closer than T - R to its
-// centre (R: the cell's radius; the distance is 1-Lipschitz). Other cells split in four, down to
-// R <= eps / 2 (or 6 splits), where the centre is measured: `max` takes every centre measured
-// (within eps of the true max), `bound` is at least the true max, not only the samples'
-// (max(T, the unresolved cells' bounds)). The two-sided value is max(d(A -> B), d(B -> A)).
+// generator, so the result is deterministic), then a second pass of `samples` more points on the
+// triangles of A holding a sample at least as far as every 16th sample: the max of a simplified
+// surface sits in a few small spots, which 20k uniform points on a Mars node missed by up to 18%
+// (kLodAlgorithmVersion 14). The two-sided value is max(d(A -> B), d(B -> A)).
 // Closest points come from the Embree BVH of stages/retexture (surface_query).
 //
 // In buildParent, A is the simplified parent and B the merge of its children (the finer level,
@@ -34,22 +26,19 @@
 namespace citylod {
 
 struct SampledDistance {
-  double max = 0;           ///< metres, largest distance measured (samples and cell centres; 0 when `from` is empty)
+  double max = 0;           ///< metres, largest sample distance (0 when `from` is empty)
   double mean = 0;          ///< metres, mean over the samples (NaN when measured max only)
   std::size_t samples = 0;  ///< points measured (vertices + area samples)
   std::size_t exact = 0;    ///< samples whose distance was computed (max only: the rest were below it)
-  std::size_t cells = 0;    ///< certification cells whose centre was measured (not in samples / exact / mean)
-  double uniformMax = 0;    ///< the max of the samples alone (vertices + uniform points)
-  double bound = 0;         ///< metres, at least the true max of the distance over `from` (certified)
-  std::array<double, 3> worst{0, 0, 0};  ///< the point at `max` (the first sample at it, else the first cell centre, in face order)
+  std::size_t refined = 0;  ///< points of the second pass (on the far faces; not in samples / exact / mean)
+  double uniformMax = 0;    ///< the max of the first (vertices + uniform) pass alone
+  std::array<double, 3> worst{0, 0, 0};  ///< the sample at `max` (the first one, in sample order)
 };
 
 struct HausdorffResult {
   SampledDistance forward;   ///< a -> b
   SampledDistance backward;  ///< b -> a
   double value() const { return forward.max > backward.max ? forward.max : backward.max; }
-  /// At least the true two-sided Hausdorff distance (the certified bounds).
-  double bound() const { return forward.bound > backward.bound ? forward.bound : backward.bound; }
 };
 
 /// One-sided sampled distance from `from`'s surface to `to`'s surface (see the header comment).

@@ -10,9 +10,8 @@
 //   (texture: rebuild) 2'-3'. Simplify ignoring UV seams (footprint border still locked, or with
 //      lod.simplify_borders decimated the same way on both sides of it) and rebuild the atlas
 //      from the merged children (stages/retexture).
-//   4. geometricError = max(children's errors) + kErrorSafety x a certified bound of the
-//      two-sided Hausdorff distance between the parent and its merged children
-//      (stages/lod/hausdorff.h: samples, then cells over every face down to 5% of it), and at
+//   4. geometricError = max(children's errors) + kErrorSafety x the sampled two-sided Hausdorff
+//      distance between the parent and its merged children (stages/lod/hausdorff.h), and at
 //      least the metres one texel of the new atlas covers, so viewers refine before the texture
 //      blurs. Leaves keep 0. The children's errors bound their distance to the finest input
 //      under them (same rule, by induction), so by the triangle inequality the parent's error
@@ -297,10 +296,10 @@ LodResult buildParent(const TileKey& key, std::vector<std::pair<NodeInfo, Mesh>>
     const std::size_t samples = std::clamp<std::size_t>(finer.triangleCount(), kMinErrorSamples, kMaxErrorSamples);
     const std::uint64_t seed = (std::uint64_t(key.level) << 58) ^ (std::uint64_t(key.x) << 29) ^ std::uint64_t(key.y);
     const auto t0 = std::chrono::steady_clock::now();
-    r.hausdorff = sampledHausdorff(m, finer, samples, seed, /*maxOnly=*/true);  // only max and bound are used
+    r.hausdorff = sampledHausdorff(m, finer, samples, seed, /*maxOnly=*/true);  // only the max is used
     r.hausdorffSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
-  double measured = r.hausdorff.bound();  // certified: at least the true distance
+  double measured = r.hausdorff.value();
   if (!std::isfinite(measured)) {  // one side empty: the whole node is the error
     const Box3 b = finer.bounds();
     measured = frame.nodeSize(key.level);

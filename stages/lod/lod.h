@@ -37,9 +37,7 @@ namespace citylod {
 /// the node's side, is locked (lockFootprintBorder: closed by a sliver in the side plane).
 /// 14: the sampled Hausdorff distance takes a second pass of as many points on the faces where a
 /// sample came within half of the max (declared errors up to 18% low on relaxed Mars builds).
-/// 15: the error takes the certified bound of the Hausdorff distance (hausdorff.h), not the max
-/// of its samples (a p5 offset node declared 2.16 m where `citylod cracks` measured 2.28 m).
-inline constexpr int kLodAlgorithmVersion = 15;
+inline constexpr int kLodAlgorithmVersion = 14;
 
 struct LodOptions {
   /// "downscale": keep chart UVs, children's atlases halved (the classic baseline; simplification

@@ -7,7 +7,6 @@
 #include <cstdlib>
 #include <map>
 #include <set>
-#include <tuple>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -228,8 +227,6 @@ TEST(Hausdorff, KnownDistancesBothWays) {
   EXPECT_NEAR(h.forward.max, 0.4, 1e-6);
   EXPECT_NEAR(h.backward.max, 0.4, 1e-6);
   EXPECT_NEAR(h.forward.mean, 0.4, 1e-6);
-  EXPECT_GE(h.bound(), 0.4);
-  EXPECT_LE(h.bound(), 0.4 * 1.05 + 1e-9);
   EXPECT_EQ(h.forward.samples, 5000u + 64u) << "area samples plus every vertex";
   // A 3 m spike on one vertex: far from the flat mesh one way (its tip), not the other.
   const Mesh spike = plainGrid(0, 0, 10, 20, [](int i, int j) { return i == 10 && j == 10 ? 3.0 : 0.0; });
@@ -264,8 +261,7 @@ TEST_P(LodModes, GeometricErrorBoundsTheMeasuredDistanceToTheChildren) {
   LodResult r = buildParent(parent, kids, f, mode(GetParam()));
   ASSERT_FALSE(r.diagnostics.hasErrors()) << r.diagnostics.summary();
   const double childErr = 0.3;
-  EXPECT_GE(r.info.geometricError, childErr + r.hausdorff.bound()) << "safety factor >= 1";
-  EXPECT_GE(r.hausdorff.bound(), r.hausdorff.value());
+  EXPECT_GE(r.info.geometricError, childErr + r.hausdorff.value()) << "safety factor >= 1";
   EXPECT_GT(r.hausdorff.value(), 0.0);
   EXPECT_GT(r.hausdorff.forward.samples, 20000u);
   // An independent re-measurement (other seed, 4x the samples) stays within the declared error.
@@ -281,57 +277,39 @@ TEST_P(LodModes, GeometricErrorBoundsTheMeasuredDistanceToTheChildren) {
   EXPECT_EQ(buildParent(parent, none, f, mode(GetParam())).info.geometricError, 0.7);
 }
 
-namespace {
-// A 10 m plane of 40 x 40 cells without the cells i, j in [lo, hi).
-Mesh holedPlane(std::size_t lo, std::size_t hi) {
+// The second pass: a coarse plane over a fine one with a 1 m square hole. The plane's farthest
+// points from the fine surface are the few over the hole's middle (0.5 m from its rim); the
+// uniform points come near them only by chance, the second pass gets there on the faces over the
+// hole (mean shortfall over 8 seeds below a third of the uniform pass alone), the same in both
+// modes.
+TEST(Hausdorff, SecondPassFindsTheFarSpot) {
   Mesh holed = plainGrid(0, 0, 10, 40, [](int, int) { return 0.0; });
-  std::vector<std::uint32_t> kept;
-  for (std::size_t t = 0; t < holed.triangleCount(); ++t) {
-    const std::size_t cell = t / 2;
-    const std::size_t i = cell % 40, j = cell / 40;
-    if (i >= lo && i < hi && j >= lo && j < hi) continue;
-    kept.insert(kept.end(), holed.indices.begin() + std::ptrdiff_t(3 * t), holed.indices.begin() + std::ptrdiff_t(3 * t + 3));
-  }
-  holed.indices = kept;
-  holed.faceTexture.assign(kept.size() / 3, kNoTexture);
-  return holed;
-}
-}  // namespace
-
-// The certification: a coarse plane over a fine one with a square hole. The plane's farthest
-// points from the fine surface are the few over the hole's middle (half the hole's width from
-// its rim); the uniform points come near them only by chance, or not at all for a small hole
-// and few samples (50 samples miss a 0.25 m hole in 100 m2 on every seed: 0 m, where the truth
-// is 0.125 m). On every seed the certified bound is at least the truth and at most 6% above
-// it, the max found within 10% below it, and both modes agree.
-TEST(Hausdorff, CertificationBoundsTheFarSpot) {
-  const Mesh plane = plainGrid(0, 0, 10, 5, [](int, int) { return 0.0; });
-  using Case = std::tuple<std::size_t, std::size_t, std::size_t>;  // hole cells lo..hi, samples
-  for (const auto& [lo, hi, samples] : std::vector<Case>{{18, 22, 2000}, {20, 21, 50}}) {
-    const Mesh holed = holedPlane(lo, hi);
-    const double truth = 0.125 * double(hi - lo);  // half the hole's width
-    double uniformShort = 0;
-    for (std::uint64_t seed = 1; seed <= 8; ++seed) {
-      const SampledDistance d = sampledDistance(plane, holed, samples, seed, /*maxOnly=*/true);
-      EXPECT_LE(d.max, truth + 1e-9);
-      EXPECT_GE(d.max, d.uniformMax);
-      EXPECT_GE(d.bound, truth) << "hole " << lo << ".." << hi << ", seed " << seed;
-      EXPECT_GE(d.max, 0.9 * truth) << "hole " << lo << ".." << hi << ", seed " << seed;
-      EXPECT_LE(d.bound, 1.06 * truth + 1e-3);
-      EXPECT_GT(d.cells, 0u);
-      uniformShort += truth - d.uniformMax;
-      const SampledDistance full = sampledDistance(plane, holed, samples, seed);
-      EXPECT_EQ(full.max, d.max) << "seed " << seed;
-      EXPECT_EQ(full.worst, d.worst);
-      EXPECT_EQ(full.bound, d.bound);
+  {
+    std::vector<std::uint32_t> kept;
+    for (std::size_t t = 0; t < holed.triangleCount(); ++t) {
+      const std::size_t cell = t / 2;
+      const std::size_t i = cell % 40, j = cell / 40;
+      if (i >= 18 && i < 22 && j >= 18 && j < 22) continue;
+      kept.insert(kept.end(), holed.indices.begin() + std::ptrdiff_t(3 * t), holed.indices.begin() + std::ptrdiff_t(3 * t + 3));
     }
-    EXPECT_GT(uniformShort / 8, 0.05 * truth) << "the samples alone fall short (else this tests nothing)";
+    holed.indices = kept;
+    holed.faceTexture.assign(kept.size() / 3, kNoTexture);
   }
-  // Identical meshes: distance 0, bound the 1 mm floor, no cell split to the end.
-  const SampledDistance same = sampledDistance(plane, plane, 500, 3, true);
-  EXPECT_LT(same.max, 1e-9);
-  EXPECT_LE(same.bound, 1e-3 + 1e-12);
-  EXPECT_LE(same.cells, 4 * plane.triangleCount());
+  const Mesh plane = plainGrid(0, 0, 10, 5, [](int, int) { return 0.0; });
+  double uniformShort = 0, bothShort = 0;
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    const SampledDistance d = sampledDistance(plane, holed, 2000, seed, /*maxOnly=*/true);
+    EXPECT_LE(d.max, 0.5 + 1e-9);
+    EXPECT_GE(d.max, d.uniformMax);
+    EXPECT_EQ(d.refined, 2000u);
+    uniformShort += 0.5 - d.uniformMax;
+    bothShort += 0.5 - d.max;
+    const SampledDistance full = sampledDistance(plane, holed, 2000, seed);
+    EXPECT_EQ(full.max, d.max) << "seed " << seed;
+    EXPECT_EQ(full.worst, d.worst);
+  }
+  EXPECT_LT(bothShort, uniformShort / 3) << "mean shortfall from 0.5 m: uniform pass " << uniformShort / 8 << ", with the second "
+                                         << bothShort / 8;
 }
 
 // maxOnly (what buildParent measures): the same max and worst as measuring every sample, bit for
@@ -348,8 +326,6 @@ TEST(Hausdorff, MaxOnlyEqualsTheFullMeasurement) {
         const SampledDistance full = sampledDistance(*pr.first, *pr.second, samples, seed);
         const SampledDistance fast = sampledDistance(*pr.first, *pr.second, samples, seed, /*maxOnly=*/true);
         EXPECT_EQ(fast.max, full.max) << samples << " samples, seed " << seed;
-        EXPECT_EQ(fast.bound, full.bound) << samples << " samples, seed " << seed;
-        EXPECT_GE(fast.bound, fast.max);
         EXPECT_EQ(fast.worst, full.worst) << samples << " samples, seed " << seed;
         EXPECT_EQ(fast.samples, full.samples);
         EXPECT_EQ(full.exact, full.samples);
